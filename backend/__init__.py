@@ -1,0 +1,1 @@
+"""flexlab backend: the web application, its storage and the pure numerical packages."""

@@ -1,0 +1,1 @@
+"""Discrete-time controllers: pure numerical code, one sample in, motor current out."""

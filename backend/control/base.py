@@ -1,0 +1,89 @@
+"""The interface every controller shares.
+
+A controller takes one measurement sample, a float64 array indexed by the constants
+below in SI units (rad, rad/s, strain gauge volts), and returns the motor current [A],
+saturated at +-current_limit_a. Gains are a frozen dataclass replaced as one reference
+(`set_gains`), so a step sees either the old or the new set, never a mixture. The
+internal terms of the last step are in `terms`, named by `term_names`, for plotting.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import fields
+from typing import Any, ClassVar
+
+import control
+import numpy as np
+
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
+
+REFERENCE, ANGLE, SPEED, BASE_STRAIN, SECOND_STRAIN = range(5)
+SAMPLE_FIELDS = ("reference", "angle", "speed", "base_strain", "second_strain")
+
+
+def new_sample() -> np.ndarray:
+    """A zeroed measurement sample, to be filled in place each tick."""
+    return np.zeros(len(SAMPLE_FIELDS))
+
+
+def check_gains(gains: Any) -> None:
+    """Every gain of a gains dataclass must be a finite number."""
+    for f in fields(gains):
+        value = getattr(gains, f.name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if not math.isfinite(value):
+            raise ValueError(f"gain {f.name} must be finite, got {value!r}")
+
+
+class Controller(ABC):
+    """Discrete-time controller with period `dt` [s] and output limit [A]."""
+
+    name: ClassVar[str]
+    term_names: ClassVar[tuple[str, ...]]
+
+    def __init__(
+        self,
+        gains: Any,
+        dt: float = SAMPLE_PERIOD_S,
+        current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
+    ) -> None:
+        if not dt > 0.0:
+            raise ValueError(f"controller period dt must be positive, got {dt!r}")
+        if not current_limit_a > 0.0:
+            raise ValueError(f"current limit must be positive, got {current_limit_a!r}")
+        self.dt = dt
+        self.current_limit_a = current_limit_a
+        self.terms = np.zeros(len(self.term_names))
+        self._gains = gains
+        self.set_gains(gains)
+        self.reset()
+
+    @property
+    def gains(self) -> Any:
+        return self._gains
+
+    def set_gains(self, gains: Any) -> None:
+        """Replace the whole gain set at once (between two steps)."""
+        check_gains(gains)
+        self._gains = gains
+
+    def saturate(self, u: float) -> float:
+        """Clamp an effort to the current limit."""
+        limit = self.current_limit_a
+        return limit if u > limit else -limit if u < -limit else u
+
+    @abstractmethod
+    def step(self, sample: np.ndarray) -> float:
+        """One period: the measurement sample in, the saturated effort [A] out."""
+
+    def reset(self) -> None:
+        """Forget all internal state (integrators, filters, previous samples)."""
+        self.terms[:] = 0.0
+
+    def linear_system(self) -> control.StateSpace:
+        """The step as a discrete-time system (period dt): inputs the five sample channels,
+        output the effort [A] before saturation, valid while no limit or switch acts."""
+        raise NotImplementedError(f"controller {self.name!r} has no linear form")

@@ -1,0 +1,1 @@
+"""Offline simulation: plant + controller + reference -> time series and metrics (pure)."""

@@ -1,0 +1,100 @@
+"""Step-response metrics of a run, vectorised over a batch (last axis = time).
+
+Definitions (the reference's final value r_f, the step r_f - theta(0)):
+- iae [rad s]: integral of |r - theta| dt.
+- overshoot: largest excursion beyond r_f in the step's direction, as a fraction of the step.
+- settling_time_s: from the start until theta stays within 2 % of the step around r_f;
+  inf if it is outside the band at the end.
+- steady_state_error_deg: mean of r - theta over the last second.
+- peak_current_a: largest |effort|.
+- base_strain_peak_v, second_strain_peak_v: largest |strain|.
+- second_strain_settling_time_s: until |second strain| stays below 5 % of its peak.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+SETTLING_BAND = 0.02
+STRAIN_SETTLING_FRACTION = 0.05
+STEADY_STATE_WINDOW_S = 1.0
+
+
+@dataclass(frozen=True)
+class Metrics:
+    iae: float
+    overshoot: float
+    settling_time_s: float
+    steady_state_error_deg: float
+    peak_current_a: float
+    base_strain_peak_v: float
+    second_strain_peak_v: float
+    second_strain_settling_time_s: float
+
+    def as_dict(self) -> dict[str, float | None]:
+        """JSON-ready: an infinite settling time (never settled) becomes None."""
+        return {k: (v if math.isfinite(v) else None) for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class BatchMetrics:
+    """The metrics of N runs, one array of shape (N,) per field of `Metrics`."""
+
+    iae: np.ndarray
+    overshoot: np.ndarray
+    settling_time_s: np.ndarray
+    steady_state_error_deg: np.ndarray
+    peak_current_a: np.ndarray
+    base_strain_peak_v: np.ndarray
+    second_strain_peak_v: np.ndarray
+    second_strain_settling_time_s: np.ndarray
+
+    def __getitem__(self, i: int) -> Metrics:
+        return Metrics(**{k: float(v[i]) for k, v in asdict(self).items()})
+
+
+def _settle_time(outside: np.ndarray, dt: float) -> np.ndarray:
+    """Time of the first sample after which `outside` (…, T) is False for good."""
+    n = outside.shape[-1]
+    last = n - 1 - np.argmax(outside[..., ::-1], axis=-1)
+    settled = np.where(outside.any(axis=-1), (last + 1) * dt, 0.0)
+    return np.where(outside[..., -1], np.inf, settled)
+
+
+def step_metrics(
+    dt: float,
+    reference: np.ndarray,
+    angle: np.ndarray,
+    effort: np.ndarray,
+    base_strain: np.ndarray,
+    second_strain: np.ndarray,
+) -> BatchMetrics:
+    """Metrics of runs sampled every dt; arrays shaped (T,) or (N, T)."""
+    reference, angle, effort, base_strain, second_strain = (
+        np.atleast_2d(a) for a in (reference, angle, effort, base_strain, second_strain)
+    )
+    error = reference - angle
+    r_final = reference[:, -1]
+    step = r_final - angle[:, 0]
+    size = np.abs(step)
+    safe_size = np.where(size > 0.0, size, 1.0)
+    direction = np.where(step >= 0.0, 1.0, -1.0)
+    beyond = np.max(direction[:, None] * (angle - r_final[:, None]), axis=1)
+    overshoot = np.maximum(beyond, 0.0) / safe_size
+    outside = np.abs(angle - r_final[:, None]) > SETTLING_BAND * safe_size[:, None]
+    window = max(1, min(angle.shape[1], round(STEADY_STATE_WINDOW_S / dt)))
+    second_peak = np.max(np.abs(second_strain), axis=1)
+    strain_outside = np.abs(second_strain) > STRAIN_SETTLING_FRACTION * second_peak[:, None]
+    return BatchMetrics(
+        iae=np.sum(np.abs(error), axis=1) * dt,
+        overshoot=overshoot,
+        settling_time_s=_settle_time(outside, dt),
+        steady_state_error_deg=np.degrees(np.mean(error[:, -window:], axis=1)),
+        peak_current_a=np.max(np.abs(effort), axis=1),
+        base_strain_peak_v=np.max(np.abs(base_strain), axis=1),
+        second_strain_peak_v=second_peak,
+        second_strain_settling_time_s=_settle_time(strain_outside, dt),
+    )

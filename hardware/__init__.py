@@ -1,0 +1,1 @@
+"""The DAQ boundary and the plant simulator. Imports nothing from `backend`."""
