@@ -1,0 +1,101 @@
+"""`flexlab simulate`: one offline closed-loop step response on the thesis model."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from backend.cli.args import finite_float, non_negative_int, positive_float
+from backend.control.base import Controller
+from backend.control.pd import PD, PDGains
+from backend.simulation.reference import Reference
+from backend.simulation.runner import COLUMNS, SimulationResult, simulate
+from hardware.params import PAYLOADS, SAMPLE_PERIOD_S
+from hardware.plant import Plant, PlantOptions
+
+CONTROLLERS = ("pd",)
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags that choose the plant: payload, nonlinearities, noise seed."""
+    p.add_argument(
+        "--payload", type=int, choices=sorted(PAYLOADS), default=0, help="tip payload [g]"
+    )
+    p.add_argument("--no-friction", action="store_true", help="switch Coulomb friction off")
+    p.add_argument("--no-backlash", action="store_true", help="switch gear backlash off")
+    p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="sensor noise seed")
+
+
+def add_controller_arguments(p: argparse.ArgumentParser) -> None:
+    """The controller and its gains."""
+    p.add_argument("--controller", choices=CONTROLLERS, default="pd")
+    p.add_argument("--kp", type=finite_float, default=2.9, help="P gain [A/rad]")
+    p.add_argument("--kd", type=finite_float, default=1.4, help="D gain [A s/rad]")
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser("simulate", help="simulate a closed-loop step response offline")
+    add_plant_arguments(p)
+    add_controller_arguments(p)
+    p.add_argument("--step-deg", type=finite_float, default=100.0, help="step size [deg]")
+    p.add_argument("--duration", type=positive_float, default=10.0, help="run length [s]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--csv", metavar="FILE", help="write the signals to FILE")
+    return p
+
+
+def plant_options(args: argparse.Namespace) -> PlantOptions:
+    return PlantOptions(
+        friction=not args.no_friction, backlash=not args.no_backlash, noise=not args.no_noise
+    )
+
+
+def build_controller(args: argparse.Namespace) -> Controller:
+    return PD(PDGains(kp=args.kp, kd=args.kd), dt=SAMPLE_PERIOD_S)
+
+
+def write_csv(path: str, result: SimulationResult) -> None:
+    """Signals in `COLUMNS` order, SI units, one row per tick."""
+    np.savetxt(
+        path, result.table(), delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g"
+    )
+
+
+def report(args: argparse.Namespace, controller: Controller, result: SimulationResult) -> dict:
+    return {
+        "payload_g": args.payload,
+        "controller": controller.name,
+        "gains": vars(controller.gains),
+        "step_deg": args.step_deg,
+        "duration_s": args.duration,
+        "friction": not args.no_friction,
+        "backlash": not args.no_backlash,
+        "noise": not args.no_noise,
+        "seed": args.seed,
+        **result.metrics.as_dict(),
+    }
+
+
+def print_report(data: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(data))
+        return
+    for key, value in data.items():
+        if isinstance(value, float):
+            value = f"{value:.6g}" if math.isfinite(value) else "never"
+        print(f"{key:32s} {value}")
+
+
+def run(args: argparse.Namespace) -> int:
+    plant = Plant(args.payload, options=plant_options(args), seed=args.seed)
+    controller = build_controller(args)
+    result = simulate(plant, controller, Reference("step", args.step_deg), args.duration)
+    if args.csv:
+        write_csv(args.csv, result)
+    print_report(report(args, controller, result), args.json)
+    return 0

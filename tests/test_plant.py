@@ -1,0 +1,224 @@
+"""The plant simulator: linear part, friction, backlash, limits, sensors and batches."""
+
+import control
+import numpy as np
+import pytest
+from scipy.signal import find_peaks
+
+from hardware.linear import linear_plant
+from hardware.params import BACKLASH, FRICTION, PAYLOADS, payload_model
+from hardware.plant import BatchPlant, Plant, PlantOptions
+from hardware.sensors import ADC_LSB_V, SensorCalibration, adc_code, code_volts
+
+LINEAR = PlantOptions(friction=False, backlash=False, noise=False, quantisation=False)
+
+
+def run_open_loop(plant, currents):
+    out = np.empty((len(currents), 4))
+    for k, u in enumerate(currents):
+        out[k] = plant.true_outputs
+        plant.step(u)
+    return out
+
+
+@pytest.mark.parametrize("dt", [0.001, 0.003, 0.01])
+def test_linear_plant_is_the_exact_zoh_discretisation(dt):
+    """Any period: the plant equals python-control's c2d(zoh) of G_L driven by the same u."""
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-3, 3, 400)
+    y = run_open_loop(Plant(0, dt=dt, options=LINEAR), u)
+    sysd = control.c2d(linear_plant(payload_model(0)).sys(), dt, "zoh")
+    resp = control.forced_response(sysd, T=np.arange(len(u)) * dt, U=u)
+    np.testing.assert_allclose(y.T, resp.outputs, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("payload", sorted(PAYLOADS))
+def test_current_pulse_rings_at_the_tabulated_mode_frequencies(payload):
+    """Tables 2-2 and 2-3: spectral peaks of both strains at each mode, within 3 %.
+
+    The two heavily damped second-gauge modes (75 g and 150 g, z ~ 0.2) are the exception:
+    damping and the large opposite-sign first mode move their composite magnitude peak
+    4-7 % below the tabulated w in the model itself. For those the simulated peak is
+    compared with the peak of the continuous model's |G_3(jw)| (python-control), within 1 %.
+    """
+    dt = 0.003
+    pulse = np.zeros(int(20 / dt))
+    pulse[:3] = 1.0
+    y = run_open_loop(Plant(payload, dt=dt, options=LINEAR), pulse)
+    freqs = np.fft.rfftfreq(len(pulse), dt)
+    model = payload_model(payload)
+    sys = linear_plant(model).sys()
+    for channel, modes in ((2, model.base_modes), (3, model.second_modes)):
+        spectrum = np.abs(np.fft.rfft(y[:, channel]))
+        peaks = freqs[find_peaks(spectrum)[0]]
+        for mode in modes:
+            nearest = peaks[np.argmin(np.abs(peaks - mode.frequency_hz))]
+            if mode.damping < 0.1:
+                assert nearest == pytest.approx(mode.frequency_hz, rel=0.03)
+                continue
+            band = np.linspace(0.8, 1.1, 601) * mode.frequency_hz
+            gain = np.abs(sys.frequency_response(2 * np.pi * band).frdata[channel, 0])
+            model_peak = band[np.argmax(gain)]
+            assert nearest == pytest.approx(model_peak, rel=0.01)
+            assert 0.03 < 1 - model_peak / mode.frequency_hz < 0.08
+
+
+def test_motor_current_is_limited_to_5_a():
+    plant = Plant(0)
+    plant.step(100.0)
+    assert plant.applied_current == 5.0
+    plant.step(-7.0)
+    assert plant.applied_current == -5.0
+
+
+FRICTION_ONLY = PlantOptions(backlash=False, noise=False, quantisation=False)
+
+
+@pytest.mark.parametrize("current", [0.31, -0.31, 0.2, 0.0])
+def test_stiction_holds_the_arm_below_breakaway(current):
+    """Eq 2-19: at rest the arm stays exactly at rest while |u| < 0.32 A, every tick."""
+    plant = Plant(0, options=FRICTION_ONLY)
+    plant.reset(0.5)
+    y = run_open_loop(plant, np.full(2000, current))
+    assert np.all(y[:, 0] == 0.5)
+    assert np.all(y[:, 1] == 0.0)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_slow_ramp_breaks_away_at_0_32_a(sign):
+    dt, rate = 0.003, 0.05  # A/s
+    plant = Plant(0, options=FRICTION_ONLY)
+    ramp = sign * rate * dt * np.arange(int(10 / dt))
+    y = run_open_loop(plant, ramp)
+    moved = np.flatnonzero(y[:, 1] != 0.0)[0]
+    # The sample at tick k shows the effect of the current held during tick k - 1.
+    breakaway = abs(ramp[moved - 1])
+    assert FRICTION.breakaway_a < breakaway <= FRICTION.breakaway_a + rate * dt
+
+
+def test_stiction_holds_with_backlash_when_the_loaded_flank_pushes():
+    options = PlantOptions(noise=False, quantisation=False, initial_contact=1)
+    plant = Plant(0, options=options)
+    y = run_open_loop(plant, np.full(1000, 0.3))
+    assert np.all(y[:, 0] == 0.0) and np.all(y[:, 1] == 0.0)
+
+
+def test_a_moving_arm_coasting_to_rest_sticks_and_stays():
+    plant = Plant(0, options=FRICTION_ONLY)
+    u = np.concatenate([np.full(300, 2.0), np.zeros(2000)])
+    y = run_open_loop(plant, u)
+    assert np.abs(y[300:, 1]).max() > 0.5
+    assert np.all(y[-500:, 1] == 0.0)
+    assert np.ptp(y[-500:, 0]) == 0.0
+
+
+def test_engagement_conserves_momentum():
+    """Eq 2-22: J_M w_M + J_A w_A before the impact = (J_M + J_A) w_MA after it.
+
+    A short period (1 us) keeps the linear dynamics after the impact negligible.
+    """
+    options = PlantOptions(friction=False, noise=False, quantisation=False, substeps=1)
+    plant = Plant(0, dt=1e-6, options=options)
+    half = BACKLASH.gap_rad / 2
+    plant.x[0, 1] = 0.2  # arm speed
+    plant.mech[0, :3] = [plant.x[0, 0] + half - 1e-9, 3.0, 0.0]  # motor free, closing fast
+    jm, ja = BACKLASH.motor_inertia_kg_m2, BACKLASH.arm_inertia_kg_m2
+    before = jm * 3.0 + ja * 0.2
+    plant.step(0.0)
+    assert plant.engaged_flank[0] == 1.0
+    common = before / (jm + ja)
+    assert plant.x[0, 1] == pytest.approx(common, rel=1e-5)
+    assert plant.mech[0, 1] == pytest.approx(common, rel=1e-5)
+    # The impact rang the beam: the strain-mode velocities are no longer zero.
+    assert np.abs(plant.x[0, 3:]).max() > 0.0
+
+
+def test_disengaged_motor_crosses_the_gap_before_the_arm_moves():
+    options = PlantOptions(friction=False, noise=False, quantisation=False)
+    plant = Plant(0, options=options)
+    y = run_open_loop(plant, np.full(40, 2.0))
+    flank = []
+    plant.reset()
+    for _ in range(40):
+        flank.append(plant.engaged_flank[0])
+        plant.step(2.0)
+    first_contact = flank.index(1.0)
+    # k_t / J_M * u = 41.6 rad/s^2 crosses 3 deg in sqrt(2 * 0.0524 / 41.6) = 50 ms.
+    assert first_contact * 0.003 == pytest.approx(0.050, abs=0.004)
+    assert np.all(y[:first_contact, 0] == 0.0)
+    # Tachometer on the motor shaft (Sec 2.1) sees the free motor speed meanwhile.
+    assert y[first_contact - 1, 1] > 1.0
+
+
+def test_sensor_volts_are_12_bit_codes_and_noise_is_seeded():
+    a, b, c = (Plant(0, seed=s) for s in (7, 7, 8))
+    for plant in (a, b, c):
+        for _ in range(50):
+            plant.step(1.0)
+    np.testing.assert_array_equal(a.volts, b.volts)
+    assert not np.array_equal(a.analog_volts, c.analog_volts)
+    codes = a.volts / ADC_LSB_V
+    np.testing.assert_array_equal(codes, np.round(codes))
+    assert np.all(np.abs(a.volts - a.analog_volts) <= ADC_LSB_V / 2 + 1e-12)
+
+
+def test_adc_saturates_and_round_trips():
+    np.testing.assert_array_equal(adc_code(np.array([-20.0, 0.0, 20.0])), [0, 2048, 4095])
+    assert code_volts(adc_code(1.0)) == pytest.approx(1.0, abs=ADC_LSB_V / 2)
+
+
+def test_calibration_maps_si_to_volts_and_back():
+    cal = SensorCalibration(angle_v_per_rad=3.0, angle_offset_v=0.5, speed_v_per_rad_s=-2.0)
+    si = np.array([0.4, 1.5, -0.2, 0.7])
+    volts = cal.to_volts(si)
+    assert volts[0] == pytest.approx(1.7) and volts[1] == pytest.approx(-3.0)
+    np.testing.assert_allclose(cal.to_si(volts), si)
+    with pytest.raises(ValueError, match="angle"):
+        SensorCalibration(angle_v_per_rad=0.0)
+
+
+def test_measured_signals_use_the_calibration():
+    options = PlantOptions(noise=False, quantisation=False, calibration=SensorCalibration(2.5))
+    plant = Plant(0, options=options)
+    plant.reset(1.0)
+    assert plant.volts[0] == pytest.approx(2.5)
+    assert plant.measured[0] == pytest.approx(1.0)
+
+
+def test_batch_equals_the_same_runs_one_at_a_time():
+    models = [0, 75, 380]
+    options = [
+        PlantOptions(),
+        PlantOptions(friction=False),
+        PlantOptions(backlash=False, noise=False, substeps=6),
+    ]
+    seeds = [3, 4, 5]
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-4, 4, (600, 3))
+    batch = BatchPlant(models, options=options, seeds=seeds)
+    singles = [Plant(m, options=o, seed=s) for m, o, s in zip(models, options, seeds, strict=True)]
+    for k in range(len(u)):
+        batch.step(u[k])
+        for i, plant in enumerate(singles):
+            plant.step(u[k, i])
+            np.testing.assert_array_equal(batch.measured[i], plant.measured)
+            np.testing.assert_array_equal(batch.x[i], plant.x[0])
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"current_limit_a": -1.0}, "current_limit_a"),
+        ({"substeps": 0}, "substeps"),
+        ({"initial_contact": 0}, "initial_contact"),
+        ({"noise_std_v": (1.0, 1.0, 1.0)}, "noise_std_v"),
+    ],
+)
+def test_bad_options_are_refused_by_name(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        PlantOptions(**kwargs)
+
+
+def test_bad_period_is_refused():
+    with pytest.raises(ValueError, match="period"):
+        Plant(0, dt=0.0)
