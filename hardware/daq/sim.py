@@ -1,0 +1,54 @@
+"""The simulator backend: the plant stepped one period per `write`, read without an A/D card."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from hardware.daq.base import Daq
+from hardware.daq.config import DaqConfig, SimConfig
+from hardware.daq.errors import SelfCheckError
+from hardware.params import SAMPLE_PERIOD_S
+from hardware.plant import Plant, PlantOptions
+from hardware.sensors import SensorCalibration
+
+
+def build_plant(sim: SimConfig, calibration: SensorCalibration) -> Plant:
+    """The plant `sim` describes; by default its sensors have the DAQ's calibration."""
+    options = sim.plant_options or dataclasses.replace(PlantOptions(), calibration=calibration)
+    return Plant(sim.payload_g, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
+
+
+class SimDaq(Daq):
+    """Backend `sim`: `read` returns the plant's A/D volts, `write` steps the plant.
+
+    The plant's own options decide noise and 12-bit quantisation of the inputs; the
+    current reaches it unquantised (clamped to `motor.max_current_a`).
+    """
+
+    name = "sim"
+
+    def __init__(self, config: DaqConfig, plant: Plant | None = None) -> None:
+        super().__init__(config)
+        self.plant = plant
+
+    def _open(self) -> None:
+        if self.plant is None:
+            self.plant = build_plant(self.config.sim, self.config.calibration)
+        if not np.all(np.isfinite(self.plant.volts)):
+            volts = self.plant.volts
+            raise SelfCheckError(f"sim: the plant's sensor outputs are not finite: {volts}")
+
+    def _read_volts(self, volts: np.ndarray) -> None:
+        np.copyto(volts, self.plant.volts)
+
+    def _write_current(self, current_a: float) -> float:
+        self.plant.step(current_a)
+        return self.plant.applied_current
+
+    def _zero_outputs(self) -> None:
+        """Nothing is held between periods: the next `write` decides the current."""
+
+    def _release(self) -> None:
+        """The plant stays (a reopened sim continues where it was)."""
