@@ -1,0 +1,1 @@
+"""Benchmarks (`make bench`): each module's run() returns named figures; see __main__."""

@@ -1,0 +1,82 @@
+"""`flexlab simulate` and `flexlab demo`: the CLI contract of issue 2."""
+
+import csv
+import json
+
+import pytest
+
+from backend.cli import main
+
+METRICS = {
+    "iae",
+    "overshoot",
+    "settling_time_s",
+    "steady_state_error_deg",
+    "peak_current_a",
+    "base_strain_peak_v",
+    "second_strain_peak_v",
+    "second_strain_settling_time_s",
+}
+
+
+def test_json_output_holds_every_metric(capsys):
+    argv = "simulate --payload 0 --controller pd --kp 1.3 --kd 0.62 --step-deg 100"
+    assert main([*argv.split(), "--duration", "5", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data.keys() >= METRICS
+    assert data["gains"] == {"kp": 1.3, "kd": 0.62}
+    assert 1.5 < data["iae"] < 3.0
+
+
+def test_switches_reach_the_plant(capsys):
+    base = ["simulate", "--kp", "1.3", "--kd", "0.62", "--duration", "6", "--json"]
+    main([*base, "--no-friction", "--no-backlash", "--no-noise"])
+    linear = json.loads(capsys.readouterr().out)
+    main(base)
+    full = json.loads(capsys.readouterr().out)
+    assert linear["overshoot"] > 0.08 > full["overshoot"]
+    assert linear["friction"] is False and full["friction"] is True
+
+
+def test_csv_has_the_contract_columns(tmp_path, capsys):
+    path = tmp_path / "run.csv"
+    assert main(["simulate", "--duration", "1", "--csv", str(path), "--seed", "4"]) == 0
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["t", "reference", "angle", "speed", "base_strain", "second_strain", "effort"]
+    assert len(rows) == 1 + 334
+    assert float(rows[-1][0]) == pytest.approx(0.999)  # 333 whole periods of 3 ms
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--payload", "5"], "--payload"),
+        (["--duration", "-1"], "--duration"),
+        (["--duration", "nan"], "--duration"),
+        (["--kp", "nan"], "--kp"),
+        (["--step-deg", "inf"], "--step-deg"),
+        (["--seed", "-3"], "--seed"),
+        (["--controller", "magic"], "--controller"),
+    ],
+)
+def test_invalid_values_exit_non_zero_with_one_line_naming_the_flag(argv, flag, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", *argv])
+    assert exc.value.code != 0
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert flag in err
+
+
+def test_unwritable_csv_is_one_clear_error(tmp_path, capsys):
+    code = main(["simulate", "--duration", "0.1", "--csv", str(tmp_path / "no" / "x.csv")])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert err.startswith("flexlab simulate: error:") and len(err.strip().splitlines()) == 1
+
+
+def test_demo_prints_both_thesis_designs(capsys):
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    assert "PD 1.3 / 0.62" in out and "PD 2.9 / 1.4" in out and "iae" in out
