@@ -164,6 +164,7 @@ class Das1600Daq(Daq):
         port.outb(base + PACER, 0)
         port.outb(base + STATUS, 0)
         self.do_shadow = 0
+        port.outb(base + DIO, self.do_shadow)
         self._zero_outputs()
 
     def _check_jumpers(self) -> None:
