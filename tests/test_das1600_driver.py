@@ -99,7 +99,7 @@ def test_unipolar_jumper_is_refused_with_outputs_zeroed():
 
 def test_channel_map_beyond_eight_differential_inputs_is_refused():
     channels = ChannelMap(angle=9)
-    with pytest.raises(BoardConfigurationError, match="8 differential.*angle=9"):
+    with pytest.raises(BoardConfigurationError, match=r"8 differential.*angle=9"):
         opened(EmulatedDas1600(), das1600=Das1600Config(channels=channels))
     card = EmulatedDas1600(sixteen_single_ended=True)
     daq, _ = opened(card, das1600=Das1600Config(channels=channels))
@@ -224,7 +224,7 @@ def test_port_error_mid_run_zeroes_outputs_and_latches_the_fault():
     daq, card = opened()
     daq.write(3.0)
     card.fail_io(after_accesses=5, count=1)
-    with pytest.raises(DaqIOError, match="read failed.*Input/output error.*outputs zeroed"):
+    with pytest.raises(DaqIOError, match=r"read failed.*Input/output error.*outputs zeroed"):
         daq.read()
     assert outputs_zero(card)
     assert daq.commanded_current_a == 0.0
@@ -290,5 +290,5 @@ def test_open_twice_is_refused():
 def test_errno_of_port_failure_at_open_is_reported():
     card = EmulatedDas1600()
     card.fail_io(count=None, error=errno.EIO)
-    with pytest.raises(DaqError, match="start-up failed.*Input/output error"):
+    with pytest.raises(DaqError, match=r"start-up failed.*Input/output error"):
         opened(card)
