@@ -1,0 +1,285 @@
+"""Nine-state LQR of Sec 4.1: the model of Eq 4-3, discrete LQR design, the controller.
+
+States (Eq 4-3), all deviations from the set point:
+    X1 theta - r, X2 omega, X3 alpha            rigid body G_R (Eq 2-5)
+    X4 base strain, X5 its rate                 first mode of G_2 only
+    X6 ... X9 = -f, -f', -f'', -f'''            f = the 10 Hz low-pass of the first mode of G_3
+
+The sign of X6 is the thesis's: Eq 4-3 prints B(9) = +5601928 = 1419 x 3947.8 =
+|A_1 w_1^2| w_n^2, while G_3's first mode is -1419 / (s^2 + 9.154 s + 2852.3) (Eq 2-24). So
+the thesis's X6 is the low-passed second strain with its sign flipped, and Eq 4-5's
+K6 = +1.03 means u = -K X = +1.03 f + ... on the filtered measurement.
+
+In the controller (`LQR`), X1 and X2 are measured; X4 is the noise-filtered base strain;
+f, f' are the low-pass filter's own states and f'' follows from its equation; X3, X5 and
+X9 are backward differences of X2, X4 and X8 (the thesis differences X2 and X6, Sec 4.1;
+f' needs no estimate here because it is a filter state). With `observer="kalman"` a
+steady-state Kalman filter on the nine-state model replaces all of these estimates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import control
+import numpy as np
+
+from backend.control.base import (
+    ANGLE,
+    BASE_STRAIN,
+    REFERENCE,
+    SECOND_STRAIN,
+    SPEED,
+    Controller,
+)
+from backend.control.filters import (
+    LPF_DAMPING,
+    LPF_HZ,
+    NOISE_ALPHA,
+    BackwardDifference,
+    LowPass2,
+    NoiseFilter,
+    append_difference,
+)
+from backend.control.lti import channel, channel_system, error_row
+from hardware.linear import zoh
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
+
+N_STATES = 9
+
+THESIS_Q = np.zeros((N_STATES, N_STATES))
+THESIS_Q[0, 0], THESIS_Q[0, 2], THESIS_Q[2, 0], THESIS_Q[2, 2], THESIS_Q[5, 5] = (
+    8.4,
+    1.6,
+    1.6,
+    0.4,
+    6.0,
+)
+THESIS_Q.flags.writeable = False
+"""Eq 4-4: weights on X1, X3 (with their cross term) and X6."""
+
+THESIS_R = np.array([[1.0]])
+THESIS_R.flags.writeable = False
+"""Eq 4-4."""
+
+MEASURED = (0, 1, 3, 5)
+"""States measured by the Kalman observer: C of Eq 4-3 (theta, omega, base, X6)."""
+
+Observer = Literal["difference", "kalman"]
+
+
+def state_model(
+    model: PayloadModel, lpf_hz: float = LPF_HZ, lpf_damping: float = LPF_DAMPING
+) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous (A, B) of Eq 4-3 for a payload model and low-pass filter."""
+    r = model.rigid
+    base, second = model.base_modes[0], model.second_modes[0]
+    wn = 2.0 * np.pi * lpf_hz
+    A = np.zeros((N_STATES, N_STATES))
+    B = np.zeros((N_STATES, 1))
+    A[0, 1] = A[1, 2] = A[3, 4] = A[5, 6] = A[6, 7] = A[7, 8] = 1.0
+    A[2, 1], A[2, 2], B[2, 0] = -r.a3, -r.a2, r.b1
+    wb = base.omega
+    A[4, 3], A[4, 4], B[4, 0] = -(wb**2), -2.0 * base.damping * wb, base.gain * wb**2
+    ws = second.omega
+    quartic = np.polymul(
+        [1.0, 2.0 * second.damping * ws, ws**2], [1.0, 2.0 * lpf_damping * wn, wn**2]
+    )
+    A[8, 5:9] = -quartic[:0:-1]
+    B[8, 0] = -second.gain * ws**2 * wn**2  # X6 = -f: the thesis's sign
+    return A, B
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """Discrete LQR u = -K X of the Eq 4-3 model at period dt, and what it came from."""
+
+    K: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    dt: float
+    lpf_hz: float
+    lpf_damping: float
+    closed_loop_poles: np.ndarray
+
+
+def design_lqr(
+    model: PayloadModel | None = None,
+    Q: np.ndarray = THESIS_Q,
+    R: np.ndarray = THESIS_R,
+    dt: float = SAMPLE_PERIOD_S,
+    lpf_hz: float = LPF_HZ,
+    lpf_damping: float = LPF_DAMPING,
+) -> LQRDesign:
+    """K by python-control's dlqr on the ZOH-discretised Eq 4-3 model (0 g by default)."""
+    model = payload_model(0) if model is None else model
+    Q = np.asarray(Q, dtype=float)
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    if Q.shape != (N_STATES, N_STATES):
+        raise ValueError(f"Q must be {N_STATES}x{N_STATES}, got shape {Q.shape}")
+    if R.shape != (1, 1) or not R[0, 0] > 0.0:
+        raise ValueError(f"R must be one positive number, got {R.tolist()}")
+    if not np.allclose(Q, Q.T) or np.linalg.eigvalsh(Q).min() < -1e-12:
+        raise ValueError("Q must be symmetric positive semidefinite")
+    A, B = state_model(model, lpf_hz, lpf_damping)
+    Ad, Bd = zoh(A, B, dt)
+    K, _, poles = control.dlqr(Ad, Bd, Q, R)
+    return LQRDesign(K[0], A, B, Ad, Bd, Q, R, dt, lpf_hz, lpf_damping, poles)
+
+
+@dataclass(frozen=True)
+class LQRGains:
+    """The nine state-feedback gains, u = -K X (Eq 4-5 for the thesis's design)."""
+
+    K: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.K) != N_STATES or not all(np.isfinite(self.K)):
+            raise ValueError(f"gain K must be {N_STATES} finite numbers, got {self.K!r}")
+
+
+@dataclass(frozen=True)
+class KalmanNoise:
+    """Noise model of the steady-state Kalman observer: a white disturbance on the
+    effort [A] (friction-sized) and the measurement noise of (theta [rad], omega [rad/s],
+    base strain [V], filtered second strain [V]), standard deviations."""
+
+    input_a: float = 0.3
+    measurement: tuple[float, float, float, float] = (0.003, 0.02, 0.005, 0.005)
+
+
+def _kalman_gain(design: LQRDesign, noise: KalmanNoise) -> np.ndarray:
+    """Steady-state measurement-update gain M: x = x_pred + M (y - C x_pred)."""
+    C = np.eye(N_STATES)[list(MEASURED)]
+    RN = np.diag(np.square(noise.measurement))
+    G = design.Bd * noise.input_a
+    QN = 0.5 * (G @ G.T + (G @ G.T).T)  # exactly symmetric, as dare insists
+    _, P, _ = control.dlqe(design.Ad, np.eye(N_STATES), C, QN, RN)
+    return P @ C.T @ np.linalg.inv(C @ P @ C.T + RN)
+
+
+class LQR(Controller):
+    """u = -K X with K designed at construction from (model, Q, R, dt), Sec 4.1."""
+
+    name = "lqr"
+    term_names = tuple(f"x{i + 1}" for i in range(N_STATES))
+
+    def __init__(
+        self,
+        model: PayloadModel | None = None,
+        Q: np.ndarray = THESIS_Q,
+        R: np.ndarray = THESIS_R,
+        dt: float = SAMPLE_PERIOD_S,
+        current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
+        lpf_hz: float = LPF_HZ,
+        lpf_damping: float = LPF_DAMPING,
+        noise_alpha: float | None = NOISE_ALPHA,
+        observer: Observer = "difference",
+        kalman: KalmanNoise = KalmanNoise(),
+    ) -> None:
+        if observer not in ("difference", "kalman"):
+            raise ValueError(f"observer must be difference or kalman, got {observer!r}")
+        self.design = design_lqr(model, Q, R, dt, lpf_hz, lpf_damping)
+        self.observer = observer
+        self._noise = [NoiseFilter(noise_alpha, dt) for _ in range(2)] if noise_alpha else []
+        self._lpf = LowPass2(lpf_hz, lpf_damping, dt)
+        self._differences = [BackwardDifference(dt) for _ in range(3)]
+        self._x = np.zeros(N_STATES)
+        if observer == "kalman":
+            self._kalman_gain = _kalman_gain(self.design, kalman)
+            self._C = np.eye(N_STATES)[list(MEASURED)]
+            self._y = np.zeros(len(MEASURED))
+        super().__init__(LQRGains(tuple(self.design.K)), dt, current_limit_a)
+
+    def set_gains(self, gains: LQRGains) -> None:
+        super().set_gains(gains)
+        self._K = np.array(gains.K)
+
+    def reset(self) -> None:
+        super().reset()
+        for f in (*self._noise, self._lpf, *self._differences):
+            f.reset()
+        self._x[:] = 0.0
+        self._predicted: np.ndarray | None = None
+
+    def _strains(self, sample: np.ndarray) -> tuple[float, float]:
+        base, second = sample[BASE_STRAIN], sample[SECOND_STRAIN]
+        if self._noise:
+            base, second = self._noise[0].step(base), self._noise[1].step(second)
+        return base, -self._lpf.step(second)
+
+    def step(self, sample: np.ndarray) -> float:
+        base, x6 = self._strains(sample)
+        x = self._x
+        if self.observer == "difference":
+            d_speed, d_base, d_acc = self._differences
+            lpf = self._lpf
+            x[0] = sample[ANGLE] - sample[REFERENCE]
+            x[1] = sample[SPEED]
+            x[2] = d_speed.step(x[1])
+            x[3] = base
+            x[4] = d_base.step(base)
+            x[5] = x6
+            x[6] = -lpf.f_dot
+            x[7] = -lpf.f_ddot
+            x[8] = d_acc.step(x[7])
+        else:
+            self._estimate(sample, base, x6)
+        np.multiply(self._K, x, out=self.terms)
+        self.terms *= -1.0
+        u = self.saturate(float(self.terms.sum()))
+        if self.observer == "kalman":
+            self._predict(sample[REFERENCE], u)
+        return u
+
+    def _estimate(self, sample: np.ndarray, base: float, x6: float) -> None:
+        """Kalman measurement update of the absolute state; X1 then made theta - r."""
+        y = self._y
+        y[0], y[1], y[2], y[3] = sample[ANGLE], sample[SPEED], base, x6
+        if self._predicted is None:
+            self._predicted = np.zeros(N_STATES)
+            self._predicted[list(MEASURED)] = y
+        x = self._x
+        x[:] = self._predicted + self._kalman_gain @ (y - self._C @ self._predicted)
+        x[0] -= sample[REFERENCE]
+
+    def _predict(self, reference: float, u: float) -> None:
+        x = self._x
+        x[0] += reference
+        self._predicted = self.design.Ad @ x + self.design.Bd[:, 0] * u
+
+    def linear_system(self) -> control.StateSpace:
+        dt = self.dt
+        identity = control.ss([], [], [], [[1.0]], dt)
+        base, second = (f.ss() for f in self._noise) if self._noise else (identity, identity)
+        filtered = self._lpf.ss() * second  # outputs f, f', f''
+        if self.observer == "kalman":
+            return self._kalman_system(base, filtered[0, 0])
+        K = self._K
+        paths = [
+            (channel(SPEED), append_difference(identity, 0), [-K[1], -K[2]]),
+            (channel(BASE_STRAIN), append_difference(base, 0), [-K[3], -K[4]]),
+            (channel(SECOND_STRAIN), append_difference(filtered, 2), list(K[5:9])),
+        ]
+        return channel_system(dt, -K[0] * -error_row(), paths)
+
+    def _kalman_system(self, base: control.StateSpace, f: control.StateSpace):
+        """Observer + feedback as one system of the measurement (r, theta, omega, base_f,
+        X6), in series with the strain filters."""
+        d, M, K = self.design, self._kalman_gain, self._K.reshape(1, -1)
+        closed = d.Ad - d.Bd @ K
+        update = np.eye(N_STATES) - M @ self._C
+        e1 = np.eye(N_STATES)[:, :1]  # X1 = theta - r
+        A = closed @ update
+        B = np.hstack([d.Bd @ K @ e1, closed @ M])
+        C = -K @ update
+        D = np.hstack([K @ e1, -K @ M])
+        core = control.ss(A, B, C, D, self.dt)
+        identity = control.ss([], [], [], np.eye(3), self.dt)
+        pre = control.append(identity, base, -f)
+        return core * pre
