@@ -244,6 +244,15 @@ def test_persistent_port_error_says_the_motor_may_still_be_driven():
     assert np.isnan(daq.commanded_current_a)
 
 
+def test_close_that_cannot_zero_says_so_and_still_releases():
+    daq, card = opened()
+    daq.write(3.0)
+    card.fail_io(count=None)
+    with pytest.raises(DaqIOError, match=r"at close failed.*cut the amplifier power"):
+        daq.close()
+    assert not daq.is_open
+
+
 def test_conversion_timeout_mid_run_zeroes_outputs():
     daq, card = opened()
     daq.write(2.0)

@@ -109,6 +109,12 @@ class Daq(ABC):
         try:
             self._zero_outputs()
             self.commanded_current_a = 0.0
+        except Exception as exc:
+            self.commanded_current_a = float("nan")
+            raise DaqIOError(
+                f"{self.name}: zeroing the outputs at close failed ({exc}): the motor may"
+                " still be driven, cut the amplifier power"
+            ) from exc
         finally:
             self.is_open = False
             self._release()
