@@ -31,8 +31,8 @@ COLUMNS = ("t", "reference", "angle", "speed", "base_strain", "second_strain", "
 
 
 @dataclass(frozen=True)
-class SimulationResult:
-    """Signals of one run, each of shape (T,), and its metrics."""
+class Signals:
+    """The recorded columns of a run (t has shape (T,), the others (T,) or (N, T))."""
 
     t: np.ndarray
     reference: np.ndarray
@@ -41,6 +41,12 @@ class SimulationResult:
     base_strain: np.ndarray
     second_strain: np.ndarray
     effort: np.ndarray
+
+
+@dataclass(frozen=True)
+class SimulationResult(Signals):
+    """Signals of one run, each of shape (T,), and its metrics."""
+
     metrics: Metrics
 
     def table(self) -> np.ndarray:
@@ -49,16 +55,9 @@ class SimulationResult:
 
 
 @dataclass(frozen=True)
-class BatchResult:
-    """Signals of N runs, each of shape (N, T) except t (T,), and their metrics."""
+class BatchResult(Signals):
+    """Signals of N runs, each of shape (N, T) except t, and their metrics."""
 
-    t: np.ndarray
-    reference: np.ndarray
-    angle: np.ndarray
-    speed: np.ndarray
-    base_strain: np.ndarray
-    second_strain: np.ndarray
-    effort: np.ndarray
     metrics: BatchMetrics
 
 
