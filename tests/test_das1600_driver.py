@@ -272,6 +272,23 @@ def test_a_late_poll_after_the_deadline_is_not_a_false_timeout():
     assert daq.read()[ANGLE] == pytest.approx(0.5, abs=ADC_LSB_V)
 
 
+def test_keyboard_interrupt_mid_read_zeroes_outputs_and_stays_an_interrupt():
+    class InterruptibleCard(EmulatedDas1600):
+        interrupt_on_read = False
+
+        def inb(self, port):
+            if self.interrupt_on_read:
+                raise KeyboardInterrupt
+            return super().inb(port)
+
+    daq, card = opened(InterruptibleCard())
+    daq.write(3.0)
+    card.interrupt_on_read = True
+    with pytest.raises(KeyboardInterrupt):
+        daq.read()
+    assert outputs_zero(card)
+
+
 def test_nan_current_is_refused_and_outputs_zeroed():
     daq, card = opened()
     daq.write(2.0)

@@ -177,6 +177,8 @@ class Daq(ABC):
         self.fault = error
         if error is exc:
             raise error
+        if not isinstance(exc, Exception):
+            raise exc  # KeyboardInterrupt, SystemExit: outputs handled, keep the kind
         raise error from exc
 
     def _release_after_failure(self) -> None:
