@@ -9,8 +9,6 @@ a real file in a tmp dir: /dev/port is a file whose offset is the port number.
 import errno
 import os
 import pickle
-import shutil
-import subprocess
 
 import pytest
 
@@ -109,29 +107,22 @@ def test_permission_denied_names_root_and_cap_sys_rawio(port_file):
     assert "permission denied" in str(error) and "CAP_SYS_RAWIO" in str(error)
 
 
-@pytest.fixture
-def immutable_port_file(port_file):
-    """A file the kernel refuses to open for writing with EPERM, even for root."""
-    if shutil.which("chattr") is None:
-        pytest.skip("chattr not available")
-    made = subprocess.run(["chattr", "+i", str(port_file)], capture_output=True, check=False)
-    if made.returncode != 0:
-        pytest.skip(f"cannot make an immutable file here: {made.stderr.decode().strip()}")
-    yield port_file
-    subprocess.run(["chattr", "-i", str(port_file)], check=True)
+def _eperm() -> OSError:
+    """The refusal open(2) gives root without CAP_SYS_RAWIO, or anyone under lockdown."""
+    return OSError(errno.EPERM, os.strerror(errno.EPERM))
 
 
-def test_eperm_without_lockdown_means_no_cap_sys_rawio(immutable_port_file, lockdown_file):
+def test_eperm_without_lockdown_means_no_cap_sys_rawio(lockdown_file):
     lockdown = lockdown_file("[none] integrity confidentiality\n")
-    with pytest.raises(PortPermissionError, match="lacks CAP_SYS_RAWIO") as caught:
-        DevPort.open(str(immutable_port_file), lockdown)
-    assert caught.value.__cause__.errno == errno.EPERM
+    error = port_open_error(_eperm(), "/dev/port", lockdown)
+    assert type(error) is PortPermissionError and "lacks CAP_SYS_RAWIO" in str(error)
 
 
-def test_eperm_under_lockdown_names_the_lockdown(immutable_port_file, lockdown_file):
+def test_eperm_under_lockdown_names_the_lockdown(lockdown_file):
     lockdown = lockdown_file("none [integrity] confidentiality\n")
-    with pytest.raises(KernelLockdownError, match=r"lockdown is active \('integrity'.*Secure Boot"):
-        DevPort.open(str(immutable_port_file), lockdown)
+    error = port_open_error(_eperm(), "/dev/port", lockdown)
+    assert isinstance(error, KernelLockdownError)
+    assert "lockdown is active ('integrity'" in str(error) and "Secure Boot" in str(error)
 
 
 @pytest.mark.parametrize(
