@@ -6,9 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from backend.cli import demo, simulate
+from backend.cli import analyze, demo, design, simulate
 
-SUBCOMMANDS = (simulate, demo)
+SUBCOMMANDS = (simulate, demo, design, analyze)
 
 
 class ArgumentParser(argparse.ArgumentParser):

@@ -33,7 +33,7 @@ class NoiseFilter:
 
     def __init__(self, alpha: float = NOISE_ALPHA, dt: float = SAMPLE_PERIOD_S) -> None:
         if not 0.0 < alpha <= 1.0:
-            raise ValueError(f"noise filter alpha must be in (0, 1], got {alpha!r}")
+            raise ValueError(f"noise_alpha must be in (0, 1], got {alpha!r}")
         self.alpha = alpha
         self.dt = dt
         self.reset()
@@ -98,11 +98,9 @@ class LowPass2:
         dt: float = SAMPLE_PERIOD_S,
     ) -> None:
         if not 0.0 < frequency_hz < 0.5 / dt:
-            raise ValueError(
-                f"low-pass frequency must be in (0, {0.5 / dt:g}) Hz, got {frequency_hz!r}"
-            )
+            raise ValueError(f"lpf_hz must be in (0, {0.5 / dt:g}) Hz, got {frequency_hz!r}")
         if not damping > 0.0:
-            raise ValueError(f"low-pass damping must be positive, got {damping!r}")
+            raise ValueError(f"lpf damping must be positive, got {damping!r}")
         self.frequency_hz = frequency_hz
         self.damping = damping
         self.dt = dt

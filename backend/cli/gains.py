@@ -1,0 +1,51 @@
+"""Controller and gain flags shared by `simulate` and `analyze`; unset flags keep the
+controller's thesis defaults (`backend.control.registry`)."""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+from backend.cli.args import finite_float, non_negative_float, positive_float
+from backend.control.base import Controller
+from backend.control.registry import build_controller
+from hardware.params import PayloadModel
+
+GAIN_FLAGS = (
+    ("kp", finite_float, "P gain [A/rad]"),
+    ("kd", finite_float, "D gain on the speed [A s/rad]"),
+    ("ki", finite_float, "conditional I gain [A/(rad s)]"),
+    ("e_window_rad", non_negative_float, "error window of the I term [rad]"),
+    ("kb", finite_float, "base strain gain [A/V]"),
+    ("ks", finite_float, "second strain gain [A/V]"),
+    ("lpf_hz", positive_float, "second-strain low-pass frequency [Hz]"),
+    ("dither_a", non_negative_float, "dither amplitude [A]"),
+    ("dither_hz", positive_float, "dither frequency [Hz]"),
+)
+
+
+def flag(key: str) -> str:
+    return "--" + key.replace("_", "-")
+
+
+def add_gain_arguments(p: argparse.ArgumentParser, controllers: tuple[str, ...]) -> None:
+    p.add_argument("--controller", choices=controllers, default=controllers[0])
+    for key, kind, text in GAIN_FLAGS:
+        p.add_argument(flag(key), dest=key, type=kind, default=None, help=text)
+    p.add_argument("--no-lpf", action="store_true", help="no low-pass on the second strain")
+
+
+def controller_from_args(args: argparse.Namespace, model: PayloadModel) -> Controller:
+    """The controller the flags describe; a bad combination names its flag."""
+    gains = {k: getattr(args, k) for k, _, _ in GAIN_FLAGS if getattr(args, k) is not None}
+    if args.no_lpf:
+        if "lpf_hz" in gains:
+            raise ValueError("--no-lpf and --lpf-hz exclude each other")
+        gains["lpf_hz"] = None
+    try:
+        return build_controller(args.controller, gains, model=model)
+    except ValueError as exc:
+        message = re.sub(r"\bgain (\w+)", lambda m: flag(m.group(1)), str(exc))
+        if args.no_lpf:
+            message = message.replace("--lpf-hz", "--no-lpf")
+        raise ValueError(message) from None

@@ -1,0 +1,88 @@
+"""Build any controller from its name and a flat dict of gain values (CLI, API, sliders).
+
+Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp); kb, ks, lpf_hz (pidp; lpf_hz None
+means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
+dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
+none). Missing keys take the thesis values.
+A key that does not apply, or a bad value, raises ValueError naming the gain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+from backend.control.base import Controller
+from backend.control.dither import Dithered, DitherGains
+from backend.control.filters import LPF_HZ
+from backend.control.lqr import LQR
+from backend.control.pd import PD, PDGains
+from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
+from backend.control.vssmc import VSSMC, VSSMCGains
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
+
+CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
+DITHER_KEYS = ("dither_a", "dither_hz")
+_KEYS = {
+    "pd": ("kp", "kd"),
+    "pid": ("kp", "kd", "ki", "e_window_rad"),
+    "pidp": ("kp", "kd", "ki", "e_window_rad", "kb", "ks", "lpf_hz"),
+    "lqr": ("lpf_hz",),
+    "vssmc": ("boundary_layer",),
+}
+
+
+def gain_names(name: str) -> tuple[str, ...]:
+    """The keys `build_controller` accepts for a controller."""
+    if name not in _KEYS:
+        raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    return (*_KEYS[name], *DITHER_KEYS)
+
+
+def _checked(name: str, values: dict[str, Any]) -> dict[str, Any]:
+    allowed = gain_names(name)
+    for key, value in values.items():
+        if key not in allowed:
+            raise ValueError(f"gain {key} does not apply to controller {name}")
+        if value is None and key == "lpf_hz":
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"gain {key} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"gain {key} must be finite, got {value!r}")
+    return values
+
+
+def build_controller(
+    name: str,
+    gains: dict[str, Any] | None = None,
+    *,
+    model: PayloadModel | None = None,
+    dt: float = SAMPLE_PERIOD_S,
+    current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
+) -> Controller:
+    """The controller `name` with `gains`; `model` is the LQR's design model (0 g default)."""
+    values = _checked(name, dict(gains or {}))
+    dither = {k[len("dither_") :]: values.pop(k) for k in DITHER_KEYS if k in values}
+    limits = {"dt": dt, "current_limit_a": current_limit_a}
+    if name == "pd":
+        controller: Controller = PD(replace(PDGains(), **values), **limits)
+    elif name == "pid":
+        controller = PID(replace(PIDGains(), **values), **limits)
+    elif name == "pidp":
+        lpf_hz = values.pop("lpf_hz", LPF_HZ)
+        controller = PIDP(replace(PIDPGains(), **values), lpf_hz=lpf_hz, **limits)
+    elif name == "lqr":
+        lpf_hz = values.pop("lpf_hz", LPF_HZ)
+        if lpf_hz is None:
+            raise ValueError("gain lpf_hz: lqr needs the low-pass filter (its states X6..X9)")
+        controller = LQR(model, lpf_hz=lpf_hz, **limits)
+    else:
+        controller = VSSMC(replace(VSSMCGains(), **values), **limits)
+    if dither:
+        d = DitherGains()
+        d = DitherGains(dither.get("a", d.amplitude_a), dither.get("hz", d.frequency_hz))
+        if d.amplitude_a > 0.0:
+            controller = Dithered(controller, d)
+    return controller
