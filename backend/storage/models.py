@@ -1,0 +1,155 @@
+"""SQLModel tables and their API families: runs, gain changes, signal chunks, presets.
+
+Families follow FastAPI's full-stack template: `XBase` holds the fields a client sends,
+`XCreate` is the request body, `XPublic` the response, `X(table=True)` the row.
+"""
+
+import enum
+from datetime import UTC, datetime
+from typing import Any
+
+import sqlalchemy as sa
+from sqlmodel import JSON, Field, Relationship, SQLModel
+
+SQLModel.metadata.naming_convention = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+"""Named constraints, so that Alembic's batch mode can rebuild SQLite tables."""
+
+
+class UTCDateTime(sa.TypeDecorator[datetime]):
+    """A timezone-aware UTC timestamp on every backend (SQLite stores it naive)."""
+
+    impl = sa.DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: sa.Dialect) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            raise ValueError(f"naive datetime {value!r}: pass a timezone-aware one")
+        return value.astimezone(UTC) if value is not None else None
+
+    def process_result_value(self, value: datetime | None, dialect: sa.Dialect) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+def utc_now() -> datetime:
+    return datetime.now(UTC)
+
+
+class RunStatus(enum.StrEnum):
+    running = "running"
+    completed = "completed"
+    stopped = "stopped"
+    aborted = "aborted"
+
+
+class LoopTiming(SQLModel):
+    """The real-time loop's timing over a run."""
+
+    lateness_p50_ms: float
+    lateness_p99_ms: float
+    lateness_max_ms: float
+    overruns: int
+    ticks: int
+
+
+class RunBase(SQLModel):
+    label: str | None = Field(default=None, max_length=200, index=True)
+    tags: list[str] = Field(default_factory=list, sa_type=JSON)
+    backend: str = Field(max_length=40, description="DAQ backend: sim, das1600-emulated, das1600")
+    payload_g: int | None = Field(default=None, description="Tip payload [g], if known")
+    controller_type: str = Field(max_length=40, index=True)
+    gains: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    reference: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+
+
+class RunCreate(RunBase):
+    pass
+
+
+class Run(RunBase, table=True):
+    id: int | None = Field(default=None, primary_key=True)
+    status: RunStatus = Field(
+        default=RunStatus.running,
+        sa_type=sa.Enum(RunStatus, native_enum=False, length=16),
+        index=True,
+    )
+    reason: str | None = Field(default=None, description="Why the run stopped or aborted")
+    started_at: datetime = Field(default_factory=utc_now, sa_type=UTCDateTime)
+    ended_at: datetime | None = Field(default=None, sa_type=UTCDateTime)
+    metrics: dict[str, float | None] | None = Field(default=None, sa_type=JSON)
+    timing: dict[str, float | int] | None = Field(default=None, sa_type=JSON)
+    gain_changes: list["RunGainChange"] = Relationship(
+        cascade_delete=True,
+        passive_deletes=True,
+        sa_relationship_kwargs={"order_by": "RunGainChange.tick"},
+    )
+
+
+class GainChangePublic(SQLModel):
+    tick: int
+    gains: dict[str, Any]
+
+
+class RunGainChange(SQLModel, table=True):
+    """The gains in force from `tick` (the loop's tick index) on."""
+
+    __tablename__ = "run_gain_change"
+
+    id: int | None = Field(default=None, primary_key=True)
+    run_id: int = Field(foreign_key="run.id", ondelete="CASCADE", index=True)
+    tick: int
+    gains: dict[str, Any] = Field(sa_type=JSON)
+
+
+class RunPublic(RunBase):
+    id: int
+    status: RunStatus
+    reason: str | None
+    started_at: datetime
+    ended_at: datetime | None
+    metrics: dict[str, float | None] | None
+    timing: LoopTiming | None
+    gain_changes: list[GainChangePublic] = []
+
+
+class RunSignalChunk(SQLModel, table=True):
+    """`n_samples` consecutive samples of one channel: zlib-compressed float32 bytes.
+
+    Chunk `seq` of every channel of a run holds the same samples; a flush writes one
+    chunk per channel in one transaction.
+    """
+
+    __tablename__ = "run_signal_chunk"
+
+    run_id: int = Field(foreign_key="run.id", ondelete="CASCADE", primary_key=True)
+    channel: str = Field(max_length=20, primary_key=True)
+    seq: int = Field(primary_key=True)
+    n_samples: int
+    data: bytes = Field(sa_type=sa.LargeBinary)
+
+
+class PresetBase(SQLModel):
+    name: str = Field(max_length=100, unique=True)
+    controller_type: str = Field(max_length=40)
+    gains: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+
+
+class PresetCreate(PresetBase):
+    pass
+
+
+class PresetPublic(PresetBase):
+    id: int
+
+
+class ControllerPreset(PresetBase, table=True):
+    __tablename__ = "controller_preset"
+
+    id: int | None = Field(default=None, primary_key=True)
