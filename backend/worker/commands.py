@@ -1,0 +1,149 @@
+"""Commands to the loop, and their preparation off the tick.
+
+The backend sends the plain dataclasses below. `CommandPreparer` turns each into what the
+loop applies at a tick boundary - a controller built from the registry, a reference -
+so nothing expensive runs inside a tick; it raises ValueError for a command that cannot
+apply (unknown controller, bad gain). The backend runs a preparer too, to reject bad
+commands synchronously; both see the same commands in the same order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from backend.control.base import Controller
+from backend.control.dither import Dithered
+from backend.control.registry import build_controller
+from backend.simulation.reference import Reference
+
+STRUCTURAL_GAINS = ("lpf_hz", "dither_a", "dither_hz")
+"""Gains that change a controller's structure: changing one rebuilds the controller."""
+
+
+@dataclass(frozen=True)
+class SelectController:
+    name: str
+    gains: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class UpdateGains:
+    """Change some gains of the active controller; the others keep their values."""
+
+    gains: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class SetReference:
+    reference: Reference
+
+
+@dataclass(frozen=True)
+class StartRun:
+    """Record every tick from now on; the controller runs (enabled) until the run ends.
+
+    `reference` (if given) becomes the reference at the start; `duration_s` (if given)
+    ends the run as completed after that long.
+    """
+
+    run_id: int
+    reference: Reference | None = None
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.run_id, bool) or not isinstance(self.run_id, int) or self.run_id < 1:
+            raise ValueError(f"run_id must be a positive integer, got {self.run_id!r}")
+        if self.duration_s is not None and not (
+            math.isfinite(self.duration_s) and self.duration_s > 0.0
+        ):
+            raise ValueError(f"duration_s must be positive and finite, got {self.duration_s!r}")
+
+
+@dataclass(frozen=True)
+class StopRun:
+    pass
+
+
+@dataclass(frozen=True)
+class EStop:
+    reason: str = "operator E-stop"
+
+
+@dataclass(frozen=True)
+class ResetEStop:
+    pass
+
+
+@dataclass(frozen=True)
+class Enable:
+    pass
+
+
+@dataclass(frozen=True)
+class Disable:
+    pass
+
+
+Command = (
+    SelectController
+    | UpdateGains
+    | SetReference
+    | StartRun
+    | StopRun
+    | EStop
+    | ResetEStop
+    | Enable
+    | Disable
+)
+
+
+@dataclass(frozen=True)
+class ControllerChange:
+    """A prepared SelectController / UpdateGains: the new controller and its gain values.
+
+    `retune` says the active controller keeps its state and only takes the new gains.
+    """
+
+    controller: Controller
+    name: str
+    gains: dict[str, Any]
+    retune: bool
+
+
+def retune(active: Controller, new: Controller) -> None:
+    """Give `active` the gains of `new` (same controller, same structure), keeping its state."""
+    if isinstance(active, Dithered):
+        active.inner.set_gains(new.inner.gains)
+    active.set_gains(new.gains)
+
+
+class CommandPreparer:
+    """Follows the controller the commands select; builds what each command needs."""
+
+    def __init__(self, dt: float, current_limit_a: float) -> None:
+        self.dt = dt
+        self.current_limit_a = current_limit_a
+        self.name: str | None = None
+        self.gains: dict[str, Any] = {}
+
+    def prepare(self, command: Command) -> Command | ControllerChange:
+        if isinstance(command, SelectController):
+            return self._change(command.name, dict(command.gains), retune=False)
+        if isinstance(command, UpdateGains):
+            if self.name is None:
+                raise ValueError("no controller selected: select one before changing gains")
+            gains = {**self.gains, **command.gains}
+            same = all(gains.get(k) == self.gains.get(k) for k in STRUCTURAL_GAINS)
+            return self._change(self.name, gains, retune=same)
+        if not isinstance(command, Command):
+            raise ValueError(f"not a loop command: {command!r}")
+        if self.name is None and isinstance(command, Enable | StartRun):
+            raise ValueError("no controller selected: select one before enabling or a run")
+        return command
+
+    def _change(self, name: str, gains: dict[str, Any], retune: bool) -> ControllerChange:
+        controller = build_controller(name, gains, dt=self.dt, current_limit_a=self.current_limit_a)
+        self.name, self.gains = name, gains
+        return ControllerChange(controller, name, gains, retune)

@@ -1,0 +1,77 @@
+"""Configuration of the hardware worker: one frozen dataclass, validated at construction."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from hardware.daq import BACKENDS, DaqConfig
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """The loop's backend, period, safety limits, real-time settings and buffers.
+
+    - `current_limit_a`: software clamp of every commanded current.
+    - `angle_limits_rad`: (low, high) soft limits of the measured angle; None: none.
+      Outside them the worker trips to the safe state (E-stop latched).
+    - `max_consecutive_overruns`: the watchdog trips after this many overrun ticks in a row
+      (a tick overruns when it ends after the next deadline).
+    - `spin_s`: the loop sleeps to `spin_s` before a deadline, then spins (bounded).
+    - `realtime`: try SCHED_FIFO at `fifo_priority`, pin the loop thread to `cpu` (None:
+      the last allowed CPU) and lock memory; each is skipped with a logged notice where the
+      system refuses it.
+    - `ring_capacity`: samples the shared-memory ring holds (65536 = 196 s at 3 ms).
+    - `parent_check_s`: how often the worker checks that the backend is alive.
+    """
+
+    backend: str = "sim"
+    daq: DaqConfig = field(default_factory=DaqConfig)
+    period_s: float = SAMPLE_PERIOD_S
+    current_limit_a: float = MOTOR_CURRENT_LIMIT_A
+    angle_limits_rad: tuple[float, float] | None = (-math.pi, math.pi)
+    max_consecutive_overruns: int = 5
+    spin_s: float = 0.0005
+    realtime: bool = True
+    fifo_priority: int = 50
+    cpu: int | None = None
+    ring_capacity: int = 65536
+    parent_check_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if not isinstance(self.daq, DaqConfig):
+            raise ValueError(f"daq must be a DaqConfig, got {self.daq!r}")
+        _check_positive("period_s", self.period_s)
+        _check_positive("current_limit_a", self.current_limit_a)
+        if self.angle_limits_rad is not None:
+            low, high = self.angle_limits_rad
+            if not (math.isfinite(low) and math.isfinite(high) and low < high):
+                raise ValueError(
+                    f"angle_limits_rad must be finite (low, high) with low < high,"
+                    f" got {self.angle_limits_rad!r}"
+                )
+        _check_count("max_consecutive_overruns", self.max_consecutive_overruns, 1)
+        if not (isinstance(self.spin_s, int | float) and 0.0 <= self.spin_s < self.period_s):
+            raise ValueError(f"spin_s must be in [0, period_s), got {self.spin_s!r}")
+        _check_count("fifo_priority", self.fifo_priority, 1)
+        if self.cpu is not None:
+            _check_count("cpu", self.cpu, 0)
+        _check_count("ring_capacity", self.ring_capacity, 2)
+        _check_positive("parent_check_s", self.parent_check_s)
+
+    @property
+    def period_ns(self) -> int:
+        return round(self.period_s * 1e9)
+
+
+def _check_positive(name: str, value: object) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _check_count(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")

@@ -1,0 +1,97 @@
+"""The hardware worker process: the loop thread, and the main thread that feeds it
+commands and watches the backend.
+
+The main thread blocks on the command queue (at most `parent_check_s`), prepares each
+command (builds controllers off the tick) and submits it to the core; it returns when
+asked to, when the loop thread ends, or when the backend is gone (the worker's parent
+changed). Then the outputs are zeroed and the DAQ released before the process exits.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import sys
+import threading
+import traceback
+from multiprocessing.queues import Queue
+
+from backend.worker.commands import CommandPreparer
+from backend.worker.config import WorkerConfig
+from backend.worker.core import LoopCore
+from backend.worker.ring import SampleRing
+from backend.worker.timing import MonotonicClock, apply_realtime, run_loop
+from hardware.daq import DaqError, open_daq
+
+SHUTDOWN = "shutdown"
+GIL_SWITCH_INTERVAL_S = 0.0005
+"""The loop thread gets the GIL back within this when another thread of the worker holds it."""
+
+
+def worker_main(
+    config: WorkerConfig, ring_name: str, commands: Queue, events: Queue, parent_pid: int
+) -> None:
+    """Entry point of the worker process (spawned by `HardwareWorker.start`)."""
+    events.cancel_join_thread()  # never block the exit on a backend that is gone
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    ring = SampleRing.attach(ring_name, config.ring_capacity)
+    try:
+        daq = open_daq(config.backend, config.daq)
+    except DaqError as exc:
+        events.put({"event": "startup_failed", "error": str(exc)})
+        ring.close()
+        return
+    core = LoopCore(config, daq, ring, events.put)
+    stop = threading.Event()
+    thread = threading.Thread(
+        target=_loop_thread, args=(core, stop, events), name="hardware-loop", daemon=True
+    )
+    thread.start()
+    reason = "worker error"
+    try:
+        reason = _serve(core, commands, events, thread, parent_pid)
+    finally:
+        stop.set()
+        thread.join(timeout=1.0)
+        core.shutdown(reason)
+        events.put({"event": "exited", "reason": reason})
+        ring.close()
+
+
+def _loop_thread(core: LoopCore, stop: threading.Event, events: Queue) -> None:
+    config = core.config
+    if config.realtime:
+        notices = apply_realtime(config)
+    else:
+        notices = ["real-time settings off (WorkerConfig.realtime = False)"]
+    events.put({"event": "ready", "pid": os.getpid(), "notices": notices})
+    try:
+        run_loop(core, MonotonicClock(round(config.spin_s * 1e9)), config.period_ns, stop.is_set)
+    except BaseException:
+        core.daq.safe()
+        events.put({"event": "loop_crashed", "error": traceback.format_exc()})
+        raise
+
+
+def _serve(
+    core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, parent_pid: int
+) -> str:
+    """Feed commands to the loop until told to stop; the reason it stopped."""
+    preparer = CommandPreparer(core.config.period_s, core.config.current_limit_a)
+    while True:
+        try:
+            message = commands.get(timeout=core.config.parent_check_s)
+        except queue.Empty:
+            message = None
+        if os.getppid() != parent_pid:
+            return "backend died"
+        if not thread.is_alive():
+            return "loop thread ended"
+        if message is None:
+            continue
+        if message == SHUTDOWN:
+            return "shutdown requested"
+        try:
+            core.submit(preparer.prepare(message))
+        except ValueError as exc:
+            events.put({"event": "rejected", "command": repr(message), "reason": str(exc)})

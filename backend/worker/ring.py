@@ -1,0 +1,131 @@
+"""A single-writer shared-memory ring of samples with a monotonically increasing write index.
+
+Layout: an int64 header (`write_index` = samples written so far) followed by `capacity`
+rows of `SAMPLE_FIELDS` float64. The writer fills row `i % capacity`, then publishes
+`write_index = i + 1`; a reader copies whole batches since an index it keeps and learns
+how many samples it lost if it fell more than `capacity` behind. Stores are ordered on
+x86 (TSO), so a published index never exposes a half-written row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from multiprocessing import shared_memory
+
+import numpy as np
+
+TERM_SLOTS = 10
+SAMPLE_FIELDS = (
+    "tick",
+    "t",
+    "reference",
+    "angle",
+    "speed",
+    "base_strain",
+    "second_strain",
+    "effort",
+    "flags",
+    "run_id",
+    "lateness_s",
+    "compute_s",
+    *(f"term_{i}" for i in range(TERM_SLOTS)),
+)
+"""One row per tick: tick index, tick time [s] (deadline since start), the controller's
+sample (rad, rad/s, V, V), effort [A] as commanded, state `flags` (FLAG_*), the active
+run (0: none), start lateness and compute time [s], the controller's terms (NaN unused)."""
+FIELD = {name: i for i, name in enumerate(SAMPLE_FIELDS)}
+
+FLAG_ENABLED = 1
+FLAG_RUN = 2
+FLAG_ESTOP = 4
+FLAG_OVERRUN = 8
+FLAG_DAQ_FAULT = 16
+
+_HEADER_BYTES = 64
+_ROW_BYTES = 8 * len(SAMPLE_FIELDS)
+
+
+@dataclass(frozen=True)
+class SampleBatch:
+    """Samples `first_index` .. `next_index - 1` (rows of `data`); `lost` were overwritten."""
+
+    first_index: int
+    next_index: int
+    lost: int
+    data: np.ndarray
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, FIELD[name]]
+
+
+class SampleRing:
+    """The ring over a `SharedMemory` block; `create` in the backend, `attach` in the worker."""
+
+    def __init__(self, shm: shared_memory.SharedMemory, capacity: int, owner: bool) -> None:
+        self.shm = shm
+        self.capacity = capacity
+        self._owner = owner
+        self._header = np.ndarray((1,), dtype=np.int64, buffer=shm.buf)
+        self._rows = np.ndarray(
+            (capacity, len(SAMPLE_FIELDS)), dtype=np.float64, buffer=shm.buf, offset=_HEADER_BYTES
+        )
+
+    @classmethod
+    def create(cls, capacity: int) -> SampleRing:
+        if capacity < 2:
+            raise ValueError(f"ring capacity must be at least 2 samples, got {capacity!r}")
+        shm = shared_memory.SharedMemory(create=True, size=_HEADER_BYTES + capacity * _ROW_BYTES)
+        ring = cls(shm, capacity, owner=True)
+        ring._header[0] = 0
+        return ring
+
+    @classmethod
+    def attach(cls, name: str, capacity: int) -> SampleRing:
+        return cls(shared_memory.SharedMemory(name=name), capacity, owner=False)
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    @property
+    def write_index(self) -> int:
+        return int(self._header[0])
+
+    # -- writer (the loop thread): no allocation ---------------------------------------------
+
+    def write(self, row: np.ndarray) -> None:
+        index = self._header[0]
+        self._rows[index % self.capacity] = row
+        self._header[0] = index + 1
+
+    # -- reader (the backend) ----------------------------------------------------------------
+
+    def read_since(self, index: int) -> SampleBatch:
+        """Every sample from `index` on that is still in the ring, copied."""
+        written = self.write_index
+        if not 0 <= index <= written:
+            raise ValueError(f"sample index {index} is not in 0..{written} (samples written)")
+        start = max(index, written - self.capacity)
+        data = self._copy(start, written)
+        # Rows the writer reached while we copied are torn: drop them, count them lost.
+        valid_from = max(start, self.write_index - self.capacity + 1)
+        return SampleBatch(valid_from, written, valid_from - index, data[valid_from - start :])
+
+    def latest(self, count: int) -> SampleBatch:
+        """The last `count` samples (fewer if fewer were written)."""
+        return self.read_since(max(0, self.write_index - min(count, self.capacity - 1)))
+
+    def _copy(self, start: int, stop: int) -> np.ndarray:
+        first, last = start % self.capacity, stop % self.capacity
+        if stop - start == 0:
+            return np.empty((0, len(SAMPLE_FIELDS)))
+        if first < last:
+            return self._rows[first:last].copy()
+        return np.concatenate((self._rows[first:], self._rows[:last]))
+
+    def close(self) -> None:
+        """Detach; the creating side also frees the block."""
+        self._header = self._rows = None
+        self.shm.close()
+        if self._owner:
+            self.shm.unlink()

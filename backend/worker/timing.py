@@ -1,0 +1,116 @@
+"""The clock side of the loop: absolute deadlines, sleep-then-spin, real-time settings,
+and the timing summary of a block of samples."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+import os
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from backend.worker.config import WorkerConfig
+from backend.worker.core import LoopCore
+from backend.worker.ring import FIELD, FLAG_OVERRUN
+
+log = logging.getLogger(__name__)
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+class Clock(Protocol):
+    def now_ns(self) -> int:
+        """Monotonic time [ns]."""
+        ...
+
+    def wait_until(self, deadline_ns: int) -> None:
+        """Return at (or as soon as possible after) `deadline_ns`."""
+        ...
+
+
+class MonotonicClock:
+    """time.monotonic_ns; sleeps to `spin_ns` before a deadline, then spins (bounded)."""
+
+    def __init__(self, spin_ns: int) -> None:
+        self.spin_ns = spin_ns
+        self.now_ns = time.monotonic_ns
+
+    def wait_until(self, deadline_ns: int) -> None:
+        now = time.monotonic_ns
+        sleep_ns = deadline_ns - self.spin_ns - now()
+        if sleep_ns > 0:
+            time.sleep(sleep_ns * 1e-9)
+        while now() < deadline_ns:
+            pass
+
+
+def run_loop(core: LoopCore, clock: Clock, period_ns: int, should_stop: Callable[[], bool]) -> None:
+    """Tick k at start + k * period until `should_stop()`; a tick that ends after the next
+    deadline is an overrun, and deadlines already past are skipped (never caught up)."""
+    period_s = period_ns * 1e-9
+    start = clock.now_ns() + period_ns
+    slot = 0
+    while not should_stop():
+        deadline = start + slot * period_ns
+        clock.wait_until(deadline)
+        began = clock.now_ns()
+        core.cycle(slot * period_s, (began - deadline) * 1e-9)
+        ended = clock.now_ns()
+        core.publish((ended - began) * 1e-9, ended > deadline + period_ns)
+        slot += 1
+        if ended > start + slot * period_ns:
+            slot = (ended - start) // period_ns + 1
+
+
+def apply_realtime(config: WorkerConfig) -> list[str]:
+    """SCHED_FIFO, CPU pinning and locked memory for the calling thread, where permitted.
+
+    Returns a notice per setting (applied or skipped and why); call before the loop.
+    """
+    notices = []
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(config.fifo_priority))
+        notices.append(f"SCHED_FIFO priority {config.fifo_priority}")
+    except (OSError, AttributeError) as exc:
+        notices.append(f"SCHED_FIFO not permitted, normal scheduling: {exc}")
+    allowed = sorted(os.sched_getaffinity(0))
+    cpu = allowed[-1] if config.cpu is None else config.cpu
+    try:
+        os.sched_setaffinity(0, {cpu})
+        notices.append(f"loop thread pinned to CPU {cpu} of {allowed}")
+    except OSError as exc:
+        notices.append(f"CPU affinity {cpu} not permitted: {exc}")
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+        notices.append("memory locked (mlockall)")
+    else:
+        notices.append(f"mlockall not permitted: {os.strerror(ctypes.get_errno())}")
+    for notice in notices:
+        log.info("hardware worker: %s", notice)
+    return notices
+
+
+def timing_summary(samples: np.ndarray, period_s: float) -> dict[str, float | int]:
+    """Start lateness p50 / p99 / max [ms], overruns, ticks later than one period, mean
+    period [ms] of the ticks' actual start times; `samples` are ring rows."""
+    ticks = len(samples)
+    if ticks == 0:
+        return {"ticks": 0}
+    lateness_s = samples[:, FIELD["lateness_s"]]
+    started_s = samples[:, FIELD["t"]] + lateness_s
+    overruns = np.count_nonzero(samples[:, FIELD["flags"]].astype(np.int64) & FLAG_OVERRUN)
+    p50, p99 = np.percentile(lateness_s, [50.0, 99.0])
+    return {
+        "ticks": ticks,
+        "lateness_p50_ms": float(p50 * 1e3),
+        "lateness_p99_ms": float(p99 * 1e3),
+        "lateness_max_ms": float(lateness_s.max() * 1e3),
+        "overruns": int(overruns),
+        "late_ticks": int(np.count_nonzero(lateness_s > period_s)),
+        "mean_period_ms": float(np.diff(started_s).mean() * 1e3) if ticks > 1 else period_s * 1e3,
+        "compute_p99_ms": float(np.percentile(samples[:, FIELD["compute_s"]], 99.0) * 1e3),
+    }
