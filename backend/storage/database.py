@@ -1,4 +1,4 @@
-"""Engine and sessions from a database URL: SQLite (WAL, foreign keys) or PostgreSQL."""
+"""Engine from a database URL: SQLite (WAL, foreign keys) or PostgreSQL (psycopg 3)."""
 
 import os
 import re
@@ -7,17 +7,11 @@ from pathlib import Path
 import sqlalchemy as sa
 from sqlalchemy.engine import URL, Engine, make_url
 
+from backend.storage.errors import DatabaseUnavailable
+
 DATABASE_URL_ENV = "FLEXLAB_DATABASE_URL"
 DEFAULT_DATABASE_URL = "sqlite:///./data/flexlab.db"
 POSTGRES_CONNECT_TIMEOUT_S = 10
-
-
-class StorageError(Exception):
-    """A storage operation failed for a reason the caller can report as is."""
-
-
-class DatabaseUnavailable(StorageError):
-    """The database URL is malformed, names an unknown backend, or cannot be opened."""
 
 
 def database_url_from_env() -> str:
@@ -78,6 +72,6 @@ def create_db_engine(url: str | URL | None = None) -> Engine:
             pass
     except sa.exc.DBAPIError as exc:
         engine.dispose()
-        cause = str(exc.orig).strip() or type(exc.orig).__name__
+        cause = " ".join(str(exc.orig).split()) or type(exc.orig).__name__
         raise DatabaseUnavailable(f"cannot connect to database {shown}: {cause}") from exc
     return engine

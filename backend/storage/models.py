@@ -120,7 +120,7 @@ class RunPublic(RunBase):
 
 
 class RunSignalChunk(SQLModel, table=True):
-    """`n_samples` consecutive samples of one channel: zlib-compressed float32 bytes.
+    """Consecutive samples of one channel: zlib-compressed little-endian float32 bytes.
 
     Chunk `seq` of every channel of a run holds the same samples; a flush writes one
     chunk per channel in one transaction.
@@ -131,7 +131,6 @@ class RunSignalChunk(SQLModel, table=True):
     run_id: int = Field(foreign_key="run.id", ondelete="CASCADE", primary_key=True)
     channel: str = Field(max_length=20, primary_key=True)
     seq: int = Field(primary_key=True)
-    n_samples: int
     data: bytes = Field(sa_type=sa.LargeBinary)
 
 

@@ -62,7 +62,6 @@ def upgrade() -> None:
     sa.Column('run_id', sa.Integer(), nullable=False),
     sa.Column('channel', sa.String(length=20), nullable=False),
     sa.Column('seq', sa.Integer(), nullable=False),
-    sa.Column('n_samples', sa.Integer(), nullable=False),
     sa.Column('data', sa.LargeBinary(), nullable=False),
     sa.ForeignKeyConstraint(['run_id'], ['run.id'], name=op.f('fk_run_signal_chunk_run_id_run'), ondelete='CASCADE'),
     sa.PrimaryKeyConstraint('run_id', 'channel', 'seq', name=op.f('pk_run_signal_chunk'))

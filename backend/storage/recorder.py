@@ -1,0 +1,171 @@
+"""Writing a run as it goes: buffered samples, committed at least every `flush_interval_s`.
+
+A flush commits one chunk per channel (and the gain changes since the last flush) in one
+transaction, so a crash loses at most the samples since the last flush and leaves every
+channel of the run the same length. At start-up, `mark_unfinished_runs_aborted` (in
+backend.storage.runs) closes the runs a crash left `running`.
+
+One recorder belongs to one thread; its calls block on the database.
+"""
+
+import time
+from collections.abc import Callable, Mapping
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from sqlalchemy.engine import Engine
+from sqlmodel import Session
+
+from backend.simulation.metrics import Metrics
+from backend.storage.models import (
+    LoopTiming,
+    Run,
+    RunCreate,
+    RunGainChange,
+    RunSignalChunk,
+    RunStatus,
+    utc_now,
+)
+from backend.storage.signals import CHANNELS, SAMPLE_DTYPE, encode_chunk
+
+DEFAULT_FLUSH_INTERVAL_S = 1.0
+
+
+def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray]:
+    """Samples as one float32 array per channel, in CHANNELS order.
+
+    `samples` is an array of shape (T, 7) in CHANNELS order or a mapping channel -> (T,).
+    """
+    if isinstance(samples, Mapping):
+        if set(samples) != set(CHANNELS):
+            raise ValueError(
+                f"samples need exactly the channels {', '.join(CHANNELS)}; got {', '.join(samples)}"
+            )
+        columns = [np.asarray(samples[channel], dtype=SAMPLE_DTYPE) for channel in CHANNELS]
+    else:
+        block = np.asarray(samples, dtype=SAMPLE_DTYPE)
+        if block.ndim != 2 or block.shape[1] != len(CHANNELS):
+            raise ValueError(f"samples must have shape (T, {len(CHANNELS)}), not {block.shape}")
+        columns = list(block.T)
+    lengths = {column.shape for column in columns}
+    if len(lengths) != 1 or columns[0].ndim != 1:
+        raise ValueError(f"channels need 1-D arrays of one length; got shapes {lengths}")
+    return columns
+
+
+class RunRecorder:
+    """Records one run: `start`, then `append` and `record_gain_change`, then `finish`."""
+
+    def __init__(
+        self,
+        engine: Engine,
+        run_id: int,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+    ):
+        self.engine = engine
+        self.run_id = run_id
+        self.clock = clock
+        self.flush_interval_s = flush_interval_s
+        self._pending: list[list[np.ndarray]] = []
+        self._pending_gain_changes: list[RunGainChange] = []
+        self._next_seq = 0
+        self._last_flush = clock()
+        self._finished = False
+
+    @classmethod
+    def start(
+        cls,
+        engine: Engine,
+        run: RunCreate,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+    ) -> "RunRecorder":
+        """Insert the run with status `running` and return its recorder."""
+        with Session(engine) as session:
+            row = Run.model_validate(run)
+            session.add(row)
+            session.commit()
+            run_id = row.id
+        return cls(engine, run_id, clock=clock, flush_interval_s=flush_interval_s)
+
+    def append(self, samples: np.ndarray | Mapping[str, ArrayLike]) -> None:
+        """Buffer a batch of samples (see `columns_of`); flush if the last was long enough ago."""
+        self._check_open()
+        columns = columns_of(samples)
+        if len(columns[0]):
+            self._pending.append(columns)
+        self.flush_if_due()
+
+    def record_gain_change(self, tick: int, gains: Mapping[str, Any]) -> None:
+        """Note that `gains` are in force from loop tick `tick` on (written at the next flush)."""
+        self._check_open()
+        self._pending_gain_changes.append(
+            RunGainChange(run_id=self.run_id, tick=tick, gains=dict(gains))
+        )
+
+    def flush_if_due(self) -> None:
+        """Flush if `flush_interval_s` has passed since the last flush (call it on a timer
+        when samples may stop coming)."""
+        if self.clock() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Commit the buffered samples and gain changes. On a database error they stay
+        buffered for the next flush, and the error is raised."""
+        with Session(self.engine) as session:
+            self._write_pending(session)
+            session.commit()
+        self._clear_pending()
+
+    def finish(
+        self,
+        status: RunStatus,
+        reason: str | None = None,
+        metrics: Metrics | None = None,
+        timing: LoopTiming | None = None,
+        ended_at: datetime | None = None,
+    ) -> None:
+        """Commit what is buffered and close the run, in one transaction."""
+        self._check_open()
+        if status is RunStatus.running:
+            raise ValueError("a run finishes as completed, stopped or aborted, not running")
+        with Session(self.engine) as session:
+            self._write_pending(session)
+            run = session.get_one(Run, self.run_id)
+            run.status = status
+            run.reason = reason
+            run.metrics = metrics.as_dict() if metrics is not None else None
+            run.timing = timing.model_dump() if timing is not None else None
+            run.ended_at = ended_at or utc_now()
+            session.commit()
+        self._clear_pending()
+        self._finished = True
+
+    def _write_pending(self, session: Session) -> None:
+        if self._pending:
+            for channel, parts in zip(CHANNELS, zip(*self._pending, strict=True), strict=True):
+                session.add(
+                    RunSignalChunk(
+                        run_id=self.run_id,
+                        channel=channel,
+                        seq=self._next_seq,
+                        data=encode_chunk(np.concatenate(parts)),
+                    )
+                )
+        session.add_all(self._pending_gain_changes)
+
+    def _clear_pending(self) -> None:
+        if self._pending:
+            self._next_seq += 1
+        self._pending = []
+        self._pending_gain_changes = []
+        self._last_flush = self.clock()
+
+    def _check_open(self) -> None:
+        if self._finished:
+            raise RuntimeError(f"run {self.run_id} is finished; it records nothing more")

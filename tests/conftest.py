@@ -1,0 +1,3 @@
+"""Shared pytest set-up: fixtures come from plugin modules, one line each."""
+
+pytest_plugins = ["pg.fixtures"]

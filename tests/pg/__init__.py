@@ -1,0 +1,1 @@
+"""A real PostgreSQL server for the storage tests (Debian's `postgresql`, see `make postgres`)."""
