@@ -1,0 +1,112 @@
+"""Chapter 3/4 behaviour on the project's simulator (full nonlinear plant unless stated)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from backend.control.dither import Dithered
+from backend.control.lqr import LQR
+from backend.control.pd import PD, PDGains
+from backend.control.pid import PID, PIDP
+from backend.control.registry import CONTROLLERS, build_controller
+from backend.control.vssmc import VSSMC
+from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
+from backend.simulation.reference import Reference
+from backend.simulation.runner import simulate
+from hardware.params import payload_model
+from hardware.plant import Plant
+
+
+def run(controller, step_deg=100.0, duration_s=6.0, model=0, options=NONLINEAR):
+    plant = Plant(model, options=options)
+    return simulate(plant, controller, Reference("step", step_deg), duration_s)
+
+
+def error_deg(result, after_s):
+    return np.abs(np.degrees(result.reference - result.angle)[result.t > after_s])
+
+
+@pytest.mark.parametrize("step_deg", [100.0, 60.0])
+def test_conditional_integral_removes_the_friction_error(step_deg):
+    """Equal rigid gains 2.9 / 1.2 (Figure 3-20), 30 s. PD alone stops ~4 deg short; the
+    conditional I brings the mean error of the last 10 s under a third of that, leaving a
+    stick-slip limit cycle below 2 deg (thesis Fig 3-14: 'small limit cycles')."""
+    pd = error_deg(run(PD(PDGains(2.9, 1.2)), step_deg, 30.0), 20.0)
+    pid = error_deg(run(PID(), step_deg, 30.0), 20.0)
+    assert pd.mean() > 3.0
+    assert pid.mean() < pd.mean() / 3.0
+    assert pid.max() < 2.0
+
+
+def test_dither_reduces_the_steady_state_error_of_a_30_deg_step():
+    """PD 2.9 / 1.4 with and without 0.35 A, 11 Hz (Figure 3-16)."""
+    plain = error_deg(run(PD(PDGains(2.9, 1.4)), 30.0, 10.0), 8.0).mean()
+    dithered = error_deg(run(Dithered(PD(PDGains(2.9, 1.4))), 30.0, 10.0), 8.0).mean()
+    assert plain > 1.0
+    assert dithered < plain / 4.0
+
+
+def test_pidp_lowers_strain_peaks_and_rms_against_pid():
+    """Equal rigid-body gains (2.9 / 1.2 / Ki 1.5); Figures 3-22, 3-23."""
+    pid, pidp = run(PID()), run(PIDP())
+    for name in ("base_strain", "second_strain"):
+        a, b = getattr(pid, name), getattr(pidp, name)
+        assert np.abs(b).max() < np.abs(a).max()
+        assert np.sqrt(np.mean(b**2)) < np.sqrt(np.mean(a**2))
+
+
+def test_lqr_settles_the_8_hz_component_sooner_than_pidp():
+    """On the plant the LQR was designed for - the first modes only (Eq 4-3), linear - the
+    6-11 Hz band of the second strain stays under 5 % of PIDP's peak from ~0.25 s with LQR
+    and ~0.63 s with PIDP (Figure 4-3), and its peak is less than half. (On the full model
+    the thesis's LQR is unstable: tests/test_design_lqr.py.)"""
+    model = payload_model(0)
+    model = dataclasses.replace(
+        model, base_modes=model.base_modes[:1], second_modes=model.second_modes[:1]
+    )
+    sos = signal.butter(2, [6.0, 11.0], btype="bandpass", fs=1 / 0.003, output="sos")
+    bands = {
+        name: (r.t, signal.sosfilt(sos, r.second_strain))
+        for name, r in (
+            ("lqr", run(LQR(), model=model, options=LINEAR)),
+            ("pidp", run(PIDP(), model=model, options=LINEAR)),
+        )
+    }
+    level = 0.05 * np.abs(bands["pidp"][1]).max()
+    settled = {k: t[np.nonzero(np.abs(x) > level)[0][-1]] for k, (t, x) in bands.items()}
+    assert settled["lqr"] < 0.6 * settled["pidp"]
+    assert np.abs(bands["lqr"][1]).max() < 0.5 * np.abs(bands["pidp"][1]).max()
+
+
+def test_unsaturated_vssmc_needs_far_more_than_5_a():
+    """Eq 4-6/4-7 on the linear model with the limit lifted: hundreds of amps (Fig 4-8),
+    while the rigid body settles within about a second (Fig 4-5)."""
+    unlimited = dataclasses.replace(LINEAR, current_limit_a=1e6)
+    result = run(VSSMC(current_limit_a=1e6), options=unlimited)
+    assert result.metrics.peak_current_a > 100.0
+    assert result.metrics.settling_time_s < 1.5
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_no_controller_exceeds_the_limit_in_closed_loop(name):
+    result = run(build_controller(name, {"dither_a": 0.35}), duration_s=3.0)
+    assert np.abs(result.effort).max() <= 5.0
+
+
+def test_pd_optimum_lies_on_the_current_limit_near_2_9_1_4():
+    """Sec 3.1, 100 deg step, 0 g linear model, coarse grid. The feasible minimum sits on
+    the current-limit boundary (kp <= 5 A / 1.745 rad = 2.865); its kd is near the thesis's
+    1.4 (the valley is flat: we find 1.4 to 1.6 depending on the grid), and its IAE is
+    about 30 % below PD 1.3 / 0.62 (we get 31 %)."""
+    surface = optimise_pd(
+        kp=[2.0, 2.5, 2.86, 3.0], kd=[0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0], options=LINEAR
+    )
+    best = surface.best
+    assert best.kp == 2.86
+    assert best.peak_current_a == pytest.approx(5.0, abs=0.01)
+    assert 1.3 <= best.kd <= 1.7
+    assert not surface.feasible[surface.kp == 3.0].any()  # above the limit: infeasible
+    reference = optimise_pd(kp=[1.3], kd=[0.62], options=LINEAR).iae[0, 0]
+    assert best.iae / reference == pytest.approx(0.70, abs=0.05)
