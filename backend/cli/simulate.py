@@ -10,14 +10,13 @@ from typing import Any
 import numpy as np
 
 from backend.cli.args import finite_float, non_negative_int, positive_float
+from backend.cli.gains import add_gain_arguments, controller_from_args
 from backend.control.base import Controller
-from backend.control.pd import PD, PDGains
+from backend.control.registry import CONTROLLERS
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, SimulationResult, simulate
-from hardware.params import PAYLOADS, SAMPLE_PERIOD_S
+from hardware.params import PAYLOADS, payload_model
 from hardware.plant import Plant, PlantOptions
-
-CONTROLLERS = ("pd",)
 
 
 def add_plant_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,10 +31,8 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:
-    """The controller and its gains."""
-    p.add_argument("--controller", choices=CONTROLLERS, default="pd")
-    p.add_argument("--kp", type=finite_float, default=2.9, help="P gain [A/rad]")
-    p.add_argument("--kd", type=finite_float, default=1.4, help="D gain [A s/rad]")
+    """The controller and its gains (unset gains: the controller's thesis values)."""
+    add_gain_arguments(p, CONTROLLERS)
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -56,7 +53,7 @@ def plant_options(args: argparse.Namespace) -> PlantOptions:
 
 
 def build_controller(args: argparse.Namespace) -> Controller:
-    return PD(PDGains(kp=args.kp, kd=args.kd), dt=SAMPLE_PERIOD_S)
+    return controller_from_args(args, payload_model(args.payload))
 
 
 def write_csv(path: str, result: SimulationResult) -> None:
