@@ -14,12 +14,16 @@ def mark_unfinished_runs_aborted(engine: Engine, reason: str = RESTART_REASON) -
     Their end time stays unknown (None); their signals hold what was flushed.
     """
     with Session(engine) as session:
-        ids = session.exec(
-            update(Run)
-            .where(col(Run.status) == RunStatus.running)
-            .values(status=RunStatus.aborted, reason=reason)
-            .returning(col(Run.id))
-        ).all()
+        ids = (
+            session.exec(
+                update(Run)
+                .where(col(Run.status) == RunStatus.running)
+                .values(status=RunStatus.aborted, reason=reason)
+                .returning(col(Run.id))
+            )
+            .scalars()
+            .all()
+        )
         session.commit()
     return sorted(ids)
 

@@ -1,0 +1,199 @@
+"""The run recorder on SQLite and PostgreSQL: signals round-trip at float32 precision,
+a killed recorder loses only what it had not flushed, restarts mark running runs aborted."""
+
+import signal
+import subprocess
+import sys
+import textwrap
+from datetime import UTC
+
+import numpy as np
+import pytest
+from sqlmodel import Session, select
+
+from backend.simulation.metrics import Metrics
+from backend.simulation.runner import COLUMNS
+from backend.storage.errors import RunNotFound
+from backend.storage.models import (
+    LoopTiming,
+    Run,
+    RunCreate,
+    RunPublic,
+    RunSignalChunk,
+    RunStatus,
+)
+from backend.storage.recorder import RunRecorder
+from backend.storage.runs import RESTART_REASON, delete_run, mark_unfinished_runs_aborted
+from backend.storage.signals import read_signals
+
+PD_RUN = RunCreate(
+    label="step 100 deg",
+    tags=["pd", "thesis"],
+    backend="sim",
+    payload_g=0,
+    controller_type="pd",
+    gains={"kp": 1.3, "kd": 0.62},
+    reference={"type": "step", "amplitude_deg": 100.0},
+)
+
+
+class FakeClock:
+    """Monotonic seconds that pass only when a test says so."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def random_signals(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    signals = {column: rng.normal(scale=3.0, size=n) for column in COLUMNS}
+    signals["t"] = np.arange(n) * 0.003
+    return signals
+
+
+def test_signals_round_trip_at_float32_precision(engine):
+    clock = FakeClock()
+    recorder = RunRecorder.start(engine, PD_RUN, clock=clock)
+    expected = random_signals(2000)
+    for start in range(0, 2000, 50):  # 50-sample batches 0.15 s apart: every 7th flushes
+        batch = {column: values[start : start + 50] for column, values in expected.items()}
+        recorder.append(batch if start % 100 else np.column_stack(list(batch.values())))
+        clock.now += 0.15
+    recorder.finish(RunStatus.completed)
+
+    with Session(engine) as session:
+        signals = read_signals(session, recorder.run_id)
+        chunks = session.exec(
+            select(RunSignalChunk).where(RunSignalChunk.run_id == recorder.run_id)
+        ).all()
+    assert list(signals) == list(COLUMNS)
+    for column in COLUMNS:
+        assert signals[column].dtype == np.float32
+        np.testing.assert_array_equal(signals[column], expected[column].astype(np.float32))
+        np.testing.assert_allclose(signals[column], expected[column], rtol=2**-24, atol=0)
+    seqs = {chunk.seq for chunk in chunks}
+    assert len(seqs) == 6 and len(chunks) == 6 * len(COLUMNS)  # 5 timed flushes + finish
+
+
+def test_run_metadata_gain_changes_metrics_and_timing_read_back(engine):
+    clock = FakeClock()
+    recorder = RunRecorder.start(engine, PD_RUN, clock=clock)
+    recorder.record_gain_change(300, {"kp": 2.9, "kd": 1.4})
+    recorder.record_gain_change(100, {"kp": 2.0, "kd": 1.0})
+    recorder.append(random_signals(10))
+    metrics = Metrics(0.51, 0.12, float("inf"), 1.5, 2.4, 0.8, 0.3, 2.2)
+    timing = LoopTiming(
+        lateness_p50_ms=0.14, lateness_p99_ms=0.26, lateness_max_ms=0.9, overruns=0, ticks=10
+    )
+    recorder.finish(RunStatus.stopped, reason="stopped by operator", metrics=metrics, timing=timing)
+
+    with Session(engine) as session:
+        run = RunPublic.model_validate(session.get(Run, recorder.run_id))
+    assert run.model_dump(include=set(RunCreate.model_fields)) == PD_RUN.model_dump()
+    assert (run.status, run.reason) == (RunStatus.stopped, "stopped by operator")
+    assert [(change.tick, change.gains) for change in run.gain_changes] == [
+        (100, {"kp": 2.0, "kd": 1.0}),
+        (300, {"kp": 2.9, "kd": 1.4}),
+    ]
+    assert run.metrics == metrics.as_dict() and run.metrics["settling_time_s"] is None
+    assert run.timing == timing
+    assert run.started_at.tzinfo == UTC and run.ended_at >= run.started_at
+    with pytest.raises(RuntimeError, match="is finished"):
+        recorder.append(random_signals(1))
+
+
+def test_bad_sample_batches_are_refused_naming_the_problem(engine):
+    recorder = RunRecorder.start(engine, PD_RUN, clock=FakeClock())
+    signals = random_signals(5)
+    with pytest.raises(ValueError, match="exactly the channels t, reference"):
+        recorder.append({k: v for k, v in signals.items() if k != "effort"})
+    with pytest.raises(ValueError, match="one length"):
+        recorder.append({**signals, "effort": signals["effort"][:3]})
+    with pytest.raises(ValueError, match=r"shape \(T, 7\), not \(5, 6\)"):
+        recorder.append(np.zeros((5, 6)))
+    with pytest.raises(ValueError, match="not running"):
+        recorder.finish(RunStatus.running)
+
+
+CRASHING_RECORDER = textwrap.dedent(
+    """
+    import os, signal, sys
+    import numpy as np
+    from backend.storage.database import create_db_engine
+    from backend.storage.models import RunCreate
+    from backend.storage.recorder import RunRecorder
+
+    now = [0.0]
+    engine = create_db_engine(sys.argv[1])
+    run = RunCreate(backend="sim", controller_type="pd", gains={"kp": 1.3, "kd": 0.62})
+    recorder = RunRecorder.start(engine, run, clock=lambda: now[0])
+    print(recorder.run_id, flush=True)
+    recorder.record_gain_change(10, {"kp": 2.0})
+    recorder.append(np.full((333, 7), 1.0))
+    now[0] = 1.0
+    recorder.append(np.full((1, 7), 2.0))     # a second has passed: 334 samples flushed
+    recorder.record_gain_change(400, {"kp": 3.0})
+    recorder.append(np.full((200, 7), 3.0))   # not flushed when the process dies
+    os.kill(os.getpid(), signal.SIGKILL)
+    """
+)
+
+
+def test_killed_recorder_loses_only_the_unflushed_part(engine, database_url):
+    child = subprocess.run(
+        [sys.executable, "-c", CRASHING_RECORDER, database_url],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=60,
+    )
+    assert child.returncode == -signal.SIGKILL, child.stderr
+    run_id = int(child.stdout)
+
+    with Session(engine) as session:  # another process and connection
+        signals = read_signals(session, run_id)
+        run = session.get(Run, run_id)
+        assert run.status == RunStatus.running
+        assert [(change.tick, change.gains) for change in run.gain_changes] == [(10, {"kp": 2.0})]
+    expected = np.r_[np.full(333, 1.0), 2.0].astype(np.float32)
+    for column in COLUMNS:
+        np.testing.assert_array_equal(signals[column], expected)
+    if engine.dialect.name == "sqlite":
+        with engine.connect() as connection:
+            assert connection.exec_driver_sql("PRAGMA integrity_check").scalar() == "ok"
+
+    assert mark_unfinished_runs_aborted(engine) == [run_id]
+    with Session(engine) as session:
+        run = session.get(Run, run_id)
+        assert (run.status, run.reason, run.ended_at) == (RunStatus.aborted, RESTART_REASON, None)
+
+
+def test_restart_marks_only_running_runs_aborted(engine):
+    finished = RunRecorder.start(engine, PD_RUN, clock=FakeClock())
+    finished.finish(RunStatus.completed)
+    unfinished = [RunRecorder.start(engine, PD_RUN, clock=FakeClock()).run_id for _ in range(2)]
+
+    assert mark_unfinished_runs_aborted(engine, reason="interrupted: test") == unfinished
+    assert mark_unfinished_runs_aborted(engine) == []
+    with Session(engine) as session:
+        statuses = {run.id: (run.status, run.reason) for run in session.exec(select(Run))}
+    assert statuses == {
+        finished.run_id: (RunStatus.completed, None),
+        **{run_id: (RunStatus.aborted, "interrupted: test") for run_id in unfinished},
+    }
+
+
+def test_deleting_a_run_deletes_its_signals_and_gain_changes(engine):
+    recorder = RunRecorder.start(engine, PD_RUN, clock=FakeClock())
+    recorder.record_gain_change(5, {"kp": 2.0})
+    recorder.append(random_signals(20))
+    recorder.finish(RunStatus.completed)
+    with Session(engine) as session:
+        assert delete_run(session, recorder.run_id)
+        assert not delete_run(session, recorder.run_id)
+        assert session.exec(select(RunSignalChunk)).all() == []
+        with pytest.raises(RunNotFound, match=f"no run with id {recorder.run_id}"):
+            read_signals(session, recorder.run_id)
