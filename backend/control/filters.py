@@ -98,7 +98,7 @@ class LowPass2:
         dt: float = SAMPLE_PERIOD_S,
     ) -> None:
         if not 0.0 < frequency_hz < 0.5 / dt:
-            raise ValueError(f"lpf_hz must be in (0, {0.5 / dt:g}) Hz, got {frequency_hz!r}")
+            raise ValueError(f"gain lpf_hz must be in (0, {0.5 / dt:g}) Hz, got {frequency_hz!r}")
         if not damping > 0.0:
             raise ValueError(f"lpf damping must be positive, got {damping!r}")
         self.frequency_hz = frequency_hz
