@@ -218,7 +218,10 @@ class LoopCore:
     def _daq_fault(self, exc: DaqError) -> None:
         self.daq_failed = True
         self._effort = 0.0
-        self.daq.close()
+        try:
+            self.daq.close()
+        except DaqError as close_exc:  # it says the outputs may still be driven
+            exc = close_exc
         self.trip(f"DAQ error: {exc}")
 
     def _reset_estop(self) -> None:

@@ -53,8 +53,12 @@ def worker_main(
     finally:
         stop.set()
         thread.join(timeout=1.0)
-        core.shutdown(reason)
-        events.put({"event": "exited", "reason": reason})
+        try:
+            core.shutdown(reason)
+        except DaqError as exc:  # it says the outputs may still be driven
+            events.put({"event": "exited", "reason": reason, "error": str(exc)})
+            raise
+        events.put({"event": "exited", "reason": reason, "error": None})
         ring.close()
 
 

@@ -1,0 +1,437 @@
+"""The loop core on a fake clock: states, commands, runs, safety, on the simulator and the
+emulated DAS-1600. No process, no sleeping: each tick advances the clock one period."""
+
+import dataclasses
+import errno
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from backend.control.base import Controller
+from backend.control.pd import PD, PDGains
+from backend.simulation.reference import Reference
+from backend.simulation.runner import simulate
+from backend.worker import (
+    Disable,
+    Enable,
+    EStop,
+    LoopCore,
+    ResetEStop,
+    RunRecorder,
+    SampleRing,
+    SelectController,
+    SetReference,
+    StartRun,
+    StopRun,
+    UpdateGains,
+    WorkerConfig,
+    run_loop,
+)
+from backend.worker.commands import CommandPreparer, ControllerChange
+from backend.worker.ring import FIELD, FLAG_DAQ_FAULT, FLAG_ENABLED, FLAG_ESTOP, FLAG_OVERRUN
+from hardware.daq import DaqConfig, SimConfig, create_daq
+from hardware.plant import Plant, PlantOptions
+
+PERIOD_NS = 3_000_000
+STEP = Reference("step", 100.0)
+PD_GAINS = {"kp": 2.9, "kd": 1.4}
+
+
+class FakeClock:
+    """Time moves only in the loop's own calls: each read of the clock advances `step_ns`
+    (lateness and compute time), a wait jumps to the deadline plus `delays_ns[k]`."""
+
+    def __init__(self, step_ns: int = 20_000, delays_ns: dict[int, int] | None = None):
+        self.t = 0
+        self.step_ns = step_ns
+        self.delays_ns = delays_ns or {}
+        self.waits = 0
+
+    def now_ns(self) -> int:
+        self.t += self.step_ns
+        return self.t
+
+    def wait_until(self, deadline_ns: int) -> None:
+        self.t = max(self.t, deadline_ns) + self.delays_ns.get(self.waits, 0)
+        self.waits += 1
+
+
+class Loop:
+    """A core on a DAQ, with the ring, the events and a recorder, driven tick by tick."""
+
+    def __init__(self, backend="sim", clock=None, daq_config=None, **config):
+        self.config = WorkerConfig(
+            backend=backend,
+            daq=daq_config or DaqConfig(),
+            realtime=False,
+            ring_capacity=8192,
+            **config,
+        )
+        self.daq = create_daq(backend, self.config.daq).open()
+        self.ring = SampleRing.create(self.config.ring_capacity)
+        self.events = []
+        self.core = LoopCore(self.config, self.daq, self.ring, self.events.append)
+        self.preparer = CommandPreparer(self.config.period_s, self.config.current_limit_a)
+        self.recorder = RunRecorder(self.config.period_s)
+        self.clock = clock or FakeClock()
+        self._read = 0
+        self._events_fed = 0
+
+    def send(self, *commands):
+        for command in commands:
+            self.core.submit(self.preparer.prepare(command))
+
+    def run(self, ticks: int, at: dict | None = None) -> np.ndarray:
+        """`ticks` more ticks; `at[k]` (commands) are sent just before tick k. New samples."""
+        at = at or {}
+        stop_at = self.core.tick + ticks
+
+        def should_stop():
+            self.send(*at.get(self.core.tick, ()))
+            return self.core.tick >= stop_at
+
+        first = self.ring.write_index
+        run_loop(self.core, self.clock, PERIOD_NS, should_stop)
+        self.collect()
+        return self.ring.read_since(first).data
+
+    def collect(self):
+        for event in self.events[self._events_fed :]:
+            self.recorder.feed_event(event)
+        self._events_fed = len(self.events)
+        batch = self.ring.read_since(self._read)
+        self._read = batch.next_index
+        self.recorder.feed_samples(batch)
+
+    def kinds(self):
+        return [e["event"] for e in self.events]
+
+    def close(self):
+        self.core.shutdown("test over")
+        self.ring.close()
+
+
+@pytest.fixture(params=["sim", "das1600-emulated"])
+def loop(request):
+    loop = Loop(request.param)
+    yield loop
+    loop.close()
+
+
+def col(samples, name):
+    return samples[:, FIELD[name]]
+
+
+def flags(samples):
+    return col(samples, "flags").astype(int)
+
+
+# -- states ----------------------------------------------------------------------------------
+
+
+def test_the_loop_samples_and_publishes_from_start_up_with_zero_current(loop):
+    samples = loop.run(50)
+    np.testing.assert_array_equal(col(samples, "tick"), np.arange(50))
+    np.testing.assert_allclose(col(samples, "t"), np.arange(50) * 0.003)
+    assert np.all(col(samples, "effort") == 0.0)
+    assert np.all(np.isfinite(col(samples, "angle")))
+    assert not np.any(flags(samples) & FLAG_ENABLED)
+    assert np.all(col(samples, "lateness_s") > 0.0) and np.all(col(samples, "compute_s") > 0.0)
+
+
+def test_enable_drives_the_controller_and_disable_zeroes_it(loop):
+    samples = loop.run(
+        300,
+        at={
+            0: [SelectController("pd", PD_GAINS), SetReference(STEP)],
+            10: [Enable()],
+            200: [Disable()],
+        },
+    )
+    effort = col(samples, "effort")
+    assert np.all(effort[:10] == 0.0) and np.all(effort[200:] == 0.0)
+    assert effort[10] == pytest.approx(5.0, abs=0.01)  # 2.9 * 1.75 rad saturates at 5 A
+    assert np.all(flags(samples)[10:200] & FLAG_ENABLED)
+    assert col(samples, "angle")[199] > 0.5
+    assert col(samples, "term_0")[10] == pytest.approx(2.9 * math.radians(100.0), abs=0.03)
+
+
+def test_enable_without_a_controller_is_refused():
+    loop = Loop()
+    with pytest.raises(ValueError, match="no controller selected"):
+        loop.send(Enable())
+    loop.core.submit(Enable())  # past the preparer, the core refuses it too
+    loop.run(2)
+    assert loop.kinds() == ["rejected"]
+    loop.close()
+
+
+def test_commands_apply_at_a_tick_boundary_in_order():
+    loop = Loop()
+    loop.run(5, at={2: [SelectController("pd", PD_GAINS), Enable(), Disable(), Enable()]})
+    applied = [(e["event"], e["tick"]) for e in loop.events]
+    assert applied == [("controller", 2), ("enabled", 2), ("disabled", 2), ("enabled", 2)]
+    loop.close()
+
+
+# -- runs ------------------------------------------------------------------------------------
+
+
+def test_a_timed_run_records_every_tick_and_matches_the_offline_simulation():
+    options = PlantOptions()
+    loop = Loop(daq_config=DaqConfig(sim=SimConfig(payload_g=0, seed=4, plant_options=options)))
+    loop.run(700, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP, duration_s=2.0)]})
+    record = loop.recorder.runs[1]
+    assert record.status == "completed" and record.finished and record.lost == 0
+    assert (record.first_tick, record.last_tick) == (0, 667)
+    np.testing.assert_array_equal(record.signal("tick"), np.arange(668))
+    offline = simulate(Plant(0, options=options, seed=4), PD(PDGains(2.9, 1.4)), STEP, 2.0)
+    np.testing.assert_allclose(record.signal("angle"), offline.angle, atol=1e-9)
+    np.testing.assert_allclose(record.signal("effort"), offline.effort, atol=1e-9)
+    np.testing.assert_allclose(record.signal("t"), offline.t, atol=1e-12)
+    assert record.controller == "pd" and record.gains == PD_GAINS
+    assert record.timing["ticks"] == 668 and record.timing["overruns"] == 0
+    assert not loop.core.enabled  # back to the state it found
+    loop.close()
+
+
+def test_a_run_returns_to_the_enabled_state_it_found(loop):
+    loop.run(
+        60,
+        at={
+            0: [SelectController("pd", PD_GAINS), Enable()],
+            10: [StartRun(1, STEP)],
+            40: [StopRun()],
+        },
+    )
+    record = loop.recorder.runs[1]
+    assert (record.status, record.first_tick, record.last_tick) == ("stopped", 10, 39)
+    assert len(record.samples) == 30 and record.lost == 0
+    assert loop.core.enabled
+
+
+def test_every_gain_change_in_a_run_is_recorded_with_its_tick(loop):
+    samples = loop.run(
+        100,
+        at={
+            0: [SelectController("pd", PD_GAINS)],
+            5: [StartRun(7, Reference("step", 10.0))],
+            50: [UpdateGains({"kp": 1.3})],
+            70: [StopRun()],
+        },
+    )
+    record = loop.recorder.runs[7]
+    assert [(c["event"], c["tick"], c["gains"]) for c in record.changes] == [
+        ("controller", 50, {"kp": 1.3, "kd": 1.4})
+    ]
+    p_term, error = col(samples, "term_0"), col(samples, "reference") - col(samples, "angle")
+    np.testing.assert_allclose(p_term[49], 2.9 * error[49], rtol=1e-9)
+    np.testing.assert_allclose(p_term[50], 1.3 * error[50], rtol=1e-9)
+
+
+# -- safety ----------------------------------------------------------------------------------
+
+
+def test_estop_zeroes_aborts_the_run_keeps_its_data_and_latches(loop):
+    samples = loop.run(
+        80,
+        at={
+            0: [SelectController("pd", PD_GAINS), Enable()],
+            5: [StartRun(1, STEP)],
+            30: [EStop("operator pressed E-stop")],
+            40: [Enable(), StartRun(2, STEP)],
+            50: [ResetEStop()],
+        },
+    )
+    record = loop.recorder.runs[1]
+    assert (record.status, record.reason) == ("aborted", "operator pressed E-stop")
+    assert (record.first_tick, record.last_tick, len(record.samples)) == (5, 29, 25)
+    effort = col(samples, "effort")
+    assert np.all(effort[30:] == 0.0) and np.any(effort[5:30] != 0.0)
+    assert np.all(flags(samples)[30:50] & FLAG_ESTOP) and not np.any(
+        flags(samples)[50:] & FLAG_ESTOP
+    )
+    assert [e["event"] for e in loop.events if e.get("tick") == 40] == ["rejected", "rejected"]
+    assert 2 not in loop.recorder.runs
+    assert not loop.core.enabled  # reset does not re-enable
+
+
+def test_the_software_clamp_limits_the_current():
+    loop = Loop(current_limit_a=1.5)
+    samples = loop.run(
+        100, at={0: [SelectController("pd", {"kp": 50.0, "kd": 0.0}), SetReference(STEP), Enable()]}
+    )
+    effort = col(samples, "effort")
+    assert np.max(np.abs(effort)) <= 1.5 + 1e-12 and effort[0] == pytest.approx(1.5)
+    loop.close()
+
+
+def test_angle_soft_limit_trips_to_the_safe_state_and_keeps_the_faulting_tick(loop):
+    loop = Loop(loop.config.backend, angle_limits_rad=(-0.3, 0.3))
+    samples = loop.run(400, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    record = loop.recorder.runs[1]
+    assert record.status == "aborted" and record.reason.startswith("angle soft limit")
+    assert record.signal("angle")[-1] > 0.3 and np.all(record.signal("angle")[:-1] <= 0.3)
+    assert np.all(col(samples, "effort")[record.last_tick :] == 0.0)
+    assert loop.core.estopped
+    loop.close()
+
+
+@pytest.mark.parametrize("late_ticks", [3, 4])
+def test_watchdog_trips_after_k_consecutive_overruns(late_ticks):
+    period_and_a_bit = PERIOD_NS + 100_000
+    delays = {k: period_and_a_bit for k in range(20, 20 + late_ticks)}
+    loop = Loop(clock=FakeClock(delays_ns=delays), max_consecutive_overruns=4)
+    samples = loop.run(40, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    overrun = flags(samples) & FLAG_OVERRUN != 0
+    assert np.count_nonzero(overrun) == late_ticks and loop.core.overruns == late_ticks
+    record = loop.recorder.runs.get(1)
+    if late_ticks < 4:
+        assert not loop.core.estopped and record.status == "running"
+    else:
+        assert loop.core.estopped and record.status == "aborted"
+        assert record.reason == "watchdog: 4 consecutive overruns" and record.last_tick == 23
+    loop.close()
+
+
+def test_a_late_tick_skips_the_missed_deadlines_without_drift():
+    loop = Loop(clock=FakeClock(delays_ns={10: 2 * PERIOD_NS + 500_000}))
+    samples = loop.run(20)
+    t = col(samples, "t")
+    np.testing.assert_allclose(np.diff(t)[10], 3 * 0.003)  # two deadlines were past
+    np.testing.assert_allclose(t / 0.003, np.round(t / 0.003), atol=1e-9)  # still on the grid
+    loop.close()
+
+
+class Raising(Controller):
+    name = "raising"
+    term_names = ("x",)
+
+    def step(self, sample):
+        raise ZeroDivisionError("division by zero in the test controller")
+
+
+class ReturnsNaN(Raising):
+    def step(self, sample):
+        return math.nan
+
+
+@pytest.mark.parametrize("controller_class", [Raising, ReturnsNaN])
+def test_a_controller_exception_or_nan_zeroes_the_output_and_aborts_the_run(loop, controller_class):
+    change = ControllerChange(controller_class(PDGains()), controller_class.name, {}, retune=False)
+    loop.core.submit(change)
+    loop.core.submit(StartRun(1))
+    samples = loop.run(10)
+    record = loop.recorder.runs[1]
+    assert record.status == "aborted" and record.reason.startswith(f"controller {change.name}")
+    assert np.all(col(samples, "effort") == 0.0) and loop.core.estopped
+
+
+def test_a_daq_error_mid_run_zeroes_the_card_aborts_and_recovers_only_by_reset():
+    loop = Loop("das1600-emulated")
+    card = loop.daq.rig.card
+    loop.run(20, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    assert card.dac_codes[0] != 0  # 0..10 V D/A: code 0 is 0 V
+    card.fail_io(count=None, error=errno.EIO)
+    samples = loop.run(10)
+    record = loop.recorder.runs[1]
+    assert record.status == "aborted" and record.reason.startswith("DAQ error")
+    assert record.last_tick == 20 and np.all(np.isfinite(record.signal("angle")[:-1]))
+    assert np.all(flags(samples) & FLAG_DAQ_FAULT) and np.all(np.isnan(col(samples, "angle")[1:]))
+    loop.run(5, at={loop.core.tick: [ResetEStop()]})
+    assert loop.core.estopped and loop.kinds()[-1] == "rejected"  # the card still fails
+    card.fail_io(count=0)
+    card.dac_codes = [4000, 4000]  # what a held value would look like; reopening zeroes it
+    samples = loop.run(5, at={loop.core.tick: [ResetEStop()]})
+    assert not loop.core.estopped and not loop.core.daq_failed
+    assert card.dac_codes == [0, 0] and np.all(np.isfinite(col(samples, "angle")))
+    loop.close()
+
+
+def test_a_stalled_conversion_is_a_daq_error_with_the_outputs_zero():
+    loop = Loop("das1600-emulated")
+    loop.run(10, at={0: [SelectController("pd", PD_GAINS), Enable()]})
+    loop.daq.rig.card.stall_conversions = True
+    loop.run(3)
+    assert "did not finish" in loop.core.estop_reason
+    assert loop.daq.rig.card.dac_codes == [0, 0]
+    loop.close()
+
+
+def test_shutdown_aborts_the_run_and_zeroes_the_card():
+    loop = Loop("das1600-emulated")
+    loop.run(30, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    loop.core.shutdown("backend died")
+    loop.collect()
+    record = loop.recorder.runs[1]
+    assert (record.status, record.reason, record.last_tick) == (
+        "aborted",
+        "worker stopped: backend died",
+        29,
+    )
+    assert loop.daq.rig.card.dac_codes == [0, 0] and not loop.daq.is_open
+    loop.ring.close()
+
+
+# -- hot path --------------------------------------------------------------------------------
+
+
+def test_the_tick_allocates_nothing_that_stays():
+    loop = Loop()
+    loop.run(200, at={0: [SelectController("pd", PD_GAINS), SetReference(STEP), Enable()]})
+    core, ring = loop.core, loop.ring
+
+    def traced(ticks):
+        tracemalloc.start()
+        before, _ = tracemalloc.get_traced_memory()
+        for k in range(ticks):
+            core.cycle(k * 0.003, 1e-5)
+            core.publish(1e-4, False)
+        after, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return after - before, peak - before
+
+    short_net, _ = traced(500)
+    long_net, long_peak = traced(3000)
+    assert abs(long_net - short_net) <= 64 and long_peak < 4096
+    assert ring.write_index == 3700
+    loop.close()
+
+
+# -- configuration and commands ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("backend", "nidaq"),
+        ("period_s", 0.0),
+        ("current_limit_a", -1.0),
+        ("angle_limits_rad", (1.0, -1.0)),
+        ("max_consecutive_overruns", 0),
+        ("spin_s", 0.01),
+        ("cpu", -1),
+        ("ring_capacity", 1),
+    ],
+)
+def test_bad_configuration_names_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        WorkerConfig(**{field: value})
+
+
+def test_bad_commands_are_refused_before_they_reach_the_loop():
+    preparer = CommandPreparer(0.003, 5.0)
+    with pytest.raises(ValueError, match="select one"):
+        preparer.prepare(UpdateGains({"kp": 1.0}))
+    with pytest.raises(ValueError, match="unknown controller"):
+        preparer.prepare(SelectController("pdq"))
+    preparer.prepare(SelectController("pd", PD_GAINS))
+    with pytest.raises(ValueError, match="gain ki does not apply"):
+        preparer.prepare(UpdateGains({"ki": 1.0}))
+    with pytest.raises(ValueError, match="duration_s"):
+        StartRun(1, duration_s=-1.0)
+    assert preparer.prepare(UpdateGains({"kp": 1.0})).retune
+    assert not preparer.prepare(UpdateGains({"dither_a": 0.2})).retune
+    assert dataclasses.is_dataclass(preparer.prepare(StopRun()))
