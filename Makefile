@@ -16,8 +16,8 @@ run: $(STAMP)
 	$(BIN)/flexlab demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check backend hardware tests bench
-	$(BIN)/ruff format --check backend hardware tests bench
+	$(BIN)/ruff check backend hardware tests bench migrations
+	$(BIN)/ruff format --check backend hardware tests bench migrations
 	$(BIN)/lint-imports
 
 # The storage tests start a throwaway PostgreSQL cluster from Debian's server binaries.
