@@ -51,21 +51,30 @@ class PostgresServer:
         if result.returncode != 0:
             raise RuntimeError(f"{tool} failed ({result.returncode}): {result.stderr.strip()}")
 
+    def _pg_ctl(self, *args: str) -> None:
+        self._run("pg_ctl", "-D", str(self.datadir), *args)
+
     def start(self) -> None:
-        if self._as_server_user:
-            shutil.chown(self.root, SERVER_USER)
-        self._run("initdb", "-D", str(self.datadir), "-U", "postgres", "--auth=trust",
-                  "--encoding=UTF8", "--no-sync", "--no-instructions")  # fmt: skip
+        """Create the cluster and start the server; on failure, remove it and say why."""
+        log = self.root / "server.log"
         options = (
             f"-c listen_addresses=127.0.0.1 -p {self.port} -k {self.root} "
             "-c fsync=off -c synchronous_commit=off -c full_page_writes=off"
         )
-        log = self.root / "server.log"
-        self._run("pg_ctl", "-D", str(self.datadir), "-l", str(log), "-o", options, "-w", "start")
+        try:
+            if self._as_server_user:
+                shutil.chown(self.root, SERVER_USER)
+            self._run("initdb", "-D", str(self.datadir), "-U", "postgres", "--auth=trust",
+                      "--encoding=UTF8", "--no-sync", "--no-instructions")  # fmt: skip
+            self._pg_ctl("-l", str(log), "-o", options, "-w", "start")
+        except RuntimeError as error:
+            server_log = log.read_text() if log.exists() else ""
+            shutil.rmtree(self.root, ignore_errors=True)
+            raise RuntimeError(f"{error}\n{server_log}".strip()) from None
 
     def stop(self) -> None:
         try:
-            self._run("pg_ctl", "-D", str(self.datadir), "-m", "fast", "-w", "stop")
+            self._pg_ctl("-m", "fast", "-w", "stop")
         finally:
             shutil.rmtree(self.root, ignore_errors=True)
 
