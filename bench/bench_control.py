@@ -1,0 +1,59 @@
+"""Controller step cost (µs, budget 20 each) and the 50 x 50 PD gain surface (10 s runs)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from backend.control.lqr import LQR
+from backend.control.registry import build_controller
+from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
+
+STEPS = 20_000
+CASES = {
+    "pd": ("pd", {}),
+    "pid": ("pid", {}),
+    "pidp": ("pidp", {}),
+    "pidp_no_lpf": ("pidp", {"lpf_hz": None}),
+    "pidp_dither": ("pidp", {"dither_a": 0.35}),
+    "lqr": ("lqr", {}),
+    "vssmc": ("vssmc", {}),
+}
+
+
+def _step_us(controller, samples: np.ndarray, repeats: int = 5) -> float:
+    """Median over `repeats` of the mean wall time of one step, in µs."""
+    step = controller.step
+    times = []
+    for _ in range(repeats):
+        controller.reset()
+        start = time.perf_counter()
+        for s in samples:
+            step(s)
+        times.append((time.perf_counter() - start) / len(samples))
+    return float(np.median(times)) * 1e6
+
+
+def _surface(options) -> tuple[float, object]:
+    start = time.perf_counter()
+    surface = optimise_pd(options=options, workers=min(2, os.cpu_count() or 1))
+    return time.perf_counter() - start, surface.best
+
+
+def run() -> dict:
+    rng = np.random.default_rng(0)
+    samples = list(rng.normal(scale=[1.0, 1.0, 2.0, 0.5, 0.5], size=(STEPS, 5)))
+    figures: dict = {}
+    for key, (name, gains) in CASES.items():
+        figures[f"step_us_{key}"] = _step_us(build_controller(name, gains), samples)
+    figures["step_us_lqr_kalman"] = _step_us(LQR(observer="kalman"), samples)
+    figures["step_us_max"] = max(v for k, v in figures.items() if k.startswith("step_us_"))
+    for label, options in (("linear", LINEAR), ("nonlinear", NONLINEAR)):
+        seconds, best = _surface(options)
+        figures[f"pd_surface_50x50_{label}_s"] = seconds
+        figures[f"pd_optimum_{label}_kp"] = best.kp
+        figures[f"pd_optimum_{label}_kd"] = best.kd
+        figures[f"pd_optimum_{label}_iae"] = best.iae
+    return figures
