@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from backend.control.base import ANGLE, REFERENCE, SPEED, new_sample
-from backend.control.dither import DitherGains, Dithered
+from backend.control.dither import Dithered, DitherGains
 from backend.control.lqr import LQR
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
