@@ -9,17 +9,14 @@ from typing import Any
 
 import numpy as np
 
-from backend.cli.args import finite_float, positive_float
+from backend.cli.args import finite_float, non_negative_int, positive_float
 from backend.control.lqr import N_STATES, THESIS_Q, THESIS_R, design_lqr
 from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PAYLOADS, SAMPLE_PERIOD_S, payload_model
 
 
 def _grid_size(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    value = non_negative_int(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2, got {text!r}")
     return value
