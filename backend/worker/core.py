@@ -210,10 +210,10 @@ class LoopCore:
                 self.daq.safe()
             except DaqError as exc:
                 self._daq_fault(exc)
-        if self.run_id:
-            self._end_run("aborted", reason)
         if first:
             self.emit({"event": "estop", "tick": self.tick, "reason": reason})
+        if self.run_id:
+            self._end_run("aborted", reason)
 
     def _daq_fault(self, exc: DaqError) -> None:
         self.daq_failed = True

@@ -24,6 +24,7 @@ from backend.worker.timing import MonotonicClock, apply_realtime, run_loop
 from hardware.daq import DaqError, open_daq
 
 SHUTDOWN = "shutdown"
+BACKEND_DIED = "backend died"
 GIL_SWITCH_INTERVAL_S = 0.0005
 """The loop thread gets the GIL back within this when another thread of the worker holds it."""
 
@@ -32,7 +33,6 @@ def worker_main(
     config: WorkerConfig, ring_name: str, commands: Queue, events: Queue, parent_pid: int
 ) -> None:
     """Entry point of the worker process (spawned by `HardwareWorker.start`)."""
-    events.cancel_join_thread()  # never block the exit on a backend that is gone
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     ring = SampleRing.attach(ring_name, config.ring_capacity)
     try:
@@ -50,6 +50,8 @@ def worker_main(
     reason = "worker error"
     try:
         reason = _serve(core, commands, events, thread, parent_pid)
+        if reason == BACKEND_DIED:
+            events.cancel_join_thread()  # nobody reads the events: never block the exit
     finally:
         stop.set()
         thread.join(timeout=1.0)
@@ -88,7 +90,7 @@ def _serve(
         except queue.Empty:
             message = None
         if os.getppid() != parent_pid:
-            return "backend died"
+            return BACKEND_DIED
         if not thread.is_alive():
             return "loop thread ended"
         if message is None:

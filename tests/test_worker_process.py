@@ -1,0 +1,148 @@
+"""The worker as a real process: start-up, the shared-memory ring, runs, worker death and
+backend death. Each test runs a second or two of real time; waits are bounded polls."""
+
+import multiprocessing
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from backend.simulation.reference import Reference
+from backend.worker import (
+    EStop,
+    HardwareWorker,
+    SelectController,
+    WorkerConfig,
+    WorkerStartupError,
+)
+from hardware.daq import DaqConfig, Das1600Config, EmulatedDas1600, EmulatedDas1600Daq, EmulatedRig
+from hardware.daq.sim import build_plant
+
+STEP = Reference("step", 30.0)
+PD_GAINS = {"kp": 2.9, "kd": 1.4}
+
+
+def config(backend="sim", **fields):
+    return WorkerConfig(**{"backend": backend, "realtime": False, "ring_capacity": 4096, **fields})
+
+
+def wait_for(predicate, timeout_s=15.0, what="condition"):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.01)
+
+
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_the_worker_process_publishes_batches_and_records_a_run(backend):
+    with HardwareWorker(config(backend)) as worker:
+        assert worker.pid != os.getpid()
+        wait_for(lambda: worker.write_index > 20, what="samples")
+        first = worker.read_samples(0)
+        ticks = first.column("tick")
+        assert first.lost == 0 and first.first_index == 0
+        np.testing.assert_array_equal(ticks, np.arange(len(ticks)))
+        worker.command(SelectController("pd", PD_GAINS))
+        run_id = worker.start_run(STEP, duration_s=0.5)
+        record = worker.wait_for_run(run_id, timeout_s=15.0)
+        later = worker.read_samples(first.next_index)
+        assert later.first_index == first.next_index and later.lost == 0
+        status = worker.status()
+    assert record.status == "completed" and record.lost == 0 and len(record.samples) == 168
+    assert record.signal("angle")[-1] > 0.05 and record.timing["ticks"] == 168
+    assert status["backend"] == backend and status["alive"] and not status["estop"]
+    assert status["controller"] == "pd" and status["gains"] == PD_GAINS
+    assert status["active_run"] is None and not status["enabled"]
+    assert status["timing"]["ticks"] > 168 and "lateness_p99_ms" in status["timing"]
+
+
+def test_a_slow_reader_learns_how_many_samples_it_lost():
+    with HardwareWorker(config(ring_capacity=64)) as worker:
+        wait_for(lambda: worker.write_index > 200, what="a full ring")
+        batch = worker.read_samples(0)
+    assert batch.lost >= 200 - 64 and batch.first_index == batch.lost
+    np.testing.assert_array_equal(
+        batch.column("tick"), np.arange(batch.first_index, batch.first_index + len(batch.data))
+    )
+
+
+def test_estop_through_the_api_latches_in_the_status():
+    with HardwareWorker(config()) as worker:
+        worker.command(SelectController("pd", PD_GAINS))
+        run_id = worker.start_run(STEP)
+        worker.command(EStop("test E-stop"))
+        record = worker.wait_for_run(run_id, timeout_s=15.0)
+        wait_for(lambda: worker.status()["estop"], what="E-stop in the samples")
+        status = worker.status()
+    assert (record.status, record.reason) == ("aborted", "test E-stop")
+    assert status["estop_reason"] == "test E-stop" and not status["enabled"]
+
+
+def test_a_das1600_that_cannot_open_is_a_clear_startup_error(tmp_path):
+    missing = DaqConfig(das1600=Das1600Config(port_path=str(tmp_path / "port")))
+    worker = HardwareWorker(config("das1600", daq=missing))
+    with pytest.raises(WorkerStartupError, match="does not exist"):
+        worker.start()
+
+
+def test_when_the_worker_dies_the_backend_zeroes_the_outputs_and_aborts_the_run():
+    daq_config = DaqConfig()
+    card = EmulatedDas1600(dac_range_v=daq_config.das1600.dac_range_v)
+    card.dac_codes = [3000, 4000]  # what the card holds after a crash
+
+    def safe_daq():
+        rig = EmulatedRig(card, build_plant(daq_config.sim, daq_config.calibration), daq_config)
+        return EmulatedDas1600Daq(daq_config, rig)
+
+    worker = HardwareWorker(config("das1600-emulated"), safe_daq=safe_daq)
+    worker.start()
+    try:
+        worker.command(SelectController("pd", PD_GAINS))
+        run_id = worker.start_run(STEP)
+        wait_for(lambda: worker.run(run_id) is not None, what="the run")
+        os.kill(worker.pid, signal.SIGKILL)
+        record = worker.wait_for_run(run_id, timeout_s=15.0)
+        wait_for(lambda: worker.status()["worker_death"] is not None, what="the report")
+        status = worker.status()
+    finally:
+        worker.stop()
+    assert record.status == "aborted" and "worker died" in record.reason
+    assert len(record.samples) > 0
+    assert not status["alive"]
+    assert status["worker_death"]["outputs_zeroed_by_backend"]
+    assert card.dac_codes == [0, 0]
+
+
+def _backend(pids):
+    """A backend process: starts a worker, reports its pid and the ring's, then idles."""
+    worker = HardwareWorker(config())
+    worker.start()
+    pids.put(worker.pid)
+    while True:
+        time.sleep(1.0)
+
+
+def _gone(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except FileNotFoundError:
+        return True
+
+
+def test_when_the_backend_dies_the_worker_zeroes_and_exits():
+    context = multiprocessing.get_context("spawn")
+    pids = context.Queue()
+    backend = context.Process(target=_backend, args=(pids,))
+    backend.start()
+    try:
+        worker_pid = pids.get(timeout=30.0)
+        assert not _gone(worker_pid)
+        os.kill(backend.pid, signal.SIGKILL)
+        wait_for(lambda: _gone(worker_pid), timeout_s=15.0, what="the worker to exit")
+    finally:
+        backend.kill()
+        backend.join(5.0)
