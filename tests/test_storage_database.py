@@ -70,16 +70,16 @@ def test_sqlite_file_that_cannot_be_created_is_a_clear_error(tmp_path):
         create_db_engine(f"sqlite:///{blocker}/x.db")
 
 
-def test_preset_names_are_unique_with_a_clear_error(engine):
+def test_preset_names_are_unique_with_a_clear_error(db_engine):
     pd = PresetCreate(name="thesis PD", controller_type="pd", gains={"kp": 1.3, "kd": 0.62})
-    with Session(engine) as session:
+    with Session(db_engine) as session:
         stored = create_preset(session, pd)
         assert stored.id is not None
         duplicate = pd.model_copy(update={"gains": {"kp": 2.9, "kd": 1.4}})
         with pytest.raises(PresetNameTaken, match="a controller preset named 'thesis PD' already"):
             create_preset(session, duplicate)
         create_preset(session, PresetCreate(name="optimised PD", controller_type="pd"))
-    with Session(engine) as session:
+    with Session(db_engine) as session:
         presets = session.exec(select(ControllerPreset).order_by(ControllerPreset.name)).all()
         assert [(p.name, p.gains) for p in presets] == [
             ("optimised PD", {}),

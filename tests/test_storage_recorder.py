@@ -54,9 +54,9 @@ def random_signals(n: int, seed: int = 0) -> dict[str, np.ndarray]:
     return signals
 
 
-def test_signals_round_trip_at_float32_precision(engine):
+def test_signals_round_trip_at_float32_precision(db_engine):
     clock = FakeClock()
-    recorder = RunRecorder.start(engine, PD_RUN, clock=clock)
+    recorder = RunRecorder.start(db_engine, PD_RUN, clock=clock)
     expected = random_signals(2000)
     for start in range(0, 2000, 50):  # 50-sample batches 0.15 s apart: every 7th flushes
         batch = {column: values[start : start + 50] for column, values in expected.items()}
@@ -64,7 +64,7 @@ def test_signals_round_trip_at_float32_precision(engine):
         clock.now += 0.15
     recorder.finish(RunStatus.completed)
 
-    with Session(engine) as session:
+    with Session(db_engine) as session:
         signals = read_signals(session, recorder.run_id)
         chunks = session.exec(
             select(RunSignalChunk).where(RunSignalChunk.run_id == recorder.run_id)
@@ -78,9 +78,9 @@ def test_signals_round_trip_at_float32_precision(engine):
     assert len(seqs) == 6 and len(chunks) == 6 * len(COLUMNS)  # 5 timed flushes + finish
 
 
-def test_run_metadata_gain_changes_metrics_and_timing_read_back(engine):
+def test_run_metadata_gain_changes_metrics_and_timing_read_back(db_engine):
     clock = FakeClock()
-    recorder = RunRecorder.start(engine, PD_RUN, clock=clock)
+    recorder = RunRecorder.start(db_engine, PD_RUN, clock=clock)
     recorder.record_gain_change(300, {"kp": 2.9, "kd": 1.4})
     recorder.record_gain_change(100, {"kp": 2.0, "kd": 1.0})
     recorder.append(random_signals(10))
@@ -90,7 +90,7 @@ def test_run_metadata_gain_changes_metrics_and_timing_read_back(engine):
     )
     recorder.finish(RunStatus.stopped, reason="stopped by operator", metrics=metrics, timing=timing)
 
-    with Session(engine) as session:
+    with Session(db_engine) as session:
         run = RunPublic.model_validate(session.get(Run, recorder.run_id))
     assert run.model_dump(include=set(RunCreate.model_fields)) == PD_RUN.model_dump()
     assert (run.status, run.reason) == (RunStatus.stopped, "stopped by operator")
@@ -105,8 +105,8 @@ def test_run_metadata_gain_changes_metrics_and_timing_read_back(engine):
         recorder.append(random_signals(1))
 
 
-def test_bad_sample_batches_are_refused_naming_the_problem(engine):
-    recorder = RunRecorder.start(engine, PD_RUN, clock=FakeClock())
+def test_bad_sample_batches_are_refused_naming_the_problem(db_engine):
+    recorder = RunRecorder.start(db_engine, PD_RUN, clock=FakeClock())
     signals = random_signals(5)
     with pytest.raises(ValueError, match="exactly the channels t, reference"):
         recorder.append({k: v for k, v in signals.items() if k != "effort"})
@@ -127,9 +127,9 @@ CRASHING_RECORDER = textwrap.dedent(
     from backend.storage.recorder import RunRecorder
 
     now = [0.0]
-    engine = create_db_engine(sys.argv[1])
+    db_engine = create_db_engine(sys.argv[1])
     run = RunCreate(backend="sim", controller_type="pd", gains={"kp": 1.3, "kd": 0.62})
-    recorder = RunRecorder.start(engine, run, clock=lambda: now[0])
+    recorder = RunRecorder.start(db_engine, run, clock=lambda: now[0])
     print(recorder.run_id, flush=True)
     recorder.record_gain_change(10, {"kp": 2.0})
     recorder.append(np.full((333, 7), 1.0))
@@ -142,7 +142,7 @@ CRASHING_RECORDER = textwrap.dedent(
 )
 
 
-def test_killed_recorder_loses_only_the_unflushed_part(engine, database_url):
+def test_killed_recorder_loses_only_the_unflushed_part(db_engine, database_url):
     child = subprocess.run(
         [sys.executable, "-c", CRASHING_RECORDER, database_url],
         capture_output=True,
@@ -153,7 +153,7 @@ def test_killed_recorder_loses_only_the_unflushed_part(engine, database_url):
     assert child.returncode == -signal.SIGKILL, child.stderr
     run_id = int(child.stdout)
 
-    with Session(engine) as session:  # another process and connection
+    with Session(db_engine) as session:  # another process and connection
         signals = read_signals(session, run_id)
         run = session.get(Run, run_id)
         assert run.status == RunStatus.running
@@ -161,24 +161,24 @@ def test_killed_recorder_loses_only_the_unflushed_part(engine, database_url):
     expected = np.r_[np.full(333, 1.0), 2.0].astype(np.float32)
     for column in COLUMNS:
         np.testing.assert_array_equal(signals[column], expected)
-    if engine.dialect.name == "sqlite":
-        with engine.connect() as connection:
+    if db_engine.dialect.name == "sqlite":
+        with db_engine.connect() as connection:
             assert connection.exec_driver_sql("PRAGMA integrity_check").scalar() == "ok"
 
-    assert mark_unfinished_runs_aborted(engine) == [run_id]
-    with Session(engine) as session:
+    assert mark_unfinished_runs_aborted(db_engine) == [run_id]
+    with Session(db_engine) as session:
         run = session.get(Run, run_id)
         assert (run.status, run.reason, run.ended_at) == (RunStatus.aborted, RESTART_REASON, None)
 
 
-def test_restart_marks_only_running_runs_aborted(engine):
-    finished = RunRecorder.start(engine, PD_RUN, clock=FakeClock())
+def test_restart_marks_only_running_runs_aborted(db_engine):
+    finished = RunRecorder.start(db_engine, PD_RUN, clock=FakeClock())
     finished.finish(RunStatus.completed)
-    unfinished = [RunRecorder.start(engine, PD_RUN, clock=FakeClock()).run_id for _ in range(2)]
+    unfinished = [RunRecorder.start(db_engine, PD_RUN, clock=FakeClock()).run_id for _ in range(2)]
 
-    assert mark_unfinished_runs_aborted(engine, reason="interrupted: test") == unfinished
-    assert mark_unfinished_runs_aborted(engine) == []
-    with Session(engine) as session:
+    assert mark_unfinished_runs_aborted(db_engine, reason="interrupted: test") == unfinished
+    assert mark_unfinished_runs_aborted(db_engine) == []
+    with Session(db_engine) as session:
         statuses = {run.id: (run.status, run.reason) for run in session.exec(select(Run))}
     assert statuses == {
         finished.run_id: (RunStatus.completed, None),
@@ -186,12 +186,12 @@ def test_restart_marks_only_running_runs_aborted(engine):
     }
 
 
-def test_deleting_a_run_deletes_its_signals_and_gain_changes(engine):
-    recorder = RunRecorder.start(engine, PD_RUN, clock=FakeClock())
+def test_deleting_a_run_deletes_its_signals_and_gain_changes(db_engine):
+    recorder = RunRecorder.start(db_engine, PD_RUN, clock=FakeClock())
     recorder.record_gain_change(5, {"kp": 2.0})
     recorder.append(random_signals(20))
     recorder.finish(RunStatus.completed)
-    with Session(engine) as session:
+    with Session(db_engine) as session:
         assert delete_run(session, recorder.run_id)
         assert not delete_run(session, recorder.run_id)
         assert session.exec(select(RunSignalChunk)).all() == []

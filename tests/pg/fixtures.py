@@ -32,7 +32,7 @@ def database_url(request: pytest.FixtureRequest, tmp_path) -> str:
 
 
 @pytest.fixture
-def engine(database_url: str) -> Iterator[Engine]:
+def db_engine(database_url: str) -> Iterator[Engine]:
     """An engine on a database migrated to head."""
     upgrade_to_head(database_url)
     engine = create_db_engine(database_url)
