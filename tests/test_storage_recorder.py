@@ -56,7 +56,7 @@ def random_signals(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 def test_signals_round_trip_at_float32_precision(db_engine):
     clock = FakeClock()
-    recorder = RunRecorder.start(db_engine, PD_RUN, clock=clock)
+    recorder = RunRecorder(db_engine, PD_RUN, clock=clock)
     expected = random_signals(2000)
     for start in range(0, 2000, 50):  # 50-sample batches 0.15 s apart: every 7th flushes
         batch = {column: values[start : start + 50] for column, values in expected.items()}
@@ -80,7 +80,7 @@ def test_signals_round_trip_at_float32_precision(db_engine):
 
 def test_run_metadata_gain_changes_metrics_and_timing_read_back(db_engine):
     clock = FakeClock()
-    recorder = RunRecorder.start(db_engine, PD_RUN, clock=clock)
+    recorder = RunRecorder(db_engine, PD_RUN, clock=clock)
     recorder.record_gain_change(300, {"kp": 2.9, "kd": 1.4})
     recorder.record_gain_change(100, {"kp": 2.0, "kd": 1.0})
     recorder.append(random_signals(10))
@@ -106,7 +106,7 @@ def test_run_metadata_gain_changes_metrics_and_timing_read_back(db_engine):
 
 
 def test_bad_sample_batches_are_refused_naming_the_problem(db_engine):
-    recorder = RunRecorder.start(db_engine, PD_RUN, clock=FakeClock())
+    recorder = RunRecorder(db_engine, PD_RUN, clock=FakeClock())
     signals = random_signals(5)
     with pytest.raises(ValueError, match="exactly the channels t, reference"):
         recorder.append({k: v for k, v in signals.items() if k != "effort"})
@@ -129,7 +129,7 @@ CRASHING_RECORDER = textwrap.dedent(
     now = [0.0]
     db_engine = create_db_engine(sys.argv[1])
     run = RunCreate(backend="sim", controller_type="pd", gains={"kp": 1.3, "kd": 0.62})
-    recorder = RunRecorder.start(db_engine, run, clock=lambda: now[0])
+    recorder = RunRecorder(db_engine, run, clock=lambda: now[0])
     print(recorder.run_id, flush=True)
     recorder.record_gain_change(10, {"kp": 2.0})
     recorder.append(np.full((333, 7), 1.0))
@@ -172,9 +172,9 @@ def test_killed_recorder_loses_only_the_unflushed_part(db_engine, database_url):
 
 
 def test_restart_marks_only_running_runs_aborted(db_engine):
-    finished = RunRecorder.start(db_engine, PD_RUN, clock=FakeClock())
+    finished = RunRecorder(db_engine, PD_RUN, clock=FakeClock())
     finished.finish(RunStatus.completed)
-    unfinished = [RunRecorder.start(db_engine, PD_RUN, clock=FakeClock()).run_id for _ in range(2)]
+    unfinished = [RunRecorder(db_engine, PD_RUN, clock=FakeClock()).run_id for _ in range(2)]
 
     assert mark_unfinished_runs_aborted(db_engine, reason="interrupted: test") == unfinished
     assert mark_unfinished_runs_aborted(db_engine) == []
@@ -187,7 +187,7 @@ def test_restart_marks_only_running_runs_aborted(db_engine):
 
 
 def test_deleting_a_run_deletes_its_signals_and_gain_changes(db_engine):
-    recorder = RunRecorder.start(db_engine, PD_RUN, clock=FakeClock())
+    recorder = RunRecorder(db_engine, PD_RUN, clock=FakeClock())
     recorder.record_gain_change(5, {"kp": 2.0})
     recorder.append(random_signals(20))
     recorder.finish(RunStatus.completed)

@@ -56,18 +56,23 @@ def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray
 
 
 class RunRecorder:
-    """Records one run: `start`, then `append` and `record_gain_change`, then `finish`."""
+    """Records one run: creating it inserts the run (status `running`); then `append` and
+    `record_gain_change` as the run goes, and `finish`."""
 
     def __init__(
         self,
         engine: Engine,
-        run_id: int,
+        run: RunCreate,
         *,
         clock: Callable[[], float] = time.monotonic,
         flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
     ):
+        with Session(engine) as session:
+            row = Run.model_validate(run)
+            session.add(row)
+            session.commit()
+            self.run_id: int = row.id
         self.engine = engine
-        self.run_id = run_id
         self.clock = clock
         self.flush_interval_s = flush_interval_s
         self._pending: list[list[np.ndarray]] = []
@@ -75,23 +80,6 @@ class RunRecorder:
         self._next_seq = 0
         self._last_flush = clock()
         self._finished = False
-
-    @classmethod
-    def start(
-        cls,
-        engine: Engine,
-        run: RunCreate,
-        *,
-        clock: Callable[[], float] = time.monotonic,
-        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
-    ) -> "RunRecorder":
-        """Insert the run with status `running` and return its recorder."""
-        with Session(engine) as session:
-            row = Run.model_validate(run)
-            session.add(row)
-            session.commit()
-            run_id = row.id
-        return cls(engine, run_id, clock=clock, flush_interval_s=flush_interval_s)
 
     def append(self, samples: np.ndarray | Mapping[str, ArrayLike]) -> None:
         """Buffer a batch of samples (see `columns_of`); flush if the last was long enough ago."""
