@@ -266,9 +266,9 @@ class LQR(Controller):
             (channel(BASE_STRAIN), append_difference(base, 0), [-K[3], -K[4]]),
             (channel(SECOND_STRAIN), append_difference(filtered, 2), list(K[5:9])),
         ]
-        return channel_system(dt, -K[0] * -error_row(), paths)
+        return channel_system(dt, K[0] * error_row(), paths)  # -K1 (theta - r)
 
-    def _kalman_system(self, base: control.StateSpace, f: control.StateSpace):
+    def _kalman_system(self, base: control.StateSpace, f: control.StateSpace) -> control.StateSpace:
         """Observer + feedback as one system of the measurement (r, theta, omega, base_f,
         X6), in series with the strain filters."""
         d, M, K = self.design, self._kalman_gain, self._K.reshape(1, -1)
