@@ -73,7 +73,7 @@ class Loop:
         self.ring = SampleRing.create(self.config.ring_capacity)
         self.events = []
         self.core = LoopCore(self.config, self.daq, self.ring, self.events.append)
-        self.preparer = CommandPreparer(self.config.period_s, self.config.current_limit_a)
+        self.preparer = self.config.command_preparer()
         self.recorder = RunRecorder(self.config.period_s)
         self.clock = clock or FakeClock()
         self._read = 0

@@ -6,9 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from backend.cli import analyze, demo, design, simulate
+from backend.cli import analyze, demo, design, loop, simulate
 
-SUBCOMMANDS = (simulate, demo, design, analyze)
+SUBCOMMANDS = (simulate, demo, design, analyze, loop)
 
 
 class ArgumentParser(argparse.ArgumentParser):

@@ -35,13 +35,19 @@ def add_gain_arguments(p: argparse.ArgumentParser, controllers: tuple[str, ...])
     p.add_argument("--no-lpf", action="store_true", help="no low-pass on the second strain")
 
 
-def controller_from_args(args: argparse.Namespace, model: PayloadModel) -> Controller:
-    """The controller the flags describe; a bad combination names its flag."""
+def gains_from_args(args: argparse.Namespace) -> dict[str, float | None]:
+    """The gains the flags set (the registry's flat dict)."""
     gains = {k: getattr(args, k) for k, _, _ in GAIN_FLAGS if getattr(args, k) is not None}
     if args.no_lpf:
         if "lpf_hz" in gains:
             raise ValueError("--no-lpf and --lpf-hz exclude each other")
         gains["lpf_hz"] = None
+    return gains
+
+
+def controller_from_args(args: argparse.Namespace, model: PayloadModel) -> Controller:
+    """The controller the flags describe; a bad combination names its flag."""
+    gains = gains_from_args(args)
     try:
         return build_controller(args.controller, gains, model=model)
     except ValueError as exc:

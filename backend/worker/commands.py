@@ -17,6 +17,7 @@ from backend.control.base import Controller
 from backend.control.dither import Dithered
 from backend.control.registry import build_controller
 from backend.simulation.reference import Reference
+from hardware.params import PayloadModel
 
 STRUCTURAL_GAINS = ("lpf_hz", "dither_a", "dither_hz")
 """Gains that change a controller's structure: changing one rebuilds the controller."""
@@ -120,11 +121,16 @@ def retune(active: Controller, new: Controller) -> None:
 
 
 class CommandPreparer:
-    """Follows the controller the commands select; builds what each command needs."""
+    """Follows the controller the commands select; builds what each command needs.
 
-    def __init__(self, dt: float, current_limit_a: float) -> None:
+    `model` is the LQR's design model (None: the registry's default, 0 g)."""
+
+    def __init__(
+        self, dt: float, current_limit_a: float, model: PayloadModel | None = None
+    ) -> None:
         self.dt = dt
         self.current_limit_a = current_limit_a
+        self.model = model
         self.name: str | None = None
         self.gains: dict[str, Any] = {}
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from backend.worker.commands import CommandPreparer
 from hardware.daq import BACKENDS, DaqConfig
-from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, payload_model
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,12 @@ class WorkerConfig:
     @property
     def period_ns(self) -> int:
         return round(self.period_s * 1e9)
+
+    def command_preparer(self) -> CommandPreparer:
+        """A preparer for this loop's period, clamp and (simulated) payload."""
+        return CommandPreparer(
+            self.period_s, self.current_limit_a, payload_model(self.daq.sim.payload_g)
+        )
 
 
 def _check_positive(name: str, value: object) -> None:

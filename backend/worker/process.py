@@ -16,7 +16,6 @@ import threading
 import traceback
 from multiprocessing.queues import Queue
 
-from backend.worker.commands import CommandPreparer
 from backend.worker.config import WorkerConfig
 from backend.worker.core import LoopCore
 from backend.worker.ring import SampleRing
@@ -83,7 +82,7 @@ def _serve(
     core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, parent_pid: int
 ) -> str:
     """Feed commands to the loop until told to stop; the reason it stopped."""
-    preparer = CommandPreparer(core.config.period_s, core.config.current_limit_a)
+    preparer = core.config.command_preparer()
     while True:
         try:
             message = commands.get(timeout=core.config.parent_check_s)

@@ -28,7 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 from backend.simulation.reference import Reference
-from backend.worker.commands import Command, CommandPreparer, StartRun, StopRun
+from backend.worker.commands import Command, StartRun, StopRun
 from backend.worker.config import WorkerConfig
 from backend.worker.process import SHUTDOWN, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
@@ -63,7 +63,7 @@ class HardwareWorker:
         self._safe_daq = safe_daq or (lambda: create_daq(config.backend, config.daq))
         self._context = multiprocessing.get_context(start_method)
         self._poll_s = poll_s
-        self._preparer = CommandPreparer(config.period_s, config.current_limit_a)
+        self._preparer = config.command_preparer()
         self._recorder = RunRecorder(config.period_s)
         self._run_ids = itertools.count(1)
         self._lock = threading.Lock()

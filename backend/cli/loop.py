@@ -1,0 +1,108 @@
+"""`flexlab loop`: one step-response run on the real-time loop, in the hardware worker."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from typing import Any
+
+import numpy as np
+
+from backend.cli.args import finite_float, positive_float
+from backend.cli.gains import controller_from_args, gains_from_args
+from backend.cli.simulate import (
+    add_controller_arguments,
+    add_plant_arguments,
+    plant_options,
+    print_report,
+)
+from backend.simulation.metrics import step_metrics
+from backend.simulation.reference import Reference
+from backend.worker import HardwareWorker, SelectController, WorkerConfig, WorkerStartupError
+from backend.worker.recorder import SIGNALS, RunRecord
+from hardware.daq import BACKENDS, DaqConfig, SimConfig
+from hardware.params import payload_model
+
+TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
+RUN_MARGIN_S = 30.0
+"""How much longer than --duration the run may take (start-up, a loaded machine) before
+the command gives up."""
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser("loop", help="run a step response on the real-time loop")
+    p.add_argument("--backend", choices=BACKENDS, default="sim", help="DAQ backend")
+    add_plant_arguments(p)
+    add_controller_arguments(p)
+    p.add_argument("--step-deg", type=finite_float, default=100.0, help="step size [deg]")
+    p.add_argument("--duration", type=positive_float, default=10.0, help="run length [s]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--csv", metavar="FILE", help="write the signals to FILE")
+    return p
+
+
+def worker_config(args: argparse.Namespace) -> WorkerConfig:
+    """The plant flags apply to the simulated backends (sim, das1600-emulated)."""
+    calibration = DaqConfig().calibration
+    options = dataclasses.replace(plant_options(args), calibration=calibration)
+    sim = SimConfig(payload_g=args.payload, seed=args.seed, plant_options=options)
+    return WorkerConfig(backend=args.backend, daq=DaqConfig(calibration=calibration, sim=sim))
+
+
+def report(args: argparse.Namespace, record: RunRecord) -> dict:
+    dt = WorkerConfig().period_s
+    metrics = step_metrics(
+        dt,
+        record.signal("reference"),
+        record.signal("angle"),
+        record.signal("effort"),
+        record.signal("base_strain"),
+        record.signal("second_strain"),
+    )[0]
+    return {
+        "backend": args.backend,
+        "payload_g": args.payload,
+        "controller": record.controller,
+        "gains": record.gains,
+        "step_deg": args.step_deg,
+        "duration_s": args.duration,
+        "status": record.status,
+        "reason": record.reason,
+        **metrics.as_dict(),
+        "timing": {key: record.timing[key] for key in TIMING_KEYS},
+    }
+
+
+def write_csv(path: str, record: RunRecord) -> None:
+    """Signals in `SIGNALS` order (as `flexlab simulate --csv`), SI units, one row per tick."""
+    np.savetxt(
+        path, record.table(), delimiter=",", header=",".join(SIGNALS), comments="", fmt="%.9g"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    config = worker_config(args)
+    controller_from_args(args, payload_model(args.payload))  # a bad gain names its flag
+    select = SelectController(args.controller, gains_from_args(args))
+    worker = HardwareWorker(config)
+    try:
+        worker.start()
+    except WorkerStartupError as exc:
+        print(
+            f"flexlab loop: error: the {args.backend} backend cannot start: {exc}", file=sys.stderr
+        )
+        return 1
+    try:
+        worker.command(select)
+        run_id = worker.start_run(Reference("step", args.step_deg), duration_s=args.duration)
+        record = worker.wait_for_run(run_id, timeout_s=args.duration + RUN_MARGIN_S)
+    finally:
+        worker.stop()
+    if args.csv:
+        write_csv(args.csv, record)
+    print_report(report(args, record), args.json)
+    if record.status != "completed":
+        print(f"flexlab loop: error: the run was {record.status}: {record.reason}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,55 @@
+"""`flexlab loop`: a short real-time run's metrics and timing, CSV, clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from backend.cli import main
+
+
+def test_loop_prints_the_run_metrics_and_timing_as_json(capsys, tmp_path):
+    csv = tmp_path / "run.csv"
+    argv = ["loop", "--duration", "0.6", "--step-deg", "20", "--kp", "2.9", "--kd", "1.4"]
+    assert main([*argv, "--json", "--csv", str(csv), "--no-noise"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["status"] == "completed" and data["controller"] == "pd"
+    assert data["gains"] == {"kp": 2.9, "kd": 1.4}
+    assert data["peak_current_a"] > 0.5 and data["iae"] > 0.0
+    timing = data["timing"]
+    assert set(timing) == {
+        "lateness_p50_ms",
+        "lateness_p99_ms",
+        "lateness_max_ms",
+        "overruns",
+        "ticks",
+    }
+    assert timing["ticks"] == 201
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    header = csv.read_text().splitlines()[0]
+    assert header == "t,reference,angle,speed,base_strain,second_strain,effort"
+    assert table.shape == (201, 7)
+    np.testing.assert_allclose(table[:, 0], np.arange(201) * 0.003, atol=1e-9)
+
+
+def test_das1600_without_dev_port_is_one_clear_line(capsys):
+    assert main(["loop", "--backend", "das1600", "--duration", "0.1"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith("flexlab loop: error: the das1600 backend cannot start:")
+    assert "/dev/port" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--controller", "lqr", "--kp", "1"], "--kp does not apply to controller lqr"),
+        (["--duration", "0"], "argument --duration: must be positive"),
+    ],
+)
+def test_bad_flags_name_the_flag(capsys, argv, message):
+    try:
+        code = main(["loop", *argv])
+    except SystemExit as exc:
+        code = exc.code
+    assert code != 0 and message in capsys.readouterr().err
