@@ -48,6 +48,7 @@ every line. It allocates nothing.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -304,6 +305,23 @@ def _sparsity(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cols, counts
 
 
+@functools.lru_cache(maxsize=64)
+def _discretised(
+    model: PayloadModel, dt: float, substeps: int, viscous_a_per_rad_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH matrices [2 * sub + viscous] of one model (cached: a gain search shares one model)."""
+    lin = linear_plant(model)
+    viscous = np.zeros_like(lin.A)
+    viscous[:, OMEGA] = -viscous_a_per_rad_s * lin.B[:, 0]
+    h = dt / substeps
+    pairs = [zoh(A, lin.B, period) for period in (dt, h) for A in (lin.A, lin.A + viscous)]
+    Ad = np.array([a for a, _ in pairs])
+    Bd = np.array([b[:, 0] for _, b in pairs])
+    Ad.flags.writeable = False
+    Bd.flags.writeable = False
+    return Ad, Bd
+
+
 def _as_model(model: PayloadModel | int) -> PayloadModel:
     return model if isinstance(model, PayloadModel) else payload_model(model)
 
@@ -356,14 +374,10 @@ class BatchPlant:
         for i, (lin, o) in enumerate(zip(plants, opts, strict=True)):
             k = lin.n_states
             h = dt / o.substeps
-            viscous = np.zeros_like(lin.A)
-            viscous[:, OMEGA] = -o.friction_params.viscous_a_per_rad_s * lin.B[:, 0]
-            for j, (period, A) in enumerate(
-                [(dt, lin.A), (dt, lin.A + viscous), (h, lin.A), (h, lin.A + viscous)]
-            ):
-                self._Ad[i, j, :k, :k], bd = zoh(A, lin.B, period)
-                self._Bd[i, j, :k] = bd[:, 0]
-            self._cols[i, :k, :k], self._counts[i, :k] = _sparsity(self._Ad[i, :, :k, :k])
+            Ad, Bd = _discretised(models[i], dt, o.substeps, o.friction_params.viscous_a_per_rad_s)
+            self._Ad[i, :, :k, :k] = Ad
+            self._Bd[i, :, :k] = Bd
+            self._cols[i, :k, :k], self._counts[i, :k] = _sparsity(Ad)
             self._Bstrain[i, RIGID_STATES:k] = lin.B[RIGID_STATES:, 0]
             self._C[i, :, :k] = lin.C
             f, b = o.friction_params, o.backlash_params
