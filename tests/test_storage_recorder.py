@@ -47,22 +47,24 @@ class FakeClock:
         return self.now
 
 
-def random_signals(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+def random_signals(n: int, t0: float = 0.0, seed: int = 0) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     signals = {column: rng.normal(scale=3.0, size=n) for column in COLUMNS}
-    signals["t"] = np.arange(n) * 0.003
+    signals["t"] = t0 + np.arange(n) * 0.003
     return signals
 
 
-def test_signals_round_trip_at_float32_precision(db_engine):
+def test_signals_round_trip_at_float32_precision_with_t_from_the_first_sample(db_engine):
     clock = FakeClock()
     recorder = RunRecorder(db_engine, PD_RUN, clock=clock)
-    expected = random_signals(2000)
+    loop_t0 = 86400.0  # a worker that has run for a day: float32 would resolve 8 ms
+    expected = random_signals(2000, t0=loop_t0)
     for start in range(0, 2000, 50):  # 50-sample batches 0.15 s apart: every 7th flushes
         batch = {column: values[start : start + 50] for column, values in expected.items()}
         recorder.append(batch if start % 100 else np.column_stack(list(batch.values())))
         clock.now += 0.15
     recorder.finish(RunStatus.completed)
+    expected["t"] -= loop_t0
 
     with Session(db_engine) as session:
         signals = read_signals(session, recorder.run_id)
@@ -74,6 +76,7 @@ def test_signals_round_trip_at_float32_precision(db_engine):
         assert signals[column].dtype == np.float32
         np.testing.assert_array_equal(signals[column], expected[column].astype(np.float32))
         np.testing.assert_allclose(signals[column], expected[column], rtol=2**-24, atol=0)
+    np.testing.assert_allclose(np.diff(signals["t"]), 0.003, atol=1e-6)
     seqs = {chunk.seq for chunk in chunks}
     assert len(seqs) == 6 and len(chunks) == 6 * len(COLUMNS)  # 5 timed flushes + finish
 
@@ -81,25 +84,30 @@ def test_signals_round_trip_at_float32_precision(db_engine):
 def test_run_metadata_gain_changes_metrics_and_timing_read_back(db_engine):
     clock = FakeClock()
     recorder = RunRecorder(db_engine, PD_RUN, clock=clock)
-    recorder.record_gain_change(300, {"kp": 2.9, "kd": 1.4})
-    recorder.record_gain_change(100, {"kp": 2.0, "kd": 1.0})
+    recorder.record_gain_change(300, "pid", {"kp": 2.9, "ki": 0.1, "kd": 1.4})
+    recorder.record_gain_change(100, "pd", {"kp": 2.0, "kd": 1.0})
     recorder.append(random_signals(10))
     metrics = Metrics(0.51, 0.12, float("inf"), 1.5, 2.4, 0.8, 0.3, 2.2)
-    timing = LoopTiming(
-        lateness_p50_ms=0.14, lateness_p99_ms=0.26, lateness_max_ms=0.9, overruns=0, ticks=10
-    )
-    recorder.finish(RunStatus.stopped, reason="stopped by operator", metrics=metrics, timing=timing)
+    timing = {  # as the worker's timing_summary gives it, with figures beyond LoopTiming's
+        "ticks": 10,
+        "lateness_p50_ms": 0.14,
+        "lateness_p99_ms": 0.26,
+        "lateness_max_ms": 0.9,
+        "overruns": 0,
+        "late_ticks": 0,
+    }
+    recorder.finish("stopped", reason="stopped by operator", metrics=metrics, timing=timing)
 
     with Session(db_engine) as session:
         run = RunPublic.model_validate(session.get(Run, recorder.run_id))
     assert run.model_dump(include=set(RunCreate.model_fields)) == PD_RUN.model_dump()
     assert (run.status, run.reason) == (RunStatus.stopped, "stopped by operator")
-    assert [(change.tick, change.gains) for change in run.gain_changes] == [
-        (100, {"kp": 2.0, "kd": 1.0}),
-        (300, {"kp": 2.9, "kd": 1.4}),
+    assert [change.model_dump() for change in run.gain_changes] == [
+        {"tick": 100, "controller_type": "pd", "gains": {"kp": 2.0, "kd": 1.0}},
+        {"tick": 300, "controller_type": "pid", "gains": {"kp": 2.9, "ki": 0.1, "kd": 1.4}},
     ]
     assert run.metrics == metrics.as_dict() and run.metrics["settling_time_s"] is None
-    assert run.timing == timing
+    assert run.timing == LoopTiming(**timing) and run.timing.model_dump() == timing
     assert run.started_at.tzinfo == UTC and run.ended_at >= run.started_at
     with pytest.raises(RuntimeError, match="is finished"):
         recorder.append(random_signals(1))
@@ -131,11 +139,11 @@ CRASHING_RECORDER = textwrap.dedent(
     run = RunCreate(backend="sim", controller_type="pd", gains={"kp": 1.3, "kd": 0.62})
     recorder = RunRecorder(db_engine, run, clock=lambda: now[0])
     print(recorder.run_id, flush=True)
-    recorder.record_gain_change(10, {"kp": 2.0})
+    recorder.record_gain_change(10, "pd", {"kp": 2.0})
     recorder.append(np.full((333, 7), 1.0))
     now[0] = 1.0
     recorder.append(np.full((1, 7), 2.0))     # a second has passed: 334 samples flushed
-    recorder.record_gain_change(400, {"kp": 3.0})
+    recorder.record_gain_change(400, "pd", {"kp": 3.0})
     recorder.append(np.full((200, 7), 3.0))   # not flushed when the process dies
     os.kill(os.getpid(), signal.SIGKILL)
     """
@@ -160,7 +168,8 @@ def test_killed_recorder_loses_only_the_unflushed_part(db_engine, database_url):
         assert [(change.tick, change.gains) for change in run.gain_changes] == [(10, {"kp": 2.0})]
     expected = np.r_[np.full(333, 1.0), 2.0].astype(np.float32)
     for column in COLUMNS:
-        np.testing.assert_array_equal(signals[column], expected)
+        t_offset = 1.0 if column == "t" else 0.0  # t is stored from the first sample
+        np.testing.assert_array_equal(signals[column], expected - t_offset)
     if db_engine.dialect.name == "sqlite":
         with db_engine.connect() as connection:
             assert connection.exec_driver_sql("PRAGMA integrity_check").scalar() == "ok"
@@ -188,7 +197,7 @@ def test_restart_marks_only_running_runs_aborted(db_engine):
 
 def test_deleting_a_run_deletes_its_signals_and_gain_changes(db_engine):
     recorder = RunRecorder(db_engine, PD_RUN, clock=FakeClock())
-    recorder.record_gain_change(5, {"kp": 2.0})
+    recorder.record_gain_change(5, "pd", {"kp": 2.0})
     recorder.append(random_signals(20))
     recorder.finish(RunStatus.completed)
     with Session(db_engine) as session:

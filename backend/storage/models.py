@@ -9,6 +9,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import sqlalchemy as sa
+from pydantic import ConfigDict
 from sqlmodel import JSON, Field, Relationship, SQLModel
 
 SQLModel.metadata.naming_convention = {
@@ -50,12 +51,15 @@ class RunStatus(enum.StrEnum):
 
 
 class LoopTiming(SQLModel):
-    """The real-time loop's timing over a run."""
+    """The real-time loop's timing over a run (lateness None for a run of no tick); the
+    worker's further figures are kept as extra fields."""
 
-    lateness_p50_ms: float
-    lateness_p99_ms: float
-    lateness_max_ms: float
-    overruns: int
+    model_config = ConfigDict(extra="allow")
+
+    lateness_p50_ms: float | None = None
+    lateness_p99_ms: float | None = None
+    lateness_max_ms: float | None = None
+    overruns: int = 0
     ticks: int
 
 
@@ -84,7 +88,7 @@ class Run(RunBase, table=True):
     started_at: datetime = Field(default_factory=utc_now, sa_type=UTCDateTime)
     ended_at: datetime | None = Field(default=None, sa_type=UTCDateTime)
     metrics: dict[str, float | None] | None = Field(default=None, sa_type=JSON)
-    timing: dict[str, float | int] | None = Field(default=None, sa_type=JSON)
+    timing: dict[str, float | int | None] | None = Field(default=None, sa_type=JSON)
     gain_changes: list["RunGainChange"] = Relationship(
         cascade_delete=True,
         passive_deletes=True,
@@ -94,17 +98,19 @@ class Run(RunBase, table=True):
 
 class GainChangePublic(SQLModel):
     tick: int
+    controller_type: str
     gains: dict[str, Any]
 
 
 class RunGainChange(SQLModel, table=True):
-    """The gains in force from `tick` (the loop's tick index) on."""
+    """The controller and gains in force from `tick` (the loop's tick index) on."""
 
     __tablename__ = "run_gain_change"
 
     id: int | None = Field(default=None, primary_key=True)
     run_id: int = Field(foreign_key="run.id", ondelete="CASCADE", index=True)
     tick: int
+    controller_type: str = Field(max_length=40)
     gains: dict[str, Any] = Field(sa_type=JSON)
 
 

@@ -2,7 +2,9 @@
 
 A flush commits one chunk per channel (and the gain changes since the last flush) in one
 transaction, so a crash loses at most the samples since the last flush and leaves every
-channel of the run the same length. At start-up, `mark_unfinished_runs_aborted` (in
+channel of the run the same length. Time `t` is stored from the run's first sample, so
+that float32 keeps sub-millisecond resolution for hours whatever the loop's clock reads.
+At start-up, `mark_unfinished_runs_aborted` (in
 backend.storage.runs) closes the runs a crash left `running`.
 
 One recorder belongs to one thread; its calls block on the database.
@@ -28,13 +30,14 @@ from backend.storage.models import (
     RunStatus,
     utc_now,
 )
-from backend.storage.signals import CHANNELS, SAMPLE_DTYPE, encode_chunk
+from backend.storage.signals import CHANNELS, encode_chunk
 
 DEFAULT_FLUSH_INTERVAL_S = 1.0
+T = CHANNELS.index("t")
 
 
 def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray]:
-    """Samples as one float32 array per channel, in CHANNELS order.
+    """Samples as one float64 array per channel, in CHANNELS order.
 
     `samples` is an array of shape (T, 7) in CHANNELS order or a mapping channel -> (T,).
     """
@@ -43,9 +46,9 @@ def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray
             raise ValueError(
                 f"samples need exactly the channels {', '.join(CHANNELS)}; got {', '.join(samples)}"
             )
-        columns = [np.asarray(samples[channel], dtype=SAMPLE_DTYPE) for channel in CHANNELS]
+        columns = [np.asarray(samples[channel], dtype=np.float64) for channel in CHANNELS]
     else:
-        block = np.asarray(samples, dtype=SAMPLE_DTYPE)
+        block = np.asarray(samples, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] != len(CHANNELS):
             raise ValueError(f"samples must have shape (T, {len(CHANNELS)}), not {block.shape}")
         columns = list(block.T)
@@ -78,6 +81,7 @@ class RunRecorder:
         self._pending: list[list[np.ndarray]] = []
         self._pending_gain_changes: list[RunGainChange] = []
         self._next_seq = 0
+        self._t0: float | None = None
         self._last_flush = clock()
         self._finished = False
 
@@ -86,15 +90,20 @@ class RunRecorder:
         self._check_open()
         columns = columns_of(samples)
         if len(columns[0]):
+            if self._t0 is None:
+                self._t0 = float(columns[T][0])
+            columns[T] = columns[T] - self._t0
             self._pending.append(columns)
         self.flush_if_due()
 
-    def record_gain_change(self, tick: int, gains: Mapping[str, Any]) -> None:
-        """Note that `gains` are in force from loop tick `tick` on (written at the next flush)."""
+    def record_gain_change(self, tick: int, controller_type: str, gains: Mapping[str, Any]) -> None:
+        """Note the controller and gains in force from loop tick `tick` on (written at the
+        next flush)."""
         self._check_open()
-        self._pending_gain_changes.append(
-            RunGainChange(run_id=self.run_id, tick=tick, gains=dict(gains))
+        change = RunGainChange(
+            run_id=self.run_id, tick=tick, controller_type=controller_type, gains=dict(gains)
         )
+        self._pending_gain_changes.append(change)
 
     def flush_if_due(self) -> None:
         """Flush if `flush_interval_s` has passed since the last flush (call it on a timer
@@ -112,14 +121,16 @@ class RunRecorder:
 
     def finish(
         self,
-        status: RunStatus,
+        status: RunStatus | str,
         reason: str | None = None,
         metrics: Metrics | None = None,
-        timing: LoopTiming | None = None,
+        timing: LoopTiming | Mapping[str, float | int] | None = None,
         ended_at: datetime | None = None,
     ) -> None:
-        """Commit what is buffered and close the run, in one transaction."""
+        """Commit what is buffered and close the run, in one transaction. `timing` may be
+        the worker's timing summary as it is (its extra keys are kept)."""
         self._check_open()
+        status = RunStatus(status)
         if status is RunStatus.running:
             raise ValueError("a run finishes as completed, stopped or aborted, not running")
         with Session(self.engine) as session:
@@ -128,7 +139,7 @@ class RunRecorder:
             run.status = status
             run.reason = reason
             run.metrics = metrics.as_dict() if metrics is not None else None
-            run.timing = timing.model_dump() if timing is not None else None
+            run.timing = None if timing is None else LoopTiming.model_validate(timing).model_dump()
             run.ended_at = ended_at or utc_now()
             session.commit()
         self._clear_pending()
