@@ -23,7 +23,7 @@ lint: $(STAMP)
 # The storage tests start a throwaway PostgreSQL cluster from Debian's server binaries.
 postgres:
 	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || \
-		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; }
+		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends postgresql >/dev/null; }
 
 test: lint postgres
 	$(BIN)/python -m pytest -q
