@@ -80,3 +80,11 @@ def test_demo_prints_both_thesis_designs(capsys):
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
     assert "PD 1.3 / 0.62" in out and "PD 2.9 / 1.4" in out and "iae" in out
+
+
+def test_dithered_run_reports_the_controller_gains_and_the_dither(capsys):
+    argv = ["simulate", "--controller", "pid", "--dither-a", "0.35", "--dither-hz", "11"]
+    assert main([*argv, "--duration", "1", "--json"]) == 0
+    gains = json.loads(capsys.readouterr().out)["gains"]
+    assert gains["ki"] == 1.5
+    assert gains["dither"] == {"amplitude_a": 0.35, "frequency_hz": 11.0}

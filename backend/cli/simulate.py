@@ -63,11 +63,19 @@ def write_csv(path: str, result: SimulationResult) -> None:
     )
 
 
+def gains_of(controller: Controller) -> dict:
+    """The gain set as JSON-ready values; a dithered controller adds its dither under "dither"."""
+    inner = getattr(controller, "inner", None)
+    if inner is None:
+        return vars(controller.gains)
+    return {**gains_of(inner), "dither": vars(controller.gains)}
+
+
 def report(args: argparse.Namespace, controller: Controller, result: SimulationResult) -> dict:
     return {
         "payload_g": args.payload,
         "controller": controller.name,
-        "gains": vars(controller.gains),
+        "gains": gains_of(controller),
         "step_deg": args.step_deg,
         "duration_s": args.duration,
         "friction": not args.no_friction,
