@@ -37,6 +37,7 @@ def test_url_from_environment_or_default(monkeypatch):
     ("url", "shown"),
     [
         ("not a database url", "'not a database url'"),
+        ("postgresql://lab:s3cret@host:notaport/db", "'postgresql://lab:***@host:notaport/db'"),
         ("nosuchdb://lab:s3cret@host/db", "nosuchdb://lab:***@host/db"),
     ],
 )

@@ -30,7 +30,7 @@ def parse_database_url(url: str | URL) -> URL:
     """Parse, defaulting PostgreSQL to the psycopg 3 driver."""
     try:
         parsed = make_url(url)
-    except sa.exc.ArgumentError:
+    except (sa.exc.ArgumentError, ValueError):
         raise DatabaseUnavailable(
             f"invalid database URL {redact_url(url)!r}: expected e.g. "
             "sqlite:///./data/flexlab.db or postgresql://user:password@host/dbname"
