@@ -194,6 +194,10 @@ class LQR(Controller):
             self._kalman_gain = _kalman_gain(self.design, kalman)
             self._C = np.eye(N_STATES)[list(MEASURED)]
             self._y = np.zeros(len(MEASURED))
+            self._innovation = np.zeros(len(MEASURED))
+            self._predicted = np.zeros(N_STATES)
+            self._input_step = np.zeros(N_STATES)
+            self._Bd = np.ascontiguousarray(self.design.Bd[:, 0])
         super().__init__(LQRGains(tuple(self.design.K)), dt, current_limit_a)
 
     def set_gains(self, gains: LQRGains) -> None:
@@ -205,7 +209,7 @@ class LQR(Controller):
         for f in (*self._noise, self._lpf, *self._differences):
             f.reset()
         self._x[:] = 0.0
-        self._predicted: np.ndarray | None = None
+        self._primed = False
 
     def _strains(self, sample: np.ndarray) -> tuple[float, float]:
         base, second = sample[BASE_STRAIN], sample[SECOND_STRAIN]
@@ -238,20 +242,32 @@ class LQR(Controller):
         return u
 
     def _estimate(self, sample: np.ndarray, base: float, x6: float) -> None:
-        """Kalman measurement update of the absolute state; X1 then made theta - r."""
+        """Kalman measurement update of the absolute state; X1 then made theta - r.
+
+        Works in preallocated buffers: the loop's hot path allocates nothing.
+        """
         y = self._y
         y[0], y[1], y[2], y[3] = sample[ANGLE], sample[SPEED], base, x6
-        if self._predicted is None:
-            self._predicted = np.zeros(N_STATES)
-            self._predicted[list(MEASURED)] = y
+        predicted = self._predicted
+        if not self._primed:
+            predicted[:] = 0.0
+            for i, k in enumerate(MEASURED):
+                predicted[k] = y[i]
+            self._primed = True
+        innovation = self._innovation
+        np.dot(self._C, predicted, out=innovation)
+        np.subtract(y, innovation, out=innovation)
         x = self._x
-        x[:] = self._predicted + self._kalman_gain @ (y - self._C @ self._predicted)
+        np.dot(self._kalman_gain, innovation, out=x)
+        x += predicted
         x[0] -= sample[REFERENCE]
 
     def _predict(self, reference: float, u: float) -> None:
         x = self._x
         x[0] += reference
-        self._predicted = self.design.Ad @ x + self.design.Bd[:, 0] * u
+        np.dot(self.design.Ad, x, out=self._predicted)
+        np.multiply(self._Bd, u, out=self._input_step)
+        self._predicted += self._input_step
 
     def linear_system(self) -> control.StateSpace:
         dt = self.dt
