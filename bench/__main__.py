@@ -11,7 +11,7 @@ import pathlib
 import platform
 import sys
 
-MODULES = ("plant", "control")
+MODULES = ("plant", "control", "loop")
 
 
 def main(names: list[str]) -> int:

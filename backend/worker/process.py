@@ -9,6 +9,7 @@ changed). Then the outputs are zeroed and the DAQ released before the process ex
 
 from __future__ import annotations
 
+import gc
 import os
 import queue
 import sys
@@ -42,10 +43,20 @@ def worker_main(
         return
     core = LoopCore(config, daq, ring, events.put)
     stop = threading.Event()
+    notices: list[str] = []
+    started = threading.Event()
     thread = threading.Thread(
-        target=_loop_thread, args=(core, stop, events), name="hardware-loop", daemon=True
+        target=_loop_thread,
+        args=(core, stop, started, notices, events),
+        name="hardware-loop",
+        daemon=True,
     )
+    gc.collect()
+    gc.freeze()  # a collection never scans the start-up heap while the loop runs
     thread.start()
+    started.wait()
+    # Sent from this thread: the queue's feeder thread inherits this one's scheduling.
+    events.put({"event": "ready", "pid": os.getpid(), "notices": notices})
     reason = "worker error"
     try:
         reason = _serve(core, commands, events, thread, parent_pid)
@@ -63,13 +74,19 @@ def worker_main(
         ring.close()
 
 
-def _loop_thread(core: LoopCore, stop: threading.Event, events: Queue) -> None:
+def _loop_thread(
+    core: LoopCore,
+    stop: threading.Event,
+    started: threading.Event,
+    notices: list[str],
+    events: Queue,
+) -> None:
     config = core.config
     if config.realtime:
-        notices = apply_realtime(config)
+        notices.extend(apply_realtime(config))
     else:
-        notices = ["real-time settings off (WorkerConfig.realtime = False)"]
-    events.put({"event": "ready", "pid": os.getpid(), "notices": notices})
+        notices.append("real-time settings off (WorkerConfig.realtime = False)")
+    started.set()
     try:
         run_loop(core, MonotonicClock(round(config.spin_s * 1e9)), config.period_ns, stop.is_set)
     except BaseException:
