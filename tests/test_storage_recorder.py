@@ -5,7 +5,7 @@ import signal
 import subprocess
 import sys
 import textwrap
-from datetime import UTC
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
@@ -23,7 +23,12 @@ from backend.storage.models import (
     RunStatus,
 )
 from backend.storage.recorder import RunRecorder
-from backend.storage.runs import RESTART_REASON, delete_run, mark_unfinished_runs_aborted
+from backend.storage.runs import (
+    RESTART_REASON,
+    delete_run,
+    list_runs,
+    mark_unfinished_runs_aborted,
+)
 from backend.storage.signals import read_signals
 
 PD_RUN = RunCreate(
@@ -206,3 +211,41 @@ def test_deleting_a_run_deletes_its_signals_and_gain_changes(db_engine):
         assert session.exec(select(RunSignalChunk)).all() == []
         with pytest.raises(RunNotFound, match=f"no run with id {recorder.run_id}"):
             read_signals(session, recorder.run_id)
+
+
+def test_list_runs_filters_by_label_tag_controller_status_newest_first(db_engine):
+    runs = [
+        ("PD step", ["a", "b"], "pd"),
+        ("pd sine 100%", ["ab"], "pd"),
+        ("LQR step", [], "lqr"),
+        ("lqr_x", ['q"a"'], "lqr"),
+    ]
+    start = datetime(2026, 1, 1, tzinfo=UTC)
+    with Session(db_engine) as session:
+        for minute, (label, tags, controller) in enumerate(runs):
+            session.add(
+                Run(
+                    **PD_RUN.model_dump(exclude={"label", "tags", "controller_type"}),
+                    label=label,
+                    tags=tags,
+                    controller_type=controller,
+                    started_at=start + timedelta(minutes=minute),
+                    status=RunStatus.completed if minute % 2 else RunStatus.running,
+                )
+            )
+        session.commit()
+
+        def labels(**filters) -> tuple[list[str], int]:
+            page, total = list_runs(session, **filters)
+            return [run.label for run in page], total
+
+        assert labels() == (["lqr_x", "LQR step", "pd sine 100%", "PD step"], 4)
+        assert labels(label="pd") == (["pd sine 100%", "PD step"], 2)
+        assert labels(label="0%") == (["pd sine 100%"], 1)
+        assert labels(label="r_") == (["lqr_x"], 1)
+        assert labels(tag="a") == (["PD step"], 1)
+        assert labels(tag="ab") == (["pd sine 100%"], 1)
+        assert labels(tag='q"a"') == (["lqr_x"], 1)
+        assert labels(tag="c") == ([], 0)
+        assert labels(controller_type="lqr", status=RunStatus.completed) == (["lqr_x"], 1)
+        assert labels(limit=2, offset=1) == (["LQR step", "pd sine 100%"], 4)

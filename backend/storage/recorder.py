@@ -97,8 +97,8 @@ class RunRecorder:
         self.flush_if_due()
 
     def record_gain_change(self, tick: int, controller_type: str, gains: Mapping[str, Any]) -> None:
-        """Note the controller and gains in force from loop tick `tick` on (written at the
-        next flush)."""
+        """Note the controller and gains in force from `tick` on, counted from the run's
+        first sample (written at the next flush)."""
         self._check_open()
         change = RunGainChange(
             run_id=self.run_id, tick=tick, controller_type=controller_type, gains=dict(gains)
