@@ -103,7 +103,7 @@ class GainChangePublic(SQLModel):
 
 
 class RunGainChange(SQLModel, table=True):
-    """The controller and gains in force from `tick` (the loop's tick index) on."""
+    """The controller and gains in force from `tick` on (ticks from the run's first sample)."""
 
     __tablename__ = "run_gain_change"
 
