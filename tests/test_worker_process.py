@@ -25,7 +25,9 @@ PD_GAINS = {"kp": 2.9, "kd": 1.4}
 
 
 def config(backend="sim", **fields):
-    return WorkerConfig(**{"backend": backend, "realtime": False, "ring_capacity": 4096, **fields})
+    """Not real-time, and a watchdog a loaded test machine does not trip."""
+    defaults = {"realtime": False, "ring_capacity": 4096, "max_consecutive_overruns": 10_000}
+    return WorkerConfig(**{"backend": backend, **defaults, **fields})
 
 
 def wait_for(predicate, timeout_s=15.0, what="condition"):
