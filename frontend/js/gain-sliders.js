@@ -1,0 +1,73 @@
+// Gain sliders with numeric entry for one controller, built from its ranges
+// (GET /api/controllers: {gain: {default, min, max}}). A moved slider or an entered number
+// is handed to onChange(name, value); values shown follow the live gains unless the
+// operator is editing that gain.
+
+const SLIDER_STEPS = 500;
+
+function roundForDisplay(value) {
+  return Number.parseFloat(Number(value).toPrecision(4));
+}
+
+export class GainSliders {
+  constructor(container, onChange) {
+    this.container = container;
+    this.onChange = onChange;
+    this.rows = new Map();
+  }
+
+  /** Builds one row per gain of `ranges`, showing `values` (missing: the default). */
+  build(ranges, values) {
+    this.container.replaceChildren();
+    this.rows.clear();
+    for (const [name, range] of Object.entries(ranges)) {
+      const row = document.createElement("div");
+      row.className = "gain";
+      row.dataset.gain = name;
+      row.innerHTML = `
+        <span class="gain-name"></span>
+        <input type="range" aria-label="${name} slider">
+        <input type="number" step="any" aria-label="${name}">
+        <span class="gain-range"></span>`;
+      const [label, slider, number, rangeText] = row.children;
+      label.textContent = name;
+      for (const input of [slider, number]) {
+        input.min = range.min;
+        input.max = range.max;
+      }
+      slider.step = (range.max - range.min) / SLIDER_STEPS;
+      rangeText.textContent = `${range.min} … ${range.max} (default ${range.default})`;
+      slider.addEventListener("input", () => {
+        number.value = roundForDisplay(slider.value);
+        this.onChange(name, Number(slider.value));
+      });
+      number.addEventListener("change", () => {
+        const value = Number(number.value);
+        if (number.value === "" || !(value >= range.min && value <= range.max)) {
+          number.setCustomValidity(`${name} must be in ${range.min} … ${range.max}`);
+          number.reportValidity();
+          return;
+        }
+        number.setCustomValidity("");
+        slider.value = value;
+        this.onChange(name, value);
+      });
+      this.rows.set(name, { slider, number, range });
+      this.container.append(row);
+    }
+    this.show(values, { force: true });
+  }
+
+  /** Shows live gain values; a gain whose inputs have focus is left as the operator has it. */
+  show(values, { force = false } = {}) {
+    for (const [name, { slider, number, range }] of this.rows) {
+      const value = values?.[name] ?? range.default;
+      if (value === null) continue;
+      if (!force && (document.activeElement === slider || document.activeElement === number)) {
+        continue;
+      }
+      slider.value = value;
+      number.value = roundForDisplay(value);
+    }
+  }
+}

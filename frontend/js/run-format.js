@@ -1,0 +1,54 @@
+// How runs are shown in tables: metric columns, numbers, times, gains.
+
+export const METRICS = [
+  { key: "iae", title: "IAE [rad·s]" },
+  { key: "overshoot", title: "overshoot [%]", scale: 100 },
+  { key: "settling_time_s", title: "settling [s]" },
+  { key: "steady_state_error_deg", title: "ss error [deg]" },
+  { key: "peak_current_a", title: "peak current [A]" },
+  { key: "base_strain_peak_v", title: "base strain peak [V]" },
+  { key: "second_strain_peak_v", title: "second strain peak [V]" },
+  { key: "second_strain_settling_time_s", title: "second strain settling [s]" },
+];
+
+export function formatNumber(value, scale = 1) {
+  if (value === null || value === undefined) return "–";
+  return Number.parseFloat((value * scale).toPrecision(4)).toString();
+}
+
+export function formatMetric(run, metric) {
+  return formatNumber(run.metrics?.[metric.key], metric.scale);
+}
+
+export function formatTime(iso) {
+  return iso ? new Date(iso).toLocaleString() : "–";
+}
+
+export function durationSeconds(run) {
+  if (!run.ended_at) return null;
+  return (Date.parse(run.ended_at) - Date.parse(run.started_at)) / 1000;
+}
+
+export function formatReference(reference) {
+  if (!reference?.type) return "–";
+  const period = reference.period_s ? `, ${reference.period_s} s` : "";
+  return `${reference.type} ${reference.amplitude_deg}°${period}`;
+}
+
+export function formatGains(gains) {
+  return Object.entries(gains ?? {})
+    .map(([name, value]) => `${name} ${formatNumber(value)}`)
+    .join(", ");
+}
+
+export function runTitle(run) {
+  return `#${run.id}${run.label ? ` ${run.label}` : ""}`;
+}
+
+/** A table cell with text, and a class. */
+export function cell(text, className = "") {
+  const td = document.createElement("td");
+  td.textContent = text;
+  if (className) td.className = className;
+  return td;
+}

@@ -1,0 +1,202 @@
+// Runs page: stored runs with their metrics, filtered on the server; delete, download,
+// and a selection to compare.
+
+import { del, get } from "./api.js";
+import { followEstop, mountHeader } from "./header.js";
+import {
+  METRICS,
+  cell,
+  durationSeconds,
+  formatGains,
+  formatMetric,
+  formatNumber,
+  formatReference,
+  formatTime,
+} from "./run-format.js";
+
+const PAGE_SIZE = 50;
+const REFRESH_WHILE_RUNNING_MS = 2000;
+
+const byId = (id) => document.getElementById(id);
+const filters = byId("filters");
+const table = byId("runs-table");
+const compareButton = byId("compare-selected");
+const message = byId("message");
+const selected = new Set();
+let offset = 0;
+let refreshTimer = null;
+
+function report(error) {
+  message.textContent = error?.message ?? String(error);
+}
+
+mountHeader(report);
+followEstop();
+
+const COLUMNS = [
+  "",
+  "run",
+  "label",
+  "tags",
+  "controller",
+  "gains",
+  "reference",
+  "status",
+  "started",
+  "length [s]",
+  ...METRICS.map((m) => m.title),
+  "lateness p99 [ms]",
+  "signals",
+  "",
+];
+const NUMERIC_FROM = 9;
+
+table.querySelector("thead tr").append(
+  ...COLUMNS.map((title, index) => {
+    const th = document.createElement("th");
+    th.textContent = title;
+    if (index >= NUMERIC_FROM && index < COLUMNS.length - 2) th.className = "number";
+    return th;
+  }),
+);
+
+function query() {
+  const params = new URLSearchParams({ limit: PAGE_SIZE, offset });
+  for (const [name, value] of new FormData(filters)) {
+    if (value) params.set(name, value);
+  }
+  return params;
+}
+
+function statusBadge(run) {
+  const td = document.createElement("td");
+  const badge = document.createElement("span");
+  const kinds = { completed: "ok", stopped: "warn", aborted: "bad", running: "" };
+  badge.className = `badge ${kinds[run.status] ?? ""}`;
+  badge.textContent = run.status;
+  if (run.reason) badge.title = run.reason;
+  td.append(badge);
+  return td;
+}
+
+function downloadLinks(run) {
+  const td = document.createElement("td");
+  td.className = "downloads";
+  for (const format of ["csv", "mat", "json"]) {
+    const link = document.createElement("a");
+    link.href = `/api/runs/${run.id}/signals?format=${format}`;
+    link.download = `flexlab-run-${run.id}.${format}`;
+    link.textContent = format;
+    td.append(link);
+  }
+  return td;
+}
+
+function selectBox(run) {
+  const td = document.createElement("td");
+  const box = document.createElement("input");
+  box.type = "checkbox";
+  box.setAttribute("aria-label", `select run ${run.id}`);
+  box.checked = selected.has(run.id);
+  box.addEventListener("change", () => {
+    if (box.checked) selected.add(run.id);
+    else selected.delete(run.id);
+    showSelection();
+  });
+  td.append(box);
+  return td;
+}
+
+function deleteButton(run) {
+  const td = document.createElement("td");
+  const button = document.createElement("button");
+  button.type = "button";
+  button.className = "danger";
+  button.textContent = "Delete";
+  button.disabled = run.status === "running";
+  button.addEventListener("click", async () => {
+    if (!confirm(`Delete run ${run.id}${run.label ? ` “${run.label}”` : ""} and its signals?`)) {
+      return;
+    }
+    try {
+      await del(`/api/runs/${run.id}`);
+      selected.delete(run.id);
+      showSelection();
+      await load();
+    } catch (error) {
+      report(error);
+    }
+  });
+  td.append(button);
+  return td;
+}
+
+function runRow(run) {
+  const row = document.createElement("tr");
+  row.dataset.runId = run.id;
+  row.append(
+    selectBox(run),
+    cell(run.id),
+    cell(run.label ?? ""),
+    cell(run.tags.join(", ")),
+    cell(run.controller_type.toUpperCase()),
+    cell(formatGains(run.gains)),
+    cell(formatReference(run.reference)),
+    statusBadge(run),
+    cell(formatTime(run.started_at)),
+    cell(formatNumber(durationSeconds(run)), "number"),
+    ...METRICS.map((metric) => cell(formatMetric(run, metric), "number")),
+    cell(formatNumber(run.timing?.lateness_p99_ms), "number"),
+    downloadLinks(run),
+    deleteButton(run),
+  );
+  return row;
+}
+
+function showSelection() {
+  compareButton.disabled = selected.size < 2;
+  compareButton.textContent = `Compare selected (${selected.size})`;
+}
+
+async function load() {
+  clearTimeout(refreshTimer);
+  const page = await get(`/api/runs?${query()}`);
+  const body = table.querySelector("tbody");
+  body.replaceChildren(...page.items.map(runRow));
+  if (page.items.length === 0) {
+    const row = document.createElement("tr");
+    const empty = cell("No runs match.");
+    empty.colSpan = COLUMNS.length;
+    row.append(empty);
+    body.append(row);
+  }
+  const last = Math.min(page.offset + page.items.length, page.total);
+  byId("page-state").textContent = `${page.total ? page.offset + 1 : 0}–${last} of ${page.total}`;
+  byId("page-previous").disabled = page.offset === 0;
+  byId("page-next").disabled = last >= page.total;
+  message.textContent = "";
+  if (page.items.some((run) => run.status === "running")) {
+    refreshTimer = setTimeout(() => load().catch(report), REFRESH_WHILE_RUNNING_MS);
+  }
+}
+
+filters.addEventListener("submit", (event) => {
+  event.preventDefault();
+  offset = 0;
+  load().catch(report);
+});
+filters.addEventListener("change", () => filters.requestSubmit());
+byId("page-previous").addEventListener("click", () => {
+  offset = Math.max(0, offset - PAGE_SIZE);
+  load().catch(report);
+});
+byId("page-next").addEventListener("click", () => {
+  offset += PAGE_SIZE;
+  load().catch(report);
+});
+compareButton.addEventListener("click", () => {
+  location.href = `/compare.html?runs=${[...selected].join(",")}`;
+});
+
+showSelection();
+load().catch(report);

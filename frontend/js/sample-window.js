@@ -1,0 +1,74 @@
+// The last samples of the live stream, every one of them, in contiguous typed arrays so
+// that the visible window is a view (subarray), not a copy. Storage is twice the capacity;
+// when it fills, the newest `capacity` samples move to the front.
+
+export const CHANNELS = ["reference", "angle", "speed", "base_strain", "second_strain", "effort"];
+
+export class SampleWindow {
+  constructor(capacity) {
+    this.capacity = capacity;
+    this.t = new Float64Array(2 * capacity);
+    this.values = Object.fromEntries(CHANNELS.map((name) => [name, new Float64Array(2 * capacity)]));
+    this.length = 0;
+    this.received = 0;
+    this.gaps = 0;
+    this.revision = 0;
+    this.periodS = Infinity;
+  }
+
+  clear() {
+    this.length = 0;
+    this.revision += 1;
+  }
+
+  /** Appends a samples frame: {t: [...], reference: [...], ...}, equal-length arrays. */
+  append(frame) {
+    const count = frame.t.length;
+    if (count === 0) return;
+    if (this.length > 0 && frame.t[0] <= this.t[this.length - 1]) this.clear();
+    this.countGaps(frame.t);
+    const keep = Math.min(count, this.capacity);
+    const skip = count - keep;
+    if (this.length + keep > this.t.length) this.compact(this.capacity - keep);
+    this.t.set(frame.t.slice(skip), this.length);
+    for (const name of CHANNELS) this.values[name].set(frame[name].slice(skip), this.length);
+    this.length += keep;
+    this.received += count;
+    this.revision += 1;
+  }
+
+  countGaps(times) {
+    let previous = this.length > 0 ? this.t[this.length - 1] : null;
+    for (const t of times) {
+      if (previous !== null) {
+        const step = t - previous;
+        if (step > 0 && step < this.periodS) this.periodS = step;
+        if (step > 1.5 * this.periodS) this.gaps += 1;
+      }
+      previous = t;
+    }
+  }
+
+  compact(kept) {
+    const from = this.length - kept;
+    this.t.copyWithin(0, from, this.length);
+    for (const name of CHANNELS) this.values[name].copyWithin(0, from, this.length);
+    this.length = kept;
+  }
+
+  /** The samples of the last `seconds`: {t, reference, ...} as views, and the x range. */
+  lastSeconds(seconds) {
+    const end = this.length;
+    const latest = end > 0 ? this.t[end - 1] : 0;
+    let start = 0;
+    let stop = end;
+    while (start < stop) {
+      const middle = (start + stop) >> 1;
+      if (this.t[middle] < latest - seconds) start = middle + 1;
+      else stop = middle;
+    }
+    const view = { t: this.t.subarray(start, end), range: [latest - seconds, latest] };
+    for (const name of CHANNELS) view[name] = this.values[name].subarray(start, end);
+    return view;
+  }
+}
