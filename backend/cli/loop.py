@@ -7,20 +7,19 @@ import dataclasses
 import sys
 from typing import Any
 
-import numpy as np
-
-from backend.cli.args import finite_float, positive_float
 from backend.cli.gains import controller_from_args, gains_from_args
 from backend.cli.simulate import (
     add_controller_arguments,
     add_plant_arguments,
+    add_run_arguments,
     plant_options,
     print_report,
+    write_csv,
 )
 from backend.simulation.metrics import step_metrics
 from backend.simulation.reference import Reference
 from backend.worker import HardwareWorker, SelectController, WorkerConfig, WorkerStartupError
-from backend.worker.recorder import SIGNALS, RunRecord
+from backend.worker.recorder import RunRecord
 from hardware.daq import BACKENDS, DaqConfig, SimConfig
 from hardware.params import payload_model
 
@@ -35,10 +34,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKENDS, default="sim", help="DAQ backend")
     add_plant_arguments(p)
     add_controller_arguments(p)
-    p.add_argument("--step-deg", type=finite_float, default=100.0, help="step size [deg]")
-    p.add_argument("--duration", type=positive_float, default=10.0, help="run length [s]")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--csv", metavar="FILE", help="write the signals to FILE")
+    add_run_arguments(p)
     return p
 
 
@@ -74,13 +70,6 @@ def report(args: argparse.Namespace, record: RunRecord) -> dict:
     }
 
 
-def write_csv(path: str, record: RunRecord) -> None:
-    """Signals in `SIGNALS` order (as `flexlab simulate --csv`), SI units, one row per tick."""
-    np.savetxt(
-        path, record.table(), delimiter=",", header=",".join(SIGNALS), comments="", fmt="%.9g"
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     config = worker_config(args)
     controller_from_args(args, payload_model(args.payload))  # a bad gain names its flag
@@ -100,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         worker.stop()
     if args.csv:
-        write_csv(args.csv, record)
+        write_csv(args.csv, record.table())
     print_report(report(args, record), args.json)
     if record.status != "completed":
         print(f"flexlab loop: error: the run was {record.status}: {record.reason}", file=sys.stderr)

@@ -39,11 +39,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="simulate a closed-loop step response offline")
     add_plant_arguments(p)
     add_controller_arguments(p)
+    add_run_arguments(p)
+    return p
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """The step, the run length and the output flags."""
     p.add_argument("--step-deg", type=finite_float, default=100.0, help="step size [deg]")
     p.add_argument("--duration", type=positive_float, default=10.0, help="run length [s]")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--csv", metavar="FILE", help="write the signals to FILE")
-    return p
 
 
 def plant_options(args: argparse.Namespace) -> PlantOptions:
@@ -56,11 +61,9 @@ def build_controller(args: argparse.Namespace) -> Controller:
     return controller_from_args(args, payload_model(args.payload))
 
 
-def write_csv(path: str, result: SimulationResult) -> None:
-    """Signals in `COLUMNS` order, SI units, one row per tick."""
-    np.savetxt(
-        path, result.table(), delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g"
-    )
+def write_csv(path: str, table: np.ndarray) -> None:
+    """A run's (T, 7) signals in `COLUMNS` order, SI units, one row per tick."""
+    np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
 
 
 def gains_of(controller: Controller) -> dict:
@@ -101,6 +104,6 @@ def run(args: argparse.Namespace) -> int:
     controller = build_controller(args)
     result = simulate(plant, controller, Reference("step", args.step_deg), args.duration)
     if args.csv:
-        write_csv(args.csv, result)
+        write_csv(args.csv, result.table())
     print_report(report(args, controller, result), args.json)
     return 0

@@ -8,10 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from backend.simulation.runner import COLUMNS
 from backend.worker.ring import FIELD, SampleBatch
 from backend.worker.timing import timing_summary
 
-SIGNALS = ("t", "reference", "angle", "speed", "base_strain", "second_strain", "effort")
+SIGNALS = COLUMNS
+"""A run's recorded columns: the same as an offline run's."""
 
 
 @dataclass
