@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/flexlab demo
+	$(BIN)/flexlab serve
 
 lint: $(STAMP)
 	$(BIN)/ruff check backend hardware tests bench migrations

@@ -6,9 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from backend.cli import analyze, demo, design, loop, simulate
+from backend.cli import analyze, demo, design, loop, serve, simulate
 
-SUBCOMMANDS = (simulate, demo, design, analyze, loop)
+SUBCOMMANDS = (simulate, demo, design, analyze, loop, serve)
 
 
 class ArgumentParser(argparse.ArgumentParser):

@@ -1,0 +1,79 @@
+"""The controllers the API offers: each gain's default and valid range, and the check of a
+gain set against them (the registry then builds the controller and judges the rest)."""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+from backend.app.errors import InvalidInput
+from backend.control.dither import DitherGains
+from backend.control.filters import LPF_HZ
+from backend.control.registry import CONTROLLERS, build_controller, gain_names
+
+GAIN_RANGES = {
+    "kp": (0.0, 20.0),
+    "kd": (0.0, 10.0),
+    "ki": (0.0, 20.0),
+    "e_window_rad": (0.0, 1.0),
+    "kb": (0.0, 10.0),
+    "ks": (0.0, 10.0),
+    "lpf_hz": (1.0, 50.0),
+    "boundary_layer": (0.0, 1.0),
+    "dither_a": (0.0, 1.0),
+    "dither_hz": (1.0, 50.0),
+}
+"""Valid range of each gain [its unit: A/rad, A·s/rad, A/(rad·s), rad, A/V, Hz, A]."""
+
+SPECIAL_DEFAULTS = {"lpf_hz": LPF_HZ, "dither_a": 0.0, "dither_hz": DitherGains().frequency_hz}
+"""Defaults not held by a gains dataclass (dither off unless dither_a > 0)."""
+
+
+@cache
+def default_gains(controller_type: str) -> dict[str, float]:
+    """Every gain key of the controller with its default (the thesis values)."""
+    built = build_controller(controller_type)
+    return {
+        key: float(SPECIAL_DEFAULTS[key] if key in SPECIAL_DEFAULTS else getattr(built.gains, key))
+        for key in gain_names(controller_type)
+    }
+
+
+def catalogue() -> list[dict[str, Any]]:
+    """For each controller: its gains with default, min and max (the dashboard's sliders)."""
+    return [
+        {
+            "type": name,
+            "gains": {
+                key: {"default": value, "min": GAIN_RANGES[key][0], "max": GAIN_RANGES[key][1]}
+                for key, value in default_gains(name).items()
+            },
+        }
+        for name in CONTROLLERS
+    ]
+
+
+def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str = "") -> None:
+    """InvalidInput naming the first gain that does not apply, is not a number or is out of
+    range; then the registry's own check (a controller that cannot be built)."""
+    if controller_type not in CONTROLLERS:
+        raise InvalidInput(
+            f"{field_prefix}type",
+            f"unknown controller {controller_type!r} (known: {', '.join(CONTROLLERS)})",
+        )
+    allowed = gain_names(controller_type)
+    for key, value in gains.items():
+        field = f"{field_prefix}{key}"
+        if key not in allowed:
+            raise InvalidInput(
+                field, f"does not apply to {controller_type} (its gains: {', '.join(allowed)})"
+            )
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InvalidInput(field, f"must be a number, got {value!r}")
+        low, high = GAIN_RANGES[key]
+        if not low <= value <= high:
+            raise InvalidInput(field, f"must be in {low:g}..{high:g}, got {value!r}")
+    try:
+        build_controller(controller_type, gains)
+    except ValueError as exc:
+        raise InvalidInput(f"{field_prefix.rstrip('.') or 'gains'}", str(exc)) from None

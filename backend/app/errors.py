@@ -1,0 +1,74 @@
+"""Errors the routes raise and their JSON bodies: `detail` names the field."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+
+class Conflict(Exception):
+    """409: the request is valid but the lab's state refuses it (run active, E-stop, lease)."""
+
+
+class NotFound(Exception):
+    """404."""
+
+
+class Unavailable(Exception):
+    """503: the hardware worker is gone."""
+
+
+class InvalidInput(ValueError):
+    """422 for a value FastAPI's validation cannot judge (e.g. a gain the controller lacks)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def _field_of(location: tuple | list) -> str:
+    """('body', 'controller', 'kp') -> 'controller.kp'; ('query', 'limit') -> 'limit'."""
+    parts = [str(part) for part in location[1:]] if len(location) > 1 else list(map(str, location))
+    return ".".join(parts)
+
+
+async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = exc.errors()
+    first = errors[0]
+    field = _field_of(first.get("loc", ()))
+    return JSONResponse(
+        status_code=422,
+        content={
+            "detail": f"{field}: {first['msg']}" if field else first["msg"],
+            "field": field,
+            "errors": jsonable_errors(errors),
+        },
+    )
+
+
+def jsonable_errors(errors: list[dict]) -> list[dict]:
+    """FastAPI's error list without the non-JSON `ctx` / `input` values."""
+    return [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in errors]
+
+
+async def _invalid_input(_request: Request, exc: InvalidInput) -> JSONResponse:
+    return JSONResponse(
+        status_code=422,
+        content={"detail": f"{exc.field}: {exc}", "field": exc.field, "errors": []},
+    )
+
+
+def _plain(status_code: int):
+    async def handler(_request: Request, exc: Exception) -> JSONResponse:
+        return JSONResponse(status_code=status_code, content={"detail": str(exc)})
+
+    return handler
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(InvalidInput, _invalid_input)
+    app.add_exception_handler(Conflict, _plain(409))
+    app.add_exception_handler(NotFound, _plain(404))
+    app.add_exception_handler(Unavailable, _plain(503))

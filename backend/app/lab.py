@@ -1,0 +1,235 @@
+"""The lab as the routes see it: the hardware worker, the stored runs and the lease.
+
+Every method blocks briefly (commands are confirmed by the worker's events, a run by its
+first tick): call them from sync routes, which FastAPI runs in its thread pool.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy.engine import Engine
+
+from backend.app.auth import ControlLease
+from backend.app.controllers import checked_gains, default_gains
+from backend.app.errors import Conflict, InvalidInput, Unavailable
+from backend.app.persister import RunPersister, TrackedRun
+from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
+from backend.storage.models import RunCreate
+from backend.storage.recorder import RunRecorder as StoredRun
+from backend.worker import EStop, HardwareWorker, ResetEStop, SelectController, StopRun, UpdateGains
+
+CONFIRM_TIMEOUT_S = 2.0
+"""How long a command may take to show in the worker's state (it applies within a tick)."""
+INITIAL_CONTROLLER = ControllerSpec(type="pd")
+STATUS_TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
+
+
+class Lab:
+    def __init__(
+        self,
+        worker: HardwareWorker,
+        engine: Engine,
+        lease: ControlLease,
+        payload_g: int | None,
+        simulated: bool,
+    ) -> None:
+        self.worker = worker
+        self.engine = engine
+        self.lease = lease
+        self.payload_g = payload_g
+        self.simulated = simulated
+        self.persister = RunPersister(worker)
+        self._command_lock = threading.Lock()
+        self._run_lock = threading.Lock()
+
+    def start(self) -> None:
+        self.persister.start()
+        self.select_controller(INITIAL_CONTROLLER)
+
+    def shutdown(self) -> None:
+        """Stop an active run (stored as stopped), store what arrived, stop the worker
+        (outputs zeroed)."""
+        active = self.persister.active()
+        if active is not None and self.worker.status()["alive"]:
+            self.worker.stop_run()
+            active.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s)
+        self.persister.stop()
+        self.worker.stop()
+
+    # -- reading -----------------------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        state = self.worker.status()
+        active = self.persister.active()
+        lease = self.lease.state()
+        return {
+            "backend": state["backend"],
+            "worker_alive": state["alive"],
+            "estop": state["estop"],
+            "estop_reason": state["estop_reason"],
+            "enabled": state["enabled"],
+            "controller": None
+            if state["controller"] is None
+            else {"type": state["controller"], "gains": state["gains"]},
+            "reference": reference_public(state["reference"]),
+            "active_run": None
+            if active is None
+            else {"id": active.run_id, "label": active.label, "duration_s": active.duration_s},
+            "timing": {key: state["timing"].get(key) for key in STATUS_TIMING_KEYS},
+            "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
+            "samples_written": state["samples_written"],
+            "worker_death": state["worker_death"],
+        }
+
+    def controller(self) -> ControllerState | None:
+        state = self.worker.status()
+        if state["controller"] is None:
+            return None
+        return ControllerState(type=state["controller"], gains=state["gains"])
+
+    # -- control -----------------------------------------------------------------------------
+
+    def select_controller(self, spec: ControllerSpec, field_prefix: str = "") -> ControllerState:
+        """Select the controller with its gains (defaults for the missing ones), live."""
+        checked_gains(spec.type, spec.gains, field_prefix)
+        gains = {**default_gains(spec.type), **spec.gains}
+        with self._command_lock:
+            self._send(SelectController(spec.type, gains))
+            return self._confirm_controller(spec.type, gains)
+
+    def update_gains(self, gains: dict[str, Any]) -> ControllerState:
+        """Change some gains of the live controller; the others keep their values."""
+        with self._command_lock:
+            current = self.controller()
+            if current is None:
+                raise Conflict("no controller selected: PUT /api/controller first")
+            checked_gains(current.type, gains)
+            self._send(UpdateGains(gains))
+            return self._confirm_controller(current.type, {**current.gains, **gains})
+
+    def start_run(self, request: RunRequest) -> int:
+        """Select the run's controller, start the run on the worker, store it; its id.
+
+        Conflict if a run is active or the E-stop is latched."""
+        payload_g = self._payload(request.payload_g)
+        reference = request.reference.reference()
+        with self._run_lock:
+            state = self.worker.status()
+            self._check_alive(state)
+            if state["estop"]:
+                raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
+            active = self.persister.active()
+            if active is not None or state["active_run"] is not None:
+                shown = active.run_id if active is not None else "of the worker"
+                raise Conflict(f"run {shown} is active: stop it or wait for it to end")
+            controller = self.select_controller(request.controller, "controller.")
+            ring_index = self.worker.write_index
+            worker_run_id = self.worker.start_run(reference, request.duration_s)
+            self._await_run_start(worker_run_id)
+            stored = StoredRun(
+                self.engine,
+                RunCreate(
+                    label=request.label,
+                    tags=request.tags,
+                    backend=self.worker.config.backend,
+                    payload_g=payload_g,
+                    controller_type=controller.type,
+                    gains=controller.gains,
+                    reference=request.reference.model_dump(),
+                ),
+            )
+            self.persister.track(
+                TrackedRun(
+                    stored.run_id,
+                    worker_run_id,
+                    stored,
+                    ring_index,
+                    request.label,
+                    request.duration_s,
+                )
+            )
+            return stored.run_id
+
+    def stop_run(self, run_id: int) -> None:
+        """Stop the stored run `run_id` if it executes, and wait until it is stored."""
+        run = self.persister.tracked(run_id)
+        if run is None:
+            raise Conflict(f"run {run_id} is not executing")
+        self._send(StopRun())
+        run.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s)
+
+    def estop(self, reason: str) -> dict[str, Any]:
+        self._send(EStop(reason))
+        self._await(lambda state: state["estop"], "the E-stop to latch")
+        return self.status()
+
+    def reset_estop(self) -> dict[str, Any]:
+        before = self.worker.status().get("last_rejection")
+        self._send(ResetEStop())
+
+        def settled(state: dict[str, Any]) -> bool:
+            return not state["estop"] or state.get("last_rejection") is not before
+
+        state = self._await(settled, "the E-stop reset")
+        if state["estop"]:
+            raise Conflict(f"the E-stop did not reset: {state['last_rejection']['reason']}")
+        return self.status()
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _payload(self, payload_g: int | None) -> int | None:
+        if not self.simulated or payload_g is None:
+            return payload_g if payload_g is not None else self.payload_g
+        if payload_g != self.payload_g:
+            raise InvalidInput(
+                "payload_g",
+                f"the simulator runs with {self.payload_g} g (FLEXLAB_SIM_PAYLOAD_G), not"
+                f" {payload_g} g",
+            )
+        return payload_g
+
+    def _send(self, command: Any) -> None:
+        try:
+            self.worker.command(command)
+        except RuntimeError as exc:
+            raise Unavailable(str(exc)) from None
+
+    def _check_alive(self, state: dict[str, Any]) -> None:
+        if not state["alive"]:
+            raise Unavailable(f"the hardware worker is not running: {state['worker_death']}")
+
+    def _await(self, predicate: Callable[[dict[str, Any]], bool], what: str) -> dict[str, Any]:
+        """The worker's state once `predicate` holds (bounded poll of a real process)."""
+        deadline = time.monotonic() + CONFIRM_TIMEOUT_S
+        while True:
+            state = self.worker.status()
+            if predicate(state):
+                return state
+            self._check_alive(state)
+            if time.monotonic() > deadline:
+                raise Unavailable(f"the hardware worker did not confirm {what} in time")
+            time.sleep(0.005)
+
+    def _confirm_controller(self, controller_type: str, gains: dict[str, Any]) -> ControllerState:
+        self._await(
+            lambda s: s["controller"] == controller_type and s["gains"] == gains,
+            "the controller change",
+        )
+        return ControllerState(type=controller_type, gains=gains)
+
+    def _await_run_start(self, worker_run_id: int) -> None:
+        marker = f"StartRun(run_id={worker_run_id},"
+
+        def started_or_rejected(state: dict[str, Any]) -> bool:
+            rejection = state.get("last_rejection") or {}
+            return self.worker.run(worker_run_id) is not None or marker in rejection.get(
+                "command", ""
+            )
+
+        state = self._await(started_or_rejected, "the run's start")
+        if self.worker.run(worker_run_id) is None:
+            raise Conflict(f"the worker refused the run: {state['last_rejection']['reason']}")

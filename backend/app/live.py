@@ -1,0 +1,140 @@
+"""The live fan-out: one task reads the worker's ring in batches every `frame_interval_s`,
+encodes each frame once, and offers it to every client's bounded queue.
+
+A client whose queue is full loses its oldest frames (counted in the next frame's `lost`);
+one that stays behind for `max_behind_s` is told to go. Nobody waits for a slow client:
+the fan-out only ever puts without blocking, the worker only writes its ring.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from starlette.concurrency import run_in_threadpool
+
+from backend.worker import SIGNALS, HardwareWorker
+from backend.worker.ring import FIELD
+
+log = logging.getLogger(__name__)
+
+FRAME_INTERVAL_S = 0.02
+STATUS_INTERVAL_S = 0.5
+QUEUE_FRAMES = 50
+"""Frames a client may be behind (50 × 20 ms = 1 s) before it loses the oldest."""
+MAX_BEHIND_S = 10.0
+
+
+class LiveClient:
+    """One subscriber: a bounded queue of encoded frames and what it lost."""
+
+    def __init__(self, capacity: int, max_behind_s: float, clock: Callable[[], float]) -> None:
+        self.capacity = capacity
+        self.max_behind_s = max_behind_s
+        self._clock = clock
+        self._frames: deque[tuple[str, int]] = deque()
+        self._ready = asyncio.Event()
+        self.lost = 0
+        self.behind_since: float | None = None
+        self.expelled = False
+
+    def offer(self, frame: str, samples: int) -> None:
+        """Queue a frame (samples frames start `{"type": "samples", …`); never blocks."""
+        if len(self._frames) >= self.capacity:
+            _, dropped = self._frames.popleft()
+            self.lost += dropped
+            now = self._clock()
+            if self.behind_since is None:
+                self.behind_since = now
+            elif now - self.behind_since > self.max_behind_s:
+                self.expelled = True
+        self._frames.append((frame, samples))
+        self._ready.set()
+
+    @property
+    def queued(self) -> int:
+        return len(self._frames)
+
+    async def next_frame(self) -> str | None:
+        """The next text to send; None when the client must be closed (too far behind)."""
+        while not self._frames and not self.expelled:
+            self._ready.clear()
+            await self._ready.wait()
+        if self.expelled:
+            return None
+        frame, samples = self._frames.popleft()
+        if not self._frames:
+            self.behind_since = None
+        if samples and self.lost:
+            frame = frame.replace('"lost": 0', f'"lost": {self.lost}', 1)
+            self.lost = 0
+        return frame
+
+
+class LiveFanout:
+    def __init__(
+        self,
+        worker: HardwareWorker,
+        status: Callable[[], dict[str, Any]],
+        frame_interval_s: float = FRAME_INTERVAL_S,
+        status_interval_s: float = STATUS_INTERVAL_S,
+        queue_frames: int = QUEUE_FRAMES,
+        max_behind_s: float = MAX_BEHIND_S,
+    ) -> None:
+        self.worker = worker
+        self.status = status
+        self.frame_interval_s = frame_interval_s
+        self.status_interval_s = status_interval_s
+        self.queue_frames = queue_frames
+        self.max_behind_s = max_behind_s
+        self.clients: set[LiveClient] = set()
+        self._index = 0
+        self._last_status: str | None = None
+
+    def subscribe(self) -> LiveClient:
+        client = LiveClient(self.queue_frames, self.max_behind_s, time.monotonic)
+        if self._last_status is not None:
+            client.offer(self._last_status, 0)
+        self.clients.add(client)
+        return client
+
+    def unsubscribe(self, client: LiveClient) -> None:
+        self.clients.discard(client)
+
+    async def run(self) -> None:
+        """Until cancelled: a samples frame every interval (if any), a status frame every
+        `status_interval_s`."""
+        self._index = self.worker.write_index
+        next_status = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= next_status:
+                next_status = now + self.status_interval_s
+                state = await run_in_threadpool(self.status)
+                self._last_status = json.dumps({"type": "status", **state})
+                self._broadcast(self._last_status, 0)
+            frame, samples = self.samples_frame()
+            if samples:
+                self._broadcast(frame, samples)
+            await asyncio.sleep(self.frame_interval_s)
+
+    def samples_frame(self) -> tuple[str, int]:
+        """The frame of every sample since the last one (and how many)."""
+        batch = self.worker.read_samples(self._index)
+        self._index = batch.next_index
+        if not len(batch.data):
+            return "", 0
+        body = {name: batch.data[:, FIELD[name]].tolist() for name in SIGNALS}
+        frame = {"type": "samples", "index": batch.first_index, "lost": 0, **body}
+        if batch.lost:
+            log.warning("live fan-out fell %d samples behind the ring", batch.lost)
+        return json.dumps(frame), len(batch.data)
+
+    def _broadcast(self, frame: str, samples: int) -> None:
+        for client in list(self.clients):
+            client.offer(frame, samples)

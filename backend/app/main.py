@@ -1,0 +1,97 @@
+"""The FastAPI app: `create_app(settings)`; the lifespan prepares the database (migrations,
+runs a crash left open marked aborted), starts the hardware worker and the live fan-out, and
+on shutdown stores the active run, zeroes the outputs and stops the worker."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import plotly
+from fastapi import FastAPI
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy.engine import Engine
+from starlette.concurrency import run_in_threadpool
+
+from backend.app.auth import ControlLease, load_or_create_token
+from backend.app.errors import install_error_handlers
+from backend.app.lab import Lab
+from backend.app.live import LiveFanout
+from backend.app.routes import controller, estop, health, lease, live, presets, runs
+from backend.app.settings import Settings
+from backend.storage.database import create_db_engine, redact_url
+from backend.storage.migrate import upgrade_to_head
+from backend.storage.runs import mark_unfinished_runs_aborted
+from backend.worker import HardwareWorker
+
+log = logging.getLogger(__name__)
+
+FRONTEND_DIR = Path(__file__).resolve().parents[2] / "frontend"
+PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+ROUTERS = (health, controller, runs, estop, presets, lease, live)
+
+
+def prepare_database(url: str) -> Engine:
+    """Engine, schema at the newest migration, runs a crash left `running` marked aborted."""
+    engine = create_db_engine(url)
+    upgrade_to_head(url)
+    aborted = mark_unfinished_runs_aborted(engine)
+    if aborted:
+        log.warning("runs %s were left running by a crash: marked aborted", aborted)
+    return engine
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = await run_in_threadpool(prepare_database, settings.database_url)
+        app.state.operator_token = load_or_create_token(settings.operator_token, settings.data_dir)
+        worker = HardwareWorker(settings.worker_config())
+        await run_in_threadpool(worker.start)
+        lab = Lab(
+            worker,
+            engine,
+            ControlLease(settings.lease_ttl_s),
+            payload_g=settings.payload_g,
+            simulated=settings.simulated,
+        )
+        app.state.lab = lab
+        try:
+            await run_in_threadpool(lab.start)
+            app.state.fanout = LiveFanout(worker, lab.status)
+            fanout_task = asyncio.create_task(app.state.fanout.run(), name="live-fanout")
+            log.info(
+                "flexlab on %s hardware, database %s",
+                settings.hardware,
+                redact_url(settings.database_url),
+            )
+            yield
+            fanout_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await fanout_task
+        finally:
+            await run_in_threadpool(lab.shutdown)
+            engine.dispose()
+
+    app = FastAPI(
+        title="flexlab",
+        summary="Flexible-link manipulator lab: live control, runs, presets",
+        lifespan=lifespan,
+    )
+    install_error_handlers(app)
+    for module in ROUTERS:
+        app.include_router(module.router)
+
+    @app.get("/static/vendor/plotly.min.js", include_in_schema=False)
+    def plotly_js() -> FileResponse:
+        return FileResponse(PLOTLY_JS, media_type="text/javascript")
+
+    app.mount("/static", StaticFiles(directory=FRONTEND_DIR, check_dir=False), name="static")
+    app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True, check_dir=False), name="pages")
+    return app

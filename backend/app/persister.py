@@ -1,0 +1,139 @@
+"""Stored runs fed from the worker: samples streamed from the ring into the storage
+recorder (flushed at least every second), gain changes, and the end with metrics and timing.
+
+One thread polls every `poll_s`; all database writes happen on it (one recorder, one thread).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field
+
+from backend.simulation.metrics import Metrics, step_metrics
+from backend.storage.models import RunStatus
+from backend.storage.recorder import RunRecorder as StoredRun
+from backend.worker import SIGNALS, HardwareWorker, RunRecord
+from backend.worker.ring import FIELD
+
+log = logging.getLogger(__name__)
+
+SIGNAL_COLUMNS = [FIELD[name] for name in SIGNALS]
+SHUTDOWN_REASON = "aborted: flexlab server shut down"
+
+
+@dataclass
+class TrackedRun:
+    """A stored run (`run_id`) and the worker's run behind it (`worker_run_id`)."""
+
+    run_id: int
+    worker_run_id: int
+    stored: StoredRun
+    ring_index: int
+    label: str | None
+    duration_s: float | None
+    appended: int = 0
+    changes_seen: int = 0
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+class RunPersister:
+    def __init__(self, worker: HardwareWorker, poll_s: float = 0.2) -> None:
+        self.worker = worker
+        self.poll_s = poll_s
+        self._lock = threading.Lock()
+        self._runs: dict[int, TrackedRun] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="run-persister", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def track(self, run: TrackedRun) -> None:
+        with self._lock:
+            self._runs[run.run_id] = run
+
+    def active(self) -> TrackedRun | None:
+        with self._lock:
+            return next(iter(self._runs.values()), None)
+
+    def tracked(self, run_id: int) -> TrackedRun | None:
+        with self._lock:
+            return self._runs.get(run_id)
+
+    def stop(self) -> None:
+        """Persist what arrived; close the runs still open as aborted."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        self.step()
+        with self._lock:
+            remaining = list(self._runs.values())
+        for run in remaining:
+            self._close(run, RunStatus.aborted, SHUTDOWN_REASON, None)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.poll_s):
+            try:
+                self.step()
+            except Exception:
+                log.exception("persisting runs failed; retrying")
+
+    def step(self) -> None:
+        """One pass: new samples and gain changes of each run; finish the ended ones."""
+        with self._lock:
+            runs = list(self._runs.values())
+        for run in runs:
+            record = self.worker.run(run.worker_run_id)
+            if record is not None and record.finished:
+                self._finish(run, record)
+                continue
+            batch = self.worker.read_samples(run.ring_index)
+            run.ring_index = batch.next_index
+            rows = batch.data[batch.data[:, FIELD["run_id"]] == run.worker_run_id]
+            if record is not None:
+                self._record_gain_changes(run, record)
+            if len(rows):
+                run.stored.append(rows[:, SIGNAL_COLUMNS])
+                run.appended += len(rows)
+            else:
+                run.stored.flush_if_due()
+
+    def _record_gain_changes(self, run: TrackedRun, record: RunRecord) -> None:
+        for change in record.changes[run.changes_seen :]:
+            if change["event"] == "controller":
+                tick = change["tick"] - record.first_tick
+                run.stored.record_gain_change(tick, change["name"], change["gains"])
+        run.changes_seen = len(record.changes)
+
+    def _finish(self, run: TrackedRun, record: RunRecord) -> None:
+        self._record_gain_changes(run, record)
+        rest = record.samples[run.appended :]
+        if len(rest):
+            run.stored.append(rest[:, SIGNAL_COLUMNS])
+        metrics = None
+        if len(record.samples):
+            signals = {name: record.signal(name) for name in SIGNALS}
+            metrics = step_metrics(
+                self.worker.config.period_s,
+                signals["reference"],
+                signals["angle"],
+                signals["effort"],
+                signals["base_strain"],
+                signals["second_strain"],
+            )[0]
+        self._close(run, RunStatus(record.status), record.reason, metrics, record.timing)
+
+    def _close(
+        self,
+        run: TrackedRun,
+        status: RunStatus,
+        reason: str | None,
+        metrics: Metrics | None,
+        timing: dict | None = None,
+    ) -> None:
+        run.stored.finish(status, reason, metrics=metrics, timing=timing)
+        with self._lock:
+            self._runs.pop(run.run_id, None)
+        run.done.set()
+        log.info("run %d %s: %s", run.run_id, status.value, reason)

@@ -1,0 +1,22 @@
+"""E-stop: latch it (token only, never the lease: anyone with the token can stop the rig)
+and reset it (the lease holder)."""
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from backend.app.deps import ControlDep, LabDep, OperatorDep
+from backend.app.schemas import EStopRequest
+
+router = APIRouter(prefix="/api/estop", tags=["estop"])
+
+
+@router.post("")
+def estop(lab: LabDep, _: OperatorDep, request: EStopRequest | None = None) -> dict[str, Any]:
+    """Zero the output and latch the E-stop; an active run aborts."""
+    return lab.estop((request or EStopRequest()).reason)
+
+
+@router.post("/reset")
+def reset(lab: LabDep, _: ControlDep) -> dict[str, Any]:
+    return lab.reset_estop()

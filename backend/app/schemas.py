@@ -1,0 +1,91 @@
+"""Request and response bodies of the API that are not storage tables (see API.md)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from backend.simulation.reference import Reference
+from backend.storage.models import RunPublic
+
+MAX_RUN_DURATION_S = 3600.0
+
+
+class ControllerSpec(BaseModel):
+    """`{"type": "pd", "kp": 2.9, "kd": 1.4}`: the type and any of its gains."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str = Field(description="pd, pid, pidp, lqr or vssmc")
+
+    @property
+    def gains(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class ReferenceSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    type: Literal["step", "square", "sine"] = "step"
+    amplitude_deg: float = Field(default=100.0, ge=-180.0, le=180.0)
+    period_s: float | None = Field(default=None, gt=0.0, le=3600.0)
+
+    @model_validator(mode="after")
+    def _period_when_periodic(self) -> ReferenceSpec:
+        if self.type != "step" and self.period_s is None:
+            raise ValueError(f"period_s is required for a {self.type} reference")
+        return self
+
+    def reference(self) -> Reference:
+        return Reference(self.type, self.amplitude_deg, self.period_s)
+
+
+class RunRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    controller: ControllerSpec
+    reference: ReferenceSpec = Field(default_factory=ReferenceSpec)
+    duration_s: float = Field(gt=0.0, le=MAX_RUN_DURATION_S)
+    payload_g: int | None = None
+    label: str | None = Field(default=None, max_length=200)
+    tags: list[str] = Field(default_factory=list, max_length=20)
+
+
+class ControllerState(BaseModel):
+    type: str
+    gains: dict[str, Any]
+
+
+class EStopRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    reason: str = Field(default="operator E-stop", max_length=200)
+
+
+class LeaseGranted(BaseModel):
+    lease_id: str
+    expires_in_s: float
+
+
+class LeaseStatus(BaseModel):
+    held: bool
+    expires_in_s: float | None
+
+
+class RunPage(BaseModel):
+    items: list[RunPublic]
+    total: int
+    limit: int
+    offset: int
+
+
+def reference_public(reference: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The worker's reference (`kind`, …) as the API shows it (`type`, …)."""
+    if reference is None:
+        return None
+    return {
+        "type": reference["kind"],
+        "amplitude_deg": reference["amplitude_deg"],
+        "period_s": reference["period_s"],
+    }

@@ -1,0 +1,76 @@
+"""Settings from `FLEXLAB_*` environment variables (pydantic-settings), validated at start."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BeforeValidator, Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from backend.storage.database import DEFAULT_DATABASE_URL
+from backend.worker import WorkerConfig
+from hardware.daq import DaqConfig, Das1600Config, SimConfig
+from hardware.params import PAYLOADS
+from hardware.sensors import SensorCalibration
+
+
+def _integer_any_base(value: Any) -> Any:
+    """'0x300', '768' or 768 -> 768."""
+    return int(value, 0) if isinstance(value, str) else value
+
+
+class Settings(BaseSettings):
+    """Every setting; the environment variable is FLEXLAB_ + the name in capitals."""
+
+    model_config = SettingsConfigDict(env_prefix="FLEXLAB_", extra="ignore")
+
+    database_url: str = DEFAULT_DATABASE_URL
+    hardware: Literal["sim", "das1600-emulated", "das1600"] = "sim"
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=1, le=65535)
+    operator_token: str | None = Field(default=None, min_length=8)
+    data_dir: Path = Path("data")
+    das1600_base_address: Annotated[int, BeforeValidator(_integer_any_base)] = 0x300
+    das1600_model: Literal["1601", "1602"] = "1602"
+    calibration: dict[str, float] = Field(default_factory=dict)
+    sim_payload_g: int = 0
+    sim_seed: int = 0
+    realtime: bool = True
+    lease_ttl_s: float = Field(default=60.0, gt=0.0)
+
+    @field_validator("calibration")
+    @classmethod
+    def _known_calibration_fields(cls, value: dict[str, float]) -> dict[str, float]:
+        SensorCalibration(**value)  # unknown names and bad values raise, naming them
+        return value
+
+    @field_validator("sim_payload_g")
+    @classmethod
+    def _known_payload(cls, value: int) -> int:
+        if value not in PAYLOADS:
+            raise ValueError(f"must be one of {', '.join(map(str, PAYLOADS))} g")
+        return value
+
+    @field_validator("das1600_base_address")
+    @classmethod
+    def _valid_base_address(cls, value: int) -> int:
+        Das1600Config(base_address=value)
+        return value
+
+    @property
+    def simulated(self) -> bool:
+        return self.hardware != "das1600"
+
+    @property
+    def payload_g(self) -> int | None:
+        """The simulated payload; None on the real rig (the operator says what is mounted)."""
+        return self.sim_payload_g if self.simulated else None
+
+    def worker_config(self) -> WorkerConfig:
+        daq = DaqConfig(
+            calibration=SensorCalibration(**self.calibration),
+            das1600=Das1600Config(base_address=self.das1600_base_address, model=self.das1600_model),
+            sim=SimConfig(payload_g=self.sim_payload_g, seed=self.sim_seed),
+        )
+        return WorkerConfig(backend=self.hardware, daq=daq, realtime=self.realtime)
