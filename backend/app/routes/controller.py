@@ -1,6 +1,6 @@
 """The live controller: select it with its gains, or change some gains."""
 
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Body
 
@@ -27,7 +27,7 @@ def put_controller(spec: ControllerSpec, lab: LabDep, _: ControlDep) -> Controll
 
 @router.patch("/gains")
 def patch_gains(
-    lab: LabDep, _: ControlDep, gains: dict[str, Any] = Body(examples=[{"kp": 3.2}])
+    lab: LabDep, _: ControlDep, gains: Annotated[dict[str, Any], Body(examples=[{"kp": 3.2}])]
 ) -> ControllerState:
     """Change some gains of the live controller; the others keep their values."""
     return lab.update_gains(gains)

@@ -6,14 +6,14 @@ from typing import Annotated, Literal
 import numpy as np
 import scipy.io
 from fastapi import APIRouter, Query, Response, status
-from sqlmodel import Session, col, select
+from sqlmodel import Session
 
 from backend.app.deps import ControlDep, LabDep, OperatorDep, SessionDep
 from backend.app.errors import Conflict, NotFound
 from backend.app.schemas import RunPage, RunRequest
 from backend.storage.errors import RunNotFound
-from backend.storage.models import Run, RunPublic
-from backend.storage.runs import delete_run
+from backend.storage.models import Run, RunPublic, RunStatus
+from backend.storage.runs import delete_run, list_runs
 from backend.storage.signals import CHANNELS, read_signals
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -35,30 +35,28 @@ def start_run(request: RunRequest, lab: LabDep, session: SessionDep, _: ControlD
 
 
 @router.get("")
-def list_runs(
+def get_runs(
     session: SessionDep,
     label: str | None = None,
     tag: str | None = None,
     controller: str | None = None,
-    run_status: Annotated[str | None, Query(alias="status")] = None,
+    run_status: Annotated[RunStatus | None, Query(alias="status")] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> RunPage:
     """Newest first; `label` matches a substring, `tag` one tag, `controller` the type."""
-    query = select(Run)
-    if label:
-        query = query.where(col(Run.label).contains(label, autoescape=True))
-    if controller:
-        query = query.where(Run.controller_type == controller)
-    if run_status:
-        query = query.where(col(Run.status) == run_status)
-    runs = session.exec(query.order_by(col(Run.id).desc())).all()
-    if tag:
-        runs = [run for run in runs if tag in run.tags]
-    page = runs[offset : offset + limit]
+    page, total = list_runs(
+        session,
+        label=label or None,
+        tag=tag or None,
+        controller_type=controller or None,
+        status=run_status,
+        limit=limit,
+        offset=offset,
+    )
     return RunPage(
         items=[RunPublic.model_validate(run) for run in page],
-        total=len(runs),
+        total=total,
         limit=limit,
         offset=offset,
     )
