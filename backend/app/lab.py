@@ -122,10 +122,10 @@ class Lab:
             self._check_alive(state)
             if state["estop"]:
                 raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
-            active = self.persister.active()
-            if active is not None or state["active_run"] is not None:
-                shown = active.run_id if active is not None else "of the worker"
-                raise Conflict(f"run {shown} is active: stop it or wait for it to end")
+            if state["active_run"] is not None:
+                active = self.persister.active()
+                shown = "" if active is None else f" {active.run_id}"
+                raise Conflict(f"run{shown} is active: stop it or wait for it to end")
             controller = self.select_controller(request.controller, "controller.")
             ring_index = self.worker.write_index
             worker_run_id = self.worker.start_run(reference, request.duration_s)
@@ -164,7 +164,7 @@ class Lab:
 
     def estop(self, reason: str) -> dict[str, Any]:
         self._send(EStop(reason))
-        self._await(lambda state: state["estop"], "the E-stop to latch")
+        self._await(lambda state: state["estop_reason"] is not None, "the E-stop to latch")
         return self.status()
 
     def reset_estop(self) -> dict[str, Any]:

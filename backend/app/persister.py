@@ -54,8 +54,14 @@ class RunPersister:
             self._runs[run.run_id] = run
 
     def active(self) -> TrackedRun | None:
+        """The run executing on the worker (not one that ended and is being stored)."""
         with self._lock:
-            return next(iter(self._runs.values()), None)
+            runs = list(self._runs.values())
+        for run in runs:
+            record = self.worker.run(run.worker_run_id)
+            if record is None or not record.finished:
+                return run
+        return None
 
     def tracked(self, run_id: int) -> TrackedRun | None:
         with self._lock:
