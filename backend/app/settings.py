@@ -29,7 +29,9 @@ class Settings(BaseSettings):
     hardware: Literal["sim", "das1600-emulated", "das1600"] = "sim"
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=1, le=65535)
-    operator_token: str | None = Field(default=None, min_length=8)
+    operator_token: Annotated[str | None, BeforeValidator(lambda v: v or None)] = Field(
+        default=None, min_length=8
+    )
     data_dir: Path = Path("data")
     das1600_base_address: Annotated[int, BeforeValidator(_integer_any_base)] = 0x300
     das1600_model: Literal["1601", "1602"] = "1602"
