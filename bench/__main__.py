@@ -11,7 +11,7 @@ import pathlib
 import platform
 import sys
 
-MODULES = ("plant", "control", "loop")
+MODULES = ("plant", "control", "loop", "web")
 
 
 def main(names: list[str]) -> int:
