@@ -112,7 +112,10 @@ async function render() {
   byId("compare-hint").hidden = runs.length >= 2;
   const signals = await Promise.all(ids.map(signalsOf));
   const traces = signals.flatMap((runSignals, index) =>
-    signalTraces(runSignals, { color: color(index), name: runTitle(runs[index]) }),
+    signalTraces((channel) => ({ x: runSignals.t, y: runSignals[channel] }), {
+      color: color(index),
+      name: runTitle(runs[index]),
+    }),
   );
   const layout = signalLayout({ xTitle: "t from run start [s]", showLegend: true });
   await Plotly.react(plot, traces, layout, PLOT_CONFIG);

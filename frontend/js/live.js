@@ -32,6 +32,7 @@ mountHeader(report);
 const samples = new SampleWindow(Math.ceil(LONGEST_WINDOW_S * SAMPLE_RATE_HZ * 1.2));
 const plot = byId("live-plot");
 const layout = signalLayout({ xTitle: "t [s] on the loop clock" });
+const LIVE_PLOT_CONFIG = { ...PLOT_CONFIG, staticPlot: true };
 const windowInput = byId("window-seconds");
 let windowSeconds = Number(windowInput.value);
 let drawnRevision = -1;
@@ -46,20 +47,25 @@ windowInput.addEventListener("change", () => {
   else windowInput.value = windowSeconds;
 });
 
-Plotly.newPlot(plot, [], layout, PLOT_CONFIG);
+Plotly.newPlot(plot, [], layout, LIVE_PLOT_CONFIG);
 
 function draw() {
   if (samples.revision !== drawnRevision || windowSeconds !== drawnWindow) {
-    const view = samples.lastSeconds(windowSeconds);
+    const columns = Math.max(1, plot.clientWidth - layout.margin.l - layout.margin.r);
+    const shownSamples = samples.envelope(windowSeconds, columns);
     layout.xaxis.autorange = false;
-    layout.xaxis.range = view.range;
+    layout.xaxis.range = shownSamples.range;
     layout.datarevision = samples.revision;
-    Plotly.react(plot, signalTraces(view, { color: TRACE_COLOR }), layout, PLOT_CONFIG);
+    const traces = signalTraces((channel) => shownSamples[channel], { color: TRACE_COLOR });
+    Plotly.react(plot, traces, layout, LIVE_PLOT_CONFIG);
     drawnRevision = samples.revision;
     drawnWindow = windowSeconds;
     redraws += 1;
-    plot.dataset.samplesShown = view.t.length;
-    plot.dataset.latestT = view.range[1];
+    Object.assign(plot.dataset, {
+      samplesInWindow: shownSamples.samples,
+      samplesReceived: samples.received,
+      latestT: shownSamples.range[1],
+    });
   }
   requestAnimationFrame(draw);
 }

@@ -56,7 +56,7 @@ export class SampleWindow {
     this.length = kept;
   }
 
-  /** The samples of the last `seconds`: {t, reference, ...} as views, and the x range. */
+  /** Index range [start, end) of the samples of the last `seconds`, and their x range. */
   lastSeconds(seconds) {
     const end = this.length;
     const latest = end > 0 ? this.t[end - 1] : 0;
@@ -67,8 +67,39 @@ export class SampleWindow {
       if (this.t[middle] < latest - seconds) start = middle + 1;
       else stop = middle;
     }
-    const view = { t: this.t.subarray(start, end), range: [latest - seconds, latest] };
-    for (const name of CHANNELS) view[name] = this.values[name].subarray(start, end);
-    return view;
+    return { start, end, range: [latest - seconds, latest] };
+  }
+
+  /** The last `seconds` of each channel as a min/max envelope over `columns` equal time
+   *  slices: every sample is in its slice's extremes, so a line through them, drawn
+   *  `columns` pixels wide, looks exactly as one through all samples does. Slices are
+   *  fixed on the time axis, so the picture does not shimmer as it scrolls. */
+  envelope(seconds, columns) {
+    const { start, end, range } = this.lastSeconds(seconds);
+    const sliceS = seconds / columns;
+    const result = { range, samples: end - start };
+    for (const name of CHANNELS) {
+      const values = this.values[name];
+      const x = [];
+      const y = [];
+      let i = start;
+      while (i < end) {
+        const slice = Math.floor(this.t[i] / sliceS);
+        let low = i;
+        let high = i;
+        let j = i + 1;
+        for (; j < end && Math.floor(this.t[j] / sliceS) === slice; j += 1) {
+          if (values[j] < values[low]) low = j;
+          if (values[j] > values[high]) high = j;
+        }
+        for (const k of low === high ? [low] : [Math.min(low, high), Math.max(low, high)]) {
+          x.push(this.t[k]);
+          y.push(values[k]);
+        }
+        i = j;
+      }
+      result[name] = { x, y };
+    }
+    return result;
   }
 }

@@ -17,22 +17,25 @@ export function shown(name, values) {
   return Float64Array.from(values, (v) => v * DEG_PER_RAD);
 }
 
-/** The traces of one set of signals ({t, angle, reference, ...}) with a colour and a name. */
-export function signalTraces(signals, { color, name = "" }) {
-  const line = (extra = {}) => ({ color, width: 1.5, ...extra });
-  const trace = (channel, yaxis, label, extra) => ({
-    type: "scatter",
-    mode: "lines",
-    x: signals.t,
-    y: shown(channel, signals[channel]),
-    xaxis: "x",
-    yaxis,
-    name: name ? `${name} ${label}` : label,
-    legendgroup: name || label,
-    showlegend: channel === "angle",
-    line: line(extra),
-    hoverinfo: "x+y+name",
-  });
+/** The traces of one set of signals with a colour and a name; `series(channel)` gives a
+ *  channel's {x, y} (times [s] and values in SI units). */
+export function signalTraces(series, { color, name = "" }) {
+  const trace = (channel, yaxis, label, line = {}) => {
+    const { x, y } = series(channel);
+    return {
+      type: "scatter",
+      mode: "lines",
+      x,
+      y: shown(channel, y),
+      xaxis: "x",
+      yaxis,
+      name: name ? `${name} ${label}` : label,
+      legendgroup: name || label,
+      showlegend: channel === "angle",
+      line: { color, width: 1.5, ...line },
+      hoverinfo: "x+y+name",
+    };
+  };
   return [
     trace("angle", "y", "angle"),
     trace("reference", "y", "reference", { dash: "dot", width: 1 }),

@@ -1,0 +1,84 @@
+"""What the browser tests share besides fixtures: the app's address and token with plain
+HTTP checks, starting the app, Chromium's flags, screenshots."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from playwright.sync_api import Page
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+OUTPUT = Path(__file__).resolve().parents[2] / "test-output" / "browser"
+SERVER_START_TIMEOUT_S = 90.0
+VIEWPORT = {"width": 1400, "height": 900}
+
+
+@dataclass(frozen=True)
+class Server:
+    """The running app: its base URL and operator token, and plain HTTP to check it."""
+
+    url: str
+    token: str
+
+    def get(self, path: str) -> Any:
+        with urllib.request.urlopen(self.url + path, timeout=5) as response:
+            return json.load(response)
+
+    def wait_for(self, path: str, check: Callable[[Any], bool], timeout_s: float = 10.0) -> Any:
+        """GET `path` until `check(body)` holds; the last body, or AssertionError."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            body = self.get(path)
+            if check(body):
+                return body
+            if time.monotonic() > deadline:
+                raise AssertionError(f"GET {path} never satisfied the check; last: {body}")
+            time.sleep(0.1)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
+    deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(
+                f"flexlab serve exited with {process.returncode}:\n{log.read_text()}"
+            )
+        try:
+            with urllib.request.urlopen(url + "/api/health", timeout=2) as response:
+                if response.status == 200:
+                    return
+        except (urllib.error.URLError, ConnectionError, TimeoutError):
+            pass
+        time.sleep(0.2)
+    raise RuntimeError(
+        f"flexlab serve not healthy in {SERVER_START_TIMEOUT_S:g} s:\n{log.read_text()}"
+    )
+
+
+def screenshot(page: Page, name: str) -> None:
+    page.screenshot(path=str(OUTPUT / f"{name}.png"))

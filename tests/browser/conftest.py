@@ -1,0 +1,97 @@
+"""Browser test set-up: the real app (`flexlab serve`, simulator, a throwaway SQLite
+database) on a free loopback port, and Debian's Chromium driven by Playwright.
+
+Screenshots go to test-output/browser/ (gitignored); the server's log goes there too.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from browser_harness import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    OUTPUT,
+    VIEWPORT,
+    Server,
+    free_port,
+    wait_until_healthy,
+)
+from playwright.sync_api import Browser, Page, sync_playwright
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    OUTPUT.mkdir(parents=True, exist_ok=True)
+    data_dir = tmp_path_factory.mktemp("flexlab-data")
+    port = free_port()
+    token = secrets.token_urlsafe(16)
+    env = {
+        **os.environ,
+        "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir / 'flexlab.db'}",
+        "FLEXLAB_DATA_DIR": str(data_dir),
+        "FLEXLAB_OPERATOR_TOKEN": token,
+        "FLEXLAB_HARDWARE": "sim",
+    }
+    log = OUTPUT / "server.log"
+    flexlab = Path(sys.executable).with_name("flexlab")
+    with log.open("w") as log_file:
+        process = subprocess.Popen(
+            [str(flexlab), "serve", "--host", "127.0.0.1", "--port", str(port)],
+            env=env,
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+        )
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_until_healthy(url, process, log)
+        yield Server(url, token)
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Browser]:
+    with sync_playwright() as playwright:
+        # launch() gives each run a fresh, empty user-data-dir of its own.
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield browser
+        browser.close()
+
+
+def open_page(browser: Browser, errors: list[str]) -> Page:
+    page = browser.new_context(viewport=VIEWPORT).new_page()
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.set_default_timeout(10_000)
+    return page
+
+
+@pytest.fixture(scope="module")
+def page_errors() -> list[str]:
+    return []
+
+
+@pytest.fixture(scope="module")
+def operator_page(browser: Browser, server: Server, page_errors: list[str]) -> Iterator[Page]:
+    """One operator's tab for the module: it keeps its token and control lease throughout."""
+    page = open_page(browser, page_errors)
+    yield page
+    page.context.close()
+
+
+@pytest.fixture
+def viewer_page(browser: Browser, page_errors: list[str]) -> Iterator[Page]:
+    page = open_page(browser, page_errors)
+    yield page
+    page.context.close()

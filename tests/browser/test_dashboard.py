@@ -1,0 +1,192 @@
+"""The dashboard in Chromium against the real app on the simulator: live plots update with
+every sample, a slider and a typed value change the worker's gains, a run started and
+stopped is stored, the E-stop zeroes the effort, the comparison page shows two runs.
+
+One operator tab (token and control lease kept) goes through the tests in order; a viewer
+tab without a token watches. Screenshots of each page: test-output/browser/.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from browser_harness import Server, screenshot
+from playwright.sync_api import Page, expect
+
+SAMPLE_PERIOD_S = 0.003
+EFFORT_TRACE = 2
+RUN_TIMEOUT_MS = 20_000
+
+
+@pytest.fixture(autouse=True)
+def no_page_errors(page_errors: list[str]) -> Iterator[None]:
+    page_errors.clear()
+    yield
+    assert page_errors == [], "uncaught errors in the page"
+
+
+def wait_for_effort(page: Page, condition: str, samples: int = 100) -> None:
+    """Waits until `condition` holds for each of the last `samples` plotted efforts."""
+    page.wait_for_function(
+        f"""() => {{
+            const y = document.getElementById('live-plot').data[{EFFORT_TRACE}]?.y;
+            return y && y.length >= {samples}
+                && Array.from(y).slice(-{samples}).every((e) => {condition});
+        }}""",
+        timeout=RUN_TIMEOUT_MS,
+    )
+
+
+def start_run(
+    page: Page,
+    label: str,
+    *,
+    reference: str,
+    amplitude_deg: float,
+    duration_s: float,
+    period_s: float = 3.0,
+) -> None:
+    page.select_option("#reference-type", reference)
+    page.fill("#reference-amplitude", str(amplitude_deg))
+    if reference != "step":
+        page.fill("#reference-period", str(period_s))
+    page.fill("#run-duration", str(duration_s))
+    page.fill("#run-label", label)
+    page.click("#run-start")
+    expect(page.locator("#run-state")).to_contain_text(label)
+
+
+def stored_run(server: Server, label: str, check=lambda run: True) -> dict:
+    found = server.wait_for(
+        f"/api/runs?label={label.replace(' ', '%20')}",
+        lambda page: any(r["label"] == label and check(r) for r in page["items"]),
+        timeout_s=RUN_TIMEOUT_MS / 1000,
+    )
+    return next(r for r in found["items"] if r["label"] == label)
+
+
+def drawn(page: Page) -> tuple[float, int]:
+    """The latest sample time drawn and the samples received by then (one draw's figures)."""
+    return page.evaluate(
+        """() => {
+            const shown = document.getElementById('live-plot').dataset;
+            return [Number(shown.latestT), Number(shown.samplesReceived)];
+        }"""
+    )
+
+
+def test_a_viewer_watches_every_sample(server: Server, viewer_page: Page) -> None:
+    page = viewer_page
+    page.goto(server.url + "/")
+    expect(page.locator("#connection")).to_have_text("open")
+    expect(page.locator(".token-state")).to_have_text("viewer")
+    page.wait_for_function("() => Number(document.getElementById('live-plot').dataset.latestT) > 0")
+    first_t, first_received = drawn(page)
+    page.wait_for_function(
+        f"() => Number(document.getElementById('live-plot').dataset.latestT) > {first_t + 2.0}"
+    )
+    last_t, last_received = drawn(page)
+    assert last_received - first_received == round((last_t - first_t) / SAMPLE_PERIOD_S), (
+        "every sample of the loop reaches the page"
+    )
+    expect(page.locator("#health-lost")).to_have_text("0")
+    page.wait_for_function(
+        "() => parseInt(document.getElementById('health-redraws').textContent) >= 20"
+    )
+    screenshot(page, "live")
+
+
+def test_the_operator_token_is_asked_once_and_gains_apply_live(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    page.goto(server.url + "/")
+    slider = page.locator(".gain[data-gain=kp] input[type=range]")
+    slider.focus()
+    slider.press("ArrowRight")
+    dialog = page.locator("#token-dialog")
+    expect(dialog).to_be_visible()
+    dialog.locator("input[name=token]").fill(server.token)
+    dialog.locator("button[value=ok]").click()
+    expect(page.locator(".token-state")).to_have_text("operator")
+
+    slider.focus()
+    for _ in range(4):
+        slider.press("ArrowRight")
+    kp = float(slider.input_value())
+    assert kp > 2.9
+    server.wait_for("/api/status", lambda s: s["controller"]["gains"]["kp"] == pytest.approx(kp))
+
+    kd_entry = page.locator(".gain[data-gain=kd] input[type=number]")
+    kd_entry.fill("1.1")
+    kd_entry.press("Enter")
+    status = server.wait_for("/api/status", lambda s: s["controller"]["gains"]["kd"] == 1.1)
+    assert status["controller"]["gains"]["kp"] == pytest.approx(kp)
+    expect(dialog).to_be_hidden()
+
+
+def test_a_run_started_and_stopped_is_stored(server: Server, operator_page: Page) -> None:
+    page = operator_page
+    page.goto(server.url + "/")
+    start_run(page, "browser start-stop", reference="sine", amplitude_deg=30, duration_s=60)
+    wait_for_effort(page, "e !== 0")
+    page.click("#run-stop")
+    expect(page.locator("#run-start")).to_be_enabled()
+    run = stored_run(server, "browser start-stop", lambda r: r["status"] != "running")
+    assert run["status"] == "stopped"
+    assert run["reference"]["type"] == "sine"
+    signals = server.get(f"/api/runs/{run['id']}/signals?format=json")
+    assert len(signals["t"]) > 100
+
+
+def test_the_estop_zeroes_the_effort(server: Server, operator_page: Page) -> None:
+    page = operator_page
+    page.goto(server.url + "/")
+    start_run(page, "browser estop", reference="step", amplitude_deg=60, duration_s=60)
+    wait_for_effort(page, "Math.abs(e) > 0.01", samples=10)
+    page.click("button.estop")
+    expect(page.locator(".estop-state")).to_contain_text("LATCHED")
+    wait_for_effort(page, "e === 0")
+    assert server.get("/api/status")["estop"] is True
+    run = stored_run(server, "browser estop", lambda r: r["status"] != "running")
+    assert run["status"] == "aborted"
+    screenshot(page, "live-estop")
+
+    page.click("button.estop-reset")
+    expect(page.locator(".estop-state")).to_have_text("")
+    server.wait_for("/api/status", lambda s: s["estop"] is False)
+
+
+def test_the_comparison_page_shows_two_runs(server: Server, operator_page: Page) -> None:
+    page = operator_page
+    page.goto(server.url + "/")
+    start_run(page, "compare homing", reference="step", amplitude_deg=0, duration_s=1.5)
+    stored_run(server, "compare homing", lambda r: r["status"] == "completed")
+    labels = ["compare kp 2.9", "compare kp 1.3"]
+    for label, kp in zip(labels, ["2.9", "1.3"], strict=True):
+        kp_entry = page.locator(".gain[data-gain=kp] input[type=number]")
+        kp_entry.fill(kp)
+        kp_entry.press("Enter")
+        server.wait_for("/api/status", lambda s, kp=kp: s["controller"]["gains"]["kp"] == float(kp))
+        start_run(page, label, reference="square", amplitude_deg=90, duration_s=3)
+        stored_run(server, label, lambda r: r["status"] == "completed")
+    ids = [stored_run(server, label)["id"] for label in labels]
+
+    page.goto(server.url + "/runs.html")
+    for run_id in ids:
+        expect(page.locator(f"tr[data-run-id='{run_id}']")).to_contain_text("completed")
+    screenshot(page, "runs")
+    for run_id in ids:
+        page.check(f"input[aria-label='select run {run_id}']")
+    page.click("#compare-selected")
+
+    expect(page).to_have_url(f"{server.url}/compare.html?runs={ids[0]},{ids[1]}")
+    expect(page.locator("#compare-plot")).to_have_attribute("data-runs-shown", f"{ids[0]},{ids[1]}")
+    traces = page.evaluate("() => document.getElementById('compare-plot').data.length")
+    assert traces == 2 * 5
+    expect(page.locator("#metrics-table thead th")).to_have_count(3)
+    gains = page.locator("#gains-table tbody tr", has_text="kp")
+    expect(gains).to_contain_text("2.9")
+    expect(gains).to_contain_text("1.3")
+    screenshot(page, "compare")
