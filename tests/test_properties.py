@@ -1,0 +1,90 @@
+"""Property tests of the pure layers (Hypothesis): for any finite measurement up to ±1e300
+every controller of the registry, with and without dither, returns a
+finite current within the limit, and the simulator never leaves the current limit or
+produces a NaN whatever finite current it is commanded."""
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from backend.control.registry import CONTROLLERS, build_controller
+from hardware.params import MOTOR_CURRENT_LIMIT_A
+from hardware.plant import BatchPlant, Plant, PlantOptions
+
+HUGE = 1e300
+FINITE = st.floats(-HUGE, HUGE, allow_nan=False, allow_infinity=False)
+"""Finite doubles up to ±1e300 (the A/D reads ±10 V), subnormals included. Beyond ~1e305
+the PIDP and LQR low-pass filters overflow to inf − inf = NaN; the worker trips on a NaN
+effort (tests/test_faults.py, a sensor reading 1.7e308)."""
+ANY_FINITE = st.floats(allow_nan=False, allow_infinity=False)
+SAMPLE = st.lists(FINITE, min_size=5, max_size=5)
+SAMPLES = st.lists(SAMPLE, min_size=1, max_size=40)
+CONFIGS = [(name, {}) for name in CONTROLLERS] + [
+    (name, {"dither_a": 0.35, "dither_hz": 11.0}) for name in CONTROLLERS
+]
+LIMITS_A = (MOTOR_CURRENT_LIMIT_A, 1.5)
+PROPERTY = settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+)
+
+# Built once: the LQR's design (dlqr, observer) is the expensive part; `reset` between
+# examples gives each sequence a fresh controller.
+CONTROLLER_SET = [
+    (name, gains, limit, build_controller(name, gains, current_limit_a=limit))
+    for name, gains in CONFIGS
+    for limit in LIMITS_A
+]
+
+
+@PROPERTY
+@given(samples=SAMPLES, which=st.integers(0, len(CONTROLLER_SET) - 1))
+def test_every_controller_returns_a_finite_current_within_the_limit(samples, which):
+    name, gains, limit, controller = CONTROLLER_SET[which]
+    controller.reset()
+    sample = np.zeros(5)
+    with np.errstate(all="ignore"):  # overflow inside a term is fine; the output must not be
+        for values in samples:
+            sample[:] = values
+            effort = controller.step(sample)
+            assert math.isfinite(effort), (name, gains, values, effort)
+            assert abs(effort) <= limit, (name, gains, limit, values, effort)
+
+
+@PROPERTY
+@given(values=SAMPLE, repeat=st.integers(1, 400))
+def test_a_huge_measurement_held_for_many_ticks_stays_bounded(values, repeat):
+    """Integrators, filters and the observer fed the same extreme sample tick after tick."""
+    sample = np.asarray(values)
+    with np.errstate(all="ignore"):
+        for name, gains, limit, controller in CONTROLLER_SET[:: len(LIMITS_A)]:
+            controller.reset()
+            for _ in range(repeat):
+                effort = controller.step(sample)
+            assert math.isfinite(effort) and abs(effort) <= limit, (name, gains, values, effort)
+
+
+PLANT = Plant(0, options=PlantOptions(), seed=1)
+BATCH = BatchPlant([0, 75, 150, 380], options=PlantOptions())
+CURRENTS = st.lists(ANY_FINITE, min_size=1, max_size=200)
+
+
+@PROPERTY
+@given(currents=CURRENTS)
+def test_the_simulator_holds_the_current_limit_and_stays_finite(currents):
+    PLANT.reset()
+    for current in currents:
+        PLANT.step(current)
+        assert abs(PLANT.applied_current) <= MOTOR_CURRENT_LIMIT_A, current
+        assert np.all(np.isfinite(PLANT.measured)) and np.all(np.isfinite(PLANT.true_outputs))
+
+
+@PROPERTY
+@given(currents=st.lists(st.lists(ANY_FINITE, min_size=4, max_size=4), min_size=1, max_size=100))
+def test_the_batch_simulator_holds_the_limit_for_every_payload(currents):
+    BATCH.reset()
+    for row in currents:
+        BATCH.step(np.asarray(row))
+        assert np.all(np.abs(BATCH.applied_current_a) <= MOTOR_CURRENT_LIMIT_A), row
+        assert np.all(np.isfinite(BATCH.measured)) and np.all(np.isfinite(BATCH.x))
