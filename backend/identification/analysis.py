@@ -1,0 +1,331 @@
+"""The thesis's identification experiments analysed: Algorithm I, Algorithm II, friction.
+
+Every function takes the recorded columns of a run (`Signals`, as `flexlab simulate --csv`
+writes them, or a rig's run) and returns a frozen result. `delay_samples` is the rig's
+delay from a recorded effort to the motor, beyond the zero-order hold (0 for flexlab's own
+loop and simulator, whose sample at tick k is read before effort k is applied).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, signal
+
+from backend.identification.fitting import (
+    FirstOrderFit,
+    ModesFit,
+    SecondOrderFit,
+    fit_first_order,
+    fit_modes,
+    fit_second_order,
+    points,
+    second_order_ss,
+    zoh_response,
+)
+from backend.identification.frequency import FrequencyResponse, frequency_response
+from backend.identification.plans import MultisinePlan, SteppedSinePlan
+from backend.simulation.runner import Signals
+from hardware.params import FRICTION, Friction
+from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
+
+CLIP_LEVEL = ADC_RANGE_V - 1.5 * ADC_LSB_V
+"""|value| at or above which a strain sample is taken as A/D saturation (unit calibration)."""
+
+
+def _check_signals(s: Signals, min_samples: int) -> None:
+    n = len(s.t)
+    for name in ("reference", "angle", "speed", "base_strain", "second_strain", "effort"):
+        column = np.asarray(getattr(s, name))
+        if column.shape != (n,):
+            raise ValueError(f"column {name} has shape {column.shape}, expected ({n},)")
+        if not np.all(np.isfinite(column)):
+            raise ValueError(f"column {name} contains NaN or infinite samples")
+    if n < min_samples:
+        raise ValueError(f"the run has {n} samples, this experiment needs at least {min_samples}")
+
+
+@dataclass(frozen=True)
+class SegmentFit:
+    """G_1 = b1 / (s^2 + a2 s + a3) fitted in the time domain, friction compensated.
+
+    Fitted on the engaged, accelerating part of each step of the square wave (from 0.1 s
+    after the edge to the first sign change of the current), where the arm obeys the
+    linear model driven by u - u_C sgn(omega) - K omega (Eq 2-19): the output error of
+    the shaft angle, initial state free per segment. `rms_angle_error_rad` over them.
+    """
+
+    b1: float
+    a2: float
+    a3: float
+    rms_angle_error_rad: float
+    segments: int
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(vars(self))
+
+
+@dataclass(frozen=True)
+class RigidIdentification:
+    """Algorithm I (Sec 2.2.1) at the square wave's odd harmonics.
+
+    `speed_response`: G_c, u -> omega, from G_a (P effort -> omega) as G_a / (1 - kd G_a)
+    (step 3); `angle_response`: G_b, r -> theta (step 2); `first_order`, `second_order`:
+    fits to G_c (step 4, Eq 2-6, 2-4); `closed_loop_predicted`: T from the second-order
+    fit and the PD (step 5), with `closed_loop_rms_error` relative to G_b (Figure 2-9);
+    `compensated`: the friction-compensated fit (None without a friction model).
+    """
+
+    frequency_hz: np.ndarray
+    speed_response: np.ndarray
+    angle_response: np.ndarray
+    first_order: FirstOrderFit
+    second_order: SecondOrderFit
+    closed_loop_predicted: np.ndarray
+    closed_loop_rms_error: float
+    compensated: SegmentFit | None
+
+
+def closed_loop_response(
+    fit: SecondOrderFit, kp: float, kd: float, omega: np.ndarray, dt: float, delay_samples: int
+) -> np.ndarray:
+    """T = kp G_R / (1 + kp G_R + kd G_1), r -> theta, PD with D on the measured speed."""
+    g1, gr = zoh_response(*second_order_ss(fit.b1, fit.a2, fit.a3), omega, dt, delay_samples)
+    return kp * gr / (1.0 + kp * gr + kd * g1)
+
+
+def identify_rigid(
+    s: Signals,
+    kp: float = 1.3,
+    kd: float = 0.62,
+    period_s: float = 10.0,
+    max_frequency_hz: float = 1.0,
+    settle_periods: int = 1,
+    delay_samples: int = 0,
+    friction: Friction | None = FRICTION,
+) -> RigidIdentification:
+    """Algorithm I on a closed-loop square-wave run (the first `settle_periods` skipped)."""
+    dt = float(s.t[1] - s.t[0]) if len(s.t) > 1 else math.nan
+    _check_signals(s, 3)
+    if not dt > 0.0:
+        raise ValueError("the time column must increase")
+    n_period = period_s / dt
+    periods = int(len(s.t) / n_period + 1e-6) - settle_periods
+    if periods < 1:
+        raise ValueError(
+            f"the run lasts {len(s.t) * dt:g} s: not {settle_periods + 1} periods of {period_s:g} s"
+        )
+    if np.ptp(s.reference) == 0.0:
+        raise ValueError("the reference never changes: not a square-wave run")
+    if np.max(np.abs(s.speed)) < 10.0 * ADC_LSB_V:
+        raise ValueError("the shaft never moves: the speed column stays at zero")
+    harmonics = np.arange(1, max(int(max_frequency_hz * period_s), 1) + 1, 2) / period_s
+    if len(harmonics) < 4:
+        raise ValueError(f"max_frequency_hz {max_frequency_hz} leaves fewer than 4 harmonics")
+    window = [slice(round(settle_periods * n_period), round((settle_periods + periods) * n_period))]
+    windows = window * len(harmonics)
+    p_effort = kp * (s.reference - s.angle)
+    g_a = frequency_response(p_effort, s.speed, harmonics, dt, windows).response[0]
+    g_b = frequency_response(s.reference, s.angle, harmonics, dt, windows).response[0]
+    g_c = g_a / (1.0 - kd * g_a)
+    omega = 2.0 * np.pi * harmonics
+    first = fit_first_order(omega, g_c, dt, delay_samples)
+    second = fit_second_order(omega, g_c, dt, delay_samples, start=first)
+    predicted = closed_loop_response(second, kp, kd, omega, dt, delay_samples)
+    error = float(np.sqrt(np.mean(np.abs(predicted / g_b - 1.0) ** 2)))
+    compensated = None if friction is None else _segment_fit(s, dt, friction, delay_samples, second)
+    return RigidIdentification(harmonics, g_c, g_b, first, second, predicted, error, compensated)
+
+
+def _segment_fit(
+    s: Signals, dt: float, friction: Friction, delay_samples: int, start: SecondOrderFit
+) -> SegmentFit:
+    skip = round(0.1 / dt)
+    edges = np.r_[0, np.flatnonzero(np.diff(s.reference) != 0.0) + 1]
+    segments = []
+    for a in edges:
+        direction = np.sign(s.effort[a])
+        flips = np.flatnonzero(np.sign(s.effort[a:]) != direction)
+        end = a + (flips[0] if len(flips) else len(s.t) - a)
+        if direction != 0.0 and end - a > skip + 30 and a + skip - delay_samples >= 0:
+            segments.append((a + skip, end, direction))
+    if not segments:
+        raise ValueError(
+            "no accelerating segment after a reference edge: cannot compensate friction"
+        )
+    coulomb, viscous = friction.kinetic_a, friction.viscous_a_per_rad_s
+
+    def residuals(p: np.ndarray) -> list[np.ndarray]:
+        b1, a2, a3 = np.exp(np.clip(p, -30.0, 30.0))
+        numd, dend, _ = signal.cont2discrete(([b1], [1.0, a2, a3, 0.0]), dt, "zoh")
+        out = []
+        for a, e, d in segments:
+            u = s.effort[a - delay_samples : e - delay_samples] - coulomb * d
+            r = s.angle[a:e] - signal.lfilter(numd.ravel(), dend, u)
+            free = signal.lfilter([1.0], dend, np.eye(e - a, 3), axis=0)
+            coef = np.linalg.lstsq(free, r, rcond=None)[0]
+            out.append(r - free @ coef)
+        return out
+
+    def cost(p: np.ndarray) -> float:
+        value = float(sum(np.sum(r**2) for r in residuals(p)))
+        return value if math.isfinite(value) else math.inf
+
+    # The viscous term is linear: fit b1 / (s^2 + a2 s + a3 + K b1), then take K b1 off.
+    x0 = np.log([start.b1, start.a2, start.a3])
+    res = optimize.minimize(
+        cost, x0, method="Nelder-Mead", options={"xatol": 1e-6, "fatol": 1e-14, "maxiter": 3000}
+    )
+    b1, a2, a3_total = np.exp(res.x)
+    n = sum(e - a for a, e, _ in segments)
+    return SegmentFit(
+        float(b1),
+        float(a2),
+        float(a3_total - viscous * b1),
+        float(math.sqrt(res.fun / n)),
+        len(segments),
+    )
+
+
+@dataclass(frozen=True)
+class StrainIdentification:
+    """Algorithm II (Sec 2.2.2): the measured G_2, G_3 points and their mode fits."""
+
+    response: FrequencyResponse
+    base: ModesFit
+    second: ModesFit
+    experiment_s: float
+
+
+def identify_strain(
+    s: Signals,
+    plan: SteppedSinePlan | MultisinePlan,
+    base_modes: int = 3,
+    second_modes: int = 2,
+    delay_samples: int = 0,
+    clip_level: float = CLIP_LEVEL,
+) -> StrainIdentification:
+    """G_2 and G_3 from an open-loop stepped-sine or multisine run of `plan`.
+
+    Points where a strain signal reached the A/D limit are left out of its fit.
+    """
+    _check_signals(s, plan.n_ticks)
+    if len(s.t) != plan.n_ticks:
+        raise ValueError(f"the run has {len(s.t)} samples, the plan {plan.n_ticks}")
+    expected = np.array([plan.value(k) for k in range(plan.n_ticks)])
+    if not np.allclose(s.effort, expected, atol=1e-6 * plan.amplitude_a + 1e-9):
+        raise ValueError("the effort column does not follow the plan (other frequencies?)")
+    freqs = plan.frequencies_hz
+    if isinstance(plan, SteppedSinePlan):
+        windows = [plan.window(i) for i in range(len(freqs))]
+        starts = list(plan.starts[:-1])
+    else:
+        windows, starts = [plan.window] * len(freqs), None
+    response = frequency_response(
+        s.effort,
+        np.vstack([s.base_strain, s.second_strain]),
+        freqs,
+        plan.dt,
+        windows,
+        starts,
+        clip_levels=(clip_level, clip_level),
+    )
+    fits = []
+    for output, n_modes, name in ((0, base_modes, "base"), (1, second_modes, "second")):
+        f, g = points(response, output)
+        try:
+            fits.append(fit_modes(f, g, n_modes, plan.dt, delay_samples))
+        except ValueError as exc:
+            raise ValueError(f"{name} strain: {exc}") from None
+    return StrainIdentification(response, fits[0], fits[1], plan.n_ticks * plan.dt)
+
+
+@dataclass(frozen=True)
+class FrictionDirection:
+    """Friction seen on one ramp direction (+1 or -1) [A]."""
+
+    direction: int
+    breakaway_a: float
+    kinetic_a: float
+
+
+@dataclass(frozen=True)
+class FrictionIdentification:
+    """Coulomb friction of Eq 2-19 from slow current ramps, mean of both directions.
+
+    Breakaway: |u| where the arm starts to move for good on the rising ramp. Kinetic:
+    the current at which the speed-current line of the moving arm reaches zero speed;
+    the lines of the rising and the falling ramp lag the steady state by equal and
+    opposite amounts, so their mean is taken.
+    """
+
+    breakaway_a: float
+    kinetic_a: float
+    directions: tuple[FrictionDirection, ...]
+
+
+MOVING_RAD_S = 0.03
+"""Low-passed speed above which the arm counts as moving [rad/s]."""
+
+
+def identify_friction(s: Signals, settle_s: float = 2.0) -> FrictionIdentification:
+    """Breakaway and kinetic currents from an open-loop ramp run (`RampPlan`)."""
+    _check_signals(s, 100)
+    dt = float(s.t[1] - s.t[0])
+    sos = signal.butter(2, 2.0, fs=1.0 / dt, output="sos")
+    speed = signal.sosfiltfilt(sos, s.speed)
+    settle = round(settle_s / dt)
+    found = []
+    for direction in (1, -1):
+        u = direction * s.effort
+        idx = np.flatnonzero(u > 0.0)
+        if len(idx) < 4 * settle:
+            raise ValueError(f"no current ramp in direction {direction:+d}")
+        lo, hi = idx[0], idx[-1] + 1
+        peak = lo + int(np.argmax(u[lo:hi]))
+        w = direction * speed[lo:hi]
+        moving = w > MOVING_RAD_S
+        run = _first_run(moving, settle)
+        if run is None:
+            raise ValueError(
+                f"the arm never breaks away in direction {direction:+d}: raise the ramp peak"
+            )
+        start = run
+        while start > 0 and w[start - 1] > 0.2 * MOVING_RAD_S:
+            start -= 1
+        stop_rel = np.flatnonzero(~moving[peak - lo :])
+        stop = peak - lo + (stop_rel[0] if len(stop_rel) else hi - peak)
+        rise = slice(lo + run + settle, peak)
+        fall = slice(peak + settle, lo + stop - settle // 4)
+        if rise.stop - rise.start < settle or fall.stop - fall.start < settle:
+            raise ValueError(
+                f"direction {direction:+d}: too little motion on the ramps to fit friction"
+            )
+        intercepts = [
+            _zero_speed_current(u[part], direction * speed[part]) for part in (rise, fall)
+        ]
+        found.append(FrictionDirection(direction, float(u[lo + start]), float(np.mean(intercepts))))
+    return FrictionIdentification(
+        float(np.mean([d.breakaway_a for d in found])),
+        float(np.mean([d.kinetic_a for d in found])),
+        tuple(found),
+    )
+
+
+def _first_run(mask: np.ndarray, length: int) -> int | None:
+    """Index of the first run of at least `length` True values, or None."""
+    count = 0
+    for i, value in enumerate(mask):
+        count = count + 1 if value else 0
+        if count >= length:
+            return i - length + 1
+    return None
+
+
+def _zero_speed_current(u: np.ndarray, w: np.ndarray) -> float:
+    slope, intercept = np.polyfit(u, w, 1)
+    if not slope > 0.0:
+        raise ValueError("the speed does not grow with the current on a ramp")
+    return -intercept / slope

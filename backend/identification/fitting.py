@@ -1,0 +1,319 @@
+"""Transfer-function fits to measured frequency responses by Nelder-Mead (Sec 2.2.1).
+
+The model is compared with the data as the data were taken: continuous G(s) behind a
+zero-order hold, sampled at dt, and `delay_samples` ticks late. So a recorded run's hold
+and delay bias nothing; the parameters are those of the continuous G(s). The cost is the
+least-squares complex error in logarithms, sum |ln(G_model / G)|^2: the squared log
+magnitude error plus the squared phase error [rad] at each point, so every point weighs
+alike whatever its magnitude, and a vanishing model costs infinitely much.
+
+Structures: first order b1 / (s + a1) (Eq 2-6), second order b1 / (s^2 + a2 s + a3)
+(Eq 2-3 with a1 = 1, Eq 2-4), and a sum of modes A w^2 / (s^2 + 2 z w s + w^2) (Eq 2-10)
+initialised by peak picking.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import control
+import numpy as np
+from scipy import linalg, optimize, signal
+
+from backend.identification.frequency import FrequencyResponse
+
+
+def zoh_response(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, omega: np.ndarray, dt: float, delay_samples: int
+) -> np.ndarray:
+    """Frequency response (outputs, F) of x' = A x + B u, y = C x behind a ZOH at dt."""
+    n = A.shape[0]
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n] = A * dt
+    m[:n, n] = B * dt
+    e = linalg.expm(m)
+    Ad, Bd = e[:n, :n], e[:n, n]
+    z = np.exp(1j * omega * dt)
+    rhs = np.broadcast_to(Bd[:, None], (len(z), n, 1))
+    x = np.linalg.solve(z[:, None, None] * np.eye(n) - Ad, rhs)[..., 0]
+    return (x @ C.T).T * z ** (-delay_samples)
+
+
+def first_order_ss(b1: float, a1: float) -> tuple[np.ndarray, ...]:
+    """b1 / (s + a1) as (A, B, C)."""
+    return np.array([[-a1]]), np.array([b1]), np.array([[1.0]])
+
+
+def second_order_ss(b1: float, a2: float, a3: float) -> tuple[np.ndarray, ...]:
+    """b1 / (s^2 + a2 s + a3) as (A, B, C); C rows: y, its integral (G / s)."""
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -a3, -a2]])
+    return A, np.array([0.0, 0.0, b1]), np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One fitted mode A w^2 / (s^2 + 2 z w s + w^2)."""
+
+    frequency_hz: float
+    damping: float
+    gain: float
+
+    @property
+    def omega(self) -> float:
+        return 2.0 * math.pi * self.frequency_hz
+
+
+def modes_ss(modes: Sequence[Mode]) -> tuple[np.ndarray, ...]:
+    """A sum of modes as block-diagonal (A, B, C) with one output."""
+    n = 2 * len(modes)
+    A, B, C = np.zeros((n, n)), np.zeros(n), np.zeros((1, n))
+    for i, m in enumerate(modes):
+        k = 2 * i
+        A[k : k + 2, k : k + 2], B[k : k + 2], C[0, k : k + 2] = _mode_ss(m)
+    return A, B, C
+
+
+def _mode_ss(m: Mode) -> tuple[np.ndarray, ...]:
+    w = m.omega
+    return (
+        np.array([[0.0, 1.0], [-(w**2), -2.0 * m.damping * w]]),
+        np.array([0.0, m.gain * w**2]),
+        np.array([1.0, 0.0]),
+    )
+
+
+def modes_response(
+    modes: Sequence[Mode], omega: np.ndarray, dt: float, delay_samples: int
+) -> np.ndarray:
+    """`zoh_response` of a sum of modes, mode by mode in closed form (fast, for fitting)."""
+    z = np.exp(1j * omega * dt)
+    total = np.zeros(len(omega), complex)
+    m = np.zeros((3, 3))
+    for mode in modes:
+        A, B, _ = _mode_ss(mode)
+        m[:2, :2], m[:2, 2] = A * dt, B * dt
+        e = linalg.expm(m)
+        (a00, a01), (a10, a11) = e[:2, :2]
+        b0, b1 = e[:2, 2]
+        total += (b0 * (z - a11) + a01 * b1) / ((z - a00) * (z - a11) - a01 * a10)
+    return total * z ** (-delay_samples)
+
+
+@dataclass(frozen=True)
+class Goodness:
+    """Residual and goodness of fit of one fit to its points.
+
+    `residual`: the cost at the optimum, sum |ln(G_model / G)|^2; `fit_percent`:
+    100 (1 - rms of |G_model / G - 1|); rms magnitude error [dB] and phase error [deg].
+    """
+
+    residual: float
+    fit_percent: float
+    rms_magnitude_db: float
+    rms_phase_deg: float
+    n_points: int
+
+    @staticmethod
+    def of(model: np.ndarray, data: np.ndarray) -> Goodness:
+        ratio = model / data
+        rel = np.abs(ratio - 1.0)
+        return Goodness(
+            residual=float(np.sum(np.abs(np.log(ratio)) ** 2)),
+            fit_percent=float(100.0 * (1.0 - np.sqrt(np.mean(rel**2)))),
+            rms_magnitude_db=float(np.sqrt(np.mean((20.0 * np.log10(np.abs(ratio))) ** 2))),
+            rms_phase_deg=float(np.sqrt(np.mean(np.degrees(np.angle(ratio)) ** 2))),
+            n_points=len(data),
+        )
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(vars(self))
+
+
+@dataclass(frozen=True)
+class FirstOrderFit:
+    """G_1 = b1 / (s + a1) (Eq 2-6)."""
+
+    b1: float
+    a1: float
+    goodness: Goodness
+
+    def sys(self) -> control.TransferFunction:
+        return control.tf([self.b1], [1.0, self.a1])
+
+    def as_dict(self) -> dict[str, float]:
+        return {"b1": self.b1, "a1": self.a1, **self.goodness.as_dict()}
+
+
+@dataclass(frozen=True)
+class SecondOrderFit:
+    """G_1 = b1 / (s^2 + a2 s + a3) (Eq 2-3 normalised, Eq 2-4)."""
+
+    b1: float
+    a2: float
+    a3: float
+    goodness: Goodness
+
+    def sys(self) -> control.TransferFunction:
+        return control.tf([self.b1], [1.0, self.a2, self.a3])
+
+    def as_dict(self) -> dict[str, float]:
+        return {"b1": self.b1, "a2": self.a2, "a3": self.a3, **self.goodness.as_dict()}
+
+
+@dataclass(frozen=True)
+class ModesFit:
+    """A sum of modes (Eq 2-10), ordered by frequency."""
+
+    modes: tuple[Mode, ...]
+    goodness: Goodness
+
+    def sys(self) -> control.TransferFunction:
+        A, B, C = modes_ss(self.modes)
+        return control.ss2tf(control.ss(A, B[:, None], C, 0.0))
+
+    def as_dict(self) -> dict:
+        return {"modes": [dict(vars(m)) for m in self.modes], **self.goodness.as_dict()}
+
+
+def _check_points(omega: np.ndarray, data: np.ndarray, n_params: int) -> None:
+    if len(data) < n_params + 1:
+        raise ValueError(
+            f"{len(data)} frequency-response points cannot fit {n_params} parameters "
+            f"(need at least {n_params + 1})"
+        )
+    if not (np.all(np.isfinite(data)) and np.all(np.isfinite(omega))):
+        raise ValueError("frequency response contains NaN or infinite points")
+    if np.any(data == 0.0):
+        raise ValueError("frequency response has zero points (no output at those frequencies)")
+    if len(np.unique(omega)) < len(omega):
+        raise ValueError("frequency-response points repeat a frequency")
+
+
+def _minimise(cost: Callable[[np.ndarray], float], x0: np.ndarray, restarts: int = 1) -> np.ndarray:
+    """Nelder-Mead from x0, restarted from its optimum to escape a collapsed simplex."""
+    x = np.asarray(x0, float)
+    for _ in range(restarts + 1):
+        res = optimize.minimize(
+            cost,
+            x,
+            method="Nelder-Mead",
+            options={"maxiter": 500 * len(x), "xatol": 1e-5, "fatol": 1e-7, "adaptive": True},
+        )
+        x = res.x
+    if not np.isfinite(res.fun):
+        raise ValueError("the fit diverged: no finite cost near the initial guess")
+    return x
+
+
+def _log_cost(model: Callable[[np.ndarray], np.ndarray], data: np.ndarray):
+    def cost(p: np.ndarray) -> float:
+        with np.errstate(all="ignore"):
+            value = float(np.sum(np.abs(np.log(model(p) / data)) ** 2))
+        return value if math.isfinite(value) else math.inf
+
+    return cost
+
+
+def fit_first_order(
+    omega: np.ndarray, data: np.ndarray, dt: float, delay_samples: int = 0
+) -> FirstOrderFit:
+    """Least-squares b1 / (s + a1) to points `data` at `omega` [rad/s]."""
+    _check_points(omega, data, 2)
+
+    def model(p: np.ndarray) -> np.ndarray:
+        return zoh_response(*first_order_ss(*np.exp(p)), omega, dt, delay_samples)[0]
+
+    # Start: the DC level and the corner where the phase passes -45 deg.
+    a1 = float(omega[np.argmin(np.abs(np.angle(data) + np.pi / 4))])
+    b1 = float(np.abs(data[0]) * math.hypot(omega[0], a1))
+    p = _minimise(_log_cost(model, data), np.log([b1, a1]))
+    b1, a1 = np.exp(p)
+    return FirstOrderFit(float(b1), float(a1), Goodness.of(model(p), data))
+
+
+def fit_second_order(
+    omega: np.ndarray,
+    data: np.ndarray,
+    dt: float,
+    delay_samples: int = 0,
+    start: FirstOrderFit | None = None,
+) -> SecondOrderFit:
+    """Least-squares b1 / (s^2 + a2 s + a3), started from a first-order fit plus a fast pole."""
+    _check_points(omega, data, 3)
+    first = start or fit_first_order(omega, data, dt, delay_samples)
+    fast = 5.0 * max(first.a1, float(omega.max()))
+
+    def model(p: np.ndarray) -> np.ndarray:
+        return zoh_response(*second_order_ss(*np.exp(p)), omega, dt, delay_samples)[0]
+
+    x0 = np.log([first.b1 * fast, first.a1 + fast, first.a1 * fast])
+    p = _minimise(_log_cost(model, data), x0)
+    b1, a2, a3 = np.exp(p)
+    return SecondOrderFit(float(b1), float(a2), float(a3), Goodness.of(model(p), data))
+
+
+def pick_peaks(frequency_hz: np.ndarray, data: np.ndarray, n_modes: int) -> list[Mode]:
+    """Initial modes from the n most prominent magnitude peaks (Algorithm II step 4).
+
+    At a lightly damped peak G ~ -j A / (2 z), so A = -2 z Im G; z from the half-power
+    width of the peak.
+    """
+    mag = np.abs(data)
+    log_mag = np.log(mag)
+    peaks, props = signal.find_peaks(np.r_[-np.inf, log_mag, -np.inf], prominence=0.0)
+    peaks = peaks - 1
+    if len(peaks) < n_modes:
+        raise ValueError(
+            f"found {len(peaks)} resonance peak(s) in the magnitude, expected {n_modes} modes"
+        )
+    top = np.sort(peaks[np.argsort(props["prominences"])[::-1][:n_modes]])
+    modes = []
+    for i in top:
+        f = float(frequency_hz[i])
+        half = mag[i] / math.sqrt(2.0)
+        lo, hi = i, i
+        while lo > 0 and mag[lo] > half:
+            lo -= 1
+        while hi < len(mag) - 1 and mag[hi] > half:
+            hi += 1
+        width = float(frequency_hz[hi] - frequency_hz[lo])
+        zeta = min(max(width / (2.0 * f), 0.005), 0.5)
+        modes.append(Mode(f, zeta, float(-2.0 * zeta * data[i].imag)))
+    return modes
+
+
+def fit_modes(
+    frequency_hz: np.ndarray,
+    data: np.ndarray,
+    n_modes: int,
+    dt: float,
+    delay_samples: int = 0,
+) -> ModesFit:
+    """Least-squares sum of n_modes modes (Eq 2-10), initialised by `pick_peaks`."""
+    if not isinstance(n_modes, int) or n_modes < 1:
+        raise ValueError(f"number of modes must be a positive integer, got {n_modes!r}")
+    omega = 2.0 * np.pi * np.asarray(frequency_hz, float)
+    _check_points(omega, data, 3 * n_modes)
+    start = pick_peaks(np.asarray(frequency_hz, float), data, n_modes)
+
+    def modes_of(p: np.ndarray) -> list[Mode]:
+        q = np.clip(p, -30.0, 30.0)
+        return [
+            Mode(math.exp(q[3 * i]), math.exp(q[3 * i + 1]), q[3 * i + 2]) for i in range(n_modes)
+        ]
+
+    def model(p: np.ndarray) -> np.ndarray:
+        return modes_response(modes_of(p), omega, dt, delay_samples)
+
+    x0 = np.ravel([[math.log(m.frequency_hz), math.log(m.damping), m.gain] for m in start])
+    p = _minimise(_log_cost(model, data), x0)
+    modes = tuple(sorted(modes_of(p), key=lambda m: m.frequency_hz))
+    return ModesFit(modes, Goodness.of(model(p), data))
+
+
+def points(response: FrequencyResponse, output: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The valid (unclipped) points (frequency_hz, response) of one output."""
+    keep = response.valid[output]
+    return response.frequency_hz[keep], response.response[output, keep]
