@@ -123,6 +123,19 @@ export async function control(method, path, body) {
   }
 }
 
+/** Leaving the page gives the control lease back, so that a closed tab does not keep
+ *  other operators out until it expires. The next control request takes it anew. */
+window.addEventListener("pagehide", () => {
+  const leaseId = sessionStorage.getItem(LEASE_KEY);
+  if (!leaseId) return;
+  sessionStorage.removeItem(LEASE_KEY);
+  fetch("/api/lease", {
+    method: "DELETE",
+    headers: { Authorization: `Bearer ${operatorToken()}`, "X-Lease-Id": leaseId },
+    keepalive: true,
+  });
+});
+
 export const get = (path) => api("GET", path);
 export const post = (path, body) => api("POST", path, body);
 export const del = (path) => api("DELETE", path);

@@ -11,6 +11,7 @@ import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 const LONGEST_WINDOW_S = 60;
 const SAMPLE_RATE_HZ = 1 / 0.003;
 const TRACE_COLOR = "#1f6feb";
+const PX_PER_SLICE = 2;
 
 const byId = (id) => document.getElementById(id);
 const message = byId("message");
@@ -51,8 +52,8 @@ Plotly.newPlot(plot, [], layout, LIVE_PLOT_CONFIG);
 
 function draw() {
   if (samples.revision !== drawnRevision || windowSeconds !== drawnWindow) {
-    const columns = Math.max(1, plot.clientWidth - layout.margin.l - layout.margin.r);
-    const shownSamples = samples.envelope(windowSeconds, columns);
+    const widthPx = plot.clientWidth - layout.margin.l - layout.margin.r;
+    const shownSamples = samples.envelope(windowSeconds, Math.max(1, widthPx / PX_PER_SLICE));
     layout.xaxis.autorange = false;
     layout.xaxis.range = shownSamples.range;
     layout.datarevision = samples.revision;

@@ -70,13 +70,14 @@ export class SampleWindow {
     return { start, end, range: [latest - seconds, latest] };
   }
 
-  /** The last `seconds` of each channel as a min/max envelope over `columns` equal time
-   *  slices: every sample is in its slice's extremes, so a line through them, drawn
-   *  `columns` pixels wide, looks exactly as one through all samples does. Slices are
-   *  fixed on the time axis, so the picture does not shimmer as it scrolls. */
-  envelope(seconds, columns) {
+  /** The last `seconds` of each channel as a min/max envelope over `slices` equal time
+   *  slices: each slice keeps its lowest and highest sample, in time order, so a line
+   *  through them covers the same pixels as one through every sample when a slice is a
+   *  pixel or two wide, at a fraction of the drawing cost. Slices are fixed on the time
+   *  axis, so the picture does not shimmer as it scrolls. */
+  envelope(seconds, slices) {
     const { start, end, range } = this.lastSeconds(seconds);
-    const sliceS = seconds / columns;
+    const sliceS = seconds / slices;
     const result = { range, samples: end - start };
     for (const name of CHANNELS) {
       const values = this.values[name];
