@@ -254,32 +254,42 @@ def fit_second_order(
     return SecondOrderFit(float(b1), float(a2), float(a3), Goodness.of(model(p), data))
 
 
-def pick_peaks(frequency_hz: np.ndarray, data: np.ndarray, n_modes: int) -> list[Mode]:
+def pick_peaks(
+    frequency_hz: np.ndarray, data: np.ndarray, n_modes: int, dt: float, delay_samples: int
+) -> list[Mode]:
     """Initial modes from the n most prominent magnitude peaks (Algorithm II step 4).
 
-    At a lightly damped peak G ~ -j A / (2 z), so A = -2 z Im G; z from the half-power
-    width of the peak.
+    At a lightly damped peak G ~ -j A / (2 z), so A = -2 z Im G once the hold's half
+    sample and the delay are turned back; z from the half-power width of the peak. A
+    peak beside a gap in the points (left out as clipped) starts mid-gap with z = 0.05
+    (and gain 0: `fit_modes` solves the gains).
     """
+    data = data * np.exp(2j * np.pi * frequency_hz * dt * (delay_samples + 0.5))
     mag = np.abs(data)
-    log_mag = np.log(mag)
-    peaks, props = signal.find_peaks(np.r_[-np.inf, log_mag, -np.inf], prominence=0.0)
-    peaks = peaks - 1
+    peaks, props = signal.find_peaks(np.log(mag), prominence=0.0)
     if len(peaks) < n_modes:
         raise ValueError(
             f"found {len(peaks)} resonance peak(s) in the magnitude, expected {n_modes} modes"
         )
     top = np.sort(peaks[np.argsort(props["prominences"])[::-1][:n_modes]])
+    step = np.diff(np.log(frequency_hz))
+    gap = 1.5 * np.median(step)
     modes = []
     for i in top:
         f = float(frequency_hz[i])
+        if i + 1 < len(mag) and step[i] > gap:
+            modes.append(Mode(math.sqrt(f * frequency_hz[i + 1]), 0.05, 0.0))
+            continue
+        if i > 0 and step[i - 1] > gap:
+            modes.append(Mode(math.sqrt(f * frequency_hz[i - 1]), 0.05, 0.0))
+            continue
         half = mag[i] / math.sqrt(2.0)
         lo, hi = i, i
         while lo > 0 and mag[lo] > half:
             lo -= 1
         while hi < len(mag) - 1 and mag[hi] > half:
             hi += 1
-        width = float(frequency_hz[hi] - frequency_hz[lo])
-        zeta = min(max(width / (2.0 * f), 0.005), 0.5)
+        zeta = min(max(float(frequency_hz[hi] - frequency_hz[lo]) / (2.0 * f), 0.005), 0.2)
         modes.append(Mode(f, zeta, float(-2.0 * zeta * data[i].imag)))
     return modes
 
@@ -296,7 +306,9 @@ def fit_modes(
         raise ValueError(f"number of modes must be a positive integer, got {n_modes!r}")
     omega = 2.0 * np.pi * np.asarray(frequency_hz, float)
     _check_points(omega, data, 3 * n_modes)
-    start = pick_peaks(np.asarray(frequency_hz, float), data, n_modes)
+    frequency_hz = np.asarray(frequency_hz, float)
+    start = pick_peaks(frequency_hz, data, n_modes, dt, delay_samples)
+    f_lo, f_hi = 0.5 * frequency_hz.min(), 1.5 * frequency_hz.max()
 
     def modes_of(p: np.ndarray) -> list[Mode]:
         q = np.clip(p, -30.0, 30.0)
@@ -305,10 +317,29 @@ def fit_modes(
         ]
 
     def model(p: np.ndarray) -> np.ndarray:
-        return modes_response(modes_of(p), omega, dt, delay_samples)
+        modes = modes_of(p)
+        if not all(f_lo < m.frequency_hz < f_hi and m.damping < 1.0 for m in modes):
+            return np.full(len(omega), np.nan)
+        return modes_response(modes, omega, dt, delay_samples)
 
-    x0 = np.ravel([[math.log(m.frequency_hz), math.log(m.damping), m.gain] for m in start])
-    p = _minimise(_log_cost(model, data), x0)
+    def gains(fz: np.ndarray) -> np.ndarray:
+        """Gains minimising the relative complex error for given frequencies, dampings."""
+        unit = [Mode(math.exp(fz[2 * i]), math.exp(fz[2 * i + 1]), 1.0) for i in range(n_modes)]
+        basis = np.column_stack([modes_response([m], omega, dt, delay_samples) for m in unit])
+        a = basis / data[:, None]
+        return np.linalg.lstsq(
+            np.vstack([a.real, a.imag]), np.r_[np.ones(len(data)), np.zeros(len(data))], rcond=None
+        )[0]
+
+    def full(fz: np.ndarray) -> np.ndarray:
+        return np.column_stack([fz.reshape(n_modes, 2), gains(fz)]).ravel()
+
+    # Frequencies and dampings by Nelder-Mead with the gains solved linearly inside
+    # (variable projection), then all parameters together on the log cost.
+    cost = _log_cost(model, data)
+    fz0 = np.ravel([[math.log(m.frequency_hz), math.log(m.damping)] for m in start])
+    fz = _minimise(lambda fz: cost(full(fz)), fz0)
+    p = _minimise(cost, full(fz))
     modes = tuple(sorted(modes_of(p), key=lambda m: m.frequency_hz))
     return ModesFit(modes, Goodness.of(model(p), data))
 

@@ -1,0 +1,140 @@
+"""Issue 6 §6 acceptance: the thesis's experiments on the simulator recover its model.
+
+Noise and 12-bit quantisation on, friction on, fixed seeds. Backlash is on for
+Algorithm I and friction; for the strain experiments it is off, because the simulator's
+backlash (hardware.plant, A3) lets an unloaded gear float in its 3 deg gap: a zero-mean
+4 A sine above ~6 Hz never closes the gap, the arm gets no drive and the strain modes no
+input (test_backlash_hides_the_modes_from_zero_mean_sines shows it).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
+from backend.identification.driver import run_plan
+from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan, algorithm_ii_plan
+from hardware.params import FRICTION, payload_model
+from hardware.plant import Plant, PlantOptions
+
+STRAIN_OPTIONS = PlantOptions(backlash=False)
+SWEEP = algorithm_ii_plan()
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a / b - 1.0)
+
+
+@pytest.fixture(scope="module")
+def rigid():
+    return identify_rigid(run_plan(SquareWavePlan(), Plant(0, seed=1)))
+
+
+@pytest.fixture(scope="module", params=[0, 380])
+def sweep(request):
+    payload = request.param
+    run = run_plan(SWEEP, Plant(payload, options=STRAIN_OPTIONS, seed=3))
+    return payload, identify_strain(run, SWEEP)
+
+
+def test_algorithm_i_recovers_eq_2_4_within_5_percent(rigid):
+    """Eq 2-4: G_1 = 9.5097 / (s^2 + 4.6645 s + 4.2001), each coefficient within 5 %.
+
+    The friction-compensated fit (Eq 2-19 with the thesis's u_C = 0.22 A, K = 0.1) does;
+    the plain frequency-response fit is biased by friction and backlash (reported).
+    """
+    g1 = payload_model(0).rigid
+    fit = rigid.compensated
+    assert rel(fit.b1, g1.b1) < 0.05
+    assert rel(fit.a2, g1.a2) < 0.05
+    assert rel(fit.a3, g1.a3) < 0.05
+    assert fit.segments == 8
+
+
+def test_algorithm_i_second_order_fits_better_in_phase(rigid):
+    """Figure 2-7: the second-order G_1 fits the measured G_c better than the first order,
+    most of all in phase."""
+    first, second = rigid.first_order.goodness, rigid.second_order.goodness
+    assert second.rms_phase_deg < 0.5 * first.rms_phase_deg
+    assert second.residual < first.residual
+    assert second.fit_percent > first.fit_percent
+
+
+def test_algorithm_ii_recovers_modes(sweep):
+    """Tables 2-2/2-3 (Eq 2-11, 2-15 at 0 g; 2-14, 2-18 at 380 g): every mode's frequency
+    within 3 %, its damping ratio within 25 %."""
+    payload, result = sweep
+    model = payload_model(payload)
+    for fit, true in ((result.base, model.base_modes), (result.second, model.second_modes)):
+        assert len(fit.modes) == len(true)
+        for got, want in zip(fit.modes, true, strict=True):
+            assert rel(got.frequency_hz, want.frequency_hz) < 0.03
+            assert rel(got.damping, want.damping) < 0.25
+            assert got.gain * want.gain > 0.0
+        assert fit.goodness.fit_percent > 80.0
+
+
+def test_friction_recovered_within_10_percent():
+    """Sec 2.2.3.1: breakaway 0.32 A and kinetic 0.22 A, each within 10 %, both ways."""
+    result = identify_friction(run_plan(RampPlan(), Plant(0, seed=5)))
+    for found in (result, *result.directions):
+        assert rel(found.breakaway_a, FRICTION.breakaway_a) < 0.10
+        assert rel(found.kinetic_a, FRICTION.kinetic_a) < 0.10
+
+
+def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time():
+    """Beyond the thesis: a Schroeder multisine meets the stepped sine's tolerances (3 %
+    frequency, 25 % damping) at 0 g in at most 20 % of its experiment time."""
+    plan = MultisinePlan()
+    result = identify_strain(run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=4)), plan)
+    assert result.experiment_s <= 0.2 * SWEEP.duration_s
+    model = payload_model(0)
+    for fit, true in ((result.base, model.base_modes), (result.second, model.second_modes)):
+        for got, want in zip(fit.modes, true, strict=True):
+            assert rel(got.frequency_hz, want.frequency_hz) < 0.03
+            assert rel(got.damping, want.damping) < 0.25
+
+
+def test_rig_delay_does_not_bias_the_estimates():
+    """Issue 6 §5: a rig's sample of delay (plus the hold) must not bias the estimator.
+
+    The same sweep with the effort reaching the motor one tick late, analysed with
+    delay_samples=1, recovers the modes as the undelayed run does; ignoring the delay
+    leaves a phase misfit and biased modes.
+    """
+    plan = algorithm_ii_plan(f_min_hz=5.0, points=40)
+    model = payload_model(0)
+    run = run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=3), delay_samples=1)
+    aware = identify_strain(run, plan, delay_samples=1)
+    for got, want in zip(aware.base.modes, model.base_modes, strict=True):
+        assert rel(got.frequency_hz, want.frequency_hz) < 0.03
+        assert rel(got.damping, want.damping) < 0.25
+    naive = identify_strain(run, plan, delay_samples=0)
+    assert naive.base.goodness.rms_phase_deg > 3.0 * aware.base.goodness.rms_phase_deg
+    rigid = identify_rigid(
+        run_plan(SquareWavePlan(), Plant(0, seed=1), delay_samples=1), delay_samples=1
+    )
+    g1 = payload_model(0).rigid
+    for name in ("b1", "a2", "a3"):
+        assert rel(getattr(rigid.compensated, name), getattr(g1, name)) < 0.05
+
+
+def test_backlash_hides_the_modes_from_zero_mean_sines():
+    """Why the strain experiments run without backlash: with it, a 4 A sine at 22 Hz
+    leaves the gears apart and the base strain nearly silent (< 20 % of the linear
+    model's response)."""
+    plan = algorithm_ii_plan(f_min_hz=22.0, f_max_hz=23.0, points=2)
+    free = identify_strain_response(plan, PlantOptions())
+    engaged = identify_strain_response(plan, STRAIN_OPTIONS)
+    assert free < 0.2 * engaged
+
+
+def identify_strain_response(plan, options: PlantOptions) -> float:
+    from backend.identification.frequency import frequency_response
+
+    run = run_plan(plan, Plant(0, options=options, seed=2))
+    windows = [plan.window(i) for i in range(len(plan.frequencies_hz))]
+    fr = frequency_response(
+        run.effort, run.base_strain, plan.frequencies_hz, plan.dt, windows, plan.starts[:-1]
+    )
+    return float(abs(fr.response[0, 0]))
