@@ -1,6 +1,7 @@
 """The dashboard in Chromium against the real app on the simulator: live plots update with
-every sample, a slider and a typed value change the worker's gains, a run started and
-stopped is stored, the E-stop zeroes the effort, the comparison page shows two runs.
+every sample, the page reconnects by itself, a slider and a typed value change the worker's
+gains, a run started and stopped is stored, the E-stop zeroes the effort, the comparison
+page shows two runs.
 
 One operator tab (token and control lease kept) goes through the tests in order; a viewer
 tab without a token watches. Screenshots of each page: test-output/browser/.
@@ -12,7 +13,7 @@ from collections.abc import Iterator
 
 import pytest
 from browser_harness import Server, screenshot
-from playwright.sync_api import Page, expect
+from playwright.sync_api import Page, WebSocketRoute, expect
 
 SAMPLE_PERIOD_S = 0.003
 EFFORT_TRACE = 2
@@ -95,6 +96,28 @@ def test_a_viewer_watches_every_sample(server: Server, viewer_page: Page) -> Non
         "() => parseInt(document.getElementById('health-redraws').textContent) >= 20"
     )
     screenshot(page, "live")
+
+
+def test_the_live_page_reconnects_by_itself(server: Server, viewer_page: Page) -> None:
+    page = viewer_page
+    connections: list[WebSocketRoute] = []
+
+    def pass_through(socket: WebSocketRoute) -> None:
+        socket.connect_to_server()
+        connections.append(socket)
+
+    page.route_web_socket("**/ws/live", pass_through)
+    page.goto(server.url + "/")
+    badge = page.locator("#connection")
+    expect(badge).to_have_text("open")
+    connections[0].close(code=1012, reason="server restart")
+    expect(badge).not_to_have_text("open")
+    expect(badge).to_have_text("open")
+    assert len(connections) == 2
+    latest_t, _ = drawn(page)
+    page.wait_for_function(
+        f"() => Number(document.getElementById('live-plot').dataset.latestT) > {latest_t + 0.5}"
+    )
 
 
 def test_the_operator_token_is_asked_once_and_gains_apply_live(
