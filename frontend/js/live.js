@@ -227,6 +227,10 @@ startButton.addEventListener("click", async () => {
       reference,
       duration_s: Number(byId("run-duration").value),
       label: label || null,
+      tags: byId("run-tags")
+        .value.split(",")
+        .map((tag) => tag.trim())
+        .filter(Boolean),
     });
     inform(`run ${run.id} started`);
     showRun({ id: run.id, label: run.label });

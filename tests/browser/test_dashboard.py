@@ -152,13 +152,16 @@ def test_the_operator_token_is_asked_once_and_gains_apply_live(
 def test_a_run_started_and_stopped_is_stored(server: Server, operator_page: Page) -> None:
     page = operator_page
     page.goto(server.url + "/")
+    page.fill("#run-tags", "browser, sine")
     start_run(page, "browser start-stop", reference="sine", amplitude_deg=30, duration_s=60)
+    page.fill("#run-tags", "")
     wait_for_effort(page, "e !== 0")
     page.click("#run-stop")
     expect(page.locator("#run-start")).to_be_enabled()
     run = stored_run(server, "browser start-stop", lambda r: r["status"] != "running")
     assert run["status"] == "stopped"
     assert run["reference"]["type"] == "sine"
+    assert run["tags"] == ["browser", "sine"]
     signals = server.get(f"/api/runs/{run['id']}/signals?format=json")
     assert len(signals["t"]) > 100
 
