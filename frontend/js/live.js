@@ -39,7 +39,7 @@ let windowSeconds = Number(windowInput.value);
 let drawnRevision = -1;
 let drawnWindow = windowSeconds;
 let redraws = 0;
-let lost = 0;
+let lost = 0; // samples the loop wrote that never reached this page (index gaps)
 let nextIndex = null;
 
 windowInput.addEventListener("change", () => {
@@ -63,7 +63,6 @@ function draw() {
     drawnWindow = windowSeconds;
     redraws += 1;
     Object.assign(plot.dataset, {
-      samplesInWindow: shownSamples.samples,
       samplesReceived: samples.received,
       latestT: shownSamples.range[1],
     });
@@ -82,7 +81,6 @@ setInterval(() => {
 function onSamples(frame) {
   if (nextIndex !== null && frame.index > nextIndex) lost += frame.index - nextIndex;
   nextIndex = frame.index + frame.t.length;
-  lost += frame.lost ?? 0;
   samples.append(frame);
   byId("health-samples").textContent = samples.received;
   byId("health-lost").textContent = lost;
@@ -94,7 +92,6 @@ function onConnection(state) {
   const badge = byId("connection");
   badge.textContent = state;
   badge.className = `badge ${CONNECTION_BADGES[state]}`;
-  if (state === "open") nextIndex = null;
 }
 
 function formatMs(value) {

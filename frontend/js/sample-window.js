@@ -1,6 +1,6 @@
-// The last samples of the live stream, every one of them, in contiguous typed arrays so
-// that the visible window is a view (subarray), not a copy. Storage is twice the capacity;
-// when it fills, the newest `capacity` samples move to the front.
+// The last samples of the live stream, every one of them, in contiguous typed arrays.
+// Storage is twice the capacity; when it fills, the newest `capacity` samples move to the
+// front, so appending costs no allocation and no per-sample shifting.
 
 export const CHANNELS = ["reference", "angle", "speed", "base_strain", "second_strain", "effort"];
 
@@ -11,9 +11,7 @@ export class SampleWindow {
     this.values = Object.fromEntries(CHANNELS.map((name) => [name, new Float64Array(2 * capacity)]));
     this.length = 0;
     this.received = 0;
-    this.gaps = 0;
     this.revision = 0;
-    this.periodS = Infinity;
   }
 
   clear() {
@@ -26,7 +24,6 @@ export class SampleWindow {
     const count = frame.t.length;
     if (count === 0) return;
     if (this.length > 0 && frame.t[0] <= this.t[this.length - 1]) this.clear();
-    this.countGaps(frame.t);
     const keep = Math.min(count, this.capacity);
     const skip = count - keep;
     if (this.length + keep > this.t.length) this.compact(this.capacity - keep);
@@ -35,18 +32,6 @@ export class SampleWindow {
     this.length += keep;
     this.received += count;
     this.revision += 1;
-  }
-
-  countGaps(times) {
-    let previous = this.length > 0 ? this.t[this.length - 1] : null;
-    for (const t of times) {
-      if (previous !== null) {
-        const step = t - previous;
-        if (step > 0 && step < this.periodS) this.periodS = step;
-        if (step > 1.5 * this.periodS) this.gaps += 1;
-      }
-      previous = t;
-    }
   }
 
   compact(kept) {
@@ -78,7 +63,7 @@ export class SampleWindow {
   envelope(seconds, slices) {
     const { start, end, range } = this.lastSeconds(seconds);
     const sliceS = seconds / slices;
-    const result = { range, samples: end - start };
+    const result = { range };
     for (const name of CHANNELS) {
       const values = this.values[name];
       const x = [];
