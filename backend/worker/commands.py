@@ -16,8 +16,12 @@ from typing import Any
 from backend.control.base import Controller
 from backend.control.dither import Dithered
 from backend.control.registry import build_controller
+from backend.identification.plans import CLOSED_LOOP, OPEN_LOOP, ExcitationPlan
 from backend.simulation.reference import Reference
 from hardware.params import PayloadModel
+
+MAX_EXPERIMENT_TICKS = 2_400_000
+"""Longest experiment: two hours at 3 ms."""
 
 STRUCTURAL_GAINS = ("lpf_hz", "dither_a", "dither_hz")
 """Gains that change a controller's structure: changing one rebuilds the controller."""
@@ -63,6 +67,28 @@ class StartRun:
 
 
 @dataclass(frozen=True)
+class StartExperiment:
+    """Run an identification plan as a recorded run, tick by tick, then the safe state.
+
+    `plan` is an `ExcitationPlan` (backend.identification.plans): a closed-loop plan's
+    value is the reference [rad] through the controller it names (`plan.controller`,
+    `plan.gains`), an open-loop plan's value is the motor current [A] itself (recorded
+    reference 0). The run lasts `plan.n_ticks` ticks and ends `completed`; `StopRun`
+    cancels it (`stopped`), a trip aborts it; after it the controller is disabled (zero
+    current) whatever state it found.
+    """
+
+    run_id: int
+    plan: ExcitationPlan
+
+    def __post_init__(self) -> None:
+        if isinstance(self.run_id, bool) or not isinstance(self.run_id, int) or self.run_id < 1:
+            raise ValueError(f"run_id must be a positive integer, got {self.run_id!r}")
+        if getattr(self.plan, "mode", None) not in (CLOSED_LOOP, OPEN_LOOP):
+            raise ValueError(f"not an excitation plan: {self.plan!r}")
+
+
+@dataclass(frozen=True)
 class StopRun:
     pass
 
@@ -92,6 +118,7 @@ Command = (
     | UpdateGains
     | SetReference
     | StartRun
+    | StartExperiment
     | StopRun
     | EStop
     | ResetEStop
@@ -111,6 +138,24 @@ class ControllerChange:
     name: str
     gains: dict[str, Any]
     retune: bool
+
+
+@dataclass(frozen=True)
+class PreparedExperiment:
+    """A prepared StartExperiment: every excitation value precomputed (Python floats, so
+    the tick only indexes), and for a closed-loop plan its own controller."""
+
+    run_id: int
+    closed_loop: bool
+    values: tuple[float, ...]
+    controller: Controller | None
+    name: str
+    gains: dict[str, Any]
+    plan: ExcitationPlan
+
+    @property
+    def n_ticks(self) -> int:
+        return len(self.values)
 
 
 def retune(active: Controller, new: Controller) -> None:
@@ -143,11 +188,35 @@ class CommandPreparer:
             gains = {**self.gains, **command.gains}
             same = all(gains.get(k) == self.gains.get(k) for k in STRUCTURAL_GAINS)
             return self._change(self.name, gains, retune=same)
+        if isinstance(command, StartExperiment):
+            return self._experiment(command)
         if not isinstance(command, Command):
             raise ValueError(f"not a loop command: {command!r}")
         if self.name is None and isinstance(command, Enable | StartRun):
             raise ValueError("no controller selected: select one before enabling or a run")
         return command
+
+    def _experiment(self, command: StartExperiment) -> PreparedExperiment:
+        plan = command.plan
+        if not math.isclose(plan.dt, self.dt, rel_tol=1e-9):
+            raise ValueError(f"the plan's period {plan.dt} s differs from the loop's {self.dt} s")
+        n = plan.n_ticks
+        if not 1 <= n <= MAX_EXPERIMENT_TICKS:
+            raise ValueError(f"the plan has {n} ticks: must be 1..{MAX_EXPERIMENT_TICKS}")
+        values = tuple(float(plan.value(k)) for k in range(n))
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("the plan has a value that is not finite")
+        if plan.mode == CLOSED_LOOP:
+            gains = dict(plan.gains)
+            controller = build_controller(
+                plan.controller, gains, dt=self.dt, current_limit_a=self.current_limit_a
+            )
+            return PreparedExperiment(
+                command.run_id, True, values, controller, plan.controller, gains, plan
+            )
+        if max(abs(v) for v in values) > self.current_limit_a:
+            raise ValueError(f"the plan's current exceeds the {self.current_limit_a} A limit")
+        return PreparedExperiment(command.run_id, False, values, None, "open_loop", {}, plan)
 
     def _change(self, name: str, gains: dict[str, Any], retune: bool) -> ControllerChange:
         controller = build_controller(name, gains, dt=self.dt, current_limit_a=self.current_limit_a)

@@ -9,6 +9,11 @@ everything and latches until `ResetEStop`; every safety trip (current NaN, angle
 limit, watchdog, DAQ error, controller exception) is a latched E-stop with its reason,
 and aborts the active run (its samples up to the fault are already published).
 
+An identification experiment (`StartExperiment`, prepared off the tick into a tuple of
+values) is a run whose tick k takes value k of the plan: the reference of its own
+controller (closed loop) or the current itself (open loop), under the same limits; it ends
+after the plan's last tick, or by StopRun or a trip, always disabled (zero current).
+
 Hot path: per tick nothing is allocated but Python floats, nothing is logged; events
 (`emit`) are sent only when the state changes.
 """
@@ -31,6 +36,7 @@ from backend.worker.commands import (
     Disable,
     Enable,
     EStop,
+    PreparedExperiment,
     ResetEStop,
     SetReference,
     StartRun,
@@ -94,6 +100,9 @@ class LoopCore:
         self._sample = self._row[_SAMPLE]
         self._measured = self._sample[ANGLE:]
         self._terms = self._row[_TERMS:_TERMS]
+        self._experiment: PreparedExperiment | None = None
+        self._experiment_values: tuple[float, ...] = ()
+        self._experiment_tick0 = 0
         self._low_rad, self._high_rad = config.angle_limits_rad or (-math.inf, math.inf)
         self._limit_a = config.current_limit_a
 
@@ -121,10 +130,15 @@ class LoopCore:
         if self.submitted != self._applied:
             self._apply_pending()
         row[_RUN] = self.run_id
-        reference = self._reference
-        self._sample[REFERENCE] = (
-            0.0 if reference is None else reference.value(t - self._reference_t0)
-        )
+        experiment = self._experiment
+        if experiment is not None:
+            value = self._experiment_values[self.tick - self._experiment_tick0]
+            self._sample[REFERENCE] = value if experiment.closed_loop else 0.0
+        else:
+            reference = self._reference
+            self._sample[REFERENCE] = (
+                0.0 if reference is None else reference.value(t - self._reference_t0)
+            )
         if self.daq_failed:
             self._measured.fill(np.nan)
             self._effort = 0.0
@@ -136,7 +150,7 @@ class LoopCore:
             return
         effort = 0.0
         if self.enabled:
-            effort = self._control()
+            effort = self._control() if experiment is None else self._excite(experiment, value)
         try:
             self._effort = self.daq.write(effort)
         except DaqError as exc:
@@ -163,7 +177,7 @@ class LoopCore:
         if self.daq_failed:
             flags |= FLAG_DAQ_FAULT
         row[_FLAGS] = flags
-        if self.controller is not None:
+        if self.controller is not None and self._experiment is None:
             np.copyto(self._terms, self.controller.terms)
         self.ring.write(row)
         if self.consecutive_overruns >= self.config.max_consecutive_overruns:
@@ -174,25 +188,47 @@ class LoopCore:
         self.tick += 1
 
     def _control(self) -> float:
-        angle = self._measured[0]
-        if not self._low_rad <= angle <= self._high_rad:
-            self.trip(
-                f"angle soft limit: {math.degrees(angle):.1f} deg outside"
-                f" {math.degrees(self._low_rad):.1f}..{math.degrees(self._high_rad):.1f} deg"
-            )
+        if not self._within_limits():
             return 0.0
         try:
             effort = self.controller.step(self._sample)
         except Exception as exc:
             self.trip(f"controller {self.controller_name} raised {type(exc).__name__}: {exc}")
             return 0.0
+        return self._clamped(effort, self.controller_name)
+
+    def _excite(self, experiment: PreparedExperiment, value: float) -> float:
+        """An experiment's tick: its controller on the plan's reference, or the plan's
+        current itself; the same soft limits, clamp and NaN trip as `_control`."""
+        if not self._within_limits():
+            return 0.0
+        if not experiment.closed_loop:
+            return self._clamped(value, "open-loop experiment")
+        try:
+            effort = experiment.controller.step(self._sample)
+        except Exception as exc:
+            self.trip(f"controller {experiment.name} raised {type(exc).__name__}: {exc}")
+            return 0.0
+        return self._clamped(effort, experiment.name)
+
+    def _within_limits(self) -> bool:
+        angle = self._measured[0]
+        if not self._low_rad <= angle <= self._high_rad:
+            self.trip(
+                f"angle soft limit: {math.degrees(angle):.1f} deg outside"
+                f" {math.degrees(self._low_rad):.1f}..{math.degrees(self._high_rad):.1f} deg"
+            )
+            return False
+        return True
+
+    def _clamped(self, effort: float, source: str | None) -> float:
         limit = self._limit_a
         if effort > limit:
             return limit
         if effort < -limit:
             return -limit
         if effort != effort:
-            self.trip(f"controller {self.controller_name} returned NaN")
+            self.trip(f"controller {source} returned NaN")
             return 0.0
         return effort
 
@@ -255,7 +291,9 @@ class LoopCore:
             self._change_controller(command)
         elif isinstance(command, SetReference):
             self._set_reference(command.reference)
-        elif self.estop_reason is not None and isinstance(command, Enable | StartRun):
+        elif self.estop_reason is not None and isinstance(
+            command, Enable | StartRun | PreparedExperiment
+        ):
             self._reject(command, f"E-stop latched ({self.estop_reason}): reset it first")
         elif isinstance(command, Enable | Disable):
             if self.run_id:
@@ -264,6 +302,8 @@ class LoopCore:
                 self._set_enabled(isinstance(command, Enable))
         elif isinstance(command, StartRun):
             self._start_run(command)
+        elif isinstance(command, PreparedExperiment):
+            self._start_experiment(command)
         elif isinstance(command, StopRun):
             if self.run_id:
                 self._end_run("stopped", "stop requested")
@@ -341,6 +381,38 @@ class LoopCore:
             }
         )
 
+    def _start_experiment(self, experiment: PreparedExperiment) -> None:
+        if self.run_id:
+            self._end_run("stopped", f"experiment {experiment.run_id} started")
+        self._enabled_before_run = False  # the safe state after the experiment
+        self.run_id = experiment.run_id
+        self._experiment = experiment
+        self._experiment_values = experiment.values
+        self._experiment_tick0 = self.tick
+        self._run_last_tick = self.tick + experiment.n_ticks - 1
+        if experiment.controller is not None:
+            experiment.controller.reset()
+        self._row[_TERMS:] = np.nan
+        self.enabled = True
+        plan = experiment.plan
+        self.emit(
+            {
+                "event": "run_started",
+                "run_id": experiment.run_id,
+                "tick": self.tick,
+                "controller": experiment.name,
+                "gains": dict(experiment.gains),
+                "term_names": [],
+                "reference": None,
+                "duration_s": experiment.n_ticks * self.config.period_s,
+                "experiment": {
+                    "plan": type(plan).__name__,
+                    "mode": plan.mode,
+                    "n_ticks": experiment.n_ticks,
+                },
+            }
+        )
+
     def shutdown(self, reason: str) -> None:
         """After the last tick: abort the active run, zero the outputs, release the DAQ."""
         if self.run_id:
@@ -354,6 +426,9 @@ class LoopCore:
         run_id, self.run_id = self.run_id, 0
         if last_tick is None:
             last_tick = self.tick if self._row[_RUN] == run_id else self.tick - 1
+        if self._experiment is not None:
+            self._experiment = None
+            self._experiment_values = ()
         self.enabled = self._enabled_before_run and self.estop_reason is None
         self.emit(
             {

@@ -35,6 +35,8 @@ class RunRecord:
     samples: np.ndarray | None = None
     lost: int = 0
     timing: dict[str, float | int] = field(default_factory=dict)
+    experiment: dict[str, Any] | None = None
+    """For an identification experiment: its `plan` (class name), `mode`, `n_ticks`."""
 
     @property
     def finished(self) -> bool:
@@ -71,6 +73,7 @@ class RunRecorder:
                 term_names=event["term_names"],
                 reference=event["reference"],
                 duration_s=event["duration_s"],
+                experiment=event.get("experiment"),
             )
             self.runs[record.run_id] = self.active = record
         elif kind in ("controller", "reference") and self.active is not None:

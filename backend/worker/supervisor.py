@@ -27,8 +27,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
-from backend.worker.commands import Command, StartRun, StopRun
+from backend.worker.commands import Command, StartExperiment, StartRun, StopRun
 from backend.worker.config import WorkerConfig
 from backend.worker.process import SHUTDOWN, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
@@ -155,6 +156,12 @@ class HardwareWorker:
         self.command(StartRun(run_id, reference, duration_s))
         return run_id
 
+    def start_experiment(self, plan: ExcitationPlan) -> int:
+        """Start an identification experiment (a run that executes `plan`); its run id."""
+        run_id = next(self._run_ids)
+        self.command(StartExperiment(run_id, plan))
+        return run_id
+
     def stop_run(self) -> None:
         self.command(StopRun())
 
@@ -208,6 +215,7 @@ class HardwareWorker:
             "gains": state["gains"],
             "reference": state["reference"],
             "active_run": None if active is None else active.run_id,
+            "experiment": _progress(active, recent, self.config.period_s),
             "samples_written": recent.next_index,
             "timing": timing_summary(recent.data, self.config.period_s),
             "notices": state.get("notices", []),
@@ -297,3 +305,23 @@ class HardwareWorker:
             self._ring.close()
         self._process = None
         self._ring = None
+
+
+def _progress(
+    active: RunRecord | None, recent: SampleBatch, period_s: float
+) -> dict[str, Any] | None:
+    """Progress of the active experiment from the newest tick published: `run_id`,
+    `ticks_done`, `n_ticks`, `fraction`, `elapsed_s`, `eta_s`; None without one."""
+    if active is None or active.experiment is None:
+        return None
+    n_ticks = active.experiment["n_ticks"]
+    newest = int(recent.data[-1, FIELD["tick"]]) if len(recent.data) else active.first_tick - 1
+    done = min(max(newest - active.first_tick + 1, 0), n_ticks)
+    return {
+        "run_id": active.run_id,
+        "ticks_done": done,
+        "n_ticks": n_ticks,
+        "fraction": done / n_ticks,
+        "elapsed_s": done * period_s,
+        "eta_s": (n_ticks - done) * period_s,
+    }
