@@ -176,7 +176,7 @@ def _segment_fit(
     # The viscous term is linear: fit b1 / (s^2 + a2 s + a3 + K b1), then take K b1 off.
     x0 = np.log([start.b1, start.a2, start.a3])
     res = optimize.minimize(
-        cost, x0, method="Nelder-Mead", options={"xatol": 1e-6, "fatol": 1e-14, "maxiter": 3000}
+        cost, x0, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-12, "maxiter": 3000}
     )
     b1, a2, a3_total = np.exp(res.x)
     n = sum(e - a for a, e, _ in segments)

@@ -1,0 +1,179 @@
+"""`flexlab identify`: the thesis's identification experiments, offline.
+
+KIND rigid (Algorithm I), strain (Algorithm II), multisine, friction. The data come from
+a recorded run (`--csv FILE` in the columns of `flexlab simulate --csv`) or from running
+the experiment's plan on the simulator (`--simulate`, plant flags as for simulate;
+`--save FILE` keeps that run). Plan flags must match the run a CSV was recorded with.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import numpy as np
+
+from backend.cli.args import non_negative_float, non_negative_int, positive_float
+from backend.cli.simulate import add_plant_arguments, plant_options, print_report
+from backend.identification.analysis import (
+    RigidIdentification,
+    StrainIdentification,
+    identify_friction,
+    identify_rigid,
+    identify_strain,
+)
+from backend.identification.driver import run_plan
+from backend.identification.plans import (
+    MultisinePlan,
+    RampPlan,
+    SquareWavePlan,
+    algorithm_ii_plan,
+)
+from backend.simulation.runner import COLUMNS, Signals
+from hardware.params import FRICTION, Friction
+from hardware.plant import Plant
+
+KINDS = ("rigid", "strain", "multisine", "friction")
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser("identify", help="identify the model from an experiment (thesis Ch. 2)")
+    p.add_argument("kind", choices=KINDS, help="experiment")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--csv", metavar="FILE", help="analyse this recorded run")
+    source.add_argument("--simulate", action="store_true", help="run the plan on the simulator")
+    p.add_argument("--save", metavar="FILE", help="with --simulate: write the run as CSV")
+    add_plant_arguments(p)
+    p.add_argument(
+        "--delay-samples",
+        type=non_negative_int,
+        default=0,
+        help="ticks from a recorded effort to the motor beyond the hold (rig: often 1)",
+    )
+    g = p.add_argument_group("rigid (Algorithm I)")
+    g.add_argument("--kp", type=positive_float, default=1.3, help="P gain of the run [A/rad]")
+    g.add_argument("--kd", type=non_negative_float, default=0.62, help="D gain [A s/rad]")
+    g.add_argument("--period", type=positive_float, default=10.0, help="square period [s]")
+    g.add_argument("--max-hz", type=positive_float, default=1.0, help="highest harmonic [Hz]")
+    g.add_argument(
+        "--kinetic-a",
+        type=non_negative_float,
+        default=FRICTION.kinetic_a,
+        help="Coulomb current while moving, for the compensated fit [A]",
+    )
+    g.add_argument(
+        "--viscous",
+        type=non_negative_float,
+        default=FRICTION.viscous_a_per_rad_s,
+        help="viscous friction K [A/(rad/s)] taken off a3 in the compensated fit",
+    )
+    g = p.add_argument_group("strain and multisine (Algorithm II)")
+    g.add_argument("--f-min", type=positive_float, default=0.5, help="lowest frequency [Hz]")
+    g.add_argument("--f-max", type=positive_float, default=60.0, help="highest frequency [Hz]")
+    g.add_argument("--points", type=non_negative_int, default=80, help="stepped-sine points")
+    g.add_argument("--amplitude", type=positive_float, default=4.0, help="sine amplitude [A]")
+    g.add_argument("--settle", type=non_negative_float, default=3.0, help="settling [s]")
+    g.add_argument("--components", type=non_negative_int, default=60, help="multisine lines")
+    g.add_argument("--peak", type=positive_float, default=4.0, help="multisine peak [A]")
+    g.add_argument("--base-modes", type=non_negative_int, default=3, help="modes of G_2")
+    g.add_argument("--second-modes", type=non_negative_int, default=2, help="modes of G_3")
+    g = p.add_argument_group("friction")
+    g.add_argument("--ramp-peak", type=positive_float, default=0.8, help="ramp peak [A]")
+    g.add_argument("--ramp-rate", type=positive_float, default=0.02, help="ramp rate [A/s]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    return p
+
+
+def plan_of(args: argparse.Namespace):
+    if args.kind == "rigid":
+        return SquareWavePlan(period_s=args.period, kp=args.kp, kd=args.kd)
+    if args.kind == "strain":
+        return algorithm_ii_plan(args.f_min, args.f_max, args.points, args.amplitude, args.settle)
+    if args.kind == "multisine":
+        return MultisinePlan(args.f_min, args.f_max, args.components, peak_a=args.peak)
+    return RampPlan(args.ramp_peak, args.ramp_rate)
+
+
+def read_csv(path: str) -> Signals:
+    """A run in `COLUMNS` order with its header line; a clear error for anything else."""
+    with open(path, encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+    if header != list(COLUMNS):
+        raise ValueError(f"{path}: header must be {','.join(COLUMNS)}, got {','.join(header)}")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if data.shape[0] < 2:
+        raise ValueError(f"{path}: needs at least two rows of samples")
+    return Signals(*data.T)
+
+
+def write_csv(path: str, s: Signals) -> None:
+    table = np.column_stack([getattr(s, c) for c in COLUMNS])
+    np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+
+
+def _points(frequency_hz: np.ndarray, response: np.ndarray) -> dict[str, list[float]]:
+    return {
+        "frequency_hz": frequency_hz.tolist(),
+        "magnitude_db": (20.0 * np.log10(np.abs(response))).tolist(),
+        "phase_deg": np.degrees(np.angle(response)).tolist(),
+    }
+
+
+def rigid_report(r: RigidIdentification) -> dict:
+    return {
+        "first_order": r.first_order.as_dict(),
+        "second_order": r.second_order.as_dict(),
+        "friction_compensated": None if r.compensated is None else r.compensated.as_dict(),
+        "closed_loop_rms_error": r.closed_loop_rms_error,
+        "speed_response": _points(r.frequency_hz, r.speed_response),
+        "angle_response": _points(r.frequency_hz, r.angle_response),
+    }
+
+
+def strain_report(r: StrainIdentification) -> dict:
+    fr = r.response
+    return {
+        "experiment_s": r.experiment_s,
+        "base": r.base.as_dict(),
+        "second": r.second.as_dict(),
+        "clipped_points": {"base": int((~fr.valid[0]).sum()), "second": int((~fr.valid[1]).sum())},
+        "base_response": _points(fr.frequency_hz, fr.response[0]),
+        "second_response": _points(fr.frequency_hz, fr.response[1]),
+    }
+
+
+def _flat(data: dict) -> dict:
+    """One level of keys for the text report: nested values as compact JSON."""
+    return {k: v if isinstance(v, int | float | str) else json.dumps(v) for k, v in data.items()}
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.save and not args.simulate:
+        raise ValueError("--save needs --simulate")
+    plan = plan_of(args)
+    if args.simulate:
+        plant = Plant(args.payload, options=plant_options(args), seed=args.seed)
+        s = run_plan(plan, plant, delay_samples=args.delay_samples)
+        if args.save:
+            write_csv(args.save, s)
+    else:
+        s = read_csv(args.csv)
+    d = args.delay_samples
+    if args.kind == "rigid":
+        friction = Friction(FRICTION.breakaway_a, args.kinetic_a, args.viscous)
+        result = rigid_report(
+            identify_rigid(
+                s, args.kp, args.kd, args.period, args.max_hz, delay_samples=d, friction=friction
+            )
+        )
+    elif args.kind == "friction":
+        found = identify_friction(s)
+        result = vars(found) | {"directions": [vars(x) for x in found.directions]}
+    else:
+        result = strain_report(
+            identify_strain(s, plan, args.base_modes, args.second_modes, delay_samples=d)
+        )
+    data = {"kind": args.kind, "samples": len(s.t), **result}
+    print_report(data if args.json else _flat(data), args.json)
+    return 0
