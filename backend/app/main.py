@@ -24,15 +24,18 @@ from backend.app.live import LiveFanout
 from backend.app.routes import controller, estop, health, lease, live, presets, runs
 from backend.app.settings import Settings
 from backend.storage.database import create_db_engine, redact_url
+from backend.storage.errors import DatabaseUnavailable
 from backend.storage.migrate import upgrade_to_head
 from backend.storage.runs import mark_unfinished_runs_aborted
-from backend.worker import HardwareWorker
+from backend.worker import HardwareWorker, WorkerStartupError
 
 log = logging.getLogger(__name__)
 
 FRONTEND_DIR = Path(__file__).resolve().parents[2] / "frontend"
 PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 ROUTERS = (health, controller, runs, estop, presets, lease, live)
+STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
+"""Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
 
 
 def prepare_database(url: str) -> Engine:
@@ -50,10 +53,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        engine = await run_in_threadpool(prepare_database, settings.database_url)
-        app.state.operator_token = load_or_create_token(settings.operator_token, settings.data_dir)
-        worker = HardwareWorker(settings.worker_config())
-        await run_in_threadpool(worker.start)
+        try:
+            engine = await run_in_threadpool(prepare_database, settings.database_url)
+            token = load_or_create_token(settings.operator_token, settings.data_dir)
+            app.state.operator_token = token
+            worker = HardwareWorker(settings.worker_config())
+            await run_in_threadpool(worker.start)
+        except STARTUP_ERRORS as exc:
+            app.state.startup_error = str(exc)  # `flexlab serve` shows it as one line
+            raise
         lab = Lab(
             worker,
             engine,

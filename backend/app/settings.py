@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -23,7 +24,8 @@ def _integer_any_base(value: Any) -> Any:
 class Settings(BaseSettings):
     """Every setting; the environment variable is FLEXLAB_ + the name in capitals."""
 
-    model_config = SettingsConfigDict(env_prefix="FLEXLAB_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="FLEXLAB_", extra="ignore", env_ignore_empty=True)
+    """An empty variable (e.g. `FLEXLAB_CALIBRATION=`) means the default, like an unset one."""
 
     database_url: str = DEFAULT_DATABASE_URL
     hardware: Literal["sim", "das1600-emulated", "das1600"] = "sim"
@@ -44,7 +46,11 @@ class Settings(BaseSettings):
     @field_validator("calibration")
     @classmethod
     def _known_calibration_fields(cls, value: dict[str, float]) -> dict[str, float]:
-        SensorCalibration(**value)  # unknown names and bad values raise, naming them
+        try:
+            SensorCalibration(**value)  # unknown names and bad values raise, naming them
+        except TypeError as exc:  # an unknown name: say which names there are
+            known = ", ".join(f.name for f in dataclasses.fields(SensorCalibration))
+            raise ValueError(f"{exc.args[0].split('() ')[-1]} (known: {known})") from None
         return value
 
     @field_validator("sim_payload_g")

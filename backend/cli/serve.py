@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import errno
+import ipaddress
+import logging
+import socket
 from typing import Any
 
 HARDWARE = ("sim", "das1600-emulated", "das1600")
@@ -27,18 +31,110 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Settings, the listening socket, then the app: every configuration problem (a bad
+    variable, a port in use, an exposed address without a token, a database or DAQ that
+    cannot open) ends in one line and exit status 1, with no worker left running."""
     import uvicorn
-    from pydantic import ValidationError
 
     from backend.app.main import create_app
-    from backend.app.settings import Settings
 
     overrides = {k: v for k in ("host", "port", "hardware") if (v := getattr(args, k)) is not None}
+    settings = load_settings(overrides)
+    check_exposure(settings)
+    sock = listening_socket(settings.host, settings.port)
+    app = create_app(settings)
+    quiet = _QuietStartupFailure(app)
+    uvicorn_log = logging.getLogger("uvicorn.error")
+    server = uvicorn.Server(
+        uvicorn.Config(app, host=settings.host, port=settings.port, log_level="info")
+    )
     try:
-        settings = Settings(**overrides)
+        uvicorn_log.addFilter(quiet)  # uvicorn sets its loggers up in Config: filter after
+        server.run(sockets=[sock])
+    except SystemExit:  # uvicorn exits (status 3) when the lifespan fails
+        if server.started:
+            raise
+    finally:
+        uvicorn_log.removeFilter(quiet)
+        sock.close()
+    if not server.started:
+        raise ValueError(getattr(app.state, "startup_error", None) or "the server did not start")
+    return 0
+
+
+def load_settings(overrides: dict[str, Any]) -> Any:
+    """Settings from the environment and the flags; ValueError naming the variable."""
+    from pydantic import ValidationError
+    from pydantic_settings import SettingsError
+
+    from backend.app.settings import Settings
+
+    try:
+        return Settings(**overrides)
     except ValidationError as exc:
         error = exc.errors()[0]
         name = "FLEXLAB_" + "_".join(map(str, error["loc"])).upper()
         raise ValueError(f"{name}: {error['msg']}") from None
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
-    return 0
+    except SettingsError as exc:  # a complex value (FLEXLAB_CALIBRATION) that is not JSON
+        field = str(exc).split('"')[1] if '"' in str(exc) else "?"
+        raise ValueError(
+            f'FLEXLAB_{field.upper()}: not valid JSON (e.g. {{"angle_v_per_rad": 2.0}})'
+        ) from None
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_exposure(settings: Any) -> None:
+    """Listening beyond this machine needs an operator token chosen beforehand
+    (FLEXLAB_OPERATOR_TOKEN, or one already stored in the data folder)."""
+    from backend.app.auth import TOKEN_FILE
+
+    if is_loopback(settings.host) or settings.operator_token:
+        return
+    if (settings.data_dir / TOKEN_FILE).exists():
+        return
+    raise ValueError(
+        f"FLEXLAB_HOST={settings.host} listens beyond this machine but no operator token is"
+        " configured: set FLEXLAB_OPERATOR_TOKEN (or serve on 127.0.0.1 once to generate one)"
+    )
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A socket bound to host:port (uvicorn listens on it); ValueError if it cannot be."""
+    try:
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+    except socket.gaierror as exc:
+        raise ValueError(f"FLEXLAB_HOST: cannot resolve {host!r}: {exc.strerror}") from None
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        hint = (
+            ": another program listens there (stop it, or choose FLEXLAB_PORT / --port)"
+            if exc.errno == errno.EADDRINUSE
+            else ""
+        )
+        raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror}{hint}") from None
+    return sock
+
+
+class _QuietStartupFailure(logging.Filter):
+    """Drops uvicorn's traceback of a start-up failure that the app has already put in one
+    line (`app.state.startup_error`); everything else passes."""
+
+    def __init__(self, app: Any) -> None:
+        super().__init__()
+        self.app = app
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        failed = getattr(self.app.state, "startup_error", None) is not None
+        return not (failed and record.levelno >= logging.ERROR)
