@@ -12,7 +12,14 @@ from backend.storage.database import DATABASE_URL_ENV, create_db_engine
 from backend.storage.migrate import alembic_config, upgrade_to_head
 
 REPO = Path(__file__).resolve().parents[1]
-TABLES = {"alembic_version", "run", "run_gain_change", "run_signal_chunk", "controller_preset"}
+TABLES = {
+    "alembic_version",
+    "run",
+    "run_gain_change",
+    "run_signal_chunk",
+    "controller_preset",
+    "identification",
+}
 
 
 def table_names(url: str) -> set[str]:
