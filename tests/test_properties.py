@@ -6,11 +6,13 @@ produces a NaN whatever finite current it is commanded."""
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from backend.control.registry import CONTROLLERS, build_controller
-from hardware.params import MOTOR_CURRENT_LIMIT_A
+from backend.identification.fitting import fit_first_order, fit_modes, fit_second_order
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 from hardware.plant import BatchPlant, Plant, PlantOptions
 
 HUGE = 1e300
@@ -88,3 +90,26 @@ def test_the_batch_simulator_holds_the_limit_for_every_payload(currents):
         BATCH.step(np.asarray(row))
         assert np.all(np.abs(BATCH.applied_current_a) <= MOTOR_CURRENT_LIMIT_A), row
         assert np.all(np.isfinite(BATCH.measured)) and np.all(np.isfinite(BATCH.x))
+
+
+OMEGA = np.linspace(1.0, 50.0, 20)
+RESPONSE = 1.0 / (1j * OMEGA + 3.0)
+DEGENERATE = {
+    "no points": (OMEGA[:0], RESPONSE[:0], "cannot fit"),
+    "one point": (OMEGA[:1], RESPONSE[:1], "cannot fit"),
+    "a NaN": (OMEGA, np.where(np.arange(20) == 3, np.nan, RESPONSE), "NaN or infinite"),
+    "an infinite frequency": (np.where(OMEGA > 40, np.inf, OMEGA), RESPONSE, "NaN or infinite"),
+    "no output": (OMEGA, 0.0 * RESPONSE, "zero points"),
+    "one frequency repeated": (np.full(20, 5.0), RESPONSE, "repeat a frequency"),
+}
+
+
+@pytest.mark.parametrize("fit", [fit_first_order, fit_second_order, "modes"])
+@pytest.mark.parametrize("case", DEGENERATE)
+def test_fits_reject_degenerate_data_with_a_clear_error(fit, case):
+    omega, data, message = DEGENERATE[case]
+    with pytest.raises(ValueError, match=message):
+        if fit == "modes":
+            fit_modes(omega / (2.0 * np.pi), data, 2, SAMPLE_PERIOD_S)
+        else:
+            fit(omega, data, SAMPLE_PERIOD_S)
