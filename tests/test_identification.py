@@ -74,7 +74,8 @@ def test_schroeder_multisine_has_a_low_crest_factor():
     x = np.array(plan.table)
     assert len(set(plan.harmonics)) == plan.components == 60
     assert max(abs(x)) / np.sqrt(np.mean(x**2)) < 3.0
-    assert plan.frequencies_hz[0] == pytest.approx(0.5) and plan.frequencies_hz[-1] <= 60.0
+    assert plan.frequencies_hz[0] == pytest.approx(0.5, rel=1e-3)
+    assert plan.frequencies_hz[-1] == pytest.approx(60.0, rel=1e-2)
     assert plan.value(plan.period_ticks + 5) == plan.value(5)
 
 

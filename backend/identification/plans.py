@@ -270,7 +270,7 @@ class MultisinePlan:
                 raise ValueError(f"{name} must be an integer >= 1 (settle >= 0), got {value!r}")
         n = self.period_ticks
         f0 = 1.0 / (n * self.dt)
-        lo, hi = math.ceil(self.f_min_hz / f0 - 1e-9), math.floor(self.f_max_hz / f0 + 1e-9)
+        lo, hi = math.ceil(self.f_min_hz / f0 - 0.01), math.floor(self.f_max_hz / f0 + 0.01)
         if not 1 <= lo <= hi < n // 4:
             raise ValueError(
                 f"no harmonic of {f0:g} Hz between {self.f_min_hz} and {self.f_max_hz} Hz "
