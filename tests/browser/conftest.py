@@ -26,7 +26,7 @@ from browser_harness import (
 from playwright.sync_api import Browser, Page, sync_playwright
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     OUTPUT.mkdir(parents=True, exist_ok=True)
     data_dir = tmp_path_factory.mktemp("flexlab-data")
@@ -61,7 +61,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
             process.wait()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
     with sync_playwright() as playwright:
         # launch() gives each run a fresh, empty user-data-dir of its own.
