@@ -26,7 +26,7 @@ from backend.identification.fitting import (
     zoh_response,
 )
 from backend.identification.frequency import FrequencyResponse, frequency_response
-from backend.identification.plans import MultisinePlan, SteppedSinePlan
+from backend.identification.plans import MultisinePlan, SteppedSinePlan, samples
 from backend.simulation.runner import Signals
 from hardware.params import FRICTION, Friction
 from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
@@ -214,7 +214,7 @@ def identify_strain(
     _check_signals(s, plan.n_ticks)
     if len(s.t) != plan.n_ticks:
         raise ValueError(f"the run has {len(s.t)} samples, the plan {plan.n_ticks}")
-    expected = np.array([plan.value(k) for k in range(plan.n_ticks)])
+    expected = samples(plan)
     if not np.allclose(s.effort, expected, atol=1e-6 * plan.amplitude_a + 1e-9):
         raise ValueError("the effort column does not follow the plan (other frequencies?)")
     freqs = plan.frequencies_hz

@@ -46,6 +46,11 @@ def _positive(name: str, value: float) -> None:
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
 
+def _count(name: str, value: int, minimum: int = 1) -> None:
+    if not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
 def _current(name: str, value: float) -> None:
     if not 0.0 < value <= MOTOR_CURRENT_LIMIT_A:
         raise ValueError(
@@ -76,8 +81,7 @@ class SquareWavePlan:
         _positive("dt", self.dt)
         if self.period_s < 4.0 * self.dt:
             raise ValueError(f"period_s {self.period_s} is shorter than four ticks")
-        if not isinstance(self.periods, int) or self.periods < 1:
-            raise ValueError(f"periods must be a positive integer, got {self.periods!r}")
+        _count("periods", self.periods)
         for name in ("kp", "kd"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"gain {name} must be finite")
@@ -120,8 +124,7 @@ class SteppedSinePlan:
     def __post_init__(self) -> None:
         _current("amplitude_a", self.amplitude_a)
         _positive("dt", self.dt)
-        if not isinstance(self.periods, int) or self.periods < 1:
-            raise ValueError(f"periods must be a positive integer, got {self.periods!r}")
+        _count("periods", self.periods)
         if not 0.0 <= self.settle_s < math.inf:
             raise ValueError(f"settle_s must be finite and >= 0, got {self.settle_s!r}")
         if len(self.frequencies_hz) == 0:
@@ -264,10 +267,8 @@ class MultisinePlan:
         _current("peak_a", self.peak_a)
         _positive("dt", self.dt)
         _positive("period_s", self.period_s)
-        for name in ("periods", "settle_periods"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < (1 if name == "periods" else 0):
-                raise ValueError(f"{name} must be an integer >= 1 (settle >= 0), got {value!r}")
+        _count("periods", self.periods)
+        _count("settle_periods", self.settle_periods, 0)
         n = self.period_ticks
         f0 = 1.0 / (n * self.dt)
         lo, hi = math.ceil(self.f_min_hz / f0 - 0.01), math.floor(self.f_max_hz / f0 + 0.01)
