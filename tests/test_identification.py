@@ -13,13 +13,13 @@ from backend.identification.analysis import identify_friction, identify_rigid
 from backend.identification.driver import run_plan
 from backend.identification.fitting import (
     Mode,
+    first_order_response,
     fit_first_order,
     fit_modes,
     fit_second_order,
     modes_response,
     modes_ss,
-    second_order_ss,
-    zoh_response,
+    rigid_response,
 )
 from backend.identification.frequency import frequency_response
 from backend.identification.plans import (
@@ -144,22 +144,34 @@ def test_frequency_response_is_the_zoh_model_not_the_continuous_one():
     assert abs(np.degrees(np.angle(fr.response[0, -1] / continuous[-1]))) > 20.0
 
 
-def test_zoh_response_matches_python_control_c2d():
+def test_held_responses_match_python_control_c2d():
+    """The closed-form ZOH responses of G_1, G_R = G_1 / s (Eq 2-4, 2-5), Eq 2-6 and a
+    mode equal python-control's c2d(..., "zoh"), two ticks late."""
     omega = np.array([0.3, 3.0, 30.0, 300.0])
-    ours = zoh_response(*second_order_ss(9.5097, 4.6645, 4.2001), omega, DT, 2)[0]
-    sysd = control.c2d(control.tf([9.5097], [1, 4.6645, 4.2001]), DT, "zoh")
-    theirs = control.frequency_response(sysd, omega).complex.ravel() * np.exp(-2j * omega * DT)
-    np.testing.assert_allclose(ours, theirs, rtol=1e-9)
+    late = np.exp(-2j * omega * DT)
+
+    def c2d(num, den):
+        sysd = control.c2d(control.tf(num, den), DT, "zoh")
+        return control.frequency_response(sysd, omega).complex.ravel() * late
+
+    g1, gr = rigid_response(9.5097, 4.6645, 4.2001, omega, DT, 2)
+    np.testing.assert_allclose(g1, c2d([9.5097], [1, 4.6645, 4.2001]), rtol=1e-8)
+    np.testing.assert_allclose(gr, c2d([9.5097], [1, 4.6645, 4.2001, 0]), rtol=1e-6)
+    first = first_order_response(2.0817, 0.8746, omega, DT, 2)
+    np.testing.assert_allclose(first, c2d([2.0817], [1, 0.8746]), rtol=1e-8)
+    w = 2 * np.pi * 22.0
+    mode = modes_response([Mode(22.0, 0.0681, 0.3537)], omega, DT, 2)
+    np.testing.assert_allclose(mode, c2d([0.3537 * w**2], [1, 2 * 0.0681 * w, w**2]), rtol=1e-8)
 
 
 def test_fits_recover_exact_models():
     """Noise-free points of Eq 2-6, Eq 2-4 and Eq 2-11 (behind a hold, one tick late)."""
     omega = 2 * np.pi * np.geomspace(0.1, 3.0, 12)
-    g1 = zoh_response(*second_order_ss(9.5097, 4.6645, 4.2001), omega, DT, 1)[0]
+    g1 = rigid_response(9.5097, 4.6645, 4.2001, omega, DT, 1)[0]
     second = fit_second_order(omega, g1, DT, delay_samples=1)
     assert (second.b1, second.a2, second.a3) == pytest.approx((9.5097, 4.6645, 4.2001), rel=1e-3)
     assert second.goodness.fit_percent > 99.9
-    g0 = zoh_response(np.array([[-0.8746]]), np.array([2.0817]), np.eye(1), omega, DT, 0)[0]
+    g0 = first_order_response(2.0817, 0.8746, omega, DT, 0)
     first = fit_first_order(omega, g0, DT)
     assert (first.b1, first.a1) == pytest.approx((2.0817, 0.8746), rel=1e-4)
     f = np.geomspace(1.0, 60.0, 50)

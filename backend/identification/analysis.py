@@ -22,8 +22,8 @@ from backend.identification.fitting import (
     fit_modes,
     fit_second_order,
     points,
-    second_order_ss,
-    zoh_response,
+    rigid_response,
+    rigid_tf,
 )
 from backend.identification.frequency import FrequencyResponse, frequency_response
 from backend.identification.plans import MultisinePlan, SteppedSinePlan, samples
@@ -92,7 +92,7 @@ def closed_loop_response(
     fit: SecondOrderFit, kp: float, kd: float, omega: np.ndarray, dt: float, delay_samples: int
 ) -> np.ndarray:
     """T = kp G_R / (1 + kp G_R + kd G_1), r -> theta, PD with D on the measured speed."""
-    g1, gr = zoh_response(*second_order_ss(fit.b1, fit.a2, fit.a3), omega, dt, delay_samples)
+    g1, gr = rigid_response(fit.b1, fit.a2, fit.a3, omega, dt, delay_samples)
     return kp * gr / (1.0 + kp * gr + kd * g1)
 
 
@@ -159,7 +159,7 @@ def _segment_fit(
 
     def residuals(p: np.ndarray) -> list[np.ndarray]:
         b1, a2, a3 = np.exp(np.clip(p, -30.0, 30.0))
-        numd, dend, _ = signal.cont2discrete(([b1], [1.0, a2, a3, 0.0]), dt, "zoh")
+        numd, dend = rigid_tf(b1, a2, a3, dt)
         out = []
         for a, e, d in segments:
             u = s.effort[a - delay_samples : e - delay_samples] - coulomb * d

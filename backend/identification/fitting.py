@@ -20,36 +20,45 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from scipy import linalg, optimize, signal
+from scipy import optimize, signal
 
 from backend.identification.frequency import FrequencyResponse
 
 
-def zoh_response(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, omega: np.ndarray, dt: float, delay_samples: int
+def first_order_response(
+    b1: float, a1: float, omega: np.ndarray, dt: float, delay_samples: int
 ) -> np.ndarray:
-    """Frequency response (outputs, F) of x' = A x + B u, y = C x behind a ZOH at dt."""
-    n = A.shape[0]
-    m = np.zeros((n + 1, n + 1))
-    m[:n, :n] = A * dt
-    m[:n, n] = B * dt
-    e = linalg.expm(m)
-    Ad, Bd = e[:n, :n], e[:n, n]
+    """b1 / (s + a1) behind a zero-order hold at dt, `delay_samples` late, at omega."""
     z = np.exp(1j * omega * dt)
-    rhs = np.broadcast_to(Bd[:, None], (len(z), n, 1))
-    x = np.linalg.solve(z[:, None, None] * np.eye(n) - Ad, rhs)[..., 0]
-    return (x @ C.T).T * z ** (-delay_samples)
+    p = math.exp(-a1 * dt)
+    return b1 / a1 * (1.0 - p) / (z - p) * z ** (-delay_samples)
 
 
-def first_order_ss(b1: float, a1: float) -> tuple[np.ndarray, ...]:
-    """b1 / (s + a1) as (A, B, C)."""
-    return np.array([[-a1]]), np.array([b1]), np.array([[1.0]])
+def rigid_tf(b1: float, a2: float, a3: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete (num, den) in z of G_R = b1 / (s (s^2 + a2 s + a3)) behind a ZOH at dt.
+
+    G_R(s) / s = c2 / s^2 + c1 / s + sum r_i / (s - l_i), with c2 = G_1(0),
+    c1 = G_1'(0) = -b1 a2 / a3^2, r_i = b1 / (l_i^2 (l_i - l_j)); held and sampled:
+    c2 dt / (z - 1) + c1 + sum r_i (z - 1) / (z - exp(l_i dt)).
+    """
+    l1, l2 = np.roots([1.0, a2, a3]).astype(complex)
+    p1, p2 = np.exp(l1 * dt), np.exp(l2 * dt)
+    num = np.polyadd(b1 / a3 * dt * np.poly([p1, p2]), -b1 * a2 / a3**2 * np.poly([1.0, p1, p2]))
+    for mine, other, p_other in ((l1, l2, p2), (l2, l1, p1)):
+        num = np.polyadd(num, b1 / (mine**2 * (mine - other)) * np.poly([1.0, 1.0, p_other]))
+    return num.real, np.poly([1.0, p1, p2]).real
 
 
-def second_order_ss(b1: float, a2: float, a3: float) -> tuple[np.ndarray, ...]:
-    """b1 / (s^2 + a2 s + a3) as (A, B, C); C rows: y, its integral (G / s)."""
-    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -a3, -a2]])
-    return A, np.array([0.0, 0.0, b1]), np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+def rigid_response(
+    b1: float, a2: float, a3: float, omega: np.ndarray, dt: float, delay_samples: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """G_1 (speed) and G_R = G_1 / s (angle) behind a ZOH at dt, `delay_samples` late."""
+    w = math.sqrt(a3)
+    mode = Mode(w / (2.0 * math.pi), a2 / (2.0 * w), b1 / a3)
+    z = np.exp(1j * omega * dt)
+    num, den = rigid_tf(b1, a2, a3, dt)
+    gr = np.polyval(num, z) / np.polyval(den, z) * z ** (-delay_samples)
+    return modes_response([mode], omega, dt, delay_samples), gr
 
 
 @dataclass(frozen=True)
@@ -87,17 +96,21 @@ def _mode_ss(m: Mode) -> tuple[np.ndarray, ...]:
 def modes_response(
     modes: Sequence[Mode], omega: np.ndarray, dt: float, delay_samples: int
 ) -> np.ndarray:
-    """`zoh_response` of a sum of modes, mode by mode in closed form (fast, for fitting)."""
+    """A sum of modes behind a zero-order hold at dt, `delay_samples` late, at omega.
+
+    With poles l1, l2 of a mode, G(s) / s = G(0) / s + sum r_i / (s - l_i), so the held
+    and sampled mode is G(0) + sum r_i (z - 1) / (z - exp(l_i dt)).
+    """
     z = np.exp(1j * omega * dt)
     total = np.zeros(len(omega), complex)
-    m = np.zeros((3, 3))
-    for mode in modes:
-        A, B, _ = _mode_ss(mode)
-        m[:2, :2], m[:2, 2] = A * dt, B * dt
-        e = linalg.expm(m)
-        (a00, a01), (a10, a11) = e[:2, :2]
-        b0, b1 = e[:2, 2]
-        total += (b0 * (z - a11) + a01 * b1) / ((z - a00) * (z - a11) - a01 * a10)
+    for m in modes:
+        w = m.omega
+        root = w * np.sqrt(complex(m.damping**2 - 1.0))
+        poles = (-m.damping * w + root, -m.damping * w - root)
+        total += m.gain
+        for mine, other in (poles, poles[::-1]):
+            r = m.gain * w**2 / (mine * (mine - other))
+            total += r * (z - 1.0) / (z - np.exp(mine * dt))
     return total * z ** (-delay_samples)
 
 
@@ -223,7 +236,7 @@ def fit_first_order(
     _check_points(omega, data, 2)
 
     def model(p: np.ndarray) -> np.ndarray:
-        return zoh_response(*first_order_ss(*np.exp(p)), omega, dt, delay_samples)[0]
+        return first_order_response(*np.exp(p), omega, dt, delay_samples)
 
     # Start: the DC level and the corner where the phase passes -45 deg.
     a1 = float(omega[np.argmin(np.abs(np.angle(data) + np.pi / 4))])
@@ -246,7 +259,7 @@ def fit_second_order(
     fast = 5.0 * max(first.a1, float(omega.max()))
 
     def model(p: np.ndarray) -> np.ndarray:
-        return zoh_response(*second_order_ss(*np.exp(p)), omega, dt, delay_samples)[0]
+        return rigid_response(*np.exp(p), omega, dt, delay_samples)[0]
 
     x0 = np.log([first.b1 * fast, first.a1 + fast, first.a1 * fast])
     p = _minimise(_log_cost(model, data), x0)
