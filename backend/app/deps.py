@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Header, HTTPException, Request, status
+from fastapi import Depends, Header, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlmodel import Session
 
@@ -64,3 +64,8 @@ def require_lease(_operator: OperatorDep, lease: LeaseDep, lease_id: LeaseIdHead
 
 ControlDep = Annotated[None, Depends(require_lease)]
 """Operator token and, if a lease is held, its id: the control routes."""
+
+ROW_ID_MAX = 2**63 - 1
+RowId = Annotated[int, Path(ge=1, le=ROW_ID_MAX, description="a stored id (64-bit)")]
+"""A run or preset id in a path: beyond a 64-bit integer no row can have it (and the
+database driver would fail on it), so it is a 422 like any other bad value."""

@@ -2,9 +2,35 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+
+
+class ErrorBody(BaseModel):
+    """Every error: `detail` says what is wrong."""
+
+    detail: str
+
+
+class ValidationErrorBody(ErrorBody):
+    """422: `field` is the dotted path of the first bad value, `errors` FastAPI's list."""
+
+    field: str
+    errors: list[dict[str, Any]]
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorBody, "description": "Missing or wrong operator token"},
+    404: {"model": ErrorBody, "description": "No such run or preset"},
+    409: {"model": ErrorBody, "description": "Run active, E-stop latched, lease held, name taken"},
+    422: {"model": ValidationErrorBody, "description": "A bad value; `field` names it"},
+    503: {"model": ErrorBody, "description": "The hardware worker is gone"},
+}
+"""The error bodies as the OpenAPI schema documents them (every route may answer these)."""
 
 
 class Conflict(Exception):

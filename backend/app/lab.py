@@ -79,6 +79,7 @@ class Lab:
             "active_run": None
             if active is None
             else {"id": active.run_id, "label": active.label, "duration_s": active.duration_s},
+            "experiment": _experiment_progress(active, state.get("experiment")),
             "timing": {key: state["timing"].get(key) for key in STATUS_TIMING_KEYS},
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
@@ -154,6 +155,35 @@ class Lab:
             )
             return stored.run_id
 
+    def start_experiment(self, plan: Any, run: RunCreate) -> TrackedRun:
+        """Start an identification experiment (`plan`, an ExcitationPlan) on the worker as
+        the stored run `run`; the tracked run. Conflict if a run is active or the E-stop
+        is latched; InvalidInput (field `kind`) if the worker's preparer refuses the plan."""
+        with self._run_lock:
+            state = self.worker.status()
+            self._check_alive(state)
+            if state["estop"]:
+                raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
+            if state["active_run"] is not None:
+                active = self.persister.active()
+                shown = "" if active is None else f" {active.run_id}"
+                raise Conflict(f"run{shown} is active: stop it or wait for it to end")
+            ring_index = self.worker.write_index
+            try:
+                worker_run_id = self.worker.start_experiment(plan)
+            except ValueError as exc:
+                raise InvalidInput("kind", str(exc)) from None
+            except RuntimeError as exc:
+                raise Unavailable(str(exc)) from None
+            self._await_run_start(worker_run_id, "StartExperiment")
+            stored = StoredRun(self.engine, run)
+            duration_s = plan.n_ticks * self.worker.config.period_s
+            tracked = TrackedRun(
+                stored.run_id, worker_run_id, stored, ring_index, run.label, duration_s
+            )
+            self.persister.track(tracked)
+            return tracked
+
     def stop_run(self, run_id: int) -> None:
         """Stop the stored run `run_id` if it executes, and wait until it is stored."""
         run = self.persister.tracked(run_id)
@@ -221,8 +251,8 @@ class Lab:
         )
         return ControllerState(type=controller_type, gains=gains)
 
-    def _await_run_start(self, worker_run_id: int) -> None:
-        marker = f"StartRun(run_id={worker_run_id},"
+    def _await_run_start(self, worker_run_id: int, command: str = "StartRun") -> None:
+        marker = f"{command}(run_id={worker_run_id},"
 
         def started_or_rejected(state: dict[str, Any]) -> bool:
             rejection = state.get("last_rejection") or {}
@@ -233,3 +263,16 @@ class Lab:
         state = self._await(started_or_rejected, "the run's start")
         if self.worker.run(worker_run_id) is None:
             raise Conflict(f"the worker refused the run: {state['last_rejection']['reason']}")
+
+
+def _experiment_progress(active: TrackedRun | None, progress: dict | None) -> dict | None:
+    """The active identification experiment's progress as the API shows it."""
+    if active is None or progress is None or progress["run_id"] != active.worker_run_id:
+        return None
+    return {
+        "identification_id": active.identification_id,
+        "run_id": active.run_id,
+        "fraction": progress["fraction"],
+        "elapsed_s": progress["elapsed_s"],
+        "eta_s": progress["eta_s"],
+    }

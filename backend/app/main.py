@@ -15,16 +15,33 @@ from fastapi import FastAPI
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.engine import Engine
+from sqlmodel import Session
 from starlette.concurrency import run_in_threadpool
 
 from backend.app.auth import ControlLease, load_or_create_token
-from backend.app.errors import install_error_handlers
+from backend.app.errors import ERROR_RESPONSES, install_error_handlers
+from backend.app.identify import Identifications
+from backend.app.jobs import Jobs
 from backend.app.lab import Lab
 from backend.app.live import LiveFanout
-from backend.app.routes import controller, estop, health, lease, live, presets, runs
+from backend.app.routes import (
+    controller,
+    design,
+    estop,
+    health,
+    identifications,
+    imports,
+    jobs,
+    lease,
+    live,
+    models,
+    presets,
+    runs,
+)
 from backend.app.settings import Settings
 from backend.storage.database import create_db_engine, redact_url
 from backend.storage.errors import DatabaseUnavailable
+from backend.storage.identifications import mark_unfinished_identifications_failed
 from backend.storage.migrate import upgrade_to_head
 from backend.storage.runs import mark_unfinished_runs_aborted
 from backend.worker import HardwareWorker, WorkerStartupError
@@ -33,7 +50,20 @@ log = logging.getLogger(__name__)
 
 FRONTEND_DIR = Path(__file__).resolve().parents[2] / "frontend"
 PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
-ROUTERS = (health, controller, runs, estop, presets, lease, live)
+ROUTERS = (
+    health,
+    controller,
+    imports,
+    runs,
+    estop,
+    presets,
+    lease,
+    live,
+    identifications,
+    models,
+    design,
+    jobs,
+)
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
 
@@ -43,6 +73,10 @@ def prepare_database(url: str) -> Engine:
     engine = create_db_engine(url)
     upgrade_to_head(url)
     aborted = mark_unfinished_runs_aborted(engine)
+    with Session(engine) as session:
+        failed = mark_unfinished_identifications_failed(session)
+    if failed:
+        log.warning("identifications %s were left unfinished by a crash: marked failed", failed)
     if aborted:
         log.warning("runs %s were left running by a crash: marked aborted", aborted)
     return engine
@@ -70,6 +104,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             simulated=settings.simulated,
         )
         app.state.lab = lab
+        app.state.jobs = Jobs()
+        app.state.identifications = Identifications(lab, app.state.jobs)
         try:
             await run_in_threadpool(lab.start)
             app.state.fanout = LiveFanout(worker, lab.status)
@@ -85,12 +121,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 await fanout_task
         finally:
             await run_in_threadpool(lab.shutdown)
+            await run_in_threadpool(app.state.identifications.wait_idle)
+            await run_in_threadpool(app.state.jobs.shutdown)
             engine.dispose()
 
     app = FastAPI(
         title="flexlab",
         summary="Flexible-link manipulator lab: live control, runs, presets",
         lifespan=lifespan,
+        responses=ERROR_RESPONSES,
     )
     install_error_handlers(app)
     for module in ROUTERS:

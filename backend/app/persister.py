@@ -35,6 +35,8 @@ class TrackedRun:
     appended: int = 0
     changes_seen: int = 0
     done: threading.Event = field(default_factory=threading.Event)
+    identification_id: int | None = None
+    """Set for an identification experiment's run (its row in the identification table)."""
 
 
 class RunPersister:

@@ -29,11 +29,17 @@ class IdentificationStatus(enum.StrEnum):
     analysing = "analysing"
     """The run is stored; the analysis runs in the process pool."""
     completed = "completed"
+    cancelled = "cancelled"
+    """The experiment was stopped before its end."""
     failed = "failed"
-    """The experiment was stopped or aborted, or its analysis failed (`error` says why)."""
+    """The experiment was aborted (E-stop, fault) or its analysis failed (`error` says why)."""
 
 
-FINAL_STATUSES = (IdentificationStatus.completed, IdentificationStatus.failed)
+FINAL_STATUSES = (
+    IdentificationStatus.completed,
+    IdentificationStatus.cancelled,
+    IdentificationStatus.failed,
+)
 
 
 class IdentificationBase(SQLModel):

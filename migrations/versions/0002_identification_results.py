@@ -24,7 +24,7 @@ def upgrade() -> None:
     sa.Column('config', sa.JSON(), nullable=False),
     sa.Column('id', sa.Integer(), nullable=False),
     sa.Column('run_id', sa.Integer(), nullable=True),
-    sa.Column('status', sa.Enum('running', 'analysing', 'completed', 'failed', name='identificationstatus', native_enum=False, length=16), nullable=False),
+    sa.Column('status', sa.Enum('running', 'analysing', 'completed', 'cancelled', 'failed', name='identificationstatus', native_enum=False, length=16), nullable=False),
     sa.Column('progress', sa.Float(), nullable=False),
     sa.Column('error', sa.String(), nullable=True),
     sa.Column('experiment_s', sa.Float(), nullable=True),

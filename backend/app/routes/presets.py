@@ -4,7 +4,7 @@ from fastapi import APIRouter, Response, status
 from sqlmodel import col, select
 
 from backend.app.controllers import checked_gains
-from backend.app.deps import OperatorDep, SessionDep
+from backend.app.deps import OperatorDep, RowId, SessionDep
 from backend.app.errors import Conflict, NotFound
 from backend.storage.errors import PresetNameTaken
 from backend.storage.models import ControllerPreset, PresetCreate, PresetPublic
@@ -19,7 +19,7 @@ def list_presets(session: SessionDep) -> list[PresetPublic]:
 
 
 @router.get("/{preset_id}")
-def get_preset(preset_id: int, session: SessionDep) -> PresetPublic:
+def get_preset(preset_id: RowId, session: SessionDep) -> PresetPublic:
     preset = session.get(ControllerPreset, preset_id)
     if preset is None:
         raise NotFound(f"no preset {preset_id}")
@@ -37,7 +37,7 @@ def post_preset(preset: PresetCreate, session: SessionDep, _: OperatorDep) -> Pr
 
 
 @router.delete("/{preset_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_preset(preset_id: int, session: SessionDep, _: OperatorDep) -> Response:
+def delete_preset(preset_id: RowId, session: SessionDep, _: OperatorDep) -> Response:
     preset = session.get(ControllerPreset, preset_id)
     if preset is None:
         raise NotFound(f"no preset {preset_id}")

@@ -8,7 +8,7 @@ import scipy.io
 from fastapi import APIRouter, Query, Response, status
 from sqlmodel import Session
 
-from backend.app.deps import ControlDep, LabDep, OperatorDep, SessionDep
+from backend.app.deps import ControlDep, LabDep, OperatorDep, RowId, SessionDep
 from backend.app.errors import Conflict, NotFound
 from backend.app.schemas import RunPage, RunRequest
 from backend.storage.errors import RunNotFound
@@ -63,12 +63,12 @@ def get_runs(
 
 
 @router.get("/{run_id}")
-def get_run(run_id: int, session: SessionDep) -> RunPublic:
+def get_run(run_id: RowId, session: SessionDep) -> RunPublic:
     return _run(session, run_id)
 
 
 @router.post("/{run_id}/stop")
-def stop_run(run_id: int, lab: LabDep, session: SessionDep, _: ControlDep) -> RunPublic:
+def stop_run(run_id: RowId, lab: LabDep, session: SessionDep, _: ControlDep) -> RunPublic:
     """Stop the executing run; it is stored as stopped."""
     _run(session, run_id)
     lab.stop_run(run_id)
@@ -78,7 +78,7 @@ def stop_run(run_id: int, lab: LabDep, session: SessionDep, _: ControlDep) -> Ru
 
 @router.get("/{run_id}/signals", response_model=None)
 def get_signals(
-    run_id: int, session: SessionDep, format: Literal["json", "csv", "mat"] = "json"
+    run_id: RowId, session: SessionDep, format: Literal["json", "csv", "mat"] = "json"
 ) -> Response | dict[str, list[float]]:
     """Columns t, reference, angle, speed, base_strain, second_strain, effort (SI units)."""
     try:
@@ -103,7 +103,7 @@ def _download(content: bytes, media_type: str, filename: str) -> Response:
 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT)
-def remove_run(run_id: int, lab: LabDep, session: SessionDep, _: OperatorDep) -> Response:
+def remove_run(run_id: RowId, lab: LabDep, session: SessionDep, _: OperatorDep) -> Response:
     """Delete the run with its signals; 409 while it executes."""
     if lab.persister.tracked(run_id) is not None:
         raise Conflict(f"run {run_id} is executing: stop it first")

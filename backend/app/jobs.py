@@ -1,0 +1,147 @@
+"""The app's process pool and its job registry: heavy computation off the event loop and
+out of the hardware worker.
+
+`Jobs.run(fn, *args)` computes one task in the pool and waits for it (from a sync route,
+i.e. FastAPI's thread pool, or a service thread). `Jobs.submit(kind, parts, combine)`
+starts a long job of several pool tasks and returns its id at once; its progress is the
+fraction of tasks done, and `combine(results)` (in the pool too) makes its result.
+The pool starts on first use (spawned processes: the web process has threads).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import multiprocessing
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+RUN_TIMEOUT_S = 120.0
+KEEP_JOBS = 100
+"""Finished jobs kept for GET /api/jobs/{id} (the oldest are forgotten first)."""
+
+
+def default_workers() -> int:
+    """One CPU left to the hardware worker's loop."""
+    return max(1, (os.cpu_count() or 2) - 1)
+
+
+@dataclass
+class Job:
+    id: str
+    kind: str
+    total: int
+    done: int = 0
+    status: str = "running"
+    """running, completed or failed."""
+    result: Any = None
+    error: str | None = None
+    started: float = field(default_factory=time.monotonic)
+    ended: float | None = None
+
+    def public(self) -> dict[str, Any]:
+        elapsed = (self.ended or time.monotonic()) - self.started
+        fraction = self.done / self.total if self.total else 1.0
+        eta = None
+        if self.status == "running" and 0.0 < fraction < 1.0:
+            eta = elapsed * (1.0 - fraction) / fraction
+        return {
+            "id": self.id,
+            "kind": self.kind,
+            "status": self.status,
+            "progress": {"fraction": fraction, "elapsed_s": elapsed, "eta_s": eta},
+            "result": self.result,
+            "error": self.error,
+        }
+
+
+class Jobs:
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or default_workers()
+        self._pool: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
+        self._jobs: dict[str, Job] = {}
+        self._ids = itertools.count(1)
+
+    @property
+    def pool(self) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._pool is None:
+                context = multiprocessing.get_context("spawn")
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
+            return self._pool
+
+    def run(self, fn: Callable[..., Any], *args: Any, timeout_s: float = RUN_TIMEOUT_S) -> Any:
+        """fn(*args) in the pool; its result (or its exception)."""
+        return self.pool.submit(fn, *args).result(timeout_s)
+
+    def submit_one(self, fn: Callable[..., Any], *args: Any) -> Future:
+        return self.pool.submit(fn, *args)
+
+    def submit(
+        self,
+        kind: str,
+        parts: Sequence[tuple[Callable[..., Any], tuple]],
+        combine: Callable[[list[Any]], Any],
+    ) -> Job:
+        """A job of the tasks `parts` ((fn, args) each); `combine(results)` gives its result."""
+        job = Job(f"{kind}-{next(self._ids)}", kind, total=len(parts))
+        with self._lock:
+            self._jobs[job.id] = job
+            finished = [j for j in self._jobs.values() if j.status != "running"]
+            for old in finished[: max(len(finished) - KEEP_JOBS, 0)]:
+                del self._jobs[old.id]
+        futures = [self.pool.submit(fn, *args) for fn, args in parts]
+        results: list[Any] = [None] * len(futures)
+        remaining = [len(futures)]
+
+        def finish(error: str | None, result: Any = None) -> None:
+            with self._lock:
+                if job.status != "running":
+                    return
+                job.status = "failed" if error else "completed"
+                job.error, job.result, job.ended = error, result, time.monotonic()
+
+        def combined(future: Future) -> None:
+            try:
+                finish(None, future.result())
+            except Exception as exc:
+                finish(f"{type(exc).__name__}: {exc}")
+
+        def part_done(i: int, future: Future) -> None:
+            try:
+                results[i] = future.result()
+            except Exception as exc:
+                log.warning("job %s failed: %s", job.id, exc)
+                finish(f"{type(exc).__name__}: {exc}")
+                return
+            with self._lock:
+                job.done += 1
+                remaining[0] -= 1
+                last = remaining[0] == 0
+            if last:
+                try:
+                    self.pool.submit(combine, results).add_done_callback(combined)
+                except RuntimeError as exc:  # the pool shut down
+                    finish(str(exc))
+
+        for i, future in enumerate(futures):
+            future.add_done_callback(lambda f, i=i: part_done(i, f))
+        return job
+
+    def get(self, job_id: str) -> Job | None:
+        with self._lock:
+            return self._jobs.get(job_id)
+
+    def shutdown(self) -> None:
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)

@@ -1,0 +1,131 @@
+"""The models the API offers: the thesis's four payloads and the identified ones.
+
+An identified model is assembled per payload label from its newest completed
+identifications: G_1 from a rigid one (the friction-compensated fit when there is one),
+G_2 / G_3 from a strain or multisine one, the Coulomb currents from a friction one. A part
+no identification gave comes from the thesis model of the same payload (0 g if the
+payload is unknown); every part's `source` says where it came from.
+Ids: `thesis:<g>` and `identified:<payload label>`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from sqlmodel import Session
+
+from backend.app.errors import InvalidInput
+from backend.storage.identifications import Identification, completed_by_label
+from hardware.params import FRICTION, PAYLOADS, Friction, Mode, PayloadModel, RigidBody
+
+THESIS_PREFIX = "thesis:"
+IDENTIFIED_PREFIX = "identified:"
+DEFAULT_MODEL = "thesis:0"
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantModel:
+    id: str
+    source: str
+    """thesis or identified."""
+    label: str
+    payload_g: int | None
+    model: PayloadModel
+    friction: Friction
+    identifications: dict[str, int]
+    """The identification each part came from: rigid, strain, friction."""
+
+    def public(self) -> dict[str, Any]:
+        r = self.model.rigid
+        return {
+            "id": self.id,
+            "source": self.source,
+            "label": self.label,
+            "payload_g": self.payload_g,
+            "rigid": {"b1": r.b1, "a2": r.a2, "a3": r.a3, "source": r.source},
+            "base_modes": [_mode(m) for m in self.model.base_modes],
+            "second_modes": [_mode(m) for m in self.model.second_modes],
+            "friction": {
+                "breakaway_a": self.friction.breakaway_a,
+                "kinetic_a": self.friction.kinetic_a,
+                "viscous_a_per_rad_s": self.friction.viscous_a_per_rad_s,
+            },
+            "identifications": self.identifications,
+        }
+
+
+def _mode(m: Mode) -> dict[str, Any]:
+    return {
+        "frequency_hz": m.frequency_hz,
+        "gain": m.gain,
+        "damping": m.damping,
+        "source": m.source,
+    }
+
+
+def thesis_models() -> list[PlantModel]:
+    return [
+        PlantModel(f"{THESIS_PREFIX}{g}", "thesis", f"{g} g (thesis)", g, m, FRICTION, {})
+        for g, m in PAYLOADS.items()
+    ]
+
+
+def assemble(label: str, rows: list[Identification]) -> PlantModel:
+    """The identified model of one payload label from its completed identifications
+    (newest first)."""
+    payload_g = next((r.payload_g for r in rows if r.payload_g is not None), None)
+    base = PAYLOADS.get(payload_g, PAYLOADS[0])
+    rigid, base_modes, second_modes, friction = (
+        base.rigid,
+        base.base_modes,
+        base.second_modes,
+        FRICTION,
+    )
+    used: dict[str, int] = {}
+    for row in rows:
+        p = row.parameters or {}
+        if row.kind == "rigid" and "rigid" not in used:
+            fit = p.get("friction_compensated") or p["second_order"]
+            rigid = RigidBody(fit["b1"], fit["a2"], fit["a3"], f"identification {row.id}")
+            used["rigid"] = row.id
+        elif row.kind in ("strain", "multisine") and "strain" not in used:
+            source = f"identification {row.id}"
+            base_modes = tuple(
+                Mode(m["frequency_hz"], m["gain"], m["damping"], source) for m in p["base_modes"]
+            )
+            second_modes = tuple(
+                Mode(m["frequency_hz"], m["gain"], m["damping"], source) for m in p["second_modes"]
+            )
+            used["strain"] = row.id
+        elif row.kind == "friction" and "friction" not in used:
+            breakaway, kinetic = p["breakaway_a"], p["kinetic_a"]
+            friction = Friction(max(breakaway, kinetic), kinetic, FRICTION.viscous_a_per_rad_s)
+            used["friction"] = row.id
+    model = PayloadModel(payload_g or 0, rigid, base_modes, second_modes)
+    return PlantModel(
+        f"{IDENTIFIED_PREFIX}{label}", "identified", label, payload_g, model, friction, used
+    )
+
+
+def identified_models(session: Session) -> list[PlantModel]:
+    return [assemble(label, rows) for label, rows in completed_by_label(session).items()]
+
+
+def all_models(session: Session) -> list[PlantModel]:
+    return thesis_models() + identified_models(session)
+
+
+def resolve(session: Session, model_id: str, field: str = "model") -> PlantModel:
+    """The model `model_id`; InvalidInput naming `field` if there is none."""
+    if model_id.startswith(THESIS_PREFIX):
+        for m in thesis_models():
+            if m.id == model_id:
+                return m
+    elif model_id.startswith(IDENTIFIED_PREFIX):
+        label = model_id[len(IDENTIFIED_PREFIX) :]
+        rows = completed_by_label(session).get(label)
+        if rows:
+            return assemble(label, rows)
+    known = ", ".join(m.id for m in all_models(session))
+    raise InvalidInput(field, f"unknown model {model_id!r} (known: {known})")

@@ -1,0 +1,243 @@
+"""What the app's process pool computes (top-level functions: they are pickled by name).
+
+Arrays and dataclasses in, JSON-ready dicts out: the identification analyses, the PD gain
+surface in slices of the Kp axis, the LQR design and the loop margins.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from backend.control.registry import build_controller
+from backend.design.frequency import analyse_loop
+from backend.design.pd_gains import LINEAR, NONLINEAR, PDSurface, optimise_pd
+from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
+from backend.simulation.runner import COLUMNS, Signals
+from hardware.params import Friction, PayloadModel
+
+
+def number(x: float) -> float | None:
+    """A float for JSON: None for NaN and infinities."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def numbers(values: Any) -> list[float | None]:
+    return [number(v) for v in np.asarray(values, dtype=float).ravel()]
+
+
+def bode(frequency_hz: np.ndarray, response: np.ndarray, valid: Any = None) -> dict[str, Any]:
+    """Points of one response: magnitude [dB], phase [deg], real and imaginary parts."""
+    response = np.asarray(response, dtype=complex)
+    out = {
+        "frequency_hz": numbers(frequency_hz),
+        "magnitude_db": numbers(20.0 * np.log10(np.abs(response))),
+        "phase_deg": numbers(np.degrees(np.angle(response))),
+        "re": numbers(response.real),
+        "im": numbers(response.imag),
+    }
+    if valid is not None:
+        out["valid"] = [bool(v) for v in valid]
+    return out
+
+
+def _signals(columns: dict[str, np.ndarray]) -> Signals:
+    return Signals(*(np.asarray(columns[name], dtype=float) for name in COLUMNS))
+
+
+def analyse_identification(
+    kind: str, config: dict[str, Any], plan: Any, columns: dict[str, np.ndarray]
+) -> dict[str, Any]:
+    """The analysis of one identification run: `frequency_response`, `parameters`,
+    `residuals`, `goodness`, `analysis_s` (the ValueError of the analysis if it fails)."""
+    start = time.perf_counter()
+    s = _signals(columns)
+    delay = int(config.get("delay_samples", 0))
+    if kind == "rigid":
+        r = identify_rigid(
+            s,
+            config["kp"],
+            config["kd"],
+            config["period_s"],
+            config["max_frequency_hz"],
+            config["settle_periods"],
+            delay,
+        )
+        f = r.frequency_hz
+        out = {
+            "frequency_response": {
+                "speed_response": bode(f, r.speed_response),
+                "angle_response": bode(f, r.angle_response),
+                "closed_loop_predicted": bode(f, r.closed_loop_predicted),
+            },
+            "parameters": {
+                "first_order": {"b1": r.first_order.b1, "a1": r.first_order.a1},
+                "second_order": {
+                    "b1": r.second_order.b1,
+                    "a2": r.second_order.a2,
+                    "a3": r.second_order.a3,
+                },
+                "friction_compensated": None
+                if r.compensated is None
+                else {"b1": r.compensated.b1, "a2": r.compensated.a2, "a3": r.compensated.a3},
+            },
+            "residuals": {
+                "first_order": r.first_order.goodness.residual,
+                "second_order": r.second_order.goodness.residual,
+                "friction_compensated_rms_angle_error_rad": None
+                if r.compensated is None
+                else r.compensated.rms_angle_error_rad,
+                "closed_loop_rms_error": number(r.closed_loop_rms_error),
+            },
+            "goodness": {
+                "first_order": r.first_order.goodness.as_dict(),
+                "second_order": r.second_order.goodness.as_dict(),
+            },
+        }
+    elif kind in ("strain", "multisine"):
+        r = identify_strain(s, plan, config["base_modes"], config["second_modes"], delay)
+        fr = r.response
+        out = {
+            "frequency_response": {
+                "base": bode(fr.frequency_hz, fr.response[0], fr.valid[0]),
+                "second": bode(fr.frequency_hz, fr.response[1], fr.valid[1]),
+            },
+            "parameters": {
+                "base_modes": [_mode(m) for m in r.base.modes],
+                "second_modes": [_mode(m) for m in r.second.modes],
+            },
+            "residuals": {"base": r.base.goodness.residual, "second": r.second.goodness.residual},
+            "goodness": {"base": r.base.goodness.as_dict(), "second": r.second.goodness.as_dict()},
+        }
+    elif kind == "friction":
+        r = identify_friction(s, config["settle_s"])
+        out = {
+            "frequency_response": None,
+            "parameters": {
+                "breakaway_a": r.breakaway_a,
+                "kinetic_a": r.kinetic_a,
+                "directions": [vars(d) for d in r.directions],
+            },
+            "residuals": None,
+            "goodness": None,
+        }
+    else:
+        raise ValueError(f"unknown identification kind {kind!r}")
+    out["analysis_s"] = time.perf_counter() - start
+    return out
+
+
+def _mode(m: Any) -> dict[str, float]:
+    return {
+        "frequency_hz": float(m.frequency_hz),
+        "damping": float(m.damping),
+        "gain": float(m.gain),
+    }
+
+
+# -- design ---------------------------------------------------------------------------------
+
+
+def pd_surface_part(
+    model: PayloadModel,
+    friction: Friction,
+    linear: bool,
+    step_deg: float,
+    kp: list[float],
+    kd: list[float],
+    current_limit_a: float,
+    duration_s: float,
+) -> PDSurface:
+    """One slice of the Kp axis of the gain surface."""
+    from dataclasses import replace
+
+    options = LINEAR if linear else replace(NONLINEAR, friction_params=friction)
+    return optimise_pd(
+        model,
+        step_deg,
+        kp=np.asarray(kp),
+        kd=np.asarray(kd),
+        options=options,
+        current_limit_a=current_limit_a,
+        duration_s=duration_s,
+    )
+
+
+def pd_surface_combine(parts: list[PDSurface]) -> dict[str, Any]:
+    """The slices as one surface, the global feasible optimum, as JSON."""
+    kp = np.concatenate([p.kp for p in parts])
+    kd = parts[0].kd
+
+    def stack(name: str) -> np.ndarray:
+        return np.concatenate([getattr(p, name) for p in parts], axis=0)
+
+    cost, feasible = stack("cost"), stack("feasible")
+    best = None
+    if feasible.any():
+        i, j = np.unravel_index(np.argmin(np.where(feasible, cost, np.inf)), cost.shape)
+        best = {
+            "kp": float(kp[i]),
+            "kd": float(kd[j]),
+            "cost": float(cost[i, j]),
+            "iae": float(stack("iae")[i, j]),
+            "peak_current_a": float(stack("peak_current_a")[i, j]),
+            "overshoot": float(stack("overshoot")[i, j]),
+            "settling_time_s": number(stack("settling_time_s")[i, j]),
+        }
+
+    def grid(values: np.ndarray) -> list[list[float | None]]:
+        return [numbers(row) for row in values]
+
+    return {
+        "kp": numbers(kp),
+        "kd": numbers(kd),
+        "cost": grid(cost),
+        "iae": grid(stack("iae")),
+        "peak_current_a": grid(stack("peak_current_a")),
+        "overshoot": grid(stack("overshoot")),
+        "settling_time_s": grid(stack("settling_time_s")),
+        "feasible": [[bool(v) for v in row] for row in feasible],
+        "best": best,
+    }
+
+
+def lqr_design(model: PayloadModel, Q: list, R: float, dt: float) -> dict[str, Any]:
+    from backend.control.lqr import design_lqr
+
+    design = design_lqr(model, np.asarray(Q, dtype=float), [[R]], dt)
+    poles = design.closed_loop_poles
+    return {
+        "K": numbers(design.K),
+        "Q": [numbers(row) for row in design.Q],
+        "R": float(R),
+        "dt": dt,
+        "closed_loop_poles": [[float(p.real), float(p.imag)] for p in poles],
+    }
+
+
+def loop_margins(
+    controller: str, gains: dict[str, Any], model: PayloadModel, points: int
+) -> dict[str, Any]:
+    """Margins, Nyquist / Bode data, closed-loop poles and mode damping of controller + model."""
+    from backend.design.frequency import frequency_grid
+
+    built = build_controller(controller, gains, model=model)
+    result = analyse_loop(built, model, frequency_grid(model, built.dt, points))
+    response = result.response
+    return {
+        "stable": result.stable,
+        "gain_margin": number(result.gain_margin),
+        "phase_margin_deg": number(result.phase_margin_deg),
+        "stability_margin": number(result.stability_margin),
+        "phase_crossover_hz": number(result.phase_crossover_hz),
+        "gain_crossover_hz": number(result.gain_crossover_hz),
+        "closed_loop_poles": [[float(p.real), float(p.imag)] for p in result.closed_loop_poles],
+        "mode_damping": [
+            {"frequency_hz": m.frequency_hz, "damping": m.damping} for m in result.mode_damping
+        ],
+        "loop": bode(result.frequency_hz, response),
+    }

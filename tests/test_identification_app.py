@@ -1,0 +1,249 @@
+"""Issue 6 §5 on the real app (worker process on the simulator, SQLite, the process pool):
+an identification over REST end to end, import of CSV and MAT runs analysed like any run,
+the models list with an identified model, the design endpoints and jobs. Short plans."""
+
+import io
+import time
+
+import numpy as np
+import pytest
+import scipy.io
+from test_api import AUTH, make_client, wait_for
+
+from backend.identification.driver import run_plan
+from backend.identification.plans import MultisinePlan
+from backend.simulation.runner import COLUMNS
+from hardware.plant import Plant, PlantOptions
+
+RIGID = {"kind": "rigid", "payload_label": "rest 0 g", "periods": 2}
+"""Algorithm I with two of the thesis's 10 s periods (one analysed): 20 s of experiment.
+(Shorter periods leave the frequency-domain second-order fit degenerate.)"""
+MULTISINE = {"f_min_hz": 3.0, "f_max_hz": 60.0, "components": 40, "period_s": 1.0}
+MULTISINE_PLAN = MultisinePlan(3.0, 60.0, 40, 1.0, periods=4, settle_periods=2)
+EQ_4_5 = [2.72, 1.29, 0.40, 0.0, 0.0, 1.03, 0.05, 0.0008, 0.0]
+"""K of Eq 4-5 (tests/test_design_lqr.py holds it to +-0.006)."""
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with make_client(tmp_path_factory.mktemp("ident")) as test_client:
+        yield test_client
+
+
+def finished(client, identification_id, timeout_s=60.0):
+    seen = []
+
+    def done():
+        body = client.get(f"/api/identifications/{identification_id}").json()
+        seen.append(body["progress"]["fraction"])
+        return body if body["status"] not in ("running", "analysing") else None
+
+    return wait_for(done, timeout_s, f"identification {identification_id}"), seen
+
+
+def multisine_run() -> np.ndarray:
+    s = run_plan(MULTISINE_PLAN, Plant(0, options=PlantOptions(backlash=False), seed=4))
+    return np.column_stack([getattr(s, c) for c in COLUMNS])
+
+
+def test_a_rigid_identification_end_to_end_with_progress(client):
+    start = time.monotonic()
+    response = client.post("/api/identifications", json=RIGID, headers=AUTH)
+    assert response.status_code == 202, response.text
+    body = response.json()
+    assert body["status"] == "running" and body["kind"] == "rigid" and body["run_id"]
+    identification_id = body["id"]
+    status = wait_for(
+        lambda: (s := client.get("/api/status").json())["experiment"] and s,
+        what="experiment in the status",
+    )
+    assert status["experiment"]["identification_id"] == identification_id
+    assert status["active_run"]["id"] == body["run_id"]
+    assert (
+        client.post(
+            "/api/runs", json={"controller": {"type": "pd"}, "duration_s": 1}, headers=AUTH
+        ).status_code
+        == 409
+    )
+    result, fractions = finished(client, identification_id)
+    elapsed = time.monotonic() - start
+    assert result["status"] == "completed", result["error"]
+    assert any(0.0 < f < 1.0 for f in fractions) and fractions == sorted(fractions)
+    assert result["experiment_s"] == pytest.approx(20.0, abs=0.01)
+    assert result["analysis_s"] > 0.0 and elapsed < 60.0
+    fit = result["results"]["parameters"]["friction_compensated"]
+    for name, thesis in (("b1", 9.5097), ("a2", 4.6645), ("a3", 4.2001)):
+        assert fit[name] == pytest.approx(thesis, rel=0.08)
+    points = result["results"]["frequency_response"]["speed_response"]
+    assert points["frequency_hz"] == pytest.approx([0.1, 0.3, 0.5, 0.7, 0.9])
+    assert set(result["results"]["goodness"]["second_order"]) >= {"fit_percent", "residual"}
+    assert result["thesis"]["rigid"]["b1"] == 9.5097
+    run = client.get(f"/api/runs/{result['run_id']}").json()
+    assert run["status"] == "completed" and run["controller_type"] == "pd"
+    assert "identification" in run["tags"]
+    listed = client.get("/api/identifications", params={"kind": "rigid"}).json()
+    assert listed["total"] >= 1 and listed["items"][0]["id"] == identification_id
+    print(
+        f"rigid over REST: experiment {result['experiment_s']:.1f} s,"
+        f" analysis {result['analysis_s']:.1f} s, total {elapsed:.1f} s"
+    )
+
+    models = {m["id"]: m for m in client.get("/api/models").json()}
+    assert {"thesis:0", "thesis:75", "thesis:150", "thesis:380"} <= set(models)
+    identified = models["identified:rest 0 g"]
+    assert identified["rigid"]["source"] == f"identification {identification_id}"
+    assert identified["rigid"]["b1"] == pytest.approx(fit["b1"])
+    assert identified["base_modes"][0]["source"] == "Eq 2-11"  # not identified: thesis
+    # The identified model as the design model:
+    lqr = client.post("/api/design/lqr", json={"model": "identified:rest 0 g"}, headers=AUTH)
+    assert lqr.status_code == 200 and len(lqr.json()["K"]) == 9
+
+
+def test_cancel_ends_in_the_safe_state_and_estop_aborts(client):
+    body = {"kind": "friction", "peak_a": 0.5, "rate_a_per_s": 0.1}
+    first = client.post("/api/identifications", json=body, headers=AUTH).json()
+    wait_for(lambda: client.get("/api/status").json()["experiment"], what="experiment")
+    response = client.post(f"/api/identifications/{first['id']}/cancel", headers=AUTH)
+    assert response.status_code == 200, response.text
+    result, _ = finished(client, first["id"])
+    assert result["status"] == "cancelled" and "stop" in result["error"]
+    status = client.get("/api/status").json()
+    assert not status["enabled"] and status["experiment"] is None
+    again = client.post(f"/api/identifications/{first['id']}/cancel", headers=AUTH)
+    assert again.status_code == 409
+
+    second = client.post("/api/identifications", json=body, headers=AUTH).json()
+    wait_for(lambda: client.get("/api/status").json()["experiment"], what="experiment")
+    assert client.post("/api/estop", json={"reason": "test"}, headers=AUTH).status_code == 200
+    result, _ = finished(client, second["id"])
+    assert result["status"] == "failed" and "aborted" in result["error"]
+    refused = client.post("/api/identifications", json=body, headers=AUTH)
+    assert refused.status_code == 409
+    assert client.post("/api/estop/reset", headers=AUTH).status_code == 200
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"kind": "sideways"}, "kind"),
+        ({"kind": "rigid", "amplitude_a": 2.0}, "amplitude_a"),
+        ({"kind": "rigid", "period_s": -1.0}, "period_s"),
+        ({"kind": "rigid", "max_frequency_hz": 0.1}, "max_frequency_hz"),
+        ({"kind": "rigid", "periods": 1}, "periods"),
+        ({"kind": "strain", "frequencies_hz": [200.0]}, "frequencies_hz"),
+        ({"kind": "multisine", "f_min_hz": 50.0, "f_max_hz": 10.0}, "f_max_hz"),
+        ({"kind": "friction", "peak_a": 9.0}, "peak_a"),
+    ],
+)
+def test_bad_identification_requests_name_the_field_and_change_nothing(client, body, field):
+    before = client.get("/api/identifications").json()["total"]
+    response = client.post("/api/identifications", json=body, headers=AUTH)
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == field
+    assert client.get("/api/identifications").json()["total"] == before
+
+
+def test_csv_import_is_a_run_that_a_multisine_analysis_takes(client):
+    table = multisine_run()
+    text = io.StringIO()
+    np.savetxt(text, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+    response = client.post(
+        "/api/runs/import?label=ms&payload_g=0",
+        content=text.getvalue().encode(),
+        headers={**AUTH, "content-type": "text/csv"},
+    )
+    assert response.status_code == 201, response.text
+    run = response.json()
+    assert run["backend"] == "import" and run["status"] == "completed" and run["metrics"]
+    signals = client.get(f"/api/runs/{run['id']}/signals").json()
+    np.testing.assert_allclose(signals["effort"], table[:, 6], rtol=1e-6, atol=1e-6)
+    body = {"kind": "multisine", "run_id": run["id"], "payload_label": "imported", **MULTISINE}
+    started = client.post("/api/identifications", json=body, headers=AUTH)
+    assert started.status_code == 202, started.text
+    result, _ = finished(client, started.json()["id"])
+    assert result["status"] == "completed", result["error"]
+    modes = result["results"]["parameters"]["base_modes"]
+    assert [m["frequency_hz"] for m in modes] == pytest.approx([8.5, 22.0, 46.0], rel=0.03)
+    base = result["results"]["frequency_response"]["base"]
+    assert len(base["frequency_hz"]) == 40 and len(base["valid"]) == 40
+    models = {m["id"]: m for m in client.get("/api/models").json()}
+    assert models["identified:imported"]["base_modes"][1]["source"].startswith("identification")
+
+
+def test_mat_import_and_bad_files_name_the_field(client):
+    table = multisine_run()[:500]
+    data = io.BytesIO()
+    scipy.io.savemat(data, {c: table[:, i].reshape(-1, 1) for i, c in enumerate(COLUMNS)})
+    response = client.post(
+        "/api/runs/import?label=mat",
+        content=data.getvalue(),
+        headers={**AUTH, "content-type": "application/x-matlab-data"},
+    )
+    assert response.status_code == 201, response.text
+    signals = client.get(f"/api/runs/{response.json()['id']}/signals").json()
+    assert len(signals["t"]) == 500
+    before = client.get("/api/runs").json()["total"]
+    bad = {
+        b"": "file",
+        b"t,angle\n0,1\n": "file",
+        (
+            b"t,reference,angle,speed,base_strain,second_strain,effort\n0,0,0,0,0,0,0\n"
+            b"0,0,nan,0,0,0,0\n"
+        ): "angle",
+        (
+            b"t,reference,angle,speed,base_strain,second_strain,effort\n0,0,0,0,0,0,0\n"
+            b"0,0,0,0,0,0,0\n"
+        ): "t",
+    }
+    for content, field in bad.items():
+        r = client.post("/api/runs/import", content=content, headers=AUTH)
+        assert r.status_code == 422 and r.json()["field"] == field, r.text
+    assert client.get("/api/runs").json()["total"] == before
+    assert client.post("/api/runs/import", content=b"x").status_code == 401
+
+
+def test_lqr_gives_eq_4_5_and_margins_show_the_low_pass_matters(client):
+    lqr = client.post("/api/design/lqr", json={}, headers=AUTH)
+    assert lqr.status_code == 200, lqr.text
+    np.testing.assert_allclose(lqr.json()["K"], EQ_4_5, atol=0.006)
+    bad = client.post("/api/design/lqr", json={"Q": [1.0, 2.0]}, headers=AUTH)
+    assert bad.status_code == 422 and bad.json()["field"] == "Q"
+    unknown = client.post("/api/design/lqr", json={"model": "thesis:7"}, headers=AUTH)
+    assert unknown.status_code == 422 and unknown.json()["field"] == "model"
+
+    with_lpf = client.post(
+        "/api/analysis/margins", json={"controller": {"type": "pidp"}}, headers=AUTH
+    ).json()
+    without = client.post(
+        "/api/analysis/margins",
+        json={"controller": {"type": "pidp", "lpf_hz": None}},
+        headers=AUTH,
+    ).json()
+    assert with_lpf["stable"] and with_lpf["gain_margin"] == pytest.approx(1.32, abs=0.03)
+    assert not without["stable"] and without["gain_margin"] == pytest.approx(0.71, abs=0.03)
+    assert len(with_lpf["loop"]["re"]) >= 400  # plus dense points at each mode
+    bad = client.post(
+        "/api/analysis/margins", json={"controller": {"type": "pd", "kp": 99}}, headers=AUTH
+    )
+    assert bad.status_code == 422 and bad.json()["field"] == "controller.kp"
+
+
+def test_pd_surface_is_a_job_with_progress(client):
+    body = {"linear": True, "kp_points": 6, "kd_points": 5, "duration_s": 5.0}
+    response = client.post("/api/design/pd-surface", json=body, headers=AUTH)
+    assert response.status_code == 202, response.text
+    job = response.json()
+    assert job["status"] == "running" and job["progress"]["fraction"] < 1.0
+
+    def done():
+        j = client.get(f"/api/jobs/{job['id']}").json()
+        return j if j["status"] != "running" else None
+
+    job = wait_for(done, 60.0, "the pd-surface job")
+    assert job["status"] == "completed", job["error"]
+    surface = job["result"]
+    assert len(surface["kp"]) == 6 and len(surface["cost"]) == 6 and len(surface["cost"][0]) == 5
+    assert surface["best"] is not None and job["progress"]["fraction"] == 1.0
+    assert client.get("/api/jobs/nope").status_code == 404
+    bad = client.post("/api/design/pd-surface", json={"kp_min": 3, "kp_max": 2}, headers=AUTH)
+    assert bad.status_code == 422 and bad.json()["field"] == "kp_max"
