@@ -39,8 +39,6 @@ let windowSeconds = Number(windowInput.value);
 let drawnRevision = -1;
 let drawnWindow = windowSeconds;
 let redraws = 0;
-let lost = 0; // samples the loop wrote that never reached this page (index gaps)
-let nextIndex = null;
 
 windowInput.addEventListener("change", () => {
   const seconds = Number(windowInput.value);
@@ -63,8 +61,9 @@ function draw() {
     drawnWindow = windowSeconds;
     redraws += 1;
     Object.assign(plot.dataset, {
-      samplesReceived: samples.received,
       latestT: shownSamples.range[1],
+      samplesReceived: samples.received,
+      nextIndex: samples.nextIndex,
     });
   }
   requestAnimationFrame(draw);
@@ -79,11 +78,9 @@ setInterval(() => {
 // -- the stream --------------------------------------------------------------------------
 
 function onSamples(frame) {
-  if (nextIndex !== null && frame.index > nextIndex) lost += frame.index - nextIndex;
-  nextIndex = frame.index + frame.t.length;
   samples.append(frame);
   byId("health-samples").textContent = samples.received;
-  byId("health-lost").textContent = lost;
+  byId("health-lost").textContent = samples.lost;
 }
 
 const CONNECTION_BADGES = { open: "ok", connecting: "warn", reconnecting: "bad" };

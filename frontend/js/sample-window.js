@@ -11,6 +11,8 @@ export class SampleWindow {
     this.values = Object.fromEntries(CHANNELS.map((name) => [name, new Float64Array(2 * capacity)]));
     this.length = 0;
     this.received = 0;
+    this.lost = 0;
+    this.nextIndex = null;
     this.revision = 0;
   }
 
@@ -19,10 +21,16 @@ export class SampleWindow {
     this.revision += 1;
   }
 
-  /** Appends a samples frame: {t: [...], reference: [...], ...}, equal-length arrays. */
+  /** Appends a samples frame: {index, t: [...], reference: [...], ...}, equal-length
+   *  arrays, `index` the first sample's sequence number. A gap in the sequence is counted
+   *  in `lost`: samples the loop wrote that never reached this page. */
   append(frame) {
     const count = frame.t.length;
     if (count === 0) return;
+    if (this.nextIndex !== null && frame.index > this.nextIndex) {
+      this.lost += frame.index - this.nextIndex;
+    }
+    this.nextIndex = frame.index + count;
     if (this.length > 0 && frame.t[0] <= this.t[this.length - 1]) this.clear();
     const keep = Math.min(count, this.capacity);
     const skip = count - keep;

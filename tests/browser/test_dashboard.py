@@ -67,12 +67,14 @@ def stored_run(server: Server, label: str, check=lambda run: True) -> dict:
     return next(r for r in found["items"] if r["label"] == label)
 
 
-def drawn(page: Page) -> tuple[float, int]:
-    """The latest sample time drawn and the samples received by then (one draw's figures)."""
+def drawn(page: Page) -> tuple[float, int, int]:
+    """One draw's latest sample time, samples received by then, and the sequence number
+    of the sample after the last one received."""
     return page.evaluate(
         """() => {
             const shown = document.getElementById('live-plot').dataset;
-            return [Number(shown.latestT), Number(shown.samplesReceived)];
+            return [Number(shown.latestT), Number(shown.samplesReceived),
+                    Number(shown.nextIndex)];
         }"""
     )
 
@@ -83,14 +85,15 @@ def test_a_viewer_watches_every_sample(server: Server, viewer_page: Page) -> Non
     expect(page.locator("#connection")).to_have_text("open")
     expect(page.locator(".token-state")).to_have_text("viewer")
     page.wait_for_function("() => Number(document.getElementById('live-plot').dataset.latestT) > 0")
-    first_t, first_received = drawn(page)
+    first_t, first_received, first_index = drawn(page)
     page.wait_for_function(
         f"() => Number(document.getElementById('live-plot').dataset.latestT) > {first_t + 2.0}"
     )
-    last_t, last_received = drawn(page)
-    assert last_received - first_received == round((last_t - first_t) / SAMPLE_PERIOD_S), (
-        "every sample of the loop reaches the page"
+    last_t, last_received, last_index = drawn(page)
+    assert last_received - first_received == last_index - first_index, (
+        "every sample the loop wrote reaches the page"
     )
+    assert last_received - first_received >= 0.9 * (last_t - first_t) / SAMPLE_PERIOD_S
     expect(page.locator("#health-lost")).to_have_text("0")
     page.wait_for_function(
         "() => parseInt(document.getElementById('health-redraws').textContent) >= 20"
@@ -114,7 +117,7 @@ def test_the_live_page_reconnects_by_itself(server: Server, viewer_page: Page) -
     expect(badge).not_to_have_text("open")
     expect(badge).to_have_text("open")
     assert len(connections) == 2
-    latest_t, _ = drawn(page)
+    latest_t, _, _ = drawn(page)
     page.wait_for_function(
         f"() => Number(document.getElementById('live-plot').dataset.latestT) > {latest_t + 0.5}"
     )
