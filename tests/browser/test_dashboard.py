@@ -187,7 +187,9 @@ def test_the_estop_zeroes_the_effort(server: Server, operator_page: Page) -> Non
     server.wait_for("/api/status", lambda s: s["estop"] is False)
 
 
-def test_the_comparison_page_shows_two_runs(server: Server, operator_page: Page) -> None:
+def test_the_runs_page_filters_deletes_downloads_and_the_comparison_shows_two_runs(
+    server: Server, operator_page: Page
+) -> None:
     page = operator_page
     page.goto(server.url + "/")
     start_run(page, "compare homing", reference="step", amplitude_deg=0, duration_s=1.5)
@@ -206,6 +208,16 @@ def test_the_comparison_page_shows_two_runs(server: Server, operator_page: Page)
     for run_id in ids:
         expect(page.locator(f"tr[data-run-id='{run_id}']")).to_contain_text("completed")
     screenshot(page, "runs")
+    homing = page.locator("tr[data-run-id]", has_text="compare homing")
+    page.once("dialog", lambda dialog: dialog.accept())
+    homing.get_by_role("button", name="Delete").click()
+    expect(homing).to_have_count(0)
+    page.fill("input[name=label]", "compare kp")
+    page.press("input[name=label]", "Enter")
+    expect(page.locator("tr[data-run-id]")).to_have_count(2)
+    csv_link = page.locator(f"tr[data-run-id='{ids[0]}'] a", has_text="csv")
+    csv = page.request.get(server.url + csv_link.get_attribute("href")).text()
+    assert csv.splitlines()[0] == "t,reference,angle,speed,base_strain,second_strain,effort"
     for run_id in ids:
         page.check(f"input[aria-label='select run {run_id}']")
     page.click("#compare-selected")
