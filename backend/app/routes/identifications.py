@@ -5,7 +5,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, status
 
-from backend.app.deps import ControlDep, SessionDep
+from backend.app.deps import ROW_ID_MAX, ControlDep, RowId, SessionDep
 from backend.app.errors import NotFound
 from backend.app.identify import IdentificationRequest, Identifications
 from backend.storage.identifications import (
@@ -98,7 +98,7 @@ def get_identifications(
     payload_label: str | None = None,
     identification_status: Annotated[IdentificationStatus | None, Query(alias="status")] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=ROW_ID_MAX)] = 0,
 ) -> dict[str, Any]:
     """Newest first; `kind`, `payload_label` and `status` match exactly."""
     page, total = list_identifications(
@@ -113,13 +113,13 @@ def get_identifications(
 
 
 @router.get("/{identification_id}")
-def get_identification(identification_id: int, session: SessionDep) -> dict[str, Any]:
+def get_identification(identification_id: RowId, session: SessionDep) -> dict[str, Any]:
     return public(_get(session, identification_id))
 
 
 @router.post("/{identification_id}/cancel")
 def cancel_identification(
-    identification_id: int, request: Request, session: SessionDep, _: ControlDep
+    identification_id: RowId, request: Request, session: SessionDep, _: ControlDep
 ) -> dict[str, Any]:
     """Stop the running experiment: the zero-current safe state; it ends `cancelled`."""
     service(request).cancel(identification_id)

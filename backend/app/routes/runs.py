@@ -8,7 +8,7 @@ import scipy.io
 from fastapi import APIRouter, Query, Response, status
 from sqlmodel import Session
 
-from backend.app.deps import ControlDep, LabDep, OperatorDep, RowId, SessionDep
+from backend.app.deps import ROW_ID_MAX, ControlDep, LabDep, OperatorDep, RowId, SessionDep
 from backend.app.errors import Conflict, NotFound
 from backend.app.schemas import RunPage, RunRequest
 from backend.storage.errors import RunNotFound
@@ -42,7 +42,7 @@ def get_runs(
     controller: str | None = None,
     run_status: Annotated[RunStatus | None, Query(alias="status")] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=ROW_ID_MAX)] = 0,
 ) -> RunPage:
     """Newest first; `label` matches a substring, `tag` one tag, `controller` the type."""
     page, total = list_runs(
