@@ -3,8 +3,9 @@ out of the hardware worker.
 
 `Jobs.run(fn, *args)` computes one task in the pool and waits for it (from a sync route,
 i.e. FastAPI's thread pool, or a service thread). `Jobs.submit(kind, parts, combine)`
-starts a long job of several pool tasks and returns its id at once; its progress is the
-fraction of tasks done, and `combine(results)` (in the pool too) makes its result.
+starts a long job of several pool tasks and returns its id at once; its tasks go to the
+pool one after the other (a quick task waits for one of them at most), its progress is
+the fraction of tasks done, and `combine(results)` (in the pool too) makes its result.
 The pool starts on first use (spawned processes: the web process has threads).
 """
 
@@ -21,9 +22,13 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
+from backend.app.errors import Conflict
+
 log = logging.getLogger(__name__)
 
 RUN_TIMEOUT_S = 120.0
+MAX_RUNNING_JOBS = 2
+"""More long jobs at once get 409: each would delay every other computation."""
 KEEP_JOBS = 100
 """Finished jobs kept for GET /api/jobs/{id} (the oldest are forgotten first)."""
 
@@ -94,13 +99,16 @@ class Jobs:
         """A job of the tasks `parts` ((fn, args) each); `combine(results)` gives its result."""
         job = Job(f"{kind}-{next(self._ids)}", kind, total=len(parts))
         with self._lock:
+            running = sum(j.status == "running" for j in self._jobs.values())
+            if running >= MAX_RUNNING_JOBS:
+                raise Conflict(
+                    f"{running} jobs are running: wait for one to end (GET /api/jobs/{{id}})"
+                )
             self._jobs[job.id] = job
             finished = [j for j in self._jobs.values() if j.status != "running"]
             for old in finished[: max(len(finished) - KEEP_JOBS, 0)]:
                 del self._jobs[old.id]
-        futures = [self.pool.submit(fn, *args) for fn, args in parts]
-        results: list[Any] = [None] * len(futures)
-        remaining = [len(futures)]
+        results: list[Any] = []
 
         def finish(error: str | None, result: Any = None) -> None:
             with self._lock:
@@ -115,25 +123,23 @@ class Jobs:
             except Exception as exc:
                 finish(f"{type(exc).__name__}: {exc}")
 
-        def part_done(i: int, future: Future) -> None:
+        def next_part(future: Future | None) -> None:
+            """One part in the pool at a time, so quick tasks wait for one part at most."""
             try:
-                results[i] = future.result()
-            except Exception as exc:
+                if future is not None:
+                    results.append(future.result())
+                    with self._lock:
+                        job.done += 1
+                if len(results) < len(parts):
+                    fn, args = parts[len(results)]
+                    self.pool.submit(fn, *args).add_done_callback(next_part)
+                else:
+                    self.pool.submit(combine, results).add_done_callback(combined)
+            except Exception as exc:  # a part failed, or the pool shut down
                 log.warning("job %s failed: %s", job.id, exc)
                 finish(f"{type(exc).__name__}: {exc}")
-                return
-            with self._lock:
-                job.done += 1
-                remaining[0] -= 1
-                last = remaining[0] == 0
-            if last:
-                try:
-                    self.pool.submit(combine, results).add_done_callback(combined)
-                except RuntimeError as exc:  # the pool shut down
-                    finish(str(exc))
 
-        for i, future in enumerate(futures):
-            future.add_done_callback(lambda f, i=i: part_done(i, f))
+        next_part(None)
         return job
 
     def get(self, job_id: str) -> Job | None:

@@ -1,6 +1,7 @@
 """Design and analysis in the process pool: the PD gain surface (a job with progress),
 the LQR design and the loop margins (answered when computed)."""
 
+import math
 from typing import Any
 
 import numpy as np
@@ -18,8 +19,19 @@ from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 
 router = APIRouter(tags=["design"])
 
+DESIGN_ERRORS = (ValueError, TypeError, ArithmeticError)
+"""What python-control / numpy raise for a design they cannot make (ControlArgument is a
+TypeError, LinAlgError a ValueError): the request's numbers, so 422."""
+
 SURFACE_PARTS = 10
-"""Tasks a gain surface is split into (along Kp): its progress steps."""
+"""Tasks a gain surface is split into (along Kp) at least: its progress steps."""
+PART_SIM_S = 500.0
+"""Simulated seconds per task at most (~0.7 s of work) where the Kp rows allow."""
+
+
+def _parts(body: "PDSurfaceRequest") -> int:
+    work = body.kp_points * body.kd_points * body.duration_s
+    return min(body.kp_points, max(SURFACE_PARTS, math.ceil(work / PART_SIM_S)))
 
 
 class PDSurfaceRequest(BaseModel):
@@ -94,7 +106,7 @@ def pd_surface(
                 body.duration_s,
             ),
         )
-        for chunk in np.array_split(kp, min(SURFACE_PARTS, len(kp)))
+        for chunk in np.array_split(kp, _parts(body))
     ]
     return _jobs(request).submit("pd-surface", parts, pd_surface_combine).public()
 
@@ -119,8 +131,8 @@ def lqr(body: LQRRequest, request: Request, session: SessionDep, _: OperatorDep)
     Q = _q_matrix(body.Q)
     try:
         result = _jobs(request).run(lqr_design, plant.model, Q, body.R, body.dt)
-    except ValueError as exc:
-        raise InvalidInput("Q", str(exc)) from None
+    except DESIGN_ERRORS as exc:
+        raise InvalidInput("Q", f"no LQR for this Q, R: {exc}") from None
     return {"model": plant.id, **result}
 
 
@@ -141,6 +153,6 @@ def margins(
         full["lpf_hz"] = None
     try:
         result = _jobs(request).run(loop_margins, spec.type, full, plant.model, body.points)
-    except ValueError as exc:
+    except DESIGN_ERRORS as exc:
         raise InvalidInput("controller", str(exc)) from None
     return {"model": plant.id, "controller": {"type": spec.type, "gains": full}, **result}
