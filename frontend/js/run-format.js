@@ -21,7 +21,7 @@ export function formatMetric(run, metric) {
 }
 
 export function formatTime(iso) {
-  return iso ? new Date(iso).toLocaleString() : "–";
+  return iso ? new Date(iso).toLocaleString([], { dateStyle: "short", timeStyle: "medium" }) : "–";
 }
 
 export function durationSeconds(run) {
@@ -35,8 +35,11 @@ export function formatReference(reference) {
   return `${reference.type} ${reference.amplitude_deg}°${period}`;
 }
 
+/** The gains in short; the dither's gains only when it is on (dither_a > 0). */
 export function formatGains(gains) {
+  const ditherOff = !(gains?.dither_a > 0);
   return Object.entries(gains ?? {})
+    .filter(([name]) => !(ditherOff && name.startsWith("dither_")))
     .map(([name, value]) => `${name} ${formatNumber(value)}`)
     .join(", ");
 }

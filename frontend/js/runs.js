@@ -33,33 +33,6 @@ function report(error) {
 mountHeader(report);
 followEstop();
 
-const COLUMNS = [
-  "",
-  "run",
-  "label",
-  "tags",
-  "controller",
-  "gains",
-  "reference",
-  "status",
-  "started",
-  "length [s]",
-  ...METRICS.map((m) => m.title),
-  "lateness p99 [ms]",
-  "signals",
-  "",
-];
-const NUMERIC_FROM = 9;
-
-table.querySelector("thead tr").append(
-  ...COLUMNS.map((title, index) => {
-    const th = document.createElement("th");
-    th.textContent = title;
-    if (index >= NUMERIC_FROM && index < COLUMNS.length - 2) th.className = "number";
-    return th;
-  }),
-);
-
 function query() {
   const params = new URLSearchParams({ limit: PAGE_SIZE, offset });
   for (const [name, value] of new FormData(filters)) {
@@ -131,24 +104,48 @@ function deleteButton(run) {
   return td;
 }
 
+/** The table's columns, in order: heading, cell of a run, numbers aligned right. */
+const COLUMNS = [
+  { title: "", render: selectBox },
+  { title: "run", render: (run) => cell(run.id) },
+  { title: "label", render: (run) => cell(run.label ?? "") },
+  { title: "status", render: statusBadge },
+  { title: "signals", render: downloadLinks },
+  { title: "", render: deleteButton },
+  { title: "controller", render: (run) => cell(run.controller_type.toUpperCase()) },
+  { title: "gains", render: (run) => cell(formatGains(run.gains)) },
+  { title: "reference", render: (run) => cell(formatReference(run.reference)) },
+  { title: "tags", render: (run) => cell(run.tags.join(", ")) },
+  { title: "started", render: (run) => cell(formatTime(run.started_at)) },
+  { title: "length [s]", numeric: true, render: (run) => formatNumber(durationSeconds(run)) },
+  ...METRICS.map((metric) => ({
+    title: metric.title,
+    numeric: true,
+    render: (run) => formatMetric(run, metric),
+  })),
+  {
+    title: "lateness p99 [ms]",
+    numeric: true,
+    render: (run) => formatNumber(run.timing?.lateness_p99_ms),
+  },
+];
+
+table.querySelector("thead tr").append(
+  ...COLUMNS.map((column) => {
+    const th = document.createElement("th");
+    th.textContent = column.title;
+    if (column.numeric) th.className = "number";
+    return th;
+  }),
+);
+
 function runRow(run) {
   const row = document.createElement("tr");
   row.dataset.runId = run.id;
   row.append(
-    selectBox(run),
-    cell(run.id),
-    cell(run.label ?? ""),
-    cell(run.tags.join(", ")),
-    cell(run.controller_type.toUpperCase()),
-    cell(formatGains(run.gains)),
-    cell(formatReference(run.reference)),
-    statusBadge(run),
-    cell(formatTime(run.started_at)),
-    cell(formatNumber(durationSeconds(run)), "number"),
-    ...METRICS.map((metric) => cell(formatMetric(run, metric), "number")),
-    cell(formatNumber(run.timing?.lateness_p99_ms), "number"),
-    downloadLinks(run),
-    deleteButton(run),
+    ...COLUMNS.map((column) =>
+      column.numeric ? cell(column.render(run), "number") : column.render(run),
+    ),
   );
   return row;
 }

@@ -27,6 +27,16 @@ def no_page_errors(page_errors: list[str]) -> Iterator[None]:
     assert page_errors == [], "uncaught errors in the page"
 
 
+def open_as_operator(page: Page, server: Server, path: str = "/") -> None:
+    """Opens a page of the operator's tab, giving it the token if no test has yet."""
+    page.goto(server.url + path)
+    if page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None:
+        page.evaluate(
+            "(token) => sessionStorage.setItem('flexlab.operatorToken', token)", server.token
+        )
+        page.reload()
+
+
 def wait_for_effort(page: Page, condition: str, samples: int = 100) -> None:
     """Waits until `condition` holds for each of the last `samples` plotted efforts."""
     page.wait_for_function(
@@ -154,7 +164,7 @@ def test_the_operator_token_is_asked_once_and_gains_apply_live(
 
 def test_a_run_started_and_stopped_is_stored(server: Server, operator_page: Page) -> None:
     page = operator_page
-    page.goto(server.url + "/")
+    open_as_operator(page, server)
     page.fill("#run-tags", "browser, sine")
     start_run(page, "browser start-stop", reference="sine", amplitude_deg=30, duration_s=60)
     page.fill("#run-tags", "")
@@ -171,7 +181,7 @@ def test_a_run_started_and_stopped_is_stored(server: Server, operator_page: Page
 
 def test_the_estop_zeroes_the_effort(server: Server, operator_page: Page) -> None:
     page = operator_page
-    page.goto(server.url + "/")
+    open_as_operator(page, server)
     start_run(page, "browser estop", reference="step", amplitude_deg=60, duration_s=60)
     wait_for_effort(page, "Math.abs(e) > 0.01", samples=10)
     page.click("button.estop")
@@ -191,7 +201,7 @@ def test_the_runs_page_filters_deletes_downloads_and_the_comparison_shows_two_ru
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
-    page.goto(server.url + "/")
+    open_as_operator(page, server)
     start_run(page, "compare homing", reference="step", amplitude_deg=0, duration_s=1.5)
     stored_run(server, "compare homing", lambda r: r["status"] == "completed")
     labels = ["compare kp 2.9", "compare kp 1.3"]
