@@ -28,7 +28,9 @@ function setToken(token) {
   for (const listener of tokenListeners) listener(token);
 }
 
+/** Gives the control lease back (if held) and forgets the token. */
 export function forgetToken() {
+  releaseLease();
   setToken(null);
 }
 
@@ -57,12 +59,7 @@ export function askForToken(reason = "") {
 }
 
 function errorMessage(status, body) {
-  const detail = body?.detail;
-  if (typeof detail === "string") return detail;
-  if (Array.isArray(detail)) {
-    return detail.map((d) => `${(d.loc ?? []).slice(1).join(".")}: ${d.msg}`).join("; ");
-  }
-  return `HTTP ${status}`;
+  return typeof body?.detail === "string" ? body.detail : `HTTP ${status}`;
 }
 
 async function send(method, path, body) {
@@ -123,9 +120,9 @@ export async function control(method, path, body) {
   }
 }
 
-/** Leaving the page gives the control lease back, so that a closed tab does not keep
- *  other operators out until it expires. The next control request takes it anew. */
-window.addEventListener("pagehide", () => {
+/** Gives the control lease back, if we hold one; the next control request takes it anew.
+ *  Sent with keepalive, so that it also goes out while the page is being left. */
+function releaseLease() {
   const leaseId = sessionStorage.getItem(LEASE_KEY);
   if (!leaseId) return;
   sessionStorage.removeItem(LEASE_KEY);
@@ -134,7 +131,10 @@ window.addEventListener("pagehide", () => {
     headers: { Authorization: `Bearer ${operatorToken()}`, "X-Lease-Id": leaseId },
     keepalive: true,
   });
-});
+}
+
+// A closed or left tab does not keep other operators out until its lease expires.
+window.addEventListener("pagehide", releaseLease);
 
 export const get = (path) => api("GET", path);
 export const post = (path, body) => api("POST", path, body);

@@ -1,7 +1,15 @@
 // The header every page shares: navigation, the operator token, and the E-stop, which is
 // always visible. Also the token dialog that api.js opens.
 
-import { askForToken, control, forgetToken, get, onTokenChange, post } from "./api.js";
+import {
+  askForToken,
+  control,
+  forgetToken,
+  get,
+  onTokenChange,
+  operatorToken,
+  post,
+} from "./api.js";
 
 const ESTOP_POLL_MS = 2000;
 
@@ -62,7 +70,7 @@ export function mountHeader(report) {
     tokenButton.textContent = token ? "Forget token" : "Enter token";
   });
   tokenButton.addEventListener("click", () => {
-    if (tokenButton.textContent === "Forget token") forgetToken();
+    if (operatorToken()) forgetToken();
     else askForToken();
   });
 

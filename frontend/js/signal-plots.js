@@ -12,7 +12,7 @@ export const ROWS = [
 ];
 
 /** Plotted values of one channel: degrees for the angles, as sent otherwise. */
-export function shown(name, values) {
+export function inDisplayUnits(name, values) {
   if (name !== "angle" && name !== "reference") return values;
   return Float64Array.from(values, (v) => v * DEG_PER_RAD);
 }
@@ -26,7 +26,7 @@ export function signalTraces(series, { color, name = "" }) {
       type: "scatter",
       mode: "lines",
       x,
-      y: shown(channel, y),
+      y: inDisplayUnits(channel, y),
       xaxis: "x",
       yaxis,
       name: name ? `${name} ${label}` : label,
