@@ -4,15 +4,10 @@
 
 const DEG_PER_RAD = 180 / Math.PI;
 
-export const ROWS = [
-  { axis: "y", title: "angle [deg]" },
-  { axis: "y2", title: "effort [A]" },
-  { axis: "y3", title: "base strain [V]" },
-  { axis: "y4", title: "second strain [V]" },
-];
+const ROW_TITLES = ["angle [deg]", "effort [A]", "base strain [V]", "second strain [V]"];
 
 /** Plotted values of one channel: degrees for the angles, as sent otherwise. */
-export function inDisplayUnits(name, values) {
+function inDisplayUnits(name, values) {
   if (name !== "angle" && name !== "reference") return values;
   return Float64Array.from(values, (v) => v * DEG_PER_RAD);
 }
@@ -47,7 +42,7 @@ export function signalTraces(series, { color, name = "" }) {
 
 export function signalLayout({ xTitle = "t [s]", showLegend = false } = {}) {
   const layout = {
-    grid: { rows: ROWS.length, columns: 1, pattern: "coupled", roworder: "top to bottom" },
+    grid: { rows: ROW_TITLES.length, columns: 1, pattern: "coupled", roworder: "top to bottom" },
     margin: { l: 64, r: 16, t: 8, b: 40 },
     showlegend: showLegend,
     legend: { orientation: "h", y: -0.08 },
@@ -56,9 +51,9 @@ export function signalLayout({ xTitle = "t [s]", showLegend = false } = {}) {
     plot_bgcolor: "#fbfcfd",
     font: { size: 11 },
   };
-  ROWS.forEach((row, index) => {
+  ROW_TITLES.forEach((title, index) => {
     layout[`yaxis${index === 0 ? "" : index + 1}`] = {
-      title: { text: row.title },
+      title: { text: title },
       zeroline: true,
       zerolinecolor: "#d0d4da",
     };
