@@ -33,14 +33,14 @@ def free_port() -> int:
 @contextlib.contextmanager
 def served_app(tmp_path, **settings_fields) -> Iterator[tuple[str, object]]:
     """The app under uvicorn in a thread on 127.0.0.1:<free port>; (base URL, app)."""
-    settings = Settings(
-        database_url=f"sqlite:///{tmp_path / 'flexlab.db'}",
-        operator_token=TOKEN,
-        data_dir=tmp_path,
-        realtime=False,
-        port=free_port(),
-        **settings_fields,
-    )
+    fields = {
+        "database_url": f"sqlite:///{tmp_path / 'flexlab.db'}",
+        "operator_token": TOKEN,
+        "data_dir": tmp_path,
+        "realtime": False,
+        "port": free_port(),
+    }
+    settings = Settings(**{**fields, **settings_fields})
     app = create_app(settings)
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning")
     server = uvicorn.Server(config)

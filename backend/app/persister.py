@@ -6,14 +6,17 @@ One thread polls every `poll_s`; all database writes happen on it (one recorder,
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from dataclasses import dataclass, field
 
+from sqlalchemy.exc import SQLAlchemyError
+
 from backend.simulation.metrics import Metrics, step_metrics
 from backend.storage.models import RunStatus
 from backend.storage.recorder import RunRecorder as StoredRun
-from backend.worker import SIGNALS, HardwareWorker, RunRecord
+from backend.worker import SIGNALS, EStop, HardwareWorker, RunRecord
 from backend.worker.ring import FIELD
 
 log = logging.getLogger(__name__)
@@ -34,6 +37,7 @@ class TrackedRun:
     duration_s: float | None
     appended: int = 0
     changes_seen: int = 0
+    recording_error: str | None = None
     done: threading.Event = field(default_factory=threading.Event)
     identification_id: int | None = None
     """Set for an identification experiment's run (its row in the identification table)."""
@@ -78,7 +82,10 @@ class RunPersister:
         with self._lock:
             remaining = list(self._runs.values())
         for run in remaining:
-            self._close(run, RunStatus.aborted, SHUTDOWN_REASON, None)
+            try:
+                self._close(run, RunStatus.aborted, SHUTDOWN_REASON, None)
+            except (SQLAlchemyError, OSError) as exc:  # the restart marks it aborted
+                log.error("run %d could not be closed at shut-down: %s", run.run_id, exc)
 
     def _loop(self) -> None:
         while not self._stop.wait(self.poll_s):
@@ -92,20 +99,39 @@ class RunPersister:
         with self._lock:
             runs = list(self._runs.values())
         for run in runs:
-            record = self.worker.run(run.worker_run_id)
-            if record is not None and record.finished:
-                self._finish(run, record)
-                continue
-            batch = self.worker.read_samples(run.ring_index)
-            run.ring_index = batch.next_index
-            rows = batch.data[batch.data[:, FIELD["run_id"]] == run.worker_run_id]
-            if record is not None:
-                self._record_gain_changes(run, record)
-            if len(rows):
-                run.stored.append(rows[:, SIGNAL_COLUMNS])
-                run.appended += len(rows)
-            else:
-                run.stored.flush_if_due()
+            try:
+                self._step_run(run)
+            except (SQLAlchemyError, OSError) as exc:
+                self._recording_failed(run, exc)
+
+    def _step_run(self, run: TrackedRun) -> None:
+        record = self.worker.run(run.worker_run_id)
+        if record is not None and record.finished:
+            self._finish(run, record)
+            return
+        batch = self.worker.read_samples(run.ring_index)
+        run.ring_index = batch.next_index
+        rows = batch.data[batch.data[:, FIELD["run_id"]] == run.worker_run_id]
+        if record is not None:
+            self._record_gain_changes(run, record)
+        if len(rows):
+            run.appended += len(rows)  # buffered even if the flush below fails
+            run.stored.append(rows[:, SIGNAL_COLUMNS])
+        else:
+            run.stored.flush_if_due()
+
+    def _recording_failed(self, run: TrackedRun, exc: Exception) -> None:
+        """The database refuses the run's data (disk full, database gone): a run that
+        cannot be recorded must not go on moving the motor. E-stop (once per run); the
+        buffered data is retried every pass, and a restart marks the run aborted."""
+        if run.recording_error is not None:
+            return
+        run.recording_error = " ".join(str(getattr(exc, "orig", None) or exc).split())
+        log.error("run %d cannot be recorded: %s; E-stop", run.run_id, run.recording_error)
+        record = self.worker.run(run.worker_run_id)
+        if record is None or not record.finished:
+            with contextlib.suppress(RuntimeError):  # the worker is gone: nothing to stop
+                self.worker.command(EStop(f"recording failed: {run.recording_error}"))
 
     def _record_gain_changes(self, run: TrackedRun, record: RunRecord) -> None:
         for change in record.changes[run.changes_seen :]:
