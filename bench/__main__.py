@@ -11,7 +11,7 @@ import pathlib
 import platform
 import sys
 
-MODULES = ("plant", "control", "loop", "web", "identification")
+MODULES = ("plant", "control", "loop", "web", "identification", "load")
 
 
 def main(names: list[str]) -> int:

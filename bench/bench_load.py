@@ -1,0 +1,158 @@
+"""Load: 50 websocket viewers and 20 REST requests/s against `flexlab serve` on 127.0.0.1.
+
+Starts `flexlab serve` on the simulator (SQLite in a temporary folder) on a free local
+port; 50 /ws/live viewers read every frame while 3 more read one frame every 0.5 s (slow
+clients), and a script sends 20 REST requests a second (status, run list, gain changes,
+runs) for FLEXLAB_BENCH_LOAD_S seconds (default 60). Figures: samples dropped for the
+connected fast viewers (target 0), what the slow clients lost or whether they were closed
+(they must not slow the others), sample-to-viewer latency p95/p99 (relative to the
+fastest delivery), REST latency p95, and the loop's lateness p99 (worst 10 s window,
+target <= 0.5 ms) and overruns. Traffic stays on this machine, bounded in time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import httpx
+import numpy as np
+from websockets.asyncio.client import connect
+from websockets.exceptions import ConnectionClosed
+
+from bench.bench_web import AUTH, RUN, SERVE, TOKEN, _client, _free_port
+
+VIEWERS = 50
+SLOW_VIEWERS = 3
+SLOW_READ_INTERVAL_S = 0.5
+REST_PER_S = 20.0
+DURATION_S = float(os.environ.get("FLEXLAB_BENCH_LOAD_S", "60"))
+
+
+async def _slow_client(url: str, stop_at: float) -> dict:
+    """Reads one frame every SLOW_READ_INTERVAL_S: samples received and lost, how it ended."""
+    received = lost = 0
+    closed = None
+    try:
+        async with connect(url, max_size=None, max_queue=1) as websocket:
+            while time.monotonic() < stop_at:
+                frame = json.loads(await websocket.recv())
+                if frame["type"] == "samples":
+                    received += len(frame["t"])
+                    lost += frame["lost"]
+                await asyncio.sleep(SLOW_READ_INTERVAL_S)
+    except ConnectionClosed as exc:
+        closed = exc.rcvd.code if exc.rcvd else None
+    return {"received": received, "lost": lost, "closed_code": closed}
+
+
+async def _rest(base: str, stop_at: float) -> tuple[int, list[float], int]:
+    """REST_PER_S requests a second until `stop_at`: (requests, latencies, errors >= 500)."""
+    latencies, errors, sent = [], 0, 0
+    period = 1.0 / REST_PER_S
+    kinds = itertools.cycle(["status", "runs", "gains", "status", "run"])
+    async with httpx.AsyncClient(base_url=base, headers=AUTH, timeout=10.0) as http:
+        next_at = time.monotonic()
+        while time.monotonic() < stop_at:
+            kind = next(kinds)
+            started = time.monotonic()
+            if kind == "status":
+                response = await http.get("/api/status")
+            elif kind == "runs":
+                response = await http.get("/api/runs?limit=20")
+            elif kind == "gains":
+                response = await http.patch(
+                    "/api/controller/gains", json={"kp": 2.5 + sent % 10 * 0.1}
+                )
+            else:  # a 1 s run when none is active (409 otherwise: counted, not an error)
+                response = await http.post("/api/runs", json=RUN)
+            latencies.append(time.monotonic() - started)
+            errors += response.status_code >= 500
+            sent += 1
+            next_at += period
+            await asyncio.sleep(max(next_at - time.monotonic(), 0.0))
+    return sent, latencies, errors
+
+
+async def _loop_timing(base: str, stop_at: float) -> list[dict]:
+    """The status timing (last 10 s of ticks) every 5 s."""
+    windows = []
+    async with httpx.AsyncClient(base_url=base, timeout=10.0) as http:
+        while time.monotonic() < stop_at:
+            await asyncio.sleep(min(5.0, max(stop_at - time.monotonic(), 0.0)))
+            windows.append((await http.get("/api/status")).json()["timing"])
+    return windows
+
+
+async def _measure(base: str) -> dict:
+    stop_at = time.monotonic() + DURATION_S
+    ws_url = base.replace("http", "ws") + "/ws/live"
+    fast = [_client(ws_url, stop_at) for _ in range(VIEWERS)]
+    slow = [_slow_client(ws_url, stop_at) for _ in range(SLOW_VIEWERS)]
+    results = await asyncio.gather(*fast, *slow, _rest(base, stop_at), _loop_timing(base, stop_at))
+    viewers = results[:VIEWERS]
+    slow_results = results[VIEWERS : VIEWERS + SLOW_VIEWERS]
+    (requests, latencies, errors), windows = results[-2:]
+    delays = np.concatenate([np.subtract(c[2], c[3]) for c in viewers])
+    relative = delays - delays.min()
+    received = [c[0] for c in viewers]
+    return {
+        "duration_s": DURATION_S,
+        "viewers": VIEWERS,
+        "samples_received_per_viewer_min": int(min(received)),
+        "samples_expected_per_viewer": int(DURATION_S / 0.003),
+        "samples_dropped_fast_viewers": int(sum(c[1] for c in viewers)),
+        "viewer_latency_p95_ms": float(np.percentile(relative, 95) * 1e3),
+        "viewer_latency_p99_ms": float(np.percentile(relative, 99) * 1e3),
+        "slow_viewers": SLOW_VIEWERS,
+        "slow_viewer_samples_received": [s["received"] for s in slow_results],
+        "slow_viewer_samples_lost": [s["lost"] for s in slow_results],
+        "slow_viewers_closed_1013": sum(s["closed_code"] == 1013 for s in slow_results),
+        "rest_requests": requests,
+        "rest_requests_per_s": requests / DURATION_S,
+        "rest_latency_p95_ms": float(np.percentile(latencies, 95) * 1e3),
+        "rest_5xx": errors,
+        "loop_lateness_p99_ms_worst_10s": max(w["lateness_p99_ms"] for w in windows),
+        "loop_lateness_max_ms": max(w["lateness_max_ms"] for w in windows),
+        "loop_overruns_worst_10s": max(w["overruns"] for w in windows),
+    }
+
+
+def run() -> dict:
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory() as data_dir:
+        env = {
+            **os.environ,
+            "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir}/flexlab.db",
+            "FLEXLAB_DATA_DIR": data_dir,
+            "FLEXLAB_OPERATOR_TOKEN": TOKEN,
+            "FLEXLAB_HOST": "127.0.0.1",
+        }
+        server = subprocess.Popen(
+            [sys.executable, "-c", SERVE, "serve", "--port", str(port)],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            deadline = time.monotonic() + 60.0
+            while True:
+                try:
+                    if httpx.get(f"{base}/api/health", timeout=1.0).status_code == 200:
+                        break
+                except httpx.TransportError:
+                    pass
+                if time.monotonic() > deadline or server.poll() is not None:
+                    raise RuntimeError("flexlab serve did not become healthy")
+                time.sleep(0.2)
+            return asyncio.run(_measure(base))
+        finally:
+            server.terminate()
+            server.wait(30)
