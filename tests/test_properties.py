@@ -18,8 +18,8 @@ from hardware.plant import BatchPlant, Plant, PlantOptions
 HUGE = 1e300
 FINITE = st.floats(-HUGE, HUGE, allow_nan=False, allow_infinity=False)
 """Finite doubles up to ±1e300 (the A/D reads ±10 V), subnormals included. Beyond ~1e305
-the PIDP and LQR low-pass filters overflow to inf − inf = NaN; the worker trips on a NaN
-effort (tests/test_faults.py, a sensor reading 1.7e308)."""
+the PIDP and LQR low-pass filters overflow to inf − inf = NaN (left as it is: no sensor
+reads that); the worker trips to the safe state on a NaN effort (test_worker_core)."""
 ANY_FINITE = st.floats(allow_nan=False, allow_infinity=False)
 SAMPLE = st.lists(FINITE, min_size=5, max_size=5)
 SAMPLES = st.lists(SAMPLE, min_size=1, max_size=40)
