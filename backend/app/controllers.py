@@ -9,7 +9,13 @@ from typing import Any
 from backend.app.errors import InvalidInput
 from backend.control.dither import DitherGains
 from backend.control.filters import LPF_HZ
-from backend.control.registry import CONTROLLERS, build_controller, gain_names
+from backend.control.registry import (
+    CONTROLLERS,
+    VECTOR_GAINS,
+    build_controller,
+    check_vector_gain,
+    gain_names,
+)
 
 GAIN_RANGES = {
     "kp": (0.0, 20.0),
@@ -62,11 +68,20 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
             f"unknown controller {controller_type!r} (known: {', '.join(CONTROLLERS)})",
         )
     allowed = gain_names(controller_type)
+    vector = VECTOR_GAINS.get(controller_type, {})
     for key, value in gains.items():
         field = f"{field_prefix}{key}"
+        if key in vector:  # e.g. lqr's K: nine finite numbers, no range
+            try:
+                check_vector_gain(controller_type, key, value)
+            except ValueError as exc:
+                raise InvalidInput(field, str(exc)) from None
+            continue
         if key not in allowed:
             raise InvalidInput(
-                field, f"does not apply to {controller_type} (its gains: {', '.join(allowed)})"
+                field,
+                f"does not apply to {controller_type} (its gains:"
+                f" {', '.join((*allowed, *vector))})",
             )
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InvalidInput(field, f"must be a number, got {value!r}")

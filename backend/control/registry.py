@@ -3,7 +3,8 @@
 Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp); kb, ks, lpf_hz (pidp; lpf_hz None
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
-none). Missing keys take the thesis values.
+none); K (lqr: nine state-feedback gains given outright instead of the designed ones).
+Missing keys take the thesis values.
 A key that does not apply, or a bad value, raises ValueError naming the gain.
 """
 
@@ -16,7 +17,7 @@ from typing import Any
 from backend.control.base import Controller
 from backend.control.dither import Dithered, DitherGains
 from backend.control.filters import LPF_HZ
-from backend.control.lqr import LQR
+from backend.control.lqr import LQR, N_STATES, LQRGains
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.vssmc import VSSMC, VSSMCGains
@@ -24,6 +25,8 @@ from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
 
 CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
 DITHER_KEYS = ("dither_a", "dither_hz")
+VECTOR_GAINS = {"lqr": {"K": N_STATES}}
+"""Gains that are a list of numbers (not sliders): their length, per controller."""
 _KEYS = {
     "pd": ("kp", "kd"),
     "pid": ("kp", "kd", "ki", "e_window_rad"),
@@ -40,9 +43,26 @@ def gain_names(name: str) -> tuple[str, ...]:
     return (*_KEYS[name], *DITHER_KEYS)
 
 
+def check_vector_gain(name: str, key: str, value: Any) -> tuple[float, ...]:
+    """A list gain (`VECTOR_GAINS`) as a tuple of floats; ValueError naming it otherwise."""
+    n = VECTOR_GAINS[name][key]
+    if (
+        not isinstance(value, list | tuple)
+        or len(value) != n
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        or not all(math.isfinite(v) for v in value)
+    ):
+        raise ValueError(f"gain {key} must be a list of {n} finite numbers, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
 def _checked(name: str, values: dict[str, Any]) -> dict[str, Any]:
     allowed = gain_names(name)
+    vector = VECTOR_GAINS.get(name, {})
     for key, value in values.items():
+        if key in vector:
+            check_vector_gain(name, key, value)
+            continue
         if key not in allowed:
             raise ValueError(f"gain {key} does not apply to controller {name}")
         if value is None and key == "lpf_hz":
@@ -77,7 +97,10 @@ def build_controller(
         lpf_hz = values.pop("lpf_hz", LPF_HZ)
         if lpf_hz is None:
             raise ValueError("gain lpf_hz: lqr needs the low-pass filter (its states X6..X9)")
+        K = values.pop("K", None)
         controller = LQR(model, lpf_hz=lpf_hz, **limits)
+        if K is not None:
+            controller.set_gains(LQRGains(check_vector_gain(name, "K", K)))
     else:
         controller = VSSMC(replace(VSSMCGains(), **values), **limits)
     if dither:

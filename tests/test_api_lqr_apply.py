@@ -1,0 +1,72 @@
+"""A K from the LQR design applied to the live controller: PUT /api/controller with lqr and
+K, PATCH of K alone; bad K refused (422 naming the field) and nothing changed."""
+
+import math
+
+import pytest
+from test_api import AUTH, make_client
+
+from backend.control.registry import build_controller
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with make_client(tmp_path_factory.mktemp("lqr-apply")) as test_client:
+        yield test_client
+
+
+def test_a_designed_k_applies_to_the_live_lqr_and_shows_in_the_status(client):
+    design = client.post("/api/design/lqr", json={"model": "thesis:0", "R": 2.0}, headers=AUTH)
+    assert design.status_code == 200, design.text
+    K = design.json()["K"]
+    applied = client.put("/api/controller", json={"type": "lqr", "K": K}, headers=AUTH)
+    assert applied.status_code == 200, applied.text
+    assert applied.json()["gains"]["K"] == K
+    status = client.get("/api/status").json()
+    assert status["controller"]["type"] == "lqr" and status["controller"]["gains"]["K"] == K
+
+    halved = [k / 2 for k in K]
+    patched = client.patch("/api/controller/gains", json={"K": halved}, headers=AUTH)
+    assert patched.status_code == 200, patched.text
+    assert client.get("/api/controller").json()["gains"]["K"] == halved
+
+    # Without K the live LQR designs its own again (Eq 4-5), K no longer in the gains.
+    plain = client.put("/api/controller", json={"type": "lqr"}, headers=AUTH).json()
+    assert "K" not in plain["gains"]
+    client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"type": "lqr", "K": [1.0] * 8}, "K"),
+        ({"type": "lqr", "K": [1.0] * 8 + ["x"]}, "K"),
+        ({"type": "lqr", "K": [1.0] * 8 + [True]}, "K"),
+        ({"type": "lqr", "K": 3.0}, "K"),
+        ({"type": "pd", "K": [1.0] * 9}, "K"),
+    ],
+)
+def test_a_bad_k_is_a_422_naming_it_and_changes_nothing(client, body, field):
+    before = client.get("/api/controller").json()
+    response = client.put("/api/controller", json=body, headers=AUTH)
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == field and "K" in response.json()["detail"]
+    assert client.get("/api/controller").json() == before
+
+
+def test_a_run_can_use_a_given_k(client):
+    K = [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    body = {"controller": {"type": "lqr", "K": K}, "duration_s": 0.1, "label": "given K"}
+    response = client.post("/api/runs", json=body, headers=AUTH)
+    assert response.status_code == 201, response.text
+    assert response.json()["gains"]["K"] == K
+    client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
+
+
+def test_the_registry_uses_a_given_k_and_refuses_non_finite_ones():
+    K = tuple(float(i) for i in range(9))
+    assert build_controller("lqr", {"K": list(K)}).gains.K == K
+    with pytest.raises(ValueError, match="gain K must be a list of 9 finite numbers"):
+        build_controller("lqr", {"K": [math.nan] * 9})
+    with pytest.raises(ValueError, match="gain K"):
+        build_controller("lqr", {"K": [1.0] * 10})
