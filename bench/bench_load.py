@@ -16,6 +16,7 @@ import asyncio
 import itertools
 import json
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -31,25 +32,33 @@ from bench.bench_web import AUTH, RUN, SERVE, TOKEN, _client, _free_port
 VIEWERS = 50
 SLOW_VIEWERS = 3
 SLOW_READ_INTERVAL_S = 0.5
+SLOW_RCVBUF_BYTES = 4096
 REST_PER_S = 20.0
 DURATION_S = float(os.environ.get("FLEXLAB_BENCH_LOAD_S", "60"))
 
 
-async def _slow_client(url: str, stop_at: float) -> dict:
-    """Reads one frame every SLOW_READ_INTERVAL_S: samples received and lost, how it ended."""
+async def _slow_client(url: str, port: int, stop_at: float) -> dict:
+    """Reads one frame every SLOW_READ_INTERVAL_S through a small socket buffer (so the
+    server, not the kernel, holds the backlog): samples received and lost, the tick time
+    of its last frame, how it ended."""
     received = lost = 0
-    closed = None
+    closed, last_t = None, 0.0
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SLOW_RCVBUF_BYTES)
+    sock.connect(("127.0.0.1", port))
+    sock.setblocking(False)
     try:
-        async with connect(url, max_size=None, max_queue=1) as websocket:
+        async with connect(url, sock=sock, max_size=None, max_queue=1) as websocket:
             while time.monotonic() < stop_at:
                 frame = json.loads(await websocket.recv())
                 if frame["type"] == "samples":
                     received += len(frame["t"])
                     lost += frame["lost"]
+                    last_t = frame["t"][-1]
                 await asyncio.sleep(SLOW_READ_INTERVAL_S)
-    except ConnectionClosed as exc:
-        closed = exc.rcvd.code if exc.rcvd else None
-    return {"received": received, "lost": lost, "closed_code": closed}
+    except ConnectionClosed as exc:  # 1013 if the close frame came through, else 1006
+        closed = exc.rcvd.code if exc.rcvd else 1006
+    return {"received": received, "lost": lost, "closed_code": closed, "last_t": last_t}
 
 
 async def _rest(base: str, stop_at: float) -> tuple[int, list[float], int]:
@@ -94,7 +103,8 @@ async def _measure(base: str) -> dict:
     stop_at = time.monotonic() + DURATION_S
     ws_url = base.replace("http", "ws") + "/ws/live"
     fast = [_client(ws_url, stop_at) for _ in range(VIEWERS)]
-    slow = [_slow_client(ws_url, stop_at) for _ in range(SLOW_VIEWERS)]
+    port = int(base.rsplit(":", 1)[1])
+    slow = [_slow_client(ws_url, port, stop_at) for _ in range(SLOW_VIEWERS)]
     results = await asyncio.gather(*fast, *slow, _rest(base, stop_at), _loop_timing(base, stop_at))
     viewers = results[:VIEWERS]
     slow_results = results[VIEWERS : VIEWERS + SLOW_VIEWERS]
@@ -113,7 +123,12 @@ async def _measure(base: str) -> dict:
         "slow_viewers": SLOW_VIEWERS,
         "slow_viewer_samples_received": [s["received"] for s in slow_results],
         "slow_viewer_samples_lost": [s["lost"] for s in slow_results],
-        "slow_viewers_closed_1013": sum(s["closed_code"] == 1013 for s in slow_results),
+        "slow_viewers_closed_codes": [s["closed_code"] for s in slow_results],
+        "slow_viewer_behind_live_s_at_end": [
+            round(max(c[3][-1] for c in viewers) - s["last_t"], 1)
+            for s in slow_results
+            if s["closed_code"] is None
+        ],
         "rest_requests": requests,
         "rest_requests_per_s": requests / DURATION_S,
         "rest_latency_p95_ms": float(np.percentile(latencies, 95) * 1e3),
