@@ -96,6 +96,20 @@ def closed_loop_response(
     return kp * gr / (1.0 + kp * gr + kd * g1)
 
 
+def sample_period(t: np.ndarray) -> float:
+    """The run's tick period: the median step of its time column.
+
+    A real-time run on a loaded machine can skip a deadline (one step of 2 dt); on the
+    simulated backends the plant still advanced one period per tick, so the median is the
+    period the data were taken at, wherever the skip fell.
+    """
+    steps = np.diff(t)
+    dt = float(np.median(steps)) if len(steps) else math.nan
+    if not dt > 0.0 or np.any(steps <= 0.0):
+        raise ValueError("the time column must increase")
+    return dt
+
+
 def identify_rigid(
     s: Signals,
     kp: float = 1.3,
@@ -107,12 +121,11 @@ def identify_rigid(
     friction: Friction | None = FRICTION,
 ) -> RigidIdentification:
     """Algorithm I on a closed-loop square-wave run (the first `settle_periods` skipped)."""
-    dt = float(s.t[1] - s.t[0]) if len(s.t) > 1 else math.nan
     _check_signals(s, 3)
-    if not dt > 0.0:
-        raise ValueError("the time column must increase")
+    dt = sample_period(s.t)
     n_period = period_s / dt
-    periods = int(len(s.t) / n_period + 1e-6) - settle_periods
+    # A run of whole periods can be one tick short of them (rounded period lengths).
+    periods = int((len(s.t) + 1) / n_period + 1e-6) - settle_periods
     if periods < 1:
         raise ValueError(
             f"the run lasts {len(s.t) * dt:g} s: not {settle_periods + 1} periods of {period_s:g} s"
@@ -199,6 +212,10 @@ class StrainIdentification:
     experiment_s: float
 
 
+EFFORT_TOLERANCE_A = 5e-3
+"""How far a recorded effort may stray from the plan's current [A]."""
+
+
 def identify_strain(
     s: Signals,
     plan: SteppedSinePlan | MultisinePlan,
@@ -215,7 +232,9 @@ def identify_strain(
     if len(s.t) != plan.n_ticks:
         raise ValueError(f"the run has {len(s.t)} samples, the plan {plan.n_ticks}")
     expected = samples(plan)
-    if not np.allclose(s.effort, expected, atol=1e-6 * plan.amplitude_a + 1e-9):
+    # A rig's D/A quantises the current (1.2 mA steps on the DAS-1600 at 0.5 A/V): allow a
+    # few steps, far below any other excitation.
+    if not np.allclose(s.effort, expected, atol=EFFORT_TOLERANCE_A):
         raise ValueError("the effort column does not follow the plan (other frequencies?)")
     freqs = plan.frequencies_hz
     if isinstance(plan, SteppedSinePlan):
@@ -273,7 +292,7 @@ MOVING_RAD_S = 0.03
 def identify_friction(s: Signals, settle_s: float = 2.0) -> FrictionIdentification:
     """Breakaway and kinetic currents from an open-loop ramp run (`RampPlan`)."""
     _check_signals(s, 100)
-    dt = float(s.t[1] - s.t[0])
+    dt = sample_period(s.t)
     sos = signal.butter(2, 2.0, fs=1.0 / dt, output="sos")
     speed = signal.sosfiltfilt(sos, s.speed)
     settle = round(settle_s / dt)
