@@ -17,6 +17,9 @@ const PAGES = [
   { href: "/", title: "Live" },
   { href: "/runs.html", title: "Runs" },
   { href: "/compare.html", title: "Compare" },
+  { href: "/identification.html", title: "Identify" },
+  { href: "/payloads.html", title: "Payloads" },
+  { href: "/design.html", title: "Design" },
 ];
 
 const HEADER_HTML = `

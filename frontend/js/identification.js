@@ -1,0 +1,226 @@
+// Identification page: launch an experiment (kind, its parameters with the thesis's
+// defaults, a payload label), follow its progress (GET /api/identifications/{id}) with a
+// progress bar, cancel it; the stored identifications, each linking to its result.
+
+import { control, get } from "./api.js";
+import { followEstop, mountHeader } from "./header.js";
+
+const POLL_MS = 400;
+const LISTED = 50;
+
+/** Each kind's parameters, defaults as API.md gives them (the thesis's). */
+export const KIND_PARAMS = {
+  rigid: {
+    hint: "Closed loop, PD kp/kd on a square-wave reference 0 → amplitude → 0 (Algorithm I).",
+    params: [
+      ["amplitude_deg", 100, "amplitude [deg]"],
+      ["period_s", 10, "period [s]"],
+      ["periods", 4, "periods"],
+      ["kp", 1.3, "kp [A/rad]"],
+      ["kd", 0.62, "kd [A·s/rad]"],
+      ["max_frequency_hz", 1.0, "highest harmonic [Hz]"],
+      ["settle_periods", 1, "settling periods"],
+    ],
+  },
+  strain: {
+    hint: "Open loop stepped sine currents, log-spaced (Algorithm II).",
+    params: [
+      ["f_min_hz", 0.5, "lowest frequency [Hz]"],
+      ["f_max_hz", 60, "highest frequency [Hz]"],
+      ["points", 80, "frequencies"],
+      ["amplitude_a", 4, "amplitude [A]"],
+      ["periods", 4, "periods each"],
+      ["settle_s", 3, "settling [s]"],
+      ["base_modes", 3, "base-strain modes"],
+      ["second_modes", 2, "second-strain modes"],
+    ],
+  },
+  multisine: {
+    hint: "Open loop Schroeder multisine: the strain responses in a fraction of the time.",
+    params: [
+      ["f_min_hz", 0.5, "lowest frequency [Hz]"],
+      ["f_max_hz", 60, "highest frequency [Hz]"],
+      ["components", 60, "components"],
+      ["period_s", 2, "period [s]"],
+      ["periods", 4, "periods"],
+      ["settle_periods", 2, "settling periods"],
+      ["peak_a", 4, "peak current [A]"],
+      ["base_modes", 3, "base-strain modes"],
+      ["second_modes", 2, "second-strain modes"],
+    ],
+  },
+  friction: {
+    hint: "Open loop slow current ramps 0 → +peak → 0 → −peak → 0: breakaway and kinetic currents.",
+    params: [
+      ["peak_a", 0.8, "peak current [A]"],
+      ["rate_a_per_s", 0.02, "ramp rate [A/s]"],
+      ["rest_s", 2, "rest [s]"],
+      ["settle_s", 2, "settling [s]"],
+    ],
+  },
+};
+
+const byId = (id) => document.getElementById(id);
+const message = byId("message");
+const kindSelect = byId("ident-kind");
+let followed = null;
+let pollTimer = null;
+
+function report(error) {
+  message.classList.remove("ok");
+  message.textContent = error?.message ?? String(error);
+}
+
+mountHeader(report);
+followEstop();
+
+function showParams() {
+  const spec = KIND_PARAMS[kindSelect.value];
+  byId("kind-hint").textContent = spec.hint;
+  const fields = spec.params.map(([name, value, title]) => {
+    const label = document.createElement("label");
+    label.className = "field";
+    label.textContent = title;
+    const input = document.createElement("input");
+    input.name = name;
+    input.type = "number";
+    input.step = "any";
+    input.value = value;
+    input.dataset.param = name;
+    label.append(input);
+    return label;
+  });
+  byId("kind-params").replaceChildren(...fields);
+}
+
+function request() {
+  const body = { kind: kindSelect.value };
+  const label = byId("ident-label").value.trim();
+  if (label) body.payload_label = label;
+  for (const input of byId("kind-params").querySelectorAll("input[data-param]")) {
+    if (input.value.trim() === "") continue;
+    body[input.dataset.param] = Number(input.value);
+  }
+  return body;
+}
+
+const seconds = (s) => (s === null || s === undefined ? "–" : `${Number(s).toFixed(1)} s`);
+
+function showProgress(ident) {
+  byId("ident-progress-box").hidden = false;
+  byId("ident-title").textContent = `identification ${ident.id} · ${ident.kind} · ${ident.payload_label}`;
+  const badge = byId("ident-status");
+  badge.textContent = ident.status;
+  badge.className = `badge ${
+    { completed: "ok", failed: "bad", cancelled: "warn" }[ident.status] ?? ""
+  }`;
+  const progress = byId("ident-progress");
+  const { fraction, elapsed_s: elapsed, eta_s: eta } = ident.progress;
+  if (ident.status === "analysing") progress.removeAttribute("value");
+  else progress.value = fraction;
+  byId("ident-progress-text").textContent =
+    ident.status === "running"
+      ? `${(100 * fraction).toFixed(0)} % · ${seconds(elapsed)} elapsed · ${seconds(eta)} left`
+      : ident.status === "analysing"
+        ? `experiment done (${seconds(ident.experiment_s)}); analysing in the process pool…`
+        : ident.error
+          ? ident.error
+          : `experiment ${seconds(ident.experiment_s)}, analysis ${seconds(ident.analysis_s)}`;
+  const link = byId("ident-result-link");
+  link.href = `/identification-result.html?id=${ident.id}`;
+  link.hidden = ident.status !== "completed";
+  const active = ident.status === "running" || ident.status === "analysing";
+  byId("ident-cancel").disabled = ident.status !== "running";
+  byId("ident-start").disabled = active;
+}
+
+async function poll() {
+  pollTimer = null;
+  if (followed === null) return;
+  const ident = await get(`/api/identifications/${followed}`);
+  showProgress(ident);
+  if (ident.status === "running" || ident.status === "analysing") {
+    pollTimer = setTimeout(() => poll().catch(report), POLL_MS);
+  } else {
+    await listIdentifications();
+  }
+}
+
+function follow(id) {
+  followed = id;
+  const url = new URL(location.href);
+  url.searchParams.set("follow", id);
+  history.replaceState(null, "", url);
+  if (pollTimer) clearTimeout(pollTimer);
+  poll().catch(report);
+}
+
+async function launch(event) {
+  event.preventDefault();
+  message.textContent = "";
+  const ident = await control("POST", "/api/identifications", request());
+  showProgress(ident);
+  follow(ident.id);
+  await listIdentifications();
+}
+
+async function cancel() {
+  if (followed === null) return;
+  const ident = await control("POST", `/api/identifications/${followed}/cancel`);
+  showProgress(ident);
+}
+
+async function listIdentifications() {
+  const page = await get(`/api/identifications?limit=${LISTED}`);
+  const rows = page.items.map((ident) => {
+    const row = document.createElement("tr");
+    const cells = [
+      ident.id,
+      ident.kind,
+      ident.payload_label,
+      ident.status,
+      ident.experiment_s === null ? "–" : ident.experiment_s.toFixed(1),
+      ident.analysis_s === null ? "–" : ident.analysis_s.toFixed(1),
+      new Date(ident.created_at).toLocaleString(),
+    ];
+    cells.forEach((value, i) => {
+      const cell = document.createElement("td");
+      if (i === 4 || i === 5) cell.className = "number";
+      if (i === 0 && ident.status === "completed") {
+        const link = document.createElement("a");
+        link.href = `/identification-result.html?id=${ident.id}`;
+        link.textContent = value;
+        cell.append(link);
+      } else if (i === 0 && (ident.status === "running" || ident.status === "analysing")) {
+        const link = document.createElement("a");
+        link.href = "#";
+        link.textContent = value;
+        link.addEventListener("click", (e) => {
+          e.preventDefault();
+          follow(ident.id);
+        });
+        cell.append(link);
+      } else {
+        cell.textContent = value;
+      }
+      row.append(cell);
+    });
+    return row;
+  });
+  byId("ident-table").querySelector("tbody").replaceChildren(...rows);
+  return page.items;
+}
+
+kindSelect.addEventListener("change", showParams);
+byId("launch-form").addEventListener("submit", (e) => launch(e).catch(report));
+byId("ident-cancel").addEventListener("click", () => cancel().catch(report));
+showParams();
+
+listIdentifications()
+  .then((items) => {
+    const asked = new URLSearchParams(location.search).get("follow");
+    const running = items.find((i) => i.status === "running" || i.status === "analysing");
+    if (asked) follow(Number(asked));
+    else if (running) follow(running.id);
+  })
+  .catch(report);

@@ -1,0 +1,82 @@
+"""The identification and design pages in Chromium against the real app on the
+simulator: an identification launched from the form moves its progress bar and ends on a
+result page with the fitted Bode plot; the design page computes a small PD gain surface
+and marks its optimum, draws Nyquist and Bode with margins, and applies an LQR design's K
+to the live controller. Screenshots: test-output/browser/."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from browser_harness import Server, screenshot
+from playwright.sync_api import Page, expect
+
+IDENTIFICATION_TIMEOUT_MS = 60_000
+"""Two 10 s periods of Algorithm I (20 s of experiment) and its analysis, with margin."""
+
+
+@pytest.fixture(autouse=True)
+def no_page_errors(page_errors: list[str]) -> Iterator[None]:
+    page_errors.clear()
+    yield
+    assert page_errors == [], "uncaught errors in the page"
+
+
+def open_as_operator(page: Page, server: Server, path: str) -> None:
+    """Opens a page of the operator's tab, giving it the token if no test has yet."""
+    page.goto(server.url + path)
+    if page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None:
+        page.evaluate(
+            "(token) => sessionStorage.setItem('flexlab.operatorToken', token)", server.token
+        )
+        page.reload()
+
+
+def plotted_traces(page: Page, plot_id: str) -> list[dict]:
+    return page.evaluate(
+        f"""() => (document.getElementById('{plot_id}').data ?? [])
+            .map((t) => ({{name: t.name, mode: t.mode, n: (t.x ?? []).length}}))"""
+    )
+
+
+def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/identification.html")
+    page.select_option("#ident-kind", "rigid")
+    page.fill("input[data-param=periods]", "2")
+    page.fill("#ident-label", "browser 0 g")
+    page.click("#ident-start")
+    expect(page.locator("#ident-status")).to_have_text("running")
+    # The bar moves: a value strictly between 0 and 1, then a larger one.
+    page.wait_for_function(
+        "() => { const v = document.getElementById('ident-progress').value;"
+        " return v > 0.05 && v < 0.95; }"
+    )
+    first = page.eval_on_selector("#ident-progress", "(p) => p.value")
+    page.wait_for_function(f"() => document.getElementById('ident-progress').value > {first}")
+    expect(page.locator("#ident-progress-text")).to_contain_text("left")
+    assert server.get("/api/status")["experiment"]["fraction"] > 0.0
+    screenshot(page, "identification-running")
+
+    expect(page.locator("#ident-status")).to_have_text(
+        "completed", timeout=IDENTIFICATION_TIMEOUT_MS
+    )
+    screenshot(page, "identification-completed")
+    page.click("#ident-result-link")
+    page.wait_for_url("**/identification-result.html?id=*")
+    page.wait_for_selector("body[data-ready=true]")
+    names = {t["name"] for t in plotted_traces(page, "bode-a")}
+    assert {"measured G_c (u → ω)", "first-order fit", "second-order fit", "thesis 0 g"} <= names
+    measured = [t for t in plotted_traces(page, "bode-a") if t["mode"] == "markers"]
+    fitted = [t for t in plotted_traces(page, "bode-a") if t["name"] == "second-order fit"]
+    assert measured[0]["n"] == 5 and fitted[0]["n"] >= 100
+    assert {t["name"] for t in plotted_traces(page, "bode-b")} == {
+        "measured r → θ",
+        "predicted from the fit",
+    }
+    expect(page.locator("#param-tables")).to_contain_text("9.51")  # the thesis's b1, 0 g
+    page.locator("#bode-a .main-svg").first.wait_for()
+    screenshot(page, "identification-result")
