@@ -279,7 +279,7 @@ def test_disk_full_while_recording_estops_keeps_the_flushed_data_and_the_db_open
         filler = fill(small_disk, leave_bytes=8 * 1024)
         filled = time.monotonic()
         status = wait_for(
-            lambda: (s := client.get("/api/status").json())["estop"] and s,
+            lambda: (s := client.get("/api/status").json())["estop_reason"] and s,
             timeout_s=30.0,
             what="the E-stop",
         )
