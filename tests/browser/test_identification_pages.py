@@ -80,3 +80,60 @@ def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
     expect(page.locator("#param-tables")).to_contain_text("9.51")  # the thesis's b1, 0 g
     page.locator("#bode-a .main-svg").first.wait_for()
     screenshot(page, "identification-result")
+
+
+def test_the_design_page_computes_a_pd_surface_and_marks_the_optimum(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    form = page.locator("#surface-form")
+    for name, value in (("kp_points", "6"), ("kd_points", "5"), ("duration_s", "5")):
+        form.locator(f"input[name={name}]").fill(value)
+    form.locator("input[name=linear]").check()
+    page.click("#surface-start")
+    page.wait_for_selector("body[data-surface=ready]", timeout=60_000)
+    assert page.eval_on_selector("#surface-progress", "(p) => p.value") == 1.0
+    names = [t["name"] for t in plotted_traces(page, "surface-plot")]
+    assert "optimum" in names and "F (feasible)" in names
+    expect(page.locator("#surface-best")).to_contain_text("optimum: kp")
+    screenshot(page, "design-pd-surface")
+
+
+def test_the_design_page_shows_margins_with_and_without_the_low_pass(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    page.select_option("#margins-type", "pidp")
+    page.click("#margins-start")
+    page.wait_for_selector("body[data-margins=ready]")
+    rows = page.locator("#margins-table tbody tr")
+    expect(rows).to_have_count(2)
+    expect(rows.nth(0)).to_contain_text("yes")  # stable with the low-pass (Fig 3-26)
+    expect(rows.nth(1)).to_contain_text("NO")  # unstable without it (Fig 3-27)
+    nyquist = {t["name"] for t in plotted_traces(page, "nyquist-plot")}
+    assert nyquist == {"with the low-pass", "without the low-pass", "−1"}
+    page.locator("#margins-table").scroll_into_view_if_needed()
+    screenshot(page, "design-margins")
+
+
+def test_an_lqr_design_applies_its_k_to_the_live_controller(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    page.fill("#lqr-r", "2")
+    page.click("#lqr-design")
+    page.wait_for_selector("body[data-lqr=designed]")
+    page.click("#lqr-apply")
+    page.wait_for_selector("body[data-lqr=applied]")
+    expect(page.locator("#message")).to_contain_text("live controller: LQR")
+    status = server.get("/api/status")
+    assert status["controller"]["type"] == "lqr" and len(status["controller"]["gains"]["K"]) == 9
+    shown = page.inner_text("#lqr-k")
+    assert f"{status['controller']['gains']['K'][0]:.4g}"[:4] in shown
+    screenshot(page, "design-lqr-applied")
