@@ -42,7 +42,8 @@ async def _slow_client(url: str, port: int, stop_at: float) -> dict:
     server, not the kernel, holds the backlog): samples received and lost, the tick time
     of its last frame, how it ended."""
     received = lost = 0
-    closed, last_t = None, 0.0
+    closed, last_t, closed_after_s = None, 0.0, None
+    started = time.monotonic()
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SLOW_RCVBUF_BYTES)
     sock.connect(("127.0.0.1", port))
@@ -58,7 +59,14 @@ async def _slow_client(url: str, port: int, stop_at: float) -> dict:
                 await asyncio.sleep(SLOW_READ_INTERVAL_S)
     except ConnectionClosed as exc:  # 1013 if the close frame came through, else 1006
         closed = exc.rcvd.code if exc.rcvd else 1006
-    return {"received": received, "lost": lost, "closed_code": closed, "last_t": last_t}
+        closed_after_s = round(time.monotonic() - started, 1)
+    return {
+        "received": received,
+        "lost": lost,
+        "closed_code": closed,
+        "closed_after_s": closed_after_s,
+        "last_t": last_t,
+    }
 
 
 async def _rest(base: str, stop_at: float) -> tuple[int, list[float], int]:
@@ -124,6 +132,7 @@ async def _measure(base: str) -> dict:
         "slow_viewer_samples_received": [s["received"] for s in slow_results],
         "slow_viewer_samples_lost": [s["lost"] for s in slow_results],
         "slow_viewers_closed_codes": [s["closed_code"] for s in slow_results],
+        "slow_viewers_closed_after_s": [s["closed_after_s"] for s in slow_results],
         "slow_viewer_behind_live_s_at_end": [
             round(max(c[3][-1] for c in viewers) - s["last_t"], 1)
             for s in slow_results
