@@ -43,6 +43,8 @@ class Lab:
         self.payload_g = payload_g
         self.simulated = simulated
         self.persister = RunPersister(worker)
+        self.plant = f"thesis:{payload_g}" if simulated and payload_g is not None else None
+        """The simulated plant's model id (PUT /api/plant); None on the real rig."""
         self._command_lock = threading.Lock()
         self._run_lock = threading.Lock()
 
@@ -80,6 +82,7 @@ class Lab:
             if active is None
             else {"id": active.run_id, "label": active.label, "duration_s": active.duration_s},
             "experiment": _experiment_progress(active, state.get("experiment")),
+            "plant": self.plant,
             "timing": {key: state["timing"].get(key) for key in STATUS_TIMING_KEYS},
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
@@ -183,6 +186,44 @@ class Lab:
             )
             self.persister.track(tracked)
             return tracked
+
+    def switch_plant(
+        self, plant_id: str, config: Any, payload_g: int | None, follow: Callable[[Any], bool]
+    ) -> dict[str, Any]:
+        """Restart the simulated worker with `config` (its new plant), the live controller
+        selected again; `follow(new_worker)` moves the live stream over and says when it
+        has. Conflict on the real rig, during a run or with the E-stop latched."""
+        if not self.simulated:
+            raise Conflict("the plant is the real rig: only a simulator's plant can be switched")
+        with self._run_lock, self._command_lock:
+            state = self.worker.status()
+            self._check_alive(state)
+            if state["active_run"] is not None or self.persister.active() is not None:
+                raise Conflict("a run is active: stop it or wait for it to end")
+            if state["estop"]:
+                raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
+            for run in self.persister.pending():  # an ended run's last samples being stored
+                if not run.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s):
+                    raise Conflict(f"run {run.run_id} is still being stored: try again")
+            current = self.controller()
+            old = self.worker
+            new = HardwareWorker(config)
+            try:
+                new.start()
+            except Exception as exc:  # the old worker keeps running
+                raise Unavailable(f"the worker did not start with the new plant: {exc}") from None
+            self.worker = new
+            self.persister.worker = new
+            self.plant, self.payload_g = plant_id, payload_g
+            follow(new)
+            old.stop()
+        spec = (
+            INITIAL_CONTROLLER
+            if current is None
+            else ControllerSpec(type=current.type, **current.gains)
+        )
+        self.select_controller(spec)
+        return self.status()
 
     def stop_run(self, run_id: int) -> None:
         """Stop the stored run `run_id` if it executes, and wait until it is stored."""

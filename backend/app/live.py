@@ -123,8 +123,15 @@ class LiveFanout:
                 self._broadcast(frame, samples)
             await asyncio.sleep(self.frame_interval_s)
 
+    def follow(self, worker: HardwareWorker) -> None:
+        """Stream from `worker` (a restarted one) from its newest sample on."""
+        self._next_worker = worker
+
     def samples_frame(self) -> tuple[str, int]:
         """The frame of every sample since the last one (and how many)."""
+        worker = getattr(self, "_next_worker", None)
+        if worker is not None:  # switched in one step: worker and index together
+            self.worker, self._index, self._next_worker = worker, worker.write_index, None
         batch = self.worker.read_samples(self._index)
         self._index = batch.next_index
         if not len(batch.data):

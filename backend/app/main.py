@@ -35,6 +35,7 @@ from backend.app.routes import (
     lease,
     live,
     models,
+    plant,
     presets,
     runs,
 )
@@ -61,6 +62,7 @@ ROUTERS = (
     live,
     identifications,
     models,
+    plant,
     design,
     jobs,
 )

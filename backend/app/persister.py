@@ -69,6 +69,11 @@ class RunPersister:
                 return run
         return None
 
+    def pending(self) -> list[TrackedRun]:
+        """Every run still tracked: executing, or ended and not yet stored."""
+        with self._lock:
+            return list(self._runs.values())
+
     def tracked(self, run_id: int) -> TrackedRun | None:
         with self._lock:
             return self._runs.get(run_id)

@@ -219,6 +219,8 @@ class CommandPreparer:
         return PreparedExperiment(command.run_id, False, values, None, "open_loop", {}, plan)
 
     def _change(self, name: str, gains: dict[str, Any], retune: bool) -> ControllerChange:
-        controller = build_controller(name, gains, dt=self.dt, current_limit_a=self.current_limit_a)
+        controller = build_controller(
+            name, gains, model=self.model, dt=self.dt, current_limit_a=self.current_limit_a
+        )
         self.name, self.gains = name, gains
         return ControllerChange(controller, name, gains, retune)

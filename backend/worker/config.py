@@ -68,10 +68,10 @@ class WorkerConfig:
         return round(self.period_s * 1e9)
 
     def command_preparer(self) -> CommandPreparer:
-        """A preparer for this loop's period, clamp and (simulated) payload."""
-        return CommandPreparer(
-            self.period_s, self.current_limit_a, payload_model(self.daq.sim.payload_g)
-        )
+        """A preparer for this loop's period, clamp and (simulated) plant model."""
+        sim = self.daq.sim
+        model = sim.model if sim.model is not None else payload_model(sim.payload_g)
+        return CommandPreparer(self.period_s, self.current_limit_a, model)
 
 
 def _check_positive(name: str, value: object) -> None:

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from hardware.params import MOTOR_CURRENT_LIMIT_A
+from hardware.params import MOTOR_CURRENT_LIMIT_A, PayloadModel
 from hardware.sensors import CHANNELS, SensorCalibration
 
 if TYPE_CHECKING:
@@ -162,11 +162,18 @@ class SimConfig:
     """The simulated plant behind `sim` and `das1600-emulated`.
 
     `plant_options` defaults to the plant's own defaults with the DAQ's sensor calibration.
+    `model` (e.g. an identified one) replaces the thesis model of `payload_g` as the
+    plant's linear part; `payload_g` then still names the payload.
     """
 
     payload_g: int = 0
     seed: int = 0
     plant_options: PlantOptions | None = None
+    model: PayloadModel | None = None
+
+    def __post_init__(self) -> None:
+        if self.model is not None and not isinstance(self.model, PayloadModel):
+            raise ValueError(f"sim.model must be a PayloadModel, got {self.model!r}")
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,8 @@ from hardware.sensors import SensorCalibration
 def build_plant(sim: SimConfig, calibration: SensorCalibration) -> Plant:
     """The plant `sim` describes; by default its sensors have the DAQ's calibration."""
     options = sim.plant_options or dataclasses.replace(PlantOptions(), calibration=calibration)
-    return Plant(sim.payload_g, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
+    model = sim.model if sim.model is not None else sim.payload_g
+    return Plant(model, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
 
 
 class SimDaq(Daq):

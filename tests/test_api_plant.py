@@ -1,0 +1,89 @@
+"""The simulated plant switched over REST: PUT /api/plant restarts the worker on a thesis
+payload or an identified model (the live controller kept, reported in /api/status and
+GET /api/plant); refused during a run (409), for an unknown model (422) and without the
+token (401). Also the SimConfig's explicit model reaches the plant."""
+
+import pytest
+from sqlmodel import Session
+from test_api import AUTH, finished_run, make_client, start_run
+
+from backend.storage.identifications import Identification, IdentificationStatus
+from hardware.daq import DaqConfig, SimConfig
+from hardware.daq.sim import build_plant
+from hardware.params import PAYLOADS, RigidBody, payload_model
+from hardware.sensors import SensorCalibration
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with make_client(tmp_path_factory.mktemp("plant")) as test_client:
+        yield test_client
+
+
+def test_the_plant_starts_as_the_simulated_payload(client):
+    assert client.get("/api/plant").json()["model"] == "thesis:0"
+    assert client.get("/api/status").json()["plant"] == "thesis:0"
+
+
+def test_switching_to_a_thesis_payload_restarts_the_worker_keeping_the_controller(client):
+    client.put("/api/controller", json={"type": "pd", "kp": 3.1, "kd": 1.2}, headers=AUTH)
+    samples_before = client.get("/api/status").json()["samples_written"]
+    response = client.put("/api/plant", json={"model": "thesis:380"}, headers=AUTH)
+    assert response.status_code == 200, response.text
+    body = response.json()
+    assert body["model"] == "thesis:380" and body["payload_g"] == 380
+    status = client.get("/api/status").json()
+    assert status["plant"] == "thesis:380" and status["worker_alive"]
+    assert status["controller"]["type"] == "pd"
+    assert status["controller"]["gains"]["kp"] == 3.1 and status["controller"]["gains"]["kd"] == 1.2
+    assert status["samples_written"] < samples_before + 2000  # a new worker, a new ring
+    # Runs now go on the 380 g plant (and say so).
+    run_id = start_run(
+        client,
+        {"controller": {"type": "pd"}, "duration_s": 0.2, "payload_g": 380, "label": "380"},
+    )
+    assert finished_run(client, run_id)["status"] == "completed"
+    assert client.get("/api/health").json()["status"] == "ok"
+
+
+def test_an_identified_model_becomes_the_plant(client):
+    engine = client.app.state.lab.engine
+    with Session(engine) as session:
+        session.add(
+            Identification(
+                kind="rigid",
+                payload_label="rig 0 g",
+                payload_g=0,
+                status=IdentificationStatus.completed,
+                parameters={"second_order": {"b1": 9.0, "a2": 4.5, "a3": 4.0}},
+            )
+        )
+        session.commit()
+    response = client.put("/api/plant", json={"model": "identified:rig 0 g"}, headers=AUTH)
+    assert response.status_code == 200, response.text
+    assert response.json()["rigid"]["b1"] == 9.0
+    assert client.get("/api/status").json()["plant"] == "identified:rig 0 g"
+    assert client.get("/api/plant").json()["rigid"]["source"].startswith("identification ")
+    client.put("/api/plant", json={"model": "thesis:0"}, headers=AUTH)
+
+
+def test_bad_switches_are_refused_and_change_nothing(client):
+    before = client.get("/api/status").json()["plant"]
+    unknown = client.put("/api/plant", json={"model": "thesis:7"}, headers=AUTH)
+    assert unknown.status_code == 422 and unknown.json()["field"] == "model"
+    assert client.put("/api/plant", json={"model": "thesis:75"}).status_code == 401
+    run_id = start_run(client, {"controller": {"type": "pd"}, "duration_s": 2.0, "label": "busy"})
+    busy = client.put("/api/plant", json={"model": "thesis:75"}, headers=AUTH)
+    assert busy.status_code == 409 and "run" in busy.json()["detail"]
+    client.post(f"/api/runs/{run_id}/stop", headers=AUTH)
+    assert client.get("/api/status").json()["plant"] == before
+
+
+def test_an_explicit_sim_model_is_the_plants_linear_part():
+    rigid = RigidBody(7.0, 4.0, 3.0, "test")
+    model = PAYLOADS[0].__class__(0, rigid, PAYLOADS[0].base_modes, PAYLOADS[0].second_modes)
+    plant = build_plant(SimConfig(model=model), SensorCalibration())
+    assert plant.model.rigid.b1 == 7.0
+    assert build_plant(SimConfig(payload_g=150), SensorCalibration()).model == payload_model(150)
+    with pytest.raises(ValueError, match=r"sim\.model"):
+        DaqConfig(sim=SimConfig(model="thesis:0"))
