@@ -137,3 +137,23 @@ def test_an_lqr_design_applies_its_k_to_the_live_controller(
     shown = page.inner_text("#lqr-k")
     assert f"{status['controller']['gains']['K'][0]:.4g}"[:4] in shown
     screenshot(page, "design-lqr-applied")
+
+
+def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/payloads.html")
+    page.wait_for_selector("body[data-ready=true]")
+    g1 = page.locator("#table-g1 tbody tr")
+    expect(g1).to_have_count(5)  # the thesis's four and the one identified above
+    expect(page.locator("#table-g1")).to_contain_text("identified:browser 0 g")
+    expect(page.locator("#table-g2")).to_contain_text("Eq 2-11")
+    traces = {t["name"] for t in plotted_traces(page, "g1-plot")}
+    assert {"thesis:0", "thesis:380", "identified:browser 0 g"} <= traces
+    screenshot(page, "payloads")
+    g1.filter(has_text="thesis:380").get_by_role("button", name="Simulate").click()
+    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:380")
+    assert server.get("/api/status")["plant"] == "thesis:380"
+    g1.filter(has_text="thesis:0").first.get_by_role("button", name="Simulate").click()
+    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:0")
