@@ -1,3 +1,10 @@
 """Shared pytest set-up: fixtures come from plugin modules, one line each."""
 
+import os
+
 pytest_plugins = ["pg.fixtures"]
+
+# The apps the tests start (in-process or as `flexlab serve` children, which inherit this)
+# share two cores with the test runner and Chromium: overruns there say nothing about the
+# loop, so their watchdog waits for many. The watchdog itself is tested on a fake clock.
+os.environ.setdefault("FLEXLAB_WATCHDOG_OVERRUNS", "1000")

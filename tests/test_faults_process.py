@@ -168,6 +168,7 @@ def serve(tmp_path, marker, port, hardware="sim"):
         "FLEXLAB_PORT": str(port),
         "FLEXLAB_OPERATOR_TOKEN": TOKEN,
         "FLEXLAB_HARDWARE": hardware,
+        "FLEXLAB_WATCHDOG_OVERRUNS": os.environ["FLEXLAB_WATCHDOG_OVERRUNS"],
         "FLEXLAB_CONFIG_ERROR_TEST": marker,
     }
     return subprocess.Popen(

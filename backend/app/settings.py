@@ -41,6 +41,8 @@ class Settings(BaseSettings):
     sim_payload_g: int = 0
     sim_seed: int = 0
     realtime: bool = True
+    watchdog_overruns: int = Field(default=5, ge=1)
+    """Consecutive overruns after which the worker's watchdog trips to the safe state."""
     lease_ttl_s: float = Field(default=60.0, gt=0.0)
 
     @field_validator("calibration")
@@ -81,4 +83,9 @@ class Settings(BaseSettings):
             das1600=Das1600Config(base_address=self.das1600_base_address, model=self.das1600_model),
             sim=SimConfig(payload_g=self.sim_payload_g, seed=self.sim_seed),
         )
-        return WorkerConfig(backend=self.hardware, daq=daq, realtime=self.realtime)
+        return WorkerConfig(
+            backend=self.hardware,
+            daq=daq,
+            realtime=self.realtime,
+            max_consecutive_overruns=self.watchdog_overruns,
+        )
