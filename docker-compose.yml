@@ -13,7 +13,7 @@ services:
     environment:
       FLEXLAB_HARDWARE: ${FLEXLAB_HARDWARE:-sim}
       FLEXLAB_DATABASE_URL: ${FLEXLAB_DATABASE_URL:-sqlite:////data/flexlab.db}
-      FLEXLAB_OPERATOR_TOKEN: ${FLEXLAB_OPERATOR_TOKEN:?set FLEXLAB_OPERATOR_TOKEN (8+ characters): the container listens beyond loopback}
+      FLEXLAB_OPERATOR_TOKEN: "${FLEXLAB_OPERATOR_TOKEN:?set FLEXLAB_OPERATOR_TOKEN (8+ characters), the container listens beyond loopback}"
     volumes:
       - flexlab-data:/data
     healthcheck:
