@@ -17,9 +17,6 @@ import itertools
 import json
 import os
 import socket
-import subprocess
-import sys
-import tempfile
 import time
 
 import httpx
@@ -27,7 +24,8 @@ import numpy as np
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
-from bench.bench_web import AUTH, RUN, SERVE, TOKEN, _client, _free_port
+from bench.bench_web import RUN, _client
+from bench.served import AUTH, served_app
 
 VIEWERS = 50
 SLOW_VIEWERS = 3
@@ -149,34 +147,5 @@ async def _measure(base: str) -> dict:
 
 
 def run() -> dict:
-    port = _free_port()
-    base = f"http://127.0.0.1:{port}"
-    with tempfile.TemporaryDirectory() as data_dir:
-        env = {
-            **os.environ,
-            "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir}/flexlab.db",
-            "FLEXLAB_DATA_DIR": data_dir,
-            "FLEXLAB_OPERATOR_TOKEN": TOKEN,
-            "FLEXLAB_HOST": "127.0.0.1",
-        }
-        server = subprocess.Popen(
-            [sys.executable, "-c", SERVE, "serve", "--port", str(port)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            deadline = time.monotonic() + 60.0
-            while True:
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1.0).status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if time.monotonic() > deadline or server.poll() is not None:
-                    raise RuntimeError("flexlab serve did not become healthy")
-                time.sleep(0.2)
-            return asyncio.run(_measure(base))
-        finally:
-            server.terminate()
-            server.wait(30)
+    with served_app() as base:
+        return asyncio.run(_measure(base))

@@ -12,34 +12,22 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import socket
-import subprocess
-import sys
-import tempfile
 import time
 
 import httpx
 import numpy as np
 from websockets.asyncio.client import connect
 
+from bench.served import AUTH, served_app
+
 CLIENTS = 8
 DURATION_S = 12.0
-TOKEN = "bench-operator-token"
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-SERVE = "from backend.cli import main; raise SystemExit(main())"
 RUN = {
     "controller": {"type": "pd", "kp": 2.9, "kd": 1.4},
     "reference": {"type": "square", "amplitude_deg": 30.0, "period_s": 1.0},
     "duration_s": 1.0,
     "label": "bench",
 }
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 async def _client(url: str, stop_at: float) -> tuple[int, int, list[float], list[float]]:
@@ -99,33 +87,5 @@ async def _measure(base: str) -> dict:
 
 
 def run() -> dict:
-    port = _free_port()
-    base = f"http://127.0.0.1:{port}"
-    with tempfile.TemporaryDirectory() as data_dir:
-        env = {
-            **os.environ,
-            "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir}/flexlab.db",
-            "FLEXLAB_DATA_DIR": data_dir,
-            "FLEXLAB_OPERATOR_TOKEN": TOKEN,
-        }
-        server = subprocess.Popen(
-            [sys.executable, "-c", SERVE, "serve", "--port", str(port)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            deadline = time.monotonic() + 60.0
-            while True:
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1.0).status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if time.monotonic() > deadline or server.poll() is not None:
-                    raise RuntimeError("flexlab serve did not become healthy")
-                time.sleep(0.2)
-            return asyncio.run(_measure(base))
-        finally:
-            server.terminate()
-            server.wait(30)
+    with served_app() as base:
+        return asyncio.run(_measure(base))
