@@ -115,6 +115,17 @@ class Lab:
             self._send(UpdateGains(gains))
             return self._confirm_controller(current.type, {**current.gains, **gains})
 
+    def _check_free(self) -> None:
+        """Conflict unless the worker is alive, the E-stop clear and no run active."""
+        state = self.worker.status()
+        self._check_alive(state)
+        if state["estop"]:
+            raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
+        if state["active_run"] is not None:
+            active = self.persister.active()
+            shown = "" if active is None else f" {active.run_id}"
+            raise Conflict(f"run{shown} is active: stop it or wait for it to end")
+
     def start_run(self, request: RunRequest) -> int:
         """Select the run's controller, start the run on the worker, store it; its id.
 
@@ -122,14 +133,7 @@ class Lab:
         payload_g = self._payload(request.payload_g)
         reference = request.reference.reference()
         with self._run_lock:
-            state = self.worker.status()
-            self._check_alive(state)
-            if state["estop"]:
-                raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
-            if state["active_run"] is not None:
-                active = self.persister.active()
-                shown = "" if active is None else f" {active.run_id}"
-                raise Conflict(f"run{shown} is active: stop it or wait for it to end")
+            self._check_free()
             controller = self.select_controller(request.controller, "controller.")
             ring_index = self.worker.write_index
             worker_run_id = self.worker.start_run(reference, request.duration_s)
@@ -163,14 +167,7 @@ class Lab:
         the stored run `run`; the tracked run. Conflict if a run is active or the E-stop
         is latched; InvalidInput (field `kind`) if the worker's preparer refuses the plan."""
         with self._run_lock:
-            state = self.worker.status()
-            self._check_alive(state)
-            if state["estop"]:
-                raise Conflict(f"E-stop latched ({state['estop_reason']}): reset it first")
-            if state["active_run"] is not None:
-                active = self.persister.active()
-                shown = "" if active is None else f" {active.run_id}"
-                raise Conflict(f"run{shown} is active: stop it or wait for it to end")
+            self._check_free()
             ring_index = self.worker.write_index
             try:
                 worker_run_id = self.worker.start_experiment(plan)
