@@ -88,3 +88,17 @@ def test_dithered_run_reports_the_controller_gains_and_the_dither(capsys):
     gains = json.loads(capsys.readouterr().out)["gains"]
     assert gains["ki"] == 1.5
     assert gains["dither"] == {"amplitude_a": 0.35, "frequency_hz": 11.0}
+
+
+def test_prefilter_flag_filters_the_chosen_channels(capsys):
+    """Sec 3.1's experiment: PD 2.9/1.4 with angle and speed through Eq 3-2."""
+    argv = ["simulate", "--kp", "2.9", "--kd", "1.4", "--duration", "2", "--json"]
+    assert main([*argv, "--prefilter", "angle,speed"]) == 0
+    filtered = json.loads(capsys.readouterr().out)
+    assert filtered["gains"]["prefilter"] == ["angle", "speed"]
+    assert main(argv) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert filtered["iae"] != plain["iae"]
+    with pytest.raises(SystemExit):
+        main([*argv, "--prefilter", "tip"])
+    assert "--prefilter" in capsys.readouterr().err

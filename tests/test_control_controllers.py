@@ -13,6 +13,7 @@ from backend.control.dither import Dithered, DitherGains
 from backend.control.lqr import LQR
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
+from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS, build_controller
 from backend.control.vssmc import VSSMC
 
@@ -160,3 +161,30 @@ def test_registry_builds_every_controller_with_thesis_defaults():
 def test_registry_names_the_bad_gain(name, gains, message):
     with pytest.raises(ValueError, match=message):
         build_controller(name, gains)
+
+
+def test_prefilter_filters_only_the_chosen_channels_eq_3_2():
+    """Eq 3-2 with alpha 0.5 on angle and speed in front of PD; the strains pass untouched."""
+    pd = Prefiltered(PD(PDGains(2.0, 1.0)), ("angle", "speed"), alpha=0.5)
+    first = np.array([1.0, 0.2, 0.4, 0.0, 0.0])
+    second = np.array([1.0, 0.6, 0.0, 0.0, 0.0])
+    assert pd.step(first) == pytest.approx(2.0 * (1.0 - 0.2) - 1.0 * 0.4)  # primed
+    # angle 0.2 + 0.5 (0.6 - 0.2) = 0.4; speed 0.4 + 0.5 (0 - 0.4) = 0.2
+    assert pd.step(second) == pytest.approx(2.0 * (1.0 - 0.4) - 1.0 * 0.2)
+    pd.set_gains(PDGains(1.0, 0.0))
+    assert pd.inner.gains == PDGains(1.0, 0.0)
+    with pytest.raises(ValueError, match="prefilter channels"):
+        Prefiltered(PD(PDGains()), ("tip",))
+
+
+def test_prefilter_linear_form_matches_its_steps():
+    rng = np.random.default_rng(3)
+    samples = rng.normal(scale=0.3, size=(200, 5))  # inside the current limit
+    c = Prefiltered(PD(PDGains(2.9, 1.4)), ("angle", "speed"))
+    c.step(np.zeros(5))  # prime the filters at zero, the linear form's initial state
+    stepped = np.array([c.step(s) for s in samples])
+    sys = c.linear_system()
+    t = np.arange(201) * c.dt
+    u = np.vstack([np.zeros(5), samples]).T
+    resp = control.forced_response(sys, T=t, U=u)
+    np.testing.assert_allclose(np.ravel(resp.outputs)[1:], stepped, atol=1e-9)

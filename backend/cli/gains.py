@@ -7,7 +7,7 @@ import argparse
 import re
 
 from backend.cli.args import finite_float, non_negative_float, positive_float
-from backend.control.base import Controller
+from backend.control.base import SAMPLE_FIELDS, Controller
 from backend.control.registry import build_controller
 from hardware.params import PayloadModel
 
@@ -24,6 +24,16 @@ GAIN_FLAGS = (
 )
 
 
+def channel_list(text: str) -> tuple[str, ...]:
+    """Comma-separated measurement channel names."""
+    channels = tuple(c.strip() for c in text.split(",") if c.strip())
+    unknown = [c for c in channels if c not in SAMPLE_FIELDS[1:]]
+    if unknown or not channels:
+        known = ",".join(SAMPLE_FIELDS[1:])
+        raise argparse.ArgumentTypeError(f"channels must be some of {known}, got {text!r}")
+    return channels
+
+
 def flag(key: str) -> str:
     return "--" + key.replace("_", "-")
 
@@ -33,11 +43,20 @@ def add_gain_arguments(p: argparse.ArgumentParser, controllers: tuple[str, ...])
     for key, kind, text in GAIN_FLAGS:
         p.add_argument(flag(key), dest=key, type=kind, default=None, help=text)
     p.add_argument("--no-lpf", action="store_true", help="no low-pass on the second strain")
+    p.add_argument(
+        "--prefilter",
+        type=channel_list,
+        default=(),
+        metavar="CHANNELS",
+        help="Eq 3-2 noise pre-filter on these channels, e.g. angle,speed",
+    )
 
 
 def gains_from_args(args: argparse.Namespace) -> dict[str, float | None]:
     """The gains the flags set (the registry's flat dict)."""
     gains = {k: getattr(args, k) for k, _, _ in GAIN_FLAGS if getattr(args, k) is not None}
+    if args.prefilter:
+        gains["prefilter"] = list(args.prefilter)
     if args.no_lpf:
         if "lpf_hz" in gains:
             raise ValueError("--no-lpf and --lpf-hz exclude each other")

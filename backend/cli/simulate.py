@@ -12,6 +12,8 @@ import numpy as np
 from backend.cli.args import finite_float, non_negative_int, positive_float
 from backend.cli.gains import add_gain_arguments, controller_from_args
 from backend.control.base import Controller
+from backend.control.dither import Dithered
+from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, SimulationResult, simulate
@@ -67,11 +69,12 @@ def write_csv(path: str, table: np.ndarray) -> None:
 
 
 def gains_of(controller: Controller) -> dict:
-    """The gain set as JSON-ready values; a dithered controller adds its dither under "dither"."""
-    inner = getattr(controller, "inner", None)
-    if inner is None:
-        return vars(controller.gains)
-    return {**gains_of(inner), "dither": vars(controller.gains)}
+    """The gain set as JSON-ready values, with a wrapper's dither or pre-filter channels."""
+    if isinstance(controller, Dithered):
+        return {**gains_of(controller.inner), "dither": vars(controller.gains)}
+    if isinstance(controller, Prefiltered):
+        return {**gains_of(controller.inner), "prefilter": list(controller.channels)}
+    return vars(controller.gains)
 
 
 def report(args: argparse.Namespace, controller: Controller, result: SimulationResult) -> dict:

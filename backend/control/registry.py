@@ -3,7 +3,9 @@
 Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp); kb, ks, lpf_hz (pidp; lpf_hz None
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
-none); K (lqr: nine state-feedback gains given outright instead of the designed ones).
+none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
+prefilter (any: the sample channels - angle, speed, base_strain, second_strain - that
+pass the Eq 3-2 noise pre-filter before the controller sees them).
 Missing keys take the thesis values.
 A key that does not apply, or a bad value, raises ValueError naming the gain.
 """
@@ -20,6 +22,7 @@ from backend.control.filters import LPF_HZ
 from backend.control.lqr import LQR, N_STATES, LQRGains
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
+from backend.control.prefilter import Prefiltered
 from backend.control.vssmc import VSSMC, VSSMCGains
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
 
@@ -83,7 +86,9 @@ def build_controller(
     current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
 ) -> Controller:
     """The controller `name` with `gains`; `model` is the LQR's design model (0 g default)."""
-    values = _checked(name, dict(gains or {}))
+    values = dict(gains or {})
+    prefilter = values.pop("prefilter", None)
+    values = _checked(name, values)
     dither = {k[len("dither_") :]: values.pop(k) for k in DITHER_KEYS if k in values}
     limits = {"dt": dt, "current_limit_a": current_limit_a}
     if name == "pd":
@@ -108,4 +113,8 @@ def build_controller(
         d = DitherGains(dither.get("a", d.amplitude_a), dither.get("hz", d.frequency_hz))
         if d.amplitude_a > 0.0:
             controller = Dithered(controller, d)
+    if prefilter:
+        if not isinstance(prefilter, list | tuple):
+            raise ValueError(f"gain prefilter must be a list of channel names, got {prefilter!r}")
+        controller = Prefiltered(controller, tuple(prefilter))
     return controller
