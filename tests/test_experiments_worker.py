@@ -1,11 +1,9 @@
 """Identification experiments on the loop core (fake clock, no process): the excitation is
 plan.value(k) at every tick, progress, cancel, E-stop, the safe state after."""
 
-import tracemalloc
-
 import numpy as np
 import pytest
-from test_worker_core import PD_GAINS, Loop, col, flags
+from test_worker_core import PD_GAINS, Loop, assert_tick_keeps_nothing, col, flags
 
 from backend.identification.plans import (
     MultisinePlan,
@@ -163,18 +161,6 @@ def test_an_experiment_tick_allocates_nothing_but_floats():
     loop.run(50, at={0: [StartExperiment(1, plan)]})
     core = loop.core
 
-    def traced(ticks):
-        tracemalloc.start()
-        before, _ = tracemalloc.get_traced_memory()
-        for k in range(ticks):
-            core.cycle((50 + k) * 0.003, 1e-5)
-            core.publish(1e-4, False)
-        after, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        return after - before, peak - before
-
-    short_net, _ = traced(500)
-    long_net, long_peak = traced(3000)
-    assert abs(long_net - short_net) <= 64 and long_peak < 4096
+    assert_tick_keeps_nothing(core, first_tick=50)
     assert core.run_id == 1
     loop.close()

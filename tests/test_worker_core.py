@@ -378,24 +378,31 @@ def test_shutdown_aborts_the_run_and_zeroes_the_card():
 # -- hot path --------------------------------------------------------------------------------
 
 
+def traced_ticks(core, first_tick: int, ticks: int) -> tuple[int, int]:
+    """Net and peak bytes traced while `core` runs `ticks` cycles from `first_tick`."""
+    tracemalloc.start()
+    before, _ = tracemalloc.get_traced_memory()
+    for k in range(first_tick, first_tick + ticks):
+        core.cycle(k * 0.003, 1e-5)
+        core.publish(1e-4, False)
+    after, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return after - before, peak - before
+
+
+def assert_tick_keeps_nothing(core, first_tick: int) -> None:
+    """3000 ticks keep no more memory than 500 (floats come and go), peak under 4 KiB."""
+    short_net, _ = traced_ticks(core, first_tick, 500)
+    long_net, long_peak = traced_ticks(core, first_tick, 3000)
+    assert abs(long_net - short_net) <= 64 and long_peak < 4096
+
+
 def test_the_tick_allocates_nothing_that_stays():
     loop = Loop()
     loop.run(200, at={0: [SelectController("pd", PD_GAINS), SetReference(STEP), Enable()]})
     core, ring = loop.core, loop.ring
 
-    def traced(ticks):
-        tracemalloc.start()
-        before, _ = tracemalloc.get_traced_memory()
-        for k in range(ticks):
-            core.cycle(k * 0.003, 1e-5)
-            core.publish(1e-4, False)
-        after, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        return after - before, peak - before
-
-    short_net, _ = traced(500)
-    long_net, long_peak = traced(3000)
-    assert abs(long_net - short_net) <= 64 and long_peak < 4096
+    assert_tick_keeps_nothing(core, first_tick=0)
     assert ring.write_index == 3700
     loop.close()
 
