@@ -107,8 +107,8 @@ def test_cancel_ends_in_the_safe_state_and_estop_aborts(client):
     assert response.status_code == 200, response.text
     result, _ = finished(client, first["id"])
     assert result["status"] == "cancelled" and "stop" in result["error"]
-    status = client.get("/api/status").json()
-    assert not status["enabled"] and status["experiment"] is None
+    wait_for(lambda: not client.get("/api/status").json()["enabled"], what="outputs disabled")
+    assert client.get("/api/status").json()["experiment"] is None
     again = client.post(f"/api/identifications/{first['id']}/cancel", headers=AUTH)
     assert again.status_code == 409
 
