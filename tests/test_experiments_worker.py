@@ -121,6 +121,7 @@ def test_an_estop_during_an_experiment_aborts_it_and_refuses_a_new_one():
     assert np.all(col(samples, "effort")[100:] == 0.0)
     loop.run(5, at={loop.core.tick: [StartExperiment(2, SINE)]})
     assert 2 not in loop.recorder.runs and loop.kinds()[-1] == "rejected"
+    assert loop.events[-1]["run_id"] == 2 and "E-stop latched" in loop.events[-1]["reason"]
     loop.close()
 
 

@@ -164,7 +164,7 @@ def test_enable_without_a_controller_is_refused():
         loop.send(Enable())
     loop.core.submit(Enable())  # past the preparer, the core refuses it too
     loop.run(2)
-    assert loop.kinds() == ["rejected"]
+    assert loop.kinds() == ["rejected"] and loop.events[0]["run_id"] is None
     loop.close()
 
 

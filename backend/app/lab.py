@@ -175,7 +175,7 @@ class Lab:
                 raise InvalidInput("kind", str(exc)) from None
             except RuntimeError as exc:
                 raise Unavailable(str(exc)) from None
-            self._await_run_start(worker_run_id, "StartExperiment")
+            self._await_run_start(worker_run_id)
             stored = StoredRun(self.engine, run)
             duration_s = plan.n_ticks * self.worker.config.period_s
             tracked = TrackedRun(
@@ -289,13 +289,12 @@ class Lab:
         )
         return ControllerState(type=controller_type, gains=gains)
 
-    def _await_run_start(self, worker_run_id: int, command: str = "StartRun") -> None:
-        marker = f"{command}(run_id={worker_run_id},"
-
+    def _await_run_start(self, worker_run_id: int) -> None:
         def started_or_rejected(state: dict[str, Any]) -> bool:
             rejection = state.get("last_rejection") or {}
-            return self.worker.run(worker_run_id) is not None or marker in rejection.get(
-                "command", ""
+            return (
+                self.worker.run(worker_run_id) is not None
+                or rejection.get("run_id") == worker_run_id
             )
 
         state = self._await(started_or_rejected, "the run's start")

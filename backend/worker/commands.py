@@ -158,6 +158,17 @@ class PreparedExperiment:
         return len(self.values)
 
 
+def rejection(command: object, reason: str) -> dict[str, Any]:
+    """The event that reports a command the worker did not apply; `run_id` names the run a
+    refused StartRun / StartExperiment would have been (None for other commands)."""
+    return {
+        "event": "rejected",
+        "command": repr(command),
+        "run_id": getattr(command, "run_id", None),
+        "reason": reason,
+    }
+
+
 def retune(active: Controller, new: Controller) -> None:
     """Give `active` the gains of `new` (same controller, same structure), keeping its state."""
     if isinstance(active, Dithered):

@@ -41,6 +41,7 @@ from backend.worker.commands import (
     SetReference,
     StartRun,
     StopRun,
+    rejection,
     retune,
 )
 from backend.worker.config import WorkerConfig
@@ -311,9 +312,7 @@ class LoopCore:
             self._reject(command, "unknown command")
 
     def _reject(self, command: object, reason: str) -> None:
-        self.emit(
-            {"event": "rejected", "tick": self.tick, "command": repr(command), "reason": reason}
-        )
+        self.emit(rejection(command, reason) | {"tick": self.tick})
 
     def _set_enabled(self, enabled: bool) -> None:
         if enabled and self.controller is None:

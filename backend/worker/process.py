@@ -17,6 +17,7 @@ import threading
 import traceback
 from multiprocessing.queues import Queue
 
+from backend.worker.commands import rejection
 from backend.worker.config import WorkerConfig
 from backend.worker.core import LoopCore
 from backend.worker.ring import SampleRing
@@ -116,4 +117,4 @@ def _serve(
         try:
             core.submit(preparer.prepare(message))
         except ValueError as exc:
-            events.put({"event": "rejected", "command": repr(message), "reason": str(exc)})
+            events.put(rejection(message, str(exc)))
