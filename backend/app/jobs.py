@@ -22,7 +22,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from backend.app.errors import Conflict
+from backend.app.errors import Conflict, Unavailable
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +31,7 @@ MAX_RUNNING_JOBS = 2
 """More long jobs at once get 409: each would delay every other computation."""
 KEEP_JOBS = 100
 """Finished jobs kept for GET /api/jobs/{id} (the oldest are forgotten first)."""
+SHUT_DOWN = "cancelled: the app shut down"
 
 
 def default_workers() -> int:
@@ -74,10 +75,13 @@ class Jobs:
         self._lock = threading.Lock()
         self._jobs: dict[str, Job] = {}
         self._ids = itertools.count(1)
+        self._closed = False
 
     @property
     def pool(self) -> ProcessPoolExecutor:
         with self._lock:
+            if self._closed:
+                raise Unavailable("the app is shutting down: no new computations")
             if self._pool is None:
                 context = multiprocessing.get_context("spawn")
                 self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
@@ -117,11 +121,19 @@ class Jobs:
                 job.status = "failed" if error else "completed"
                 job.error, job.result, job.ended = error, result, time.monotonic()
 
+        def failed(exc: Exception) -> None:
+            """A part or `combine` failed, or the pool shut down under the job."""
+            if self._closed:
+                finish(SHUT_DOWN)
+                return
+            log.warning("job %s failed: %s", job.id, exc)
+            finish(f"{type(exc).__name__}: {exc}")
+
         def combined(future: Future) -> None:
             try:
                 finish(None, future.result())
             except Exception as exc:
-                finish(f"{type(exc).__name__}: {exc}")
+                failed(exc)
 
         def next_part(future: Future | None) -> None:
             """One part in the pool at a time, so quick tasks wait for one part at most."""
@@ -135,9 +147,8 @@ class Jobs:
                     self.pool.submit(fn, *args).add_done_callback(next_part)
                 else:
                     self.pool.submit(combine, results).add_done_callback(combined)
-            except Exception as exc:  # a part failed, or the pool shut down
-                log.warning("job %s failed: %s", job.id, exc)
-                finish(f"{type(exc).__name__}: {exc}")
+            except Exception as exc:
+                failed(exc)
 
         next_part(None)
         return job
@@ -147,7 +158,9 @@ class Jobs:
             return self._jobs.get(job_id)
 
     def shutdown(self) -> None:
+        """Cancel what waits, let the running tasks end; running jobs end failed."""
         with self._lock:
+            self._closed = True
             pool, self._pool = self._pool, None
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
