@@ -1,20 +1,11 @@
 """The app's job pool (real spawned processes): a job's parts run one after the other and
 combine; shutting the pool down ends a running job as cancelled and starts no new pool."""
 
-import time
-
 import pytest
+from test_worker_process import wait_for
 
 from backend.app.errors import Unavailable
 from backend.app.jobs import SHUT_DOWN, Jobs
-
-
-def wait_for(predicate, timeout_s=30.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.01)
 
 
 def test_a_job_runs_its_parts_and_combines_them():
