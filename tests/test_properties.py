@@ -1,30 +1,35 @@
-"""Property tests of the pure layers (Hypothesis): for any finite measurement up to ±1e300
-every controller of the registry, with and without dither, returns a
-finite current within the limit, and the simulator never leaves the current limit or
+"""Property tests of the pure layers (Hypothesis): for any finite measurement every
+controller of the registry, alone, dithered and pre-filtered, returns a finite current
+within the limit, and the simulator never leaves the current limit or
 produces a NaN whatever finite current it is commanded."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from backend.control.base import MEASUREMENT_BOUND
 from backend.control.registry import CONTROLLERS, build_controller
 from backend.identification.fitting import fit_first_order, fit_modes, fit_second_order
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 from hardware.plant import BatchPlant, Plant, PlantOptions
 
-HUGE = 1e300
-FINITE = st.floats(-HUGE, HUGE, allow_nan=False, allow_infinity=False)
-"""Finite doubles up to ±1e300 (the A/D reads ±10 V), subnormals included. Beyond ~1e305
-the PIDP and LQR low-pass filters overflow to inf − inf = NaN (left as it is: no sensor
-reads that); the worker trips to the safe state on a NaN effort (test_worker_core)."""
 ANY_FINITE = st.floats(allow_nan=False, allow_infinity=False)
+EXTREMES = st.sampled_from([sys.float_info.max, 1e306, MEASUREMENT_BOUND, 5e-324, 0.0])
+FINITE = st.one_of(
+    ANY_FINITE, st.builds(lambda v, sign: sign * v, EXTREMES, st.sampled_from([-1, 1]))
+)
+"""Every finite double, subnormals included, with the largest (where inf - inf used to give a
+NaN) and the clamping bound drawn often."""
 SAMPLE = st.lists(FINITE, min_size=5, max_size=5)
 SAMPLES = st.lists(SAMPLE, min_size=1, max_size=40)
-CONFIGS = [(name, {}) for name in CONTROLLERS] + [
-    (name, {"dither_a": 0.35, "dither_hz": 11.0}) for name in CONTROLLERS
+CONFIGS = [
+    (name, extra)
+    for name in CONTROLLERS
+    for extra in ({}, {"dither_a": 0.35, "dither_hz": 11.0}, {"prefilter": ["angle", "speed"]})
 ]
 LIMITS_A = (MOTOR_CURRENT_LIMIT_A, 1.5)
 PROPERTY = settings(

@@ -309,12 +309,12 @@ class Raising(Controller):
     name = "raising"
     term_names = ("x",)
 
-    def step(self, sample):
+    def _step(self, sample):
         raise ZeroDivisionError("division by zero in the test controller")
 
 
 class ReturnsNaN(Raising):
-    def step(self, sample):
+    def _step(self, sample):
         return math.nan
 
 

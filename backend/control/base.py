@@ -2,8 +2,10 @@
 
 A controller takes one measurement sample, a float64 array indexed by the constants
 below in SI units (rad, rad/s, strain gauge volts), and returns the motor current [A],
-saturated at +-current_limit_a. Gains are a frozen dataclass replaced as one reference
-(`set_gains`), so a step sees either the old or the new set, never a mixture. The
+saturated at +-current_limit_a. Each channel is clamped to +-MEASUREMENT_BOUND first, so
+every finite sample gives a finite effort (a NaN stays NaN: the worker trips on it).
+Gains are a frozen dataclass replaced as one reference (`set_gains`), so a step sees
+either the old or the new set, never a mixture. Subclasses implement `_step`. The
 internal terms of the last step are in `terms`, named by `term_names`, for plotting.
 """
 
@@ -15,17 +17,31 @@ from dataclasses import fields
 from typing import Any, ClassVar
 
 import control
+import numba
 import numpy as np
 
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 
 REFERENCE, ANGLE, SPEED, BASE_STRAIN, SECOND_STRAIN = range(5)
 SAMPLE_FIELDS = ("reference", "angle", "speed", "base_strain", "second_strain")
+MEASUREMENT_BOUND = 1e6
+"""Far beyond any reading (the A/D spans +-10 V, the arm a few rad), and small enough that
+no gain, filter or observer term can overflow to inf (where inf - inf would give NaN)."""
 
 
 def new_sample() -> np.ndarray:
     """A zeroed measurement sample, to be filled in place each tick."""
     return np.zeros(len(SAMPLE_FIELDS))
+
+
+@numba.njit("void(float64[:], float64[:], float64)", cache=True, boundscheck=True)
+def clamp(sample: np.ndarray, out: np.ndarray, bound: float) -> None:
+    """out = sample[:len(out)] clamped to +-bound, NaN kept; IndexError if sample is shorter.
+    Compiled: 0.23 us a call against 0.87 us for np.minimum + np.maximum with out= (paid on
+    every controller step)."""
+    for k in range(out.shape[0]):
+        v = sample[k]
+        out[k] = bound if v > bound else -bound if v < -bound else v
 
 
 def check_gains(gains: Any) -> None:
@@ -57,6 +73,7 @@ class Controller(ABC):
         self.dt = dt
         self.current_limit_a = current_limit_a
         self.terms = np.zeros(len(self.term_names))
+        self._bounded = new_sample()
         self._gains = gains
         self.set_gains(gains)
         self.reset()
@@ -75,9 +92,14 @@ class Controller(ABC):
         limit = self.current_limit_a
         return limit if u > limit else -limit if u < -limit else u
 
-    @abstractmethod
     def step(self, sample: np.ndarray) -> float:
         """One period: the measurement sample in, the saturated effort [A] out."""
+        clamp(sample, self._bounded, MEASUREMENT_BOUND)
+        return self._step(self._bounded)
+
+    @abstractmethod
+    def _step(self, sample: np.ndarray) -> float:
+        """`step` on a sample within +-MEASUREMENT_BOUND."""
 
     def reset(self) -> None:
         """Forget all internal state (integrators, filters, previous samples)."""

@@ -42,7 +42,7 @@ class Dithered(Controller):
         self.inner.reset()
         self._tick = 0
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         g = self._gains
         u = self.inner.step(sample)
         dither = g.amplitude_a * math.sin(2.0 * math.pi * g.frequency_hz * self._tick * self.dt)

@@ -217,7 +217,7 @@ class LQR(Controller):
             base, second = self._noise[0].step(base), self._noise[1].step(second)
         return base, -self._lpf.step(second)
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         base, x6 = self._strains(sample)
         x = self._x
         if self.observer == "difference":

@@ -25,7 +25,7 @@ class PD(Controller):
     name = "pd"
     term_names = ("p", "d")
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         g = self._gains
         p = g.kp * (sample[REFERENCE] - sample[ANGLE])
         d = -g.kd * sample[SPEED]

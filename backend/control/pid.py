@@ -99,7 +99,7 @@ class PID(Controller):
         terms[2] = d
         return p + self.integral + d + extra
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         return self.saturate(self._rigid(sample, 0.0))
 
     def _paths(self) -> list[Path]:
@@ -153,7 +153,7 @@ class PIDP(PID):
             if f is not None:
                 f.reset()
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         g = self._gains
         base = sample[BASE_STRAIN]
         second = sample[SECOND_STRAIN]

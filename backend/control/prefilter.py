@@ -43,7 +43,7 @@ class Prefiltered(Controller):
         for f in self._filters:
             f.reset()
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         filtered = self._filtered
         filtered[:] = sample
         for k, f in zip(self._index, self._filters, strict=True):

@@ -77,7 +77,7 @@ class VSSMC(Controller):
         super().reset()
         self._acceleration.reset()
 
-    def step(self, sample: np.ndarray) -> float:
+    def _step(self, sample: np.ndarray) -> float:
         g = self._gains
         x1 = sample[ANGLE] - sample[REFERENCE]
         x2 = sample[SPEED]
