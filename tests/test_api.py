@@ -194,6 +194,16 @@ def test_bad_run_requests_name_the_field_and_change_nothing(client, change, fiel
     assert client.get("/api/runs").json()["total"] == total
 
 
+def test_a_body_that_is_not_json_is_named_as_the_body(client):
+    total = client.get("/api/runs").json()["total"]
+    headers = {**AUTH, "Content-Type": "application/json"}
+    response = client.post("/api/runs", content=b'{"duration_s": 1,', headers=headers)
+    assert response.status_code == 422, response.text
+    body = response.json()
+    assert body["field"] == "body" and body["detail"].startswith("body: the body is not valid JSON")
+    assert client.get("/api/runs").json()["total"] == total
+
+
 def test_controller_put_and_patch_apply_live(client):
     response = client.put("/api/controller", json={"type": "pid", "kp": 3.0}, headers=AUTH)
     assert response.status_code == 200

@@ -62,7 +62,11 @@ def _field_of(location: tuple | list) -> str:
 async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
     errors = exc.errors()
     first = errors[0]
-    field = _field_of(first.get("loc", ()))
+    if first["type"] == "json_invalid":  # loc is ('body', character offset)
+        first = {**first, "msg": f"the body is not valid JSON ({first['ctx']['error']})"}
+        field = "body"
+    else:
+        field = _field_of(first.get("loc", ()))
     return JSONResponse(
         status_code=422,
         content={
