@@ -29,7 +29,7 @@ from backend.worker import (
     WorkerConfig,
     run_loop,
 )
-from backend.worker.commands import CommandPreparer, ControllerChange
+from backend.worker.commands import CommandPreparer, ControllerChange, retune
 from backend.worker.ring import FIELD, FLAG_DAQ_FAULT, FLAG_ENABLED, FLAG_ESTOP, FLAG_OVERRUN
 from hardware.daq import DaqConfig, SimConfig, create_daq
 from hardware.plant import Plant, PlantOptions
@@ -442,3 +442,20 @@ def test_bad_commands_are_refused_before_they_reach_the_loop():
     assert preparer.prepare(UpdateGains({"kp": 1.0})).retune
     assert not preparer.prepare(UpdateGains({"dither_a": 0.2})).retune
     assert dataclasses.is_dataclass(preparer.prepare(StopRun()))
+
+
+@pytest.mark.parametrize(
+    "wrappers",
+    [{}, {"dither_a": 0.35}, {"prefilter": ["angle"]}, {"dither_a": 0.35, "prefilter": ["angle"]}],
+)
+def test_a_live_gain_change_reaches_the_controller_inside_every_wrapper(wrappers):
+    """Retuned in place, the controller then steps exactly as one built with the new gains."""
+    preparer = CommandPreparer(0.003, 5.0)
+    active = preparer.prepare(SelectController("pid", {"kp": 1.0, **wrappers})).controller
+    update = preparer.prepare(UpdateGains({"kp": 2.5, "ki": 4.0}))
+    assert update.retune
+    retune(active, update.controller)
+    sample = np.array([0.5, 0.1, 0.2, 0.01, -0.02])
+    efforts = [(active.step(sample), update.controller.step(sample)) for _ in range(20)]
+    assert efforts[0][0] != pytest.approx(0.0)
+    np.testing.assert_array_equal(*zip(*efforts, strict=True))

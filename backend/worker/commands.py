@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from backend.control.base import Controller
-from backend.control.dither import Dithered
 from backend.control.registry import build_controller
 from backend.identification.plans import CLOSED_LOOP, OPEN_LOOP, ExcitationPlan
 from backend.simulation.reference import Reference
@@ -170,10 +169,11 @@ def rejection(command: object, reason: str) -> dict[str, Any]:
 
 
 def retune(active: Controller, new: Controller) -> None:
-    """Give `active` the gains of `new` (same controller, same structure), keeping its state."""
-    if isinstance(active, Dithered):
-        active.inner.set_gains(new.inner.gains)
-    active.set_gains(new.gains)
+    """Give `active` the gains of `new` (same controller, same structure), keeping its state:
+    every layer's, from the outermost wrapper (pre-filter, dither) to the controller inside."""
+    while active is not None:
+        active.set_gains(new.gains)
+        active, new = getattr(active, "inner", None), getattr(new, "inner", None)
 
 
 class CommandPreparer:
