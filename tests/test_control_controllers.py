@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from backend.control.base import ANGLE, REFERENCE, SPEED, new_sample
+from backend.control.base import REFERENCE, SPEED, new_sample
 from backend.control.dither import Dithered, DitherGains
 from backend.control.lqr import LQR
 from backend.control.pd import PD, PDGains
@@ -62,14 +62,25 @@ def test_no_controller_commands_beyond_the_limit(name):
     assert max(abs(u) for u in efforts) == 5.0  # the limit is reached, and held
 
 
-def test_gain_update_between_steps_is_atomic():
+@pytest.mark.parametrize(
+    ("make", "a", "b"),
+    [
+        (PD, PDGains(1.0, 0.1), PDGains(3.0, 0.7)),
+        (PIDP, PIDPGains(1.0, 0.1, 0.0, kb=0.2, ks=0.3), PIDPGains(3.0, 0.7, 0.0, kb=2.0, ks=4.0)),
+    ],
+)
+def test_gain_update_between_steps_is_atomic(make, a, b):
     """A thread swapping gain sets while the loop steps: every effort comes from one
-    whole set, never from kp of one and kd of the other."""
-    a, b = PDGains(1.0, 0.1), PDGains(3.0, 0.7)
-    controller = PD(a, current_limit_a=UNLIMITED)
+    whole set (what a controller holding that set gives at the same step), never from
+    the rigid gains of one and the strain gains of the other."""
     sample = new_sample()
-    sample[REFERENCE], sample[ANGLE], sample[SPEED] = 1.0, 0.25, 2.0
-    allowed = {g.kp * 0.75 - g.kd * 2.0 for g in (a, b)}
+    sample[:] = 1.0, 0.25, 2.0, 0.05, -0.04
+    steps = 30_000
+    alone = {}
+    for gains in (a, b):
+        reference = make(gains, current_limit_a=UNLIMITED)
+        alone[gains] = np.array([reference.step(sample) for _ in range(steps)])
+    controller = make(a, current_limit_a=UNLIMITED)
     stop = threading.Event()
 
     def swap():
@@ -80,11 +91,12 @@ def test_gain_update_between_steps_is_atomic():
     thread = threading.Thread(target=swap)
     thread.start()
     try:
-        efforts = {controller.step(sample) for _ in range(50_000)}
+        efforts = np.array([controller.step(sample) for _ in range(steps)])
     finally:
         stop.set()
         thread.join()
-    assert efforts <= allowed
+    from_a, from_b = efforts == alone[a], efforts == alone[b]
+    assert np.all(from_a | from_b)
 
 
 def test_rejected_gains_leave_the_old_set():

@@ -80,9 +80,9 @@ class PID(Controller):
         super().reset()
         self.integral = 0.0
 
-    def _rigid(self, sample: np.ndarray, extra: float) -> float:
-        """P + I + D plus the `extra` effort, unsaturated; updates the integral."""
-        g = self._gains
+    def _rigid(self, g: PIDGains, sample: np.ndarray, extra: float) -> float:
+        """P + I + D (gains `g`, the step's one set) plus the `extra` effort, unsaturated;
+        updates the integral."""
         e = sample[REFERENCE] - sample[ANGLE]
         p = g.kp * e
         d = -g.kd * sample[SPEED]
@@ -100,7 +100,7 @@ class PID(Controller):
         return p + self.integral + d + extra
 
     def _step(self, sample: np.ndarray) -> float:
-        return self.saturate(self._rigid(sample, 0.0))
+        return self.saturate(self._rigid(self._gains, sample, 0.0))
 
     def _paths(self) -> list[Path]:
         """The integrator (as active inside its window) as a path from the error."""
@@ -166,7 +166,7 @@ class PIDP(PID):
         us = -g.ks * second
         self.terms[3] = ub
         self.terms[4] = us
-        return self.saturate(self._rigid(sample, ub + us))
+        return self.saturate(self._rigid(g, sample, ub + us))
 
     def linear_system(self) -> control.StateSpace:
         g = self._gains
