@@ -225,9 +225,12 @@ def test_controller_put_and_patch_apply_live(client):
     bad = client.patch("/api/controller/gains", json={"kb": 1.0}, headers=AUTH)
     assert bad.status_code == 422 and bad.json()["field"] == "kb"
     assert client.get("/api/controller").json() == patched
-    catalogue = {c["type"]: c["gains"] for c in client.get("/api/controllers").json()}
+    entries = {c["type"]: c for c in client.get("/api/controllers").json()}
+    catalogue = {name: c["gains"] for name, c in entries.items()}
     assert set(catalogue) == {"pd", "pid", "pidp", "lqr", "vssmc"}
     assert catalogue["pd"]["kp"] == {"default": 2.9, "min": 0.0, "max": 20.0}
+    assert entries["lqr"]["choices"] == {"observer": ["difference", "kalman"]}
+    assert entries["pd"]["choices"] == {}
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
 
 

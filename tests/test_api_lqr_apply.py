@@ -1,5 +1,6 @@
 """A K from the LQR design applied to the live controller: PUT /api/controller with lqr and
-K, PATCH of K alone; bad K refused (422 naming the field) and nothing changed."""
+K, PATCH of K alone; bad K refused (422 naming the field) and nothing changed; the
+observer chosen by name."""
 
 import math
 
@@ -70,3 +71,14 @@ def test_the_registry_uses_a_given_k_and_refuses_non_finite_ones():
         build_controller("lqr", {"K": [math.nan] * 9})
     with pytest.raises(ValueError, match="gain K"):
         build_controller("lqr", {"K": [1.0] * 10})
+
+
+def test_the_lqr_observer_is_chosen_by_name_and_a_bad_one_changes_nothing(client):
+    chosen = client.put("/api/controller", json={"type": "lqr", "observer": "kalman"}, headers=AUTH)
+    assert chosen.status_code == 200, chosen.text
+    assert client.get("/api/status").json()["controller"]["gains"]["observer"] == "kalman"
+    bad = client.patch("/api/controller/gains", json={"observer": "luenberger"}, headers=AUTH)
+    assert bad.status_code == 422 and bad.json()["field"] == "observer"
+    assert "difference, kalman" in bad.json()["detail"]
+    assert client.get("/api/controller").json()["gains"]["observer"] == "kalman"
+    client.put("/api/controller", json={"type": "pd"}, headers=AUTH)

@@ -10,9 +10,11 @@ from backend.app.errors import InvalidInput
 from backend.control.dither import DitherGains
 from backend.control.filters import LPF_HZ
 from backend.control.registry import (
+    CHOICE_GAINS,
     CONTROLLERS,
     VECTOR_GAINS,
     build_controller,
+    check_choice_gain,
     check_vector_gain,
     gain_names,
 )
@@ -46,7 +48,8 @@ def default_gains(controller_type: str) -> dict[str, float]:
 
 
 def catalogue() -> list[dict[str, Any]]:
-    """For each controller: its gains with default, min and max (the dashboard's sliders)."""
+    """For each controller: its gains with default, min and max (the dashboard's sliders),
+    and its `choices` (gains that are one of a few names, the first the default)."""
     return [
         {
             "type": name,
@@ -54,6 +57,7 @@ def catalogue() -> list[dict[str, Any]]:
                 key: {"default": value, "min": GAIN_RANGES[key][0], "max": GAIN_RANGES[key][1]}
                 for key, value in default_gains(name).items()
             },
+            "choices": {key: list(names) for key, names in CHOICE_GAINS.get(name, {}).items()},
         }
         for name in CONTROLLERS
     ]
@@ -69,11 +73,16 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
         )
     allowed = gain_names(controller_type)
     vector = VECTOR_GAINS.get(controller_type, {})
+    choices = CHOICE_GAINS.get(controller_type, {})
     for key, value in gains.items():
         field = f"{field_prefix}{key}"
-        if key in vector:  # e.g. lqr's K: nine finite numbers, no range
+        # lqr's K (nine finite numbers) and observer (a name): no range
+        check = (
+            check_vector_gain if key in vector else check_choice_gain if key in choices else None
+        )
+        if check is not None:
             try:
-                check_vector_gain(controller_type, key, value)
+                check(controller_type, key, value)
             except ValueError as exc:
                 raise InvalidInput(field, str(exc)) from None
             continue
@@ -81,7 +90,7 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
             raise InvalidInput(
                 field,
                 f"does not apply to {controller_type} (its gains:"
-                f" {', '.join((*allowed, *vector))})",
+                f" {', '.join((*allowed, *vector, *choices))})",
             )
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InvalidInput(field, f"must be a number, got {value!r}")

@@ -8,6 +8,7 @@ import re
 
 from backend.cli.args import finite_float, non_negative_float, positive_float
 from backend.control.base import SAMPLE_FIELDS, Controller
+from backend.control.lqr import OBSERVERS
 from backend.control.registry import build_controller
 from hardware.params import PayloadModel
 
@@ -44,6 +45,12 @@ def add_gain_arguments(p: argparse.ArgumentParser, controllers: tuple[str, ...])
         p.add_argument(flag(key), dest=key, type=kind, default=None, help=text)
     p.add_argument("--no-lpf", action="store_true", help="no low-pass on the second strain")
     p.add_argument(
+        "--observer",
+        choices=OBSERVERS,
+        default=None,
+        help="lqr: how the unmeasured states are estimated (default difference, as the thesis)",
+    )
+    p.add_argument(
         "--prefilter",
         type=channel_list,
         default=(),
@@ -57,6 +64,8 @@ def gains_from_args(args: argparse.Namespace) -> dict[str, float | None]:
     gains = {k: getattr(args, k) for k, _, _ in GAIN_FLAGS if getattr(args, k) is not None}
     if args.prefilter:
         gains["prefilter"] = list(args.prefilter)
+    if args.observer is not None:
+        gains["observer"] = args.observer
     if args.no_lpf:
         if "lpf_hz" in gains:
             raise ValueError("--no-lpf and --lpf-hz exclude each other")

@@ -67,6 +67,7 @@ MEASURED = (0, 1, 3, 5)
 """States measured by the Kalman observer: C of Eq 4-3 (theta, omega, base, X6)."""
 
 Observer = Literal["difference", "kalman"]
+OBSERVERS: tuple[Observer, ...] = ("difference", "kalman")
 
 
 def state_model(
@@ -182,7 +183,7 @@ class LQR(Controller):
         observer: Observer = "difference",
         kalman: KalmanNoise = KalmanNoise(),
     ) -> None:
-        if observer not in ("difference", "kalman"):
+        if observer not in OBSERVERS:
             raise ValueError(f"observer must be difference or kalman, got {observer!r}")
         self.design = design_lqr(model, Q, R, dt, lpf_hz, lpf_damping)
         self.observer = observer

@@ -4,6 +4,8 @@ Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp); kb, ks, lpf_hz (pidp; lp
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
 none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
+observer (lqr: "difference", the thesis's backward differences, or "kalman", the
+steady-state Kalman observer);
 prefilter (any: the sample channels - angle, speed, base_strain, second_strain - that
 pass the Eq 3-2 noise pre-filter before the controller sees them).
 Missing keys take the thesis values.
@@ -19,7 +21,7 @@ from typing import Any
 from backend.control.base import Controller
 from backend.control.dither import Dithered, DitherGains
 from backend.control.filters import LPF_HZ
-from backend.control.lqr import LQR, N_STATES, LQRGains
+from backend.control.lqr import LQR, N_STATES, OBSERVERS, LQRGains
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
@@ -30,6 +32,8 @@ CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
 DITHER_KEYS = ("dither_a", "dither_hz")
 VECTOR_GAINS = {"lqr": {"K": N_STATES}}
 """Gains that are a list of numbers (not sliders): their length, per controller."""
+CHOICE_GAINS = {"lqr": {"observer": OBSERVERS}}
+"""Gains that are one of a few names (not sliders): the names, per controller."""
 _KEYS = {
     "pd": ("kp", "kd"),
     "pid": ("kp", "kd", "ki", "e_window_rad"),
@@ -59,12 +63,23 @@ def check_vector_gain(name: str, key: str, value: Any) -> tuple[float, ...]:
     return tuple(float(v) for v in value)
 
 
+def check_choice_gain(name: str, key: str, value: Any) -> None:
+    """ValueError naming a `CHOICE_GAINS` gain whose value is not one of its names."""
+    names = CHOICE_GAINS[name][key]
+    if value not in names:
+        raise ValueError(f"gain {key} must be one of {', '.join(names)}, got {value!r}")
+
+
 def _checked(name: str, values: dict[str, Any]) -> dict[str, Any]:
     allowed = gain_names(name)
     vector = VECTOR_GAINS.get(name, {})
+    choices = CHOICE_GAINS.get(name, {})
     for key, value in values.items():
         if key in vector:
             check_vector_gain(name, key, value)
+            continue
+        if key in choices:
+            check_choice_gain(name, key, value)
             continue
         if key not in allowed:
             raise ValueError(f"gain {key} does not apply to controller {name}")
@@ -103,7 +118,8 @@ def build_controller(
         if lpf_hz is None:
             raise ValueError("gain lpf_hz: lqr needs the low-pass filter (its states X6..X9)")
         K = values.pop("K", None)
-        controller = LQR(model, lpf_hz=lpf_hz, **limits)
+        observer = values.pop("observer", "difference")
+        controller = LQR(model, lpf_hz=lpf_hz, observer=observer, **limits)
         if K is not None:
             controller.set_gains(LQRGains(check_vector_gain(name, "K", K)))
     else:

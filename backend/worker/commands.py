@@ -22,7 +22,7 @@ from hardware.params import PayloadModel
 MAX_EXPERIMENT_TICKS = 2_400_000
 """Longest experiment: two hours at 3 ms."""
 
-STRUCTURAL_GAINS = ("lpf_hz", "dither_a", "dither_hz", "prefilter")
+STRUCTURAL_GAINS = ("lpf_hz", "observer", "dither_a", "dither_hz", "prefilter")
 """Gains that change a controller's structure: changing one rebuilds the controller."""
 
 
