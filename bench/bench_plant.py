@@ -30,7 +30,8 @@ def _best_of(fn, repeats):
 
 
 def _python_control_run(kp: float, kd: float) -> np.ndarray:
-    """The same linear plant + PD loop as an interconnection simulated by python-control."""
+    """The same linear plant + PD loop as an interconnection simulated by python-control:
+    its outputs angle, speed, base and second strain, (4, T)."""
     plant = control.c2d(linear_plant(payload_model(0)).sys(), DT, "zoh")
     plant = control.ss(plant, inputs=["u"], outputs=["angle", "speed", "base", "second"], name="p")
     pd = control.nlsys(
@@ -45,7 +46,7 @@ def _python_control_run(kp: float, kd: float) -> np.ndarray:
     loop = control.interconnect([plant, pd], inplist=["pd.r"], outlist=outputs)
     t = np.arange(round(DURATION_S / DT) + 1) * DT
     resp = control.input_output_response(loop, t, np.full(len(t), STEP.amplitude_rad))
-    return resp.outputs[0]
+    return resp.outputs
 
 
 def run() -> dict:
@@ -84,7 +85,11 @@ def run() -> dict:
         lambda: simulate(Plant(0, options=linear), PD(PDGains(1.3, 0.62)), STEP, DURATION_S), 5
     )
     theirs_s, theirs = _best_of(lambda: _python_control_run(1.3, 0.62), 1)
-    difference = float(np.max(np.abs(ours.angle - theirs)))
+    channels = ("angle", "speed", "base_strain", "second_strain")
+    difference = {
+        name: float(np.max(np.abs(getattr(ours, name) - theirs[k])))
+        for k, name in enumerate(channels)
+    }
     return {
         "one_10s_run_all_nonlinear_ms": run_s * 1e3,
         "faster_than_real_time_x": DURATION_S / run_s,
@@ -93,5 +98,6 @@ def run() -> dict:
         "linear_pd_run_flexlab_ms": ours_s * 1e3,
         "linear_pd_run_python_control_ms": theirs_s * 1e3,
         "speedup_vs_python_control_x": theirs_s / ours_s,
-        "max_angle_difference_vs_python_control_rad": difference,
+        "max_angle_difference_vs_python_control_rad": difference["angle"],
+        "max_difference_vs_python_control_any_output": max(difference.values()),
     }
