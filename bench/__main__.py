@@ -1,34 +1,51 @@
 """Run every benchmark module, print its figures and write them to bench-output/results.json.
 
-`python -m bench [name ...]` runs only the named modules (e.g. `plant`); their figures
-replace those modules' in results.json, the others' stay.
+`python -m bench [name ...] [--ticks N]` runs only the named modules (e.g. `plant`); their
+figures replace those modules' in results.json, the others' stay. `--ticks` is the loop
+benchmark's tick count per mode (default 20 000).
 """
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import json
+import os
 import pathlib
 import platform
 import sys
 
 MODULES = ("plant", "control", "loop", "web", "identification", "load")
-
-
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
 
-def main(names: list[str]) -> int:
-    unknown = sorted(set(names) - set(MODULES))
-    if unknown:
-        print(f"bench: unknown module {', '.join(unknown)} (choose from {', '.join(MODULES)})")
-        return 2
+def module_name(text: str) -> str:
+    if text not in MODULES:
+        raise argparse.ArgumentTypeError(
+            f"unknown module {text!r} (choose from {', '.join(MODULES)})"
+        )
+    return text
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", type=module_name, metavar="name")
+    parser.add_argument("--ticks", type=positive_int, default=None, help="loop: ticks per mode")
+    args = parser.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-    results["machine"] = {"python": platform.python_version(), "cpus": _cpus()}
-    for name in names or MODULES:
+    results["machine"] = {"python": platform.python_version(), "cpus": len(os.sched_getaffinity(0))}
+    for name in args.names or MODULES:
         module = importlib.import_module(f"bench.bench_{name}")
         print(f"== {name}: {module.__doc__.strip().splitlines()[0]}", flush=True)
-        figures = module.run()
+        options = {"ticks": args.ticks} if name == "loop" and args.ticks else {}
+        figures = module.run(**options)
         for key, value in figures.items():
             print(
                 f"  {key:48s} {value:.6g}" if isinstance(value, float) else f"  {key:48s} {value}"
@@ -37,12 +54,6 @@ def main(names: list[str]) -> int:
         RESULTS.parent.mkdir(exist_ok=True)
         RESULTS.write_text(json.dumps(results, indent=2))  # after each module: nothing lost
     return 0
-
-
-def _cpus() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0))
 
 
 if __name__ == "__main__":

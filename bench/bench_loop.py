@@ -1,6 +1,6 @@
 """The 3 ms loop against a CPU-bound Python competitor: worker process vs thread in the parent.
 
-Ticks per mode: env BENCH_LOOP_TICKS (default 20 000, about a minute at 3 ms). The sim
+Ticks per mode: `python -m bench loop --ticks N` (default 20 000, about a minute at 3 ms). The sim
 backend runs PD on a step in both modes; the competitor is a Python thread in the parent
 spinning on pure-Python arithmetic (it holds the GIL as a busy web server would). Targets:
 lateness p99 <= 0.5 ms, no tick later than one period, mean period within 0.1 % of 3 ms.
@@ -8,7 +8,6 @@ lateness p99 <= 0.5 ms, no tick later than one period, mean period within 0.1 % 
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 
@@ -27,7 +26,7 @@ from backend.worker import (
 )
 from hardware.daq import open_daq
 
-TICKS = int(os.environ.get("BENCH_LOOP_TICKS", "20000"))
+TICKS = 20_000
 COMMANDS = (SelectController("pd", {"kp": 2.9, "kd": 1.4}), SetReference(Reference("step", 30.0)))
 
 
@@ -49,13 +48,13 @@ class Competitor:
         self._thread.join()
 
 
-def _config() -> WorkerConfig:
-    return WorkerConfig(backend="sim", ring_capacity=max(65536, 2 * TICKS))
+def _config(ticks: int) -> WorkerConfig:
+    return WorkerConfig(backend="sim", ring_capacity=max(65536, 2 * ticks))
 
 
 def in_process(ticks: int) -> dict:
     """The hardware worker process (real-time settings where permitted)."""
-    with HardwareWorker(_config()) as worker:
+    with HardwareWorker(_config(ticks)) as worker:
         for command in (*COMMANDS, Enable()):
             worker.command(command)
         with Competitor():
@@ -72,7 +71,7 @@ def in_process(ticks: int) -> dict:
 
 def in_thread(ticks: int) -> dict:
     """The same loop core as a plain thread of this process."""
-    config = _config()
+    config = _config(ticks)
     ring = SampleRing.create(config.ring_capacity)
     with open_daq(config.backend, config.daq) as daq:
         core = LoopCore(config, daq, ring, lambda event: None)
@@ -106,9 +105,9 @@ def _figures(samples) -> dict:
     }
 
 
-def run() -> dict:
+def run(ticks: int = TICKS) -> dict:
     results = {}
     for mode, measure in (("process", in_process), ("thread", in_thread)):
-        for key, value in measure(TICKS).items():
+        for key, value in measure(ticks).items():
             results[f"{mode}_{key}"] = value
     return results
