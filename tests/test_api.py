@@ -271,6 +271,15 @@ def test_presets_create_list_conflict_delete(client):
     assert bad.status_code == 422 and bad.json()["field"] == "gains.kp"
     assert client.delete(f"/api/presets/{preset_id}", headers=AUTH).status_code == 204
     assert client.get("/api/presets").json() == []
+    client.post("/api/presets", json=preset, headers=AUTH)
+    missing = client.delete("/api/presets", params={"name": "other"}, headers=AUTH)
+    assert missing.status_code == 404 and "'other'" in missing.json()["detail"]
+    assert len(client.get("/api/presets").json()) == 1
+    assert (
+        client.delete("/api/presets", params={"name": "thesis pd"}, headers=AUTH).status_code == 204
+    )
+    assert client.get("/api/presets").json() == []
+    assert client.delete("/api/presets", headers=AUTH).json()["field"] == "name"
 
 
 def test_the_control_lease_admits_one_operator_until_released(client):

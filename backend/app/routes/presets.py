@@ -1,6 +1,8 @@
 """Controller presets: named gain sets."""
 
-from fastapi import APIRouter, Response, status
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response, status
 from sqlmodel import col, select
 
 from backend.app.controllers import checked_gains
@@ -36,11 +38,23 @@ def post_preset(preset: PresetCreate, session: SessionDep, _: OperatorDep) -> Pr
         raise Conflict(f"name: a preset named {preset.name!r} exists ({exc})") from None
 
 
+@router.delete("", status_code=status.HTTP_204_NO_CONTENT)
+def delete_preset_by_name(
+    name: Annotated[str, Query(min_length=1)], session: SessionDep, _: OperatorDep
+) -> Response:
+    """Delete the preset named `name` (names are unique: what a script knows)."""
+    preset = session.exec(select(ControllerPreset).where(ControllerPreset.name == name)).first()
+    return _delete(session, preset, f"no preset named {name!r}")
+
+
 @router.delete("/{preset_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_preset(preset_id: RowId, session: SessionDep, _: OperatorDep) -> Response:
-    preset = session.get(ControllerPreset, preset_id)
+    return _delete(session, session.get(ControllerPreset, preset_id), f"no preset {preset_id}")
+
+
+def _delete(session: SessionDep, preset: ControllerPreset | None, missing: str) -> Response:
     if preset is None:
-        raise NotFound(f"no preset {preset_id}")
+        raise NotFound(missing)
     session.delete(preset)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)
