@@ -1,7 +1,7 @@
 """Property tests of the pure layers (Hypothesis): for any finite measurement every
 controller of the registry, alone, dithered and pre-filtered, returns a finite current
-within the limit, and the simulator never leaves the current limit or
-produces a NaN whatever finite current it is commanded."""
+within the limit, the simulator never leaves the current limit or produces a NaN whatever
+finite current it is commanded, and every fit refuses degenerate frequency responses."""
 
 import math
 import sys
@@ -97,24 +97,56 @@ def test_the_batch_simulator_holds_the_limit_for_every_payload(currents):
         assert np.all(np.isfinite(BATCH.measured)) and np.all(np.isfinite(BATCH.x))
 
 
-OMEGA = np.linspace(1.0, 50.0, 20)
-RESPONSE = 1.0 / (1j * OMEGA + 3.0)
-DEGENERATE = {
-    "no points": (OMEGA[:0], RESPONSE[:0], "cannot fit"),
-    "one point": (OMEGA[:1], RESPONSE[:1], "cannot fit"),
-    "a NaN": (OMEGA, np.where(np.arange(20) == 3, np.nan, RESPONSE), "NaN or infinite"),
-    "an infinite frequency": (np.where(OMEGA > 40, np.inf, OMEGA), RESPONSE, "NaN or infinite"),
-    "no output": (OMEGA, 0.0 * RESPONSE, "zero points"),
-    "one frequency repeated": (np.full(20, 5.0), RESPONSE, "repeat a frequency"),
+FITS = {
+    "first order": (lambda w, h: fit_first_order(w, h, SAMPLE_PERIOD_S), 2),
+    "second order": (lambda w, h: fit_second_order(w, h, SAMPLE_PERIOD_S), 3),
+    "two modes": (lambda w, h: fit_modes(w / (2.0 * np.pi), h, 2, SAMPLE_PERIOD_S), 6),
 }
+"""Each fit and its number of parameters (it needs one point more)."""
+FLAWS = {
+    "too few points": "cannot fit",
+    "a NaN or inf": "NaN or infinite",
+    "no output at a frequency": "zero points",
+    "a frequency twice": "repeat a frequency",
+}
+GOOD_VALUE = st.floats(1e-6, 1e6) | st.floats(-1e6, -1e-6)
 
 
-@pytest.mark.parametrize("fit", [fit_first_order, fit_second_order, "modes"])
-@pytest.mark.parametrize("case", DEGENERATE)
-def test_fits_reject_degenerate_data_with_a_clear_error(fit, case):
-    omega, data, message = DEGENERATE[case]
-    with pytest.raises(ValueError, match=message):
-        if fit == "modes":
-            fit_modes(omega / (2.0 * np.pi), data, 2, SAMPLE_PERIOD_S)
+@st.composite
+def degenerate(draw):
+    """A frequency response (rad/s, complex) with one flaw; the fit; the flaw's message."""
+    fit, n_params = FITS[draw(st.sampled_from(sorted(FITS)))]
+    n = draw(st.integers(n_params + 1, 40))
+    omega = np.array(
+        sorted(draw(st.lists(st.floats(0.1, 1000.0), min_size=n, max_size=n, unique=True)))
+    )
+    parts = draw(st.lists(st.tuples(GOOD_VALUE, GOOD_VALUE), min_size=n, max_size=n))
+    data = np.array([complex(re, im) for re, im in parts])
+    flaw = draw(st.sampled_from(sorted(FLAWS)))
+    k = draw(st.integers(0, n - 1))
+    if flaw == "too few points":
+        keep = draw(st.integers(0, n_params))
+        omega, data = omega[:keep], data[:keep]
+    elif flaw == "a NaN or inf":
+        bad = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+        if draw(st.booleans()):
+            data[k] = (
+                complex(bad, data[k].imag) if draw(st.booleans()) else complex(data[k].real, bad)
+            )
         else:
-            fit(omega, data, SAMPLE_PERIOD_S)
+            omega[k] = bad
+    elif flaw == "no output at a frequency":
+        data[k] = 0.0
+    else:
+        omega[k] = omega[(k + draw(st.integers(1, n - 1))) % n]
+    return fit, omega, data, FLAWS[flaw]
+
+
+@PROPERTY
+@given(case=degenerate())
+def test_fits_reject_degenerate_data_with_a_clear_error(case):
+    """Any response with too few points, a NaN/inf, a zero point or a repeated frequency
+    is refused with the message naming the flaw, for every fit structure."""
+    fit, omega, data, message = case
+    with pytest.raises(ValueError, match=message):
+        fit(omega, data)
