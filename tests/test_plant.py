@@ -1,5 +1,7 @@
 """The plant simulator: linear part, friction, backlash, limits, sensors and batches."""
 
+import dataclasses
+
 import control
 import numpy as np
 import pytest
@@ -222,3 +224,36 @@ def test_bad_options_are_refused_by_name(kwargs, field):
 def test_bad_period_is_refused():
     with pytest.raises(ValueError, match="period"):
         Plant(0, dt=0.0)
+
+
+def test_sub_steps_place_the_backlash_impact_inside_the_tick():
+    """A3/A4: the free motor crosses the 3 deg gap under 2 A and hits the arm's flank at
+    t_i = sqrt(2 gap J_M / (k_t u)) = 50.15 ms, 72 % into the 17th 3 ms tick. The impact
+    is found at the end of the phase in which it happens, so a plant lags the true impact
+    by ceil(t_i / h) h - t_i for phases of h: 0.85 ms with one phase per tick, 0.098 ms
+    with 12 sub-steps (0.25 ms). The arm starts moving late by that lag, so the angle error
+    after 0.3 s against a 5 us reference (lag under 5 us) is first-order in it, and the
+    sub-steps should shrink it by the ratio of the lags, 8.7 (measured: 3.4e-4 rad against
+    3.9e-5 rad, 8.9). Asserted: at least half that ratio (room for the second-order terms
+    of the lag), and the sub-stepped error under 1e-4 rad."""
+    u, duration_s, dt = 2.0, 0.3, 0.003
+    options = PlantOptions(friction=False, noise=False, quantisation=False)
+    jm, kt = BACKLASH.motor_inertia_kg_m2, BACKLASH.torque_constant_nm_per_a
+    t_impact = np.sqrt(2 * BACKLASH.gap_rad * jm / (kt * u))
+
+    def angle(period, substeps):
+        plant = Plant(0, dt=period, options=dataclasses.replace(options, substeps=substeps))
+        for _ in range(round(duration_s / period)):
+            plant.step(u)
+        assert plant.engaged_flank[0] == 1.0  # the impact happened
+        return plant.x[0, 0]
+
+    def lag(substeps):
+        h = dt / substeps
+        return np.ceil(t_impact / h) * h - t_impact
+
+    reference = angle(5e-6, 1)
+    coarse, fine = (abs(angle(dt, s) - reference) for s in (1, 12))
+    assert 0.04 < t_impact % dt / dt < 0.96  # the impact is well inside a tick
+    assert coarse / fine > 0.5 * lag(1) / lag(12)
+    assert fine < 1e-4
