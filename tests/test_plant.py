@@ -98,6 +98,27 @@ def test_slow_ramp_breaks_away_at_0_32_a(sign):
     assert FRICTION.breakaway_a < breakaway <= FRICTION.breakaway_a + rate * dt
 
 
+@pytest.mark.parametrize("payload", sorted(PAYLOADS))
+@pytest.mark.parametrize("current", [1.5, -1.0])
+def test_viscous_term_lowers_the_steady_speed_as_eq_2_19_predicts(payload, current):
+    """Eq 2-19, u_T = u - u_C sgn(w) - K w, drives G_1, whose DC gain is g = b1 / a3
+    (Table 2-1). Under a constant u the speed settles where w = g u_T:
+    w = g (u - u_C sgn u) / (1 + g K), and with K = 0 at g (u - u_C sgn u). At 0 g,
+    g = 2.264 (rad/s)/A and K = 0.1 A/(rad/s) slow the arm by 1 + g K = 1.226.
+    After 20 s the transient has decayed below exp(-0.79 * 20) = 1.4e-7 of the step (the
+    slowest decay rate of G_1 is 0.79 1/s, at 380 g; K only speeds it up), and the ZOH
+    steady state is exact, so both speeds are held to rel 1e-5."""
+    rigid = payload_model(payload).rigid
+    gain = rigid.b1 / rigid.a3
+    drive = current - FRICTION.kinetic_a * np.sign(current)
+    ticks = round(20.0 / 0.003)
+    for viscous in (FRICTION.viscous_a_per_rad_s, 0.0):
+        params = dataclasses.replace(FRICTION, viscous_a_per_rad_s=viscous)
+        plant = Plant(payload, options=dataclasses.replace(FRICTION_ONLY, friction_params=params))
+        speed = run_open_loop(plant, np.full(ticks, current))[-1, 1]
+        assert speed == pytest.approx(gain * drive / (1.0 + gain * viscous), rel=1e-5)
+
+
 def test_stiction_holds_with_backlash_when_the_loaded_flank_pushes():
     options = PlantOptions(noise=False, quantisation=False, initial_contact=1)
     plant = Plant(0, options=options)
