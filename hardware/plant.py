@@ -8,7 +8,7 @@ diagram of its Figure 2-30. This module assumes the following, each assumption n
 A1. One drive input. G_R, G_2 and G_3 (Eq 2-24) were identified from the motor current
     reference u with the gears engaged and the arm moving, so they are driven by one
     signal: the *drive current* u_d [A] that reaches the arm. Without friction and backlash
-    u_d = u (u clamped to the +-5 A motor limit).
+    u_d = u (u clamped to the +-5 A motor limit while that limit is switched on).
 
 A2. Friction acts at the drive input, as the thesis simulated it ("replacing u in the
     earlier simulation with u_T of Equation (2-19)"): u_d = u_t - u_C sgn(omega) - K omega,
@@ -106,6 +106,8 @@ class PlantOptions:
     backlash: bool = True
     noise: bool = True
     quantisation: bool = True
+    current_limit: bool = True
+    """Clamp the commanded current to +-current_limit_a (the motor amplifier's limit)."""
     current_limit_a: float = MOTOR_CURRENT_LIMIT_A
     substeps: int = 12
     friction_params: Friction = FRICTION
@@ -118,7 +120,10 @@ class PlantOptions:
 
     def __post_init__(self) -> None:
         if not 0.0 < self.current_limit_a < float("inf"):
-            raise ValueError(f"current_limit_a must be positive, got {self.current_limit_a!r}")
+            raise ValueError(
+                f"current_limit_a must be positive and finite (switch the limit off with"
+                f" current_limit=False), got {self.current_limit_a!r}"
+            )
         if not isinstance(self.substeps, int) or not 1 <= self.substeps <= 1000:
             raise ValueError(f"substeps must be an integer in 1..1000, got {self.substeps!r}")
         if self.initial_contact not in (-1, 1):
@@ -384,7 +389,7 @@ class BatchPlant:
             self._par[i] = [
                 o.friction,
                 o.backlash,
-                o.current_limit_a,
+                o.current_limit_a if o.current_limit else np.inf,
                 f.breakaway_a,
                 f.kinetic_a,
                 f.viscous_a_per_rad_s,

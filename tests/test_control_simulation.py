@@ -1,6 +1,7 @@
 """Chapter 3/4 behaviour on the project's simulator (full nonlinear plant unless stated)."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -83,8 +84,8 @@ def test_lqr_settles_the_8_hz_component_sooner_than_pidp():
 def test_unsaturated_vssmc_needs_far_more_than_5_a():
     """Eq 4-6/4-7 on the linear model with the limit lifted: hundreds of amps (Fig 4-8),
     while the rigid body settles within about a second (Fig 4-5)."""
-    unlimited = dataclasses.replace(LINEAR, current_limit_a=1e6)
-    result = run(VSSMC(current_limit_a=1e6), options=unlimited)
+    unlimited = dataclasses.replace(LINEAR, current_limit=False)
+    result = run(VSSMC(current_limit_a=math.inf), options=unlimited)
     assert result.metrics.peak_current_a > 100.0
     assert result.metrics.settling_time_s < 1.5
 

@@ -73,6 +73,28 @@ def test_motor_current_is_limited_to_5_a():
     assert plant.applied_current == -5.0
 
 
+def test_current_limit_switches_off_like_the_other_nonlinear_parts():
+    """Off, the commanded current reaches the drive unclamped: from rest, one tick of
+    100 A gives exactly 20 times the speed of one tick of 5 A (the linear model, so the
+    response scales with u), while with the limit on 100 A is 5 A. Below the limit the
+    switch changes nothing."""
+
+    def plant(limit):
+        return Plant(0, options=dataclasses.replace(LINEAR, current_limit=limit))
+
+    on, off, five = plant(True), plant(False), plant(True)
+    on.step(100.0)
+    off.step(100.0)
+    five.step(5.0)
+    assert off.applied_current == 100.0 and on.applied_current == 5.0
+    np.testing.assert_array_equal(on.x, five.x)
+    assert off.true_outputs[1] == pytest.approx(20.0 * five.true_outputs[1], rel=1e-12)
+    below = [plant(True), plant(False)]
+    for p in below:
+        run_open_loop(p, np.linspace(-4.9, 4.9, 300))
+    np.testing.assert_array_equal(below[0].x, below[1].x)
+
+
 FRICTION_ONLY = PlantOptions(backlash=False, noise=False, quantisation=False)
 
 
@@ -232,6 +254,7 @@ def test_batch_equals_the_same_runs_one_at_a_time():
     "kwargs, field",
     [
         ({"current_limit_a": -1.0}, "current_limit_a"),
+        ({"current_limit_a": float("inf")}, "current_limit=False"),
         ({"substeps": 0}, "substeps"),
         ({"initial_contact": 0}, "initial_contact"),
         ({"noise_std_v": (1.0, 1.0, 1.0)}, "noise_std_v"),
