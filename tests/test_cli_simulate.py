@@ -5,7 +5,8 @@ import json
 
 import pytest
 
-from backend.cli import main
+from backend.cli import main, parser
+from backend.cli.simulate import MAX_DURATION_S
 
 METRICS = {
     "iae",
@@ -56,24 +57,36 @@ def test_csv_has_the_contract_columns(tmp_path, capsys):
         (["--duration", "nan"], "--duration"),
         (["--kp", "nan"], "--kp"),
         (["--step-deg", "inf"], "--step-deg"),
+        (["--step-deg", "0"], "--step-deg"),
+        (["--duration", "1e12"], "--duration"),
+        (["--duration", "3600.001"], "--duration"),
         (["--seed", "-3"], "--seed"),
         (["--controller", "magic"], "--controller"),
     ],
 )
 def test_invalid_values_exit_non_zero_with_one_line_naming_the_flag(argv, flag, capsys):
+    """Durations above MAX_DURATION_S (one hour) are refused before any memory is taken."""
     with pytest.raises(SystemExit) as exc:
         main(["simulate", *argv])
-    assert exc.value.code != 0
+    assert exc.value.code == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1
     assert flag in err
 
 
-def test_unwritable_csv_is_one_clear_error(tmp_path, capsys):
-    code = main(["simulate", "--duration", "0.1", "--csv", str(tmp_path / "no" / "x.csv")])
+def test_the_longest_duration_is_accepted(capsys):
+    args = parser().parse_args(["simulate", "--duration", str(MAX_DURATION_S)])
+    assert args.duration == 3600.0
+
+
+@pytest.mark.parametrize("where", ["missing-dir", "a-directory"])
+def test_unwritable_csv_is_one_line_naming_the_flag(tmp_path, capsys, where):
+    path = tmp_path / "no" / "x.csv" if where == "missing-dir" else tmp_path
+    code = main(["simulate", "--duration", "0.1", "--csv", str(path)])
     assert code == 1
     err = capsys.readouterr().err
-    assert err.startswith("flexlab simulate: error:") and len(err.strip().splitlines()) == 1
+    assert err.startswith(f"flexlab simulate: error: --csv {path}: ")
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_demo_prints_both_thesis_designs(capsys):

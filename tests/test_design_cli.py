@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from backend.cli import main
+from backend.cli import main, parser
+from backend.cli.design import MAX_GRID
 
 EQ_4_5 = [2.72, 1.29, 0.40, 0.0, 0.0, 1.03, 0.05, 0.0008, 0.0]
 
@@ -70,7 +71,6 @@ def test_analyze_takes_gain_flags(capsys):
         (["analyze", "--controller", "pidp", "--lpf-hz", "400"], "--lpf-hz"),
         (["simulate", "--controller", "pid", "--ks", "1", "--duration", "1"], "--ks"),
         (["design", "lqr", "--q", "1,2"], "--q"),
-        (["design", "pd", "--step-deg", "0"], "--step-deg"),
     ],
 )
 def test_bad_values_exit_non_zero_naming_the_flag(capsys, argv, flag):
@@ -79,11 +79,27 @@ def test_bad_values_exit_non_zero_naming_the_flag(capsys, argv, flag):
     assert len(err.splitlines()) == 1 and flag in err
 
 
-def test_bad_flag_value_is_an_argparse_error(capsys):
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["analyze", "--kp", "nan"], "--kp"),
+        (["design", "pd", "--step-deg", "0"], "--step-deg"),
+        (["design", "pd", "--grid", "100000"], "--grid"),
+        (["design", "pd", "--grid", str(MAX_GRID + 1)], "--grid"),
+        (["design", "pd", "--grid", "1"], "--grid"),
+    ],
+)
+def test_bad_flag_value_is_an_argparse_error(capsys, argv, flag):
+    """--grid is bounded to MAX_GRID = 100 points per axis (10 000 runs) before any run."""
     with pytest.raises(SystemExit) as exc:
-        main(["analyze", "--kp", "nan"])
+        main(argv)
     assert exc.value.code == 2
-    assert "--kp" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and flag in err
+
+
+def test_the_largest_grid_is_accepted():
+    assert parser().parse_args(["design", "pd", "--grid", str(MAX_GRID)]).grid == 100
 
 
 def test_simulate_runs_every_controller(capsys):

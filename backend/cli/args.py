@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
+from typing import TypeVar
+
+T = TypeVar("T", int, float)
 
 
 def finite_float(text: str) -> float:
@@ -38,3 +42,23 @@ def non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must not be negative, got {text!r}")
     return value
+
+
+def non_zero_float(text: str) -> float:
+    value = finite_float(text)
+    if value == 0.0:
+        raise argparse.ArgumentTypeError(f"must be non-zero, got {text!r}")
+    return value
+
+
+def at_most(parse: Callable[[str], T], maximum: T) -> Callable[[str], T]:
+    """`parse`, then refuse values above `maximum` (a documented bound on run size)."""
+
+    def bounded(text: str) -> T:
+        value = parse(text)
+        if value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {text!r}")
+        return value
+
+    bounded.__name__ = parse.__name__
+    return bounded

@@ -9,14 +9,17 @@ from typing import Any
 
 import numpy as np
 
-from backend.cli.args import finite_float, non_negative_int, positive_float
+from backend.cli.args import at_most, finite_float, non_negative_int, non_zero_float, positive_float
 from backend.control.lqr import N_STATES, THESIS_Q, THESIS_R, design_lqr
 from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PAYLOADS, SAMPLE_PERIOD_S, payload_model
 
+MAX_GRID = 100
+"""Points per gain axis at most (as the API's pd-surface): 10 000 runs, ~12 s linear."""
+
 
 def _grid_size(text: str) -> int:
-    value = non_negative_int(text)
+    value = at_most(non_negative_int, MAX_GRID)(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2, got {text!r}")
     return value
@@ -37,10 +40,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     for q in (pd, lqr):
         q.add_argument("--payload", type=int, choices=sorted(PAYLOADS), default=0)
         q.add_argument("--json", action="store_true", help="print one JSON object")
-    pd.add_argument("--step-deg", type=finite_float, default=100.0, help="step size [deg]")
+    pd.add_argument("--step-deg", type=non_zero_float, default=100.0, help="step size [deg]")
     pd.add_argument("--linear", action="store_true", help="linear model only (no friction…)")
     pd.add_argument("--current-limit-a", type=positive_float, default=MOTOR_CURRENT_LIMIT_A)
-    pd.add_argument("--grid", type=_grid_size, default=50, help="points per gain axis")
+    pd.add_argument(
+        "--grid", type=_grid_size, default=50, help=f"points per gain axis, 2 to {MAX_GRID}"
+    )
     pd.add_argument("--kp-max", type=positive_float, default=5.0, help="grid end [A/rad]")
     pd.add_argument("--kd-max", type=positive_float, default=3.0, help="grid end [A s/rad]")
     lqr.add_argument("--ts", type=positive_float, default=SAMPLE_PERIOD_S, help="period [s]")
@@ -71,8 +76,6 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--q: {exc}") from None
         data: dict = {"K": design.K.tolist(), "dt": args.ts, "Q": design.Q.tolist(), "R": args.r}
     else:
-        if args.step_deg == 0.0:
-            raise ValueError("--step-deg must be non-zero")
         surface = optimise_pd(
             model,
             args.step_deg,

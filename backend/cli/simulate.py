@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
-from backend.cli.args import finite_float, non_negative_int, positive_float
+from backend.cli.args import at_most, non_negative_int, non_zero_float, positive_float
 from backend.cli.gains import add_gain_arguments, controller_from_args
 from backend.control.base import Controller
 from backend.control.dither import Dithered
@@ -45,10 +46,19 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     return p
 
 
+MAX_DURATION_S = 3600.0
+"""Longest run (one hour, as the API's runs): 1.2 M ticks, 25 s offline and 0.35 GB measured."""
+
+
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """The step, the run length and the output flags."""
-    p.add_argument("--step-deg", type=finite_float, default=100.0, help="step size [deg]")
-    p.add_argument("--duration", type=positive_float, default=10.0, help="run length [s]")
+    p.add_argument("--step-deg", type=non_zero_float, default=100.0, help="step size [deg]")
+    p.add_argument(
+        "--duration",
+        type=at_most(positive_float, MAX_DURATION_S),
+        default=10.0,
+        help=f"run length [s], at most {MAX_DURATION_S:g}",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--csv", metavar="FILE", help="write the signals to FILE")
 
@@ -63,9 +73,27 @@ def build_controller(args: argparse.Namespace) -> Controller:
     return controller_from_args(args, payload_model(args.payload))
 
 
-def write_csv(path: str, table: np.ndarray) -> None:
-    """A run's (T, 7) signals in `COLUMNS` order, SI units, one row per tick."""
-    np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+def _csv_error(path: str, exc: OSError) -> OSError:
+    return OSError(f"--csv {path}: {exc.strerror or exc}")
+
+
+def open_csv(path: str | None) -> contextlib.AbstractContextManager[TextIO | None]:
+    """The --csv file opened before the run, so an unwritable path fails at once."""
+    if path is None:
+        return contextlib.nullcontext()
+    try:
+        return open(path, "w", newline="")
+    except OSError as exc:
+        raise _csv_error(path, exc) from None
+
+
+def write_csv(target: str | TextIO, table: np.ndarray) -> None:
+    """A run's (T, 7) signals in `COLUMNS` order, SI units, one row per tick, to a path or
+    an open file; a write error is an OSError naming --csv."""
+    try:
+        np.savetxt(target, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+    except OSError as exc:
+        raise _csv_error(getattr(target, "name", target), exc) from None
 
 
 def gains_of(controller: Controller) -> dict:
@@ -105,8 +133,9 @@ def print_report(data: dict, as_json: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     plant = Plant(args.payload, options=plant_options(args), seed=args.seed)
     controller = build_controller(args)
-    result = simulate(plant, controller, Reference("step", args.step_deg), args.duration)
-    if args.csv:
-        write_csv(args.csv, result.table())
+    with open_csv(args.csv) as csv_file:
+        result = simulate(plant, controller, Reference("step", args.step_deg), args.duration)
+        if csv_file is not None:
+            write_csv(csv_file, result.table())
     print_report(report(args, controller, result), args.json)
     return 0
