@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from backend.cli.design import pd_grid
 from backend.control.dither import Dithered
 from backend.control.lqr import LQR
 from backend.control.pd import PD, PDGains
@@ -97,17 +98,26 @@ def test_no_controller_exceeds_the_limit_in_closed_loop(name):
 
 
 def test_pd_optimum_lies_on_the_current_limit_near_2_9_1_4():
-    """Sec 3.1, 100 deg step, 0 g linear model, coarse grid. The feasible minimum sits on
-    the current-limit boundary (kp <= 5 A / 1.745 rad = 2.865); its kd is near the thesis's
-    1.4 (the valley is flat: we find 1.4 to 1.6 depending on the grid), and its IAE is
-    about 30 % below PD 1.3 / 0.62 (we get 31 %)."""
-    surface = optimise_pd(
-        kp=[2.0, 2.5, 2.86, 3.0], kd=[0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0], options=LINEAR
-    )
+    """Sec 3.1 on the grid of `flexlab design pd --payload 0 --step-deg 100 --linear`:
+    50 x 50 points, Kp 0.1 … 5 (step 0.1), Kd 0.06 … 3 (step 0.06), linear 0 g model.
+
+    The first tick's effort is Kp r, so the limit caps Kp at 5 A / 1.745 rad = 2.865 and
+    the feasible minimum sits on the largest grid Kp below that, 2.8: its peak current lies
+    within one Kp step of the boundary, 5 - 0.1 * 1.745 = 4.83 A <= peak <= 5 A (4.89 A).
+    The thesis prints 2.9 / 1.4 to one decimal (+-0.05) from a grid it does not give, so
+    each gain is held to 0.05 plus one grid step of ours: Kp within 0.15 of 2.9, Kd within
+    0.11 of 1.4 (we get 2.8 / 1.5). The valley is flat along Kd: the grid Kd nearest 1.4
+    (1.38) costs under 3 % more IAE (2.4 %). IAE about 30 % below PD 1.3 / 0.62 (31 %)."""
+    kp, kd = pd_grid(5.0, 50), pd_grid(3.0, 50)
+    surface = optimise_pd(kp=kp, kd=kd, options=LINEAR)
     best = surface.best
-    assert best.kp == 2.86
-    assert best.peak_current_a == pytest.approx(5.0, abs=0.01)
-    assert 1.3 <= best.kd <= 1.7
-    assert not surface.feasible[surface.kp == 3.0].any()  # above the limit: infeasible
+    step_rad = np.radians(100.0)
+    assert best.kp == kp[kp * step_rad <= 5.0].max()
+    assert not surface.feasible[kp * step_rad > 5.0].any()  # above the limit: infeasible
+    assert 5.0 - 0.1 * step_rad <= best.peak_current_a <= 5.0
+    assert best.kp == pytest.approx(2.9, abs=0.05 + 0.1)
+    assert best.kd == pytest.approx(1.4, abs=0.05 + 0.06)
+    row, near = list(kp).index(best.kp), np.argmin(np.abs(kd - 1.4))
+    assert surface.iae[row, near] < 1.03 * best.iae
     reference = optimise_pd(kp=[1.3], kd=[0.62], options=LINEAR).iae[0, 0]
     assert best.iae / reference == pytest.approx(0.70, abs=0.05)

@@ -25,6 +25,11 @@ def _grid_size(text: str) -> int:
     return value
 
 
+def pd_grid(maximum: float, points: int) -> np.ndarray:
+    """One gain axis of `design pd`: `points` values evenly spaced from maximum / points."""
+    return np.linspace(maximum / points, maximum, points)
+
+
 def _numbers(text: str) -> list[float]:
     try:
         return [finite_float(t) for t in text.split(",")]
@@ -79,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
         surface = optimise_pd(
             model,
             args.step_deg,
-            kp=np.linspace(args.kp_max / args.grid, args.kp_max, args.grid),
-            kd=np.linspace(args.kd_max / args.grid, args.kd_max, args.grid),
+            kp=pd_grid(args.kp_max, args.grid),
+            kd=pd_grid(args.kd_max, args.grid),
             options=LINEAR if args.linear else NONLINEAR,
             current_limit_a=args.current_limit_a,
             workers=min(2, os.cpu_count() or 1),
