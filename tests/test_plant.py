@@ -1,5 +1,7 @@
 """The plant simulator: linear part, friction, backlash, limits, sensors and batches."""
 
+import dataclasses
+
 import control
 import numpy as np
 import pytest
@@ -71,6 +73,28 @@ def test_motor_current_is_limited_to_5_a():
     assert plant.applied_current == -5.0
 
 
+def test_current_limit_switches_off_like_the_other_nonlinear_parts():
+    """Off, the commanded current reaches the drive unclamped: from rest, one tick of
+    100 A gives exactly 20 times the speed of one tick of 5 A (the linear model, so the
+    response scales with u), while with the limit on 100 A is 5 A. Below the limit the
+    switch changes nothing."""
+
+    def plant(limit):
+        return Plant(0, options=dataclasses.replace(LINEAR, current_limit=limit))
+
+    on, off, five = plant(True), plant(False), plant(True)
+    on.step(100.0)
+    off.step(100.0)
+    five.step(5.0)
+    assert off.applied_current == 100.0 and on.applied_current == 5.0
+    np.testing.assert_array_equal(on.x, five.x)
+    assert off.true_outputs[1] == pytest.approx(20.0 * five.true_outputs[1], rel=1e-12)
+    below = [plant(True), plant(False)]
+    for p in below:
+        run_open_loop(p, np.linspace(-4.9, 4.9, 300))
+    np.testing.assert_array_equal(below[0].x, below[1].x)
+
+
 FRICTION_ONLY = PlantOptions(backlash=False, noise=False, quantisation=False)
 
 
@@ -94,6 +118,27 @@ def test_slow_ramp_breaks_away_at_0_32_a(sign):
     # The sample at tick k shows the effect of the current held during tick k - 1.
     breakaway = abs(ramp[moved - 1])
     assert FRICTION.breakaway_a < breakaway <= FRICTION.breakaway_a + rate * dt
+
+
+@pytest.mark.parametrize("payload", sorted(PAYLOADS))
+@pytest.mark.parametrize("current", [1.5, -1.0])
+def test_viscous_term_lowers_the_steady_speed_as_eq_2_19_predicts(payload, current):
+    """Eq 2-19, u_T = u - u_C sgn(w) - K w, drives G_1, whose DC gain is g = b1 / a3
+    (Table 2-1). Under a constant u the speed settles where w = g u_T:
+    w = g (u - u_C sgn u) / (1 + g K), and with K = 0 at g (u - u_C sgn u). At 0 g,
+    g = 2.264 (rad/s)/A and K = 0.1 A/(rad/s) slow the arm by 1 + g K = 1.226.
+    After 20 s the transient has decayed below exp(-0.79 * 20) = 1.4e-7 of the step (the
+    slowest decay rate of G_1 is 0.79 1/s, at 380 g; K only speeds it up), and the ZOH
+    steady state is exact, so both speeds are held to rel 1e-5."""
+    rigid = payload_model(payload).rigid
+    gain = rigid.b1 / rigid.a3
+    drive = current - FRICTION.kinetic_a * np.sign(current)
+    ticks = round(20.0 / 0.003)
+    for viscous in (FRICTION.viscous_a_per_rad_s, 0.0):
+        params = dataclasses.replace(FRICTION, viscous_a_per_rad_s=viscous)
+        plant = Plant(payload, options=dataclasses.replace(FRICTION_ONLY, friction_params=params))
+        speed = run_open_loop(plant, np.full(ticks, current))[-1, 1]
+        assert speed == pytest.approx(gain * drive / (1.0 + gain * viscous), rel=1e-5)
 
 
 def test_stiction_holds_with_backlash_when_the_loaded_flank_pushes():
@@ -209,6 +254,7 @@ def test_batch_equals_the_same_runs_one_at_a_time():
     "kwargs, field",
     [
         ({"current_limit_a": -1.0}, "current_limit_a"),
+        ({"current_limit_a": float("inf")}, "current_limit=False"),
         ({"substeps": 0}, "substeps"),
         ({"initial_contact": 0}, "initial_contact"),
         ({"noise_std_v": (1.0, 1.0, 1.0)}, "noise_std_v"),
@@ -222,3 +268,36 @@ def test_bad_options_are_refused_by_name(kwargs, field):
 def test_bad_period_is_refused():
     with pytest.raises(ValueError, match="period"):
         Plant(0, dt=0.0)
+
+
+def test_sub_steps_place_the_backlash_impact_inside_the_tick():
+    """A3/A4: the free motor crosses the 3 deg gap under 2 A and hits the arm's flank at
+    t_i = sqrt(2 gap J_M / (k_t u)) = 50.15 ms, 72 % into the 17th 3 ms tick. The impact
+    is found at the end of the phase in which it happens, so a plant lags the true impact
+    by ceil(t_i / h) h - t_i for phases of h: 0.85 ms with one phase per tick, 0.098 ms
+    with 12 sub-steps (0.25 ms). The arm starts moving late by that lag, so the angle error
+    after 0.3 s against a 5 us reference (lag under 5 us) is first-order in it, and the
+    sub-steps should shrink it by the ratio of the lags, 8.7 (measured: 3.4e-4 rad against
+    3.9e-5 rad, 8.9). Asserted: at least half that ratio (room for the second-order terms
+    of the lag), and the sub-stepped error under 1e-4 rad."""
+    u, duration_s, dt = 2.0, 0.3, 0.003
+    options = PlantOptions(friction=False, noise=False, quantisation=False)
+    jm, kt = BACKLASH.motor_inertia_kg_m2, BACKLASH.torque_constant_nm_per_a
+    t_impact = np.sqrt(2 * BACKLASH.gap_rad * jm / (kt * u))
+
+    def angle(period, substeps):
+        plant = Plant(0, dt=period, options=dataclasses.replace(options, substeps=substeps))
+        for _ in range(round(duration_s / period)):
+            plant.step(u)
+        assert plant.engaged_flank[0] == 1.0  # the impact happened
+        return plant.x[0, 0]
+
+    def lag(substeps):
+        h = dt / substeps
+        return np.ceil(t_impact / h) * h - t_impact
+
+    reference = angle(5e-6, 1)
+    coarse, fine = (abs(angle(dt, s) - reference) for s in (1, 12))
+    assert 0.04 < t_impact % dt / dt < 0.96  # the impact is well inside a tick
+    assert coarse / fine > 0.5 * lag(1) / lag(12)
+    assert fine < 1e-4
