@@ -7,14 +7,13 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from backend.cli.design import pd_grid
 from backend.control.dither import Dithered
 from backend.control.lqr import LQR
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP
 from backend.control.registry import CONTROLLERS, build_controller
 from backend.control.vssmc import VSSMC
-from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
+from backend.design.pd_gains import LINEAR, NONLINEAR, gain_axis, optimise_pd
 from backend.simulation.reference import Reference
 from backend.simulation.runner import simulate
 from hardware.params import payload_model
@@ -108,7 +107,7 @@ def test_pd_optimum_lies_on_the_current_limit_near_2_9_1_4():
     each gain is held to 0.05 plus one grid step of ours: Kp within 0.15 of 2.9, Kd within
     0.11 of 1.4 (we get 2.8 / 1.5). The valley is flat along Kd: the grid Kd nearest 1.4
     (1.38) costs under 3 % more IAE (2.4 %). IAE about 30 % below PD 1.3 / 0.62 (31 %)."""
-    kp, kd = pd_grid(5.0, 50), pd_grid(3.0, 50)
+    kp, kd = gain_axis(5.0, 50), gain_axis(3.0, 50)
     surface = optimise_pd(kp=kp, kd=kd, options=LINEAR)
     best = surface.best
     step_rad = np.radians(100.0)

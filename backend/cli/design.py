@@ -11,7 +11,7 @@ import numpy as np
 
 from backend.cli.args import at_most, finite_float, non_negative_int, non_zero_float, positive_float
 from backend.control.lqr import N_STATES, THESIS_Q, THESIS_R, design_lqr
-from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
+from backend.design.pd_gains import LINEAR, NONLINEAR, gain_axis, optimise_pd
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PAYLOADS, SAMPLE_PERIOD_S, payload_model
 
 MAX_GRID = 100
@@ -23,11 +23,6 @@ def _grid_size(text: str) -> int:
     if value < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2, got {text!r}")
     return value
-
-
-def pd_grid(maximum: float, points: int) -> np.ndarray:
-    """One gain axis of `design pd`: `points` values evenly spaced from maximum / points."""
-    return np.linspace(maximum / points, maximum, points)
 
 
 def _numbers(text: str) -> list[float]:
@@ -84,8 +79,8 @@ def run(args: argparse.Namespace) -> int:
         surface = optimise_pd(
             model,
             args.step_deg,
-            kp=pd_grid(args.kp_max, args.grid),
-            kd=pd_grid(args.kd_max, args.grid),
+            kp=gain_axis(args.kp_max, args.grid),
+            kd=gain_axis(args.kd_max, args.grid),
             options=LINEAR if args.linear else NONLINEAR,
             current_limit_a=args.current_limit_a,
             workers=min(2, os.cpu_count() or 1),

@@ -82,6 +82,11 @@ def _metrics(args: tuple) -> BatchMetrics:
     return simulate_batch(plant, BatchPD(kp, kd), Reference("step", step_deg), duration_s).metrics
 
 
+def gain_axis(maximum: float, points: int) -> np.ndarray:
+    """One gain axis of the search: `points` values evenly spaced from maximum / points."""
+    return np.linspace(maximum / points, maximum, points)
+
+
 def optimise_pd(
     model: PayloadModel | None = None,
     step_deg: float = 100.0,
@@ -94,11 +99,12 @@ def optimise_pd(
     seed: int = 0,
     workers: int = 1,
 ) -> PDSurface:
-    """F = IAE + penalties over the kp x kd grid (defaults 0.1…5 A/rad, 0.1…3 A s/rad, 50
-    each) for a step of `step_deg` on `model` (0 g); `workers` > 1 uses a process pool."""
+    """F = IAE + penalties over the kp x kd grid (defaults `gain_axis` up to 5 A/rad and
+    3 A s/rad, 50 each: `flexlab design pd`'s) for a step of `step_deg` on `model` (0 g);
+    `workers` > 1 uses a process pool."""
     model = payload_model(0) if model is None else model
-    kp = np.linspace(0.1, 5.0, 50) if kp is None else np.asarray(kp, dtype=float)
-    kd = np.linspace(0.1, 3.0, 50) if kd is None else np.asarray(kd, dtype=float)
+    kp = gain_axis(5.0, 50) if kp is None else np.asarray(kp, dtype=float)
+    kd = gain_axis(3.0, 50) if kd is None else np.asarray(kd, dtype=float)
     if step_deg == 0.0:
         raise ValueError("step_deg must be non-zero")
     options = replace(options, current_limit_a=current_limit_a)
