@@ -9,12 +9,19 @@ input (test_backlash_hides_the_modes_from_zero_mean_sines shows it).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
-from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
+from backend.identification.analysis import (
+    check_rigid,
+    identify_friction,
+    identify_rigid,
+    identify_strain,
+)
 from backend.identification.driver import run_plan
 from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan, algorithm_ii_plan
-from hardware.params import FRICTION, payload_model
+from hardware.params import FRICTION, Friction, payload_model
 from hardware.plant import Plant, PlantOptions
 
 STRAIN_OPTIONS = PlantOptions(backlash=False)
@@ -26,8 +33,18 @@ def rel(a: float, b: float) -> float:
 
 
 @pytest.fixture(scope="module")
-def rigid():
-    return identify_rigid(run_plan(SquareWavePlan(), Plant(0, seed=1)))
+def identified_friction() -> Friction:
+    """The friction experiment first (ramps, same seed, noise and nonlinearities on): its
+    breakaway and kinetic currents, with K of Eq 2-19 (the thesis chose K, it did not
+    identify it, and the ramps cannot tell it from a3)."""
+    found = identify_friction(run_plan(RampPlan(), Plant(0, seed=1)))
+    return Friction(found.breakaway_a, found.kinetic_a, FRICTION.viscous_a_per_rad_s)
+
+
+@pytest.fixture(scope="module")
+def rigid(identified_friction):
+    run = run_plan(SquareWavePlan(), Plant(0, seed=1))
+    return identify_rigid(run, friction=identified_friction)
 
 
 @pytest.fixture(scope="module", params=[0, 380])
@@ -37,18 +54,51 @@ def sweep(request):
     return payload, identify_strain(run, SWEEP)
 
 
-def test_algorithm_i_recovers_eq_2_4_within_5_percent(rigid):
+def test_algorithm_i_recovers_eq_2_4_within_5_percent(rigid, identified_friction):
     """Eq 2-4: G_1 = 9.5097 / (s^2 + 4.6645 s + 4.2001), each coefficient within 5 %.
 
-    The friction-compensated fit (Eq 2-19 with the thesis's u_C = 0.22 A, K = 0.1) does;
-    the plain frequency-response fit is biased by friction and backlash (reported).
+    The friction-compensated fit does, with the friction the ramp experiment identified
+    (u_C within 10 % of the simulator's 0.22 A; not the simulator's own value); the plain
+    frequency-response fits are biased by friction and backlash (b1 about -51 %, reported).
     """
+    assert rel(identified_friction.kinetic_a, FRICTION.kinetic_a) < 0.10
+    assert identified_friction.kinetic_a != FRICTION.kinetic_a
     g1 = payload_model(0).rigid
     fit = rigid.compensated
+    assert fit.friction == identified_friction
     assert rel(fit.b1, g1.b1) < 0.05
     assert rel(fit.a2, g1.a2) < 0.05
     assert rel(fit.a3, g1.a3) < 0.05
     assert fit.segments == 8
+    assert rel(rigid.second_order.b1, g1.b1) > 0.3  # the plain fit: biased by friction
+
+
+def test_algorithm_i_does_not_depend_on_where_the_arm_starts(rigid, identified_friction):
+    """An arm left at 0.576 rad by an earlier run (the audit's case: b1 ~ 1e-7 before)
+    gives the fit of an arm starting at 0, each coefficient within 3 %, and Eq 2-4 within
+    5 %. 3 %: only the first step differs (1.17 rad instead of 1.75), and this estimator's
+    spread from the noise alone is about +-3 % (seeds 1-6: b1 -1.7 … +2.9 %)."""
+    plant = Plant(0, seed=1)
+    plant.reset(0.576)
+    moved = identify_rigid(run_plan(SquareWavePlan(), plant), friction=identified_friction)
+    g1 = payload_model(0).rigid
+    for name in ("b1", "a2", "a3"):
+        assert rel(getattr(moved.compensated, name), getattr(rigid.compensated, name)) < 0.03
+        assert rel(getattr(moved.compensated, name), getattr(g1, name)) < 0.05
+    assert moved.compensated.segments == 8
+
+
+def test_a_degenerate_rigid_fit_is_rejected(rigid):
+    """A square wave of 25 deg barely beats stiction (PD peak 0.57 A against 0.32 A): the
+    frequency-domain fit collapses (a pole far beyond Nyquist) and the run is refused with
+    the reason; so is a compensated fit with b1 ~ 0 (the audit's 9.7e-07, 2.54, 3.29)."""
+    small = run_plan(SquareWavePlan(amplitude_deg=25.0), Plant(0, seed=1))
+    with pytest.raises(ValueError, match=r"degenerate .* fit of G_1: a pole at .* the Nyquist"):
+        identify_rigid(small)
+    stuck = replace(rigid, compensated=replace(rigid.compensated, b1=9.7e-07, a2=2.54, a3=3.29))
+    with pytest.raises(ValueError, match=r"degenerate friction-compensated .* b1 = 9\.7e-07"):
+        check_rigid(stuck, SquareWavePlan().dt)
+    check_rigid(rigid, SquareWavePlan().dt)
 
 
 def test_algorithm_i_second_order_fits_better_in_phase(rigid):

@@ -51,20 +51,28 @@ def _check_signals(s: Signals, min_samples: int) -> None:
 class SegmentFit:
     """G_1 = b1 / (s^2 + a2 s + a3) fitted in the time domain, friction compensated.
 
-    Fitted on the engaged, accelerating part of each step of the square wave (from 0.1 s
-    after the edge to the first sign change of the current), where the arm obeys the
-    linear model driven by u - u_C sgn(omega) - K omega (Eq 2-19): the output error of
-    the shaft angle, initial state free per segment. `rms_angle_error_rad` over them.
+    Fitted on the engaged, moving part of each step of the square wave (from 0.1 s after
+    the edge to the first sign change of the current, or to where the arm stops, whichever
+    comes first), where the arm obeys the linear model driven by u - u_C sgn(omega) - K omega
+    (Eq 2-19): the output error of the shaft angle, initial state free per segment, so
+    every step counts, the first one from wherever the arm started included.
+    `rms_angle_error_rad` over them; `fit_percent`: 100 (1 - |error| / |angle about each
+    segment's mean|). `friction`: the u_C and K used.
     """
 
     b1: float
     a2: float
     a3: float
     rms_angle_error_rad: float
+    fit_percent: float
     segments: int
+    friction: Friction
 
     def as_dict(self) -> dict[str, float]:
-        return dict(vars(self))
+        out = {k: v for k, v in vars(self).items() if k != "friction"}
+        out["kinetic_a"] = self.friction.kinetic_a
+        out["viscous_a_per_rad_s"] = self.friction.viscous_a_per_rad_s
+        return out
 
 
 @dataclass(frozen=True)
@@ -148,12 +156,77 @@ def identify_rigid(
     second = fit_second_order(omega, g_c, dt, delay_samples, start=first)
     predicted = closed_loop_response(second, kp, kd, omega, dt, delay_samples)
     error = float(np.sqrt(np.mean(np.abs(predicted / g_b - 1.0) ** 2)))
-    compensated = None if friction is None else _segment_fit(s, dt, friction, delay_samples, second)
-    return RigidIdentification(harmonics, g_c, g_b, first, second, predicted, error, compensated)
+    compensated = None
+    if friction is not None:
+        compensated = _segment_fit(s, dt, friction, delay_samples, second)
+    result = RigidIdentification(harmonics, g_c, g_b, first, second, predicted, error, compensated)
+    check_rigid(result, dt)
+    return result
+
+
+MIN_FIT_PERCENT = 30.0
+"""The second-order fit of G_c, when it is the model, is degenerate below this fit_percent
+(healthy on the simulator: 65 %). The first order is held to no goodness: it misses the
+phase by nature (Figure 2-7)."""
+MIN_SEGMENT_FIT_PERCENT = 98.0
+"""The friction-compensated fit is degenerate below this fit_percent (healthy on the
+simulator: 99.7 %; the b1 ~ 0 fit of a first step left stuck by stiction: 96 %)."""
+MAX_COMPENSATION_RATIO = 10.0
+"""The compensated b1 may differ from the plain second-order b1 by at most this factor
+(friction biases the plain fit by about 2)."""
+
+
+def check_rigid(r: RigidIdentification, dt: float) -> None:
+    """ValueError naming the fit and what is wrong if a fit of `r` is degenerate: a
+    coefficient not finite or not positive, a pole beyond the Nyquist frequency (the
+    structure collapsed), the model's goodness far off (the compensated fit when there is
+    one, else the second order), or a compensated b1 the frequency response does not
+    support (b1 ~ 0)."""
+    first, second, c = r.first_order, r.second_order, r.compensated
+    fits = [("first-order", {"b1": first.b1, "a1": first.a1})]
+    fits.append(("second-order", {"b1": second.b1, "a2": second.a2, "a3": second.a3}))
+    if c is not None:
+        fits.append(("friction-compensated", {"b1": c.b1, "a2": c.a2, "a3": c.a3}))
+    nyquist = math.pi / dt
+    for name, coefficients in fits:
+        for key, value in coefficients.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"degenerate {name} fit of G_1: {key} = {value:.3g} (must be > 0)")
+        den = (
+            [1.0, coefficients["a1"]]
+            if "a1" in coefficients
+            else [1.0, coefficients["a2"], coefficients["a3"]]
+        )
+        fastest = float(np.max(np.abs(np.roots(den))))
+        if fastest > nyquist:
+            raise ValueError(
+                f"degenerate {name} fit of G_1: a pole at {fastest:.3g} rad/s, beyond the"
+                f" Nyquist frequency {nyquist:.0f} rad/s"
+            )
+    name, fit_percent, least = (
+        ("second-order", second.goodness.fit_percent, MIN_FIT_PERCENT)
+        if c is None
+        else ("friction-compensated", c.fit_percent, MIN_SEGMENT_FIT_PERCENT)
+    )
+    if not fit_percent >= least:
+        raise ValueError(
+            f"degenerate {name} fit of G_1: fit {fit_percent:.1f} % (needs >= {least:g} %)"
+        )
+    ratio = math.nan if c is None else c.b1 / second.b1
+    if c is not None and not 1.0 / MAX_COMPENSATION_RATIO <= ratio <= MAX_COMPENSATION_RATIO:
+        raise ValueError(
+            f"degenerate friction-compensated fit of G_1: b1 = {c.b1:.3g}, against"
+            f" {second.b1:.3g} from the frequency response (more than"
+            f" {MAX_COMPENSATION_RATIO:g} times apart)"
+        )
 
 
 def _segment_fit(
-    s: Signals, dt: float, friction: Friction, delay_samples: int, start: SecondOrderFit
+    s: Signals,
+    dt: float,
+    friction: Friction,
+    delay_samples: int,
+    start: SecondOrderFit,
 ) -> SegmentFit:
     skip = round(0.1 / dt)
     edges = np.r_[0, np.flatnonzero(np.diff(s.reference) != 0.0) + 1]
@@ -162,6 +235,12 @@ def _segment_fit(
         direction = np.sign(s.effort[a])
         flips = np.flatnonzero(np.sign(s.effort[a:]) != direction)
         end = a + (flips[0] if len(flips) else len(s.t) - a)
+        # Eq 2-19's kinetic friction holds while the arm moves: a step too short for the PD
+        # to brake (one from an arm left part-way, say) leaves the arm stuck by stiction
+        # with the current still of one sign, which no linear model fits.
+        stopped = np.flatnonzero(direction * s.speed[a + skip : end] < MOVING_RAD_S)
+        if len(stopped):
+            end = a + skip + stopped[0]
         if direction != 0.0 and end - a > skip + 30 and a + skip - delay_samples >= 0:
             segments.append((a + skip, end, direction))
     if not segments:
@@ -193,12 +272,15 @@ def _segment_fit(
     )
     b1, a2, a3_total = np.exp(res.x)
     n = sum(e - a for a, e, _ in segments)
+    spread = sum(float(np.sum((s.angle[a:e] - np.mean(s.angle[a:e])) ** 2)) for a, e, _ in segments)
     return SegmentFit(
         float(b1),
         float(a2),
         float(a3_total - viscous * b1),
         float(math.sqrt(res.fun / n)),
+        float(100.0 * (1.0 - math.sqrt(res.fun / spread))) if spread > 0.0 else -math.inf,
         len(segments),
+        friction,
     )
 
 
