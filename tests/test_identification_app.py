@@ -11,7 +11,7 @@ import scipy.io
 from test_api import AUTH, make_client, wait_for
 
 from backend.identification.driver import run_plan
-from backend.identification.plans import MultisinePlan
+from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan
 from backend.simulation.runner import COLUMNS
 from hardware.plant import Plant, PlantOptions
 
@@ -78,6 +78,12 @@ def test_a_rigid_identification_end_to_end_with_progress(client):
     assert points["frequency_hz"] == pytest.approx([0.1, 0.3, 0.5, 0.7, 0.9])
     assert set(result["results"]["goodness"]["second_order"]) >= {"fit_percent", "residual"}
     assert result["thesis"]["rigid"]["b1"] == 9.5097
+    assert fit["friction"] == {
+        "kinetic_a": 0.22,
+        "viscous_a_per_rad_s": 0.1,
+        "source": "thesis Eq 2-19 default",  # no friction identification of this label
+        "viscous_source": "thesis Eq 2-19 default",
+    }
     run = client.get(f"/api/runs/{result['run_id']}").json()
     assert run["status"] == "completed" and run["controller_type"] == "pd"
     assert "identification" in run["tags"]
@@ -133,6 +139,9 @@ def test_cancel_ends_in_the_safe_state_and_estop_aborts(client):
         ({"kind": "strain", "frequencies_hz": [200.0]}, "frequencies_hz"),
         ({"kind": "multisine", "f_min_hz": 50.0, "f_max_hz": 10.0}, "f_max_hz"),
         ({"kind": "friction", "peak_a": 9.0}, "peak_a"),
+        ({"kind": "rigid", "kinetic_a": -0.1}, "kinetic_a"),
+        ({"kind": "rigid", "viscous_a_per_rad_s": "much"}, "viscous_a_per_rad_s"),
+        ({"kind": "friction", "kinetic_a": 0.2}, "kinetic_a"),
     ],
 )
 def test_bad_identification_requests_name_the_field_and_change_nothing(client, body, field):
@@ -168,6 +177,63 @@ def test_csv_import_is_a_run_that_a_multisine_analysis_takes(client):
     assert len(base["frequency_hz"]) == 40 and len(base["valid"]) == 40
     models = {m["id"]: m for m in client.get("/api/models").json()}
     assert models["identified:imported"]["base_modes"][1]["source"].startswith("identification")
+
+
+def import_run(client, s, label: str) -> int:
+    table = np.column_stack([getattr(s, c) for c in COLUMNS])
+    text = io.StringIO()
+    np.savetxt(text, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+    response = client.post(
+        f"/api/runs/import?label={label}&payload_g=0",
+        content=text.getvalue().encode(),
+        headers={**AUTH, "content-type": "text/csv"},
+    )
+    assert response.status_code == 201, response.text
+    return response.json()["id"]
+
+
+def analyse(client, body: dict) -> dict:
+    started = client.post("/api/identifications", json=body, headers=AUTH)
+    assert started.status_code == 202, started.text
+    return finished(client, started.json()["id"])[0]
+
+
+def test_rigid_takes_the_identified_friction_and_refuses_a_degenerate_fit(client):
+    """The compensated fit takes off the kinetic current of the label's newest friction
+    identification (or the request's); a degenerate rigid fit ends `failed` with the
+    reason and no model is offered from it."""
+    label = {"payload_label": "ramped 0 g"}
+    ramps = import_run(client, run_plan(RampPlan(), Plant(0, seed=1)), "ramps")
+    friction = analyse(client, {"kind": "friction", "run_id": ramps, **label})
+    assert friction["status"] == "completed", friction["error"]
+    kinetic = friction["results"]["parameters"]["kinetic_a"]
+    square = import_run(client, run_plan(SquareWavePlan(), Plant(0, seed=1)), "square")
+    rigid = analyse(client, {"kind": "rigid", "run_id": square, **label})
+    assert rigid["status"] == "completed", rigid["error"]
+    fit = rigid["results"]["parameters"]["friction_compensated"]
+    assert fit["friction"]["kinetic_a"] == kinetic != 0.22
+    assert fit["friction"]["source"] == f"identification {friction['id']}"
+    for name, thesis in (("b1", 9.5097), ("a2", 4.6645), ("a3", 4.2001)):
+        assert fit[name] == pytest.approx(thesis, rel=0.05)  # Eq 2-4, 5 %
+    given = analyse(client, {"kind": "rigid", "run_id": square, "kinetic_a": 0.2, **label})
+    assert given["results"]["parameters"]["friction_compensated"]["friction"]["source"] == (
+        "request"
+    )
+
+    small = run_plan(SquareWavePlan(amplitude_deg=25.0), Plant(0, seed=1))
+    bad = analyse(
+        client,
+        {
+            "kind": "rigid",
+            "run_id": import_run(client, small, "small"),
+            "amplitude_deg": 25.0,
+            "payload_label": "stuck",
+        },
+    )
+    assert bad["status"] == "failed" and bad["results"] is None
+    assert bad["error"].startswith("analysis: degenerate") and "fit of G_1" in bad["error"]
+    models = {m["id"] for m in client.get("/api/models").json()}
+    assert "identified:stuck" not in models and "identified:ramped 0 g" in models
 
 
 def test_mat_import_and_bad_files_name_the_field(client):

@@ -33,11 +33,13 @@ from backend.storage.identifications import (
     IdentificationKind,
     IdentificationStatus,
     create_identification,
+    list_identifications,
     update_identification,
 )
 from backend.storage.models import Run, RunCreate
 from backend.storage.signals import read_signals
 from backend.worker import SIGNALS
+from hardware.params import FRICTION
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +55,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "kd": 0.62,
         "max_frequency_hz": 1.0,
         "settle_periods": 1,
+        "kinetic_a": None,
+        "viscous_a_per_rad_s": None,
     },
     "strain": {
         "f_min_hz": 0.5,
@@ -78,7 +82,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "second_modes": 2,
     },
 }
-"""Each kind's parameters with the thesis's values (Sec 2.2.1-2.2.3; multisine: ours)."""
+"""Each kind's parameters with the thesis's values (Sec 2.2.1-2.2.3; multisine: ours).
+Rigid's `kinetic_a` / `viscous_a_per_rad_s` (None: looked up, see `rigid_friction`) are the
+friction the compensated fit takes off."""
 COMMON = ("kind", "payload_label", "payload_g", "run_id", "delay_samples")
 
 
@@ -113,6 +119,12 @@ class IdentificationRequest(BaseModel):
     rate_a_per_s: float | None = Field(default=None, gt=0.0, le=50.0)
     rest_s: float | None = Field(default=None, ge=0.0, le=600.0)
     components: int | None = Field(default=None, ge=1, le=1000)
+    kinetic_a: float | None = Field(
+        default=None, ge=0.0, le=5.0, description="Rigid: Coulomb current while moving [A]"
+    )
+    viscous_a_per_rad_s: float | None = Field(
+        default=None, ge=0.0, le=10.0, description="Rigid: viscous friction K [A/(rad/s)]"
+    )
 
 
 def configuration(request: IdentificationRequest) -> dict[str, Any]:
@@ -179,6 +191,39 @@ def build_plan(kind: str, config: dict[str, Any]) -> Any:
         raise InvalidInput(field, message) from None
 
 
+def rigid_friction(session: Session, config: dict[str, Any], payload_label: str) -> dict[str, Any]:
+    """The friction Algorithm I's compensated fit takes off, and where it came from.
+
+    u_C: the request's `kinetic_a`, else the kinetic current of the newest completed
+    friction identification of the same payload label, else Eq 2-19's 0.22 A. K: the
+    request's `viscous_a_per_rad_s`, else Eq 2-19's 0.1 (the thesis chose K, it did not
+    identify it; the ramps cannot tell it from a3).
+    """
+    kinetic, viscous = config["kinetic_a"], config["viscous_a_per_rad_s"]
+    source = "request" if kinetic is not None else THESIS_FRICTION
+    if kinetic is None:
+        rows, _ = list_identifications(
+            session,
+            kind=IdentificationKind.friction,
+            payload_label=payload_label,
+            status=IdentificationStatus.completed,
+            limit=1,
+        )
+        if rows and rows[0].parameters:
+            kinetic, source = rows[0].parameters["kinetic_a"], f"identification {rows[0].id}"
+        else:
+            kinetic = FRICTION.kinetic_a
+    return {
+        "kinetic_a": float(kinetic),
+        "viscous_a_per_rad_s": float(FRICTION.viscous_a_per_rad_s if viscous is None else viscous),
+        "source": source,
+        "viscous_source": "request" if viscous is not None else THESIS_FRICTION,
+    }
+
+
+THESIS_FRICTION = "thesis Eq 2-19 default"
+
+
 def public_config(kind: str, config: dict[str, Any], plan: Any) -> dict[str, Any]:
     """The stored configuration: the parameters plus what the plan made of them."""
     out = dict(config)
@@ -206,6 +251,9 @@ class Identifications:
         payload_g = self.lab._payload(request.payload_g)
         label = _label(request.payload_label, payload_g)
         closed = kind == "rigid"
+        if closed:
+            with Session(self.lab.engine) as session:
+                config["friction"] = rigid_friction(session, config, label)
         tracked = self.lab.start_experiment(
             plan,
             RunCreate(
@@ -244,12 +292,15 @@ class Identifications:
             if run.status == "running":
                 raise InvalidInput("run_id", f"run {run.id} is still executing")
             payload_g = request.payload_g if request.payload_g is not None else run.payload_g
+            label = _label(request.payload_label, payload_g)
+            if kind == "rigid":
+                config["friction"] = rigid_friction(session, config, label)
             columns = read_signals(session, run.id)
             row = create_identification(
                 session,
                 Identification(
                     kind=request.kind,
-                    payload_label=_label(request.payload_label, payload_g),
+                    payload_label=label,
                     payload_g=payload_g,
                     config=public_config(kind, config, plan) | {"analysed_run": True},
                     run_id=run.id,

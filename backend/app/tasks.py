@@ -17,7 +17,7 @@ from backend.design.frequency import analyse_loop
 from backend.design.pd_gains import LINEAR, NONLINEAR, PDSurface, optimise_pd
 from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
 from backend.simulation.runner import COLUMNS, Signals
-from hardware.params import Friction, PayloadModel
+from hardware.params import FRICTION, Friction, PayloadModel
 
 
 def number(x: float) -> float | None:
@@ -58,6 +58,12 @@ def analyse_identification(
     s = _signals(columns)
     delay = int(config.get("delay_samples", 0))
     if kind == "rigid":
+        used = config.get("friction") or {"source": "thesis Eq 2-19 default"}
+        friction = Friction(
+            FRICTION.breakaway_a,
+            used.get("kinetic_a", FRICTION.kinetic_a),
+            used.get("viscous_a_per_rad_s", FRICTION.viscous_a_per_rad_s),
+        )
         r = identify_rigid(
             s,
             config["kp"],
@@ -66,7 +72,9 @@ def analyse_identification(
             config["max_frequency_hz"],
             config["settle_periods"],
             delay,
+            friction,
         )
+        assert r.compensated is not None  # a friction was given
         f = r.frequency_hz
         out = {
             "frequency_response": {
@@ -81,21 +89,32 @@ def analyse_identification(
                     "a2": r.second_order.a2,
                     "a3": r.second_order.a3,
                 },
-                "friction_compensated": None
-                if r.compensated is None
-                else {"b1": r.compensated.b1, "a2": r.compensated.a2, "a3": r.compensated.a3},
+                "friction_compensated": {
+                    "b1": r.compensated.b1,
+                    "a2": r.compensated.a2,
+                    "a3": r.compensated.a3,
+                    "friction": {
+                        "kinetic_a": friction.kinetic_a,
+                        "viscous_a_per_rad_s": friction.viscous_a_per_rad_s,
+                        "source": used.get("source"),
+                        "viscous_source": used.get("viscous_source", "thesis Eq 2-19 default"),
+                    },
+                },
             },
             "residuals": {
                 "first_order": r.first_order.goodness.residual,
                 "second_order": r.second_order.goodness.residual,
-                "friction_compensated_rms_angle_error_rad": None
-                if r.compensated is None
-                else r.compensated.rms_angle_error_rad,
+                "friction_compensated_rms_angle_error_rad": r.compensated.rms_angle_error_rad,
                 "closed_loop_rms_error": number(r.closed_loop_rms_error),
             },
             "goodness": {
                 "first_order": r.first_order.goodness.as_dict(),
                 "second_order": r.second_order.goodness.as_dict(),
+                "friction_compensated": {
+                    "fit_percent": r.compensated.fit_percent,
+                    "rms_angle_error_rad": r.compensated.rms_angle_error_rad,
+                    "segments": r.compensated.segments,
+                },
             },
         }
     elif kind in ("strain", "multisine"):

@@ -59,14 +59,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     g.add_argument(
         "--kinetic-a",
         type=non_negative_float,
-        default=FRICTION.kinetic_a,
-        help="Coulomb current while moving, for the compensated fit [A]",
+        default=None,
+        help="Coulomb current while moving, for the compensated fit [A], e.g. the kinetic_a"
+        f" of `flexlab identify friction` (default: Eq 2-19's {FRICTION.kinetic_a})",
     )
     g.add_argument(
         "--viscous",
         type=non_negative_float,
-        default=FRICTION.viscous_a_per_rad_s,
-        help="viscous friction K [A/(rad/s)] taken off a3 in the compensated fit",
+        default=None,
+        help="viscous friction K [A/(rad/s)] taken off a3 in the compensated fit"
+        f" (default: Eq 2-19's {FRICTION.viscous_a_per_rad_s})",
     )
     g = p.add_argument_group("strain and multisine (Algorithm II)")
     g.add_argument("--f-min", type=positive_float, default=0.5, help="lowest frequency [Hz]")
@@ -148,6 +150,10 @@ def _flat(data: dict) -> dict:
     return {k: v if isinstance(v, int | float | str) else json.dumps(v) for k, v in data.items()}
 
 
+def _source(flag: float | None) -> str:
+    return "thesis Eq 2-19 default" if flag is None else "command line"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.save and not args.simulate:
         raise ValueError("--save needs --simulate")
@@ -161,12 +167,19 @@ def run(args: argparse.Namespace) -> int:
         s = read_csv(args.csv)
     d = args.delay_samples
     if args.kind == "rigid":
-        friction = Friction(FRICTION.breakaway_a, args.kinetic_a, args.viscous)
+        friction = Friction(
+            FRICTION.breakaway_a,
+            FRICTION.kinetic_a if args.kinetic_a is None else args.kinetic_a,
+            FRICTION.viscous_a_per_rad_s if args.viscous is None else args.viscous,
+        )
         result = rigid_report(
             identify_rigid(
                 s, args.kp, args.kd, args.period, args.max_hz, delay_samples=d, friction=friction
             )
         )
+        compensated = result["friction_compensated"]
+        compensated["friction_source"] = _source(args.kinetic_a)
+        compensated["viscous_source"] = _source(args.viscous)
     elif args.kind == "friction":
         found = identify_friction(s)
         result = vars(found) | {"directions": [vars(x) for x in found.directions]}
