@@ -25,7 +25,14 @@ def test_rigid_from_a_saved_run_matches_the_simulated_one(tmp_path, capsys):
             assert recorded[key][name] == pytest.approx(simulated[key][name], rel=1e-4)
     fit = recorded["friction_compensated"]
     assert fit["b1"] == pytest.approx(9.5097, rel=0.05)
+    assert fit["kinetic_a"] == 0.22 and fit["friction_source"] == "thesis Eq 2-19 default"
     assert len(recorded["speed_response"]["frequency_hz"]) == 5
+    # The friction `flexlab identify friction` found, passed on:
+    given = run_json(capsys, "rigid", "--csv", str(path), "--kinetic-a", "0.2203")
+    assert given["first_order"] == recorded["first_order"]
+    assert given["friction_compensated"]["kinetic_a"] == 0.2203
+    assert given["friction_compensated"]["friction_source"] == "command line"
+    assert given["friction_compensated"]["viscous_source"] == "thesis Eq 2-19 default"
 
 
 def test_strain_reports_the_fitted_modes(capsys):
