@@ -153,7 +153,20 @@ function showRigid(ident, results) {
     table("Goodness of fit", ["fit", "residual", "fit %", "rms magnitude [dB]", "rms phase [deg]", "points"], fits),
     table("Other residuals", ["residual", "value"], [
       ["friction-compensated rms angle error [rad]", r.friction_compensated_rms_angle_error_rad],
+      ["friction-compensated fit %", g.friction_compensated?.fit_percent ?? "–"],
       ["closed-loop rms error", r.closed_loop_rms_error],
+      ...(p.friction_compensated?.friction
+        ? [
+            [
+              "Coulomb u_C taken off [A]",
+              `${p.friction_compensated.friction.kinetic_a} (${p.friction_compensated.friction.source})`,
+            ],
+            [
+              "viscous K [A/(rad/s)]",
+              `${p.friction_compensated.friction.viscous_a_per_rad_s} (${p.friction_compensated.friction.viscous_source})`,
+            ],
+          ]
+        : []),
     ]),
   );
 }
