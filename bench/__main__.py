@@ -15,6 +15,8 @@ import pathlib
 import platform
 import sys
 
+from backend.cli.args import positive_int
+
 MODULES = ("plant", "control", "loop", "web", "identification", "load")
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
@@ -25,13 +27,6 @@ def module_name(text: str) -> str:
             f"unknown module {text!r} (choose from {', '.join(MODULES)})"
         )
     return text
-
-
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
 
 
 def main(argv: list[str]) -> int:
