@@ -16,6 +16,8 @@ from backend.app.settings import Settings
 from backend.cli import main
 
 FLEXLAB = str(Path(sys.executable).with_name("flexlab"))
+CODE_UNDER_TEST = {"PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+"""For `flexlab` children: this checkout's code, not the one the venv was installed from."""
 MARKER = "FLEXLAB_CONFIG_ERROR_TEST"
 
 
@@ -44,6 +46,7 @@ def environment(tmp_path, marker, env):
         "FLEXLAB_REALTIME": "false",
         "FLEXLAB_PORT": str(free_port()),
         MARKER: marker,
+        **CODE_UNDER_TEST,
         **env,
     }
 

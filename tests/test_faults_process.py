@@ -21,7 +21,8 @@ from pathlib import Path
 import httpx
 import pytest
 from test_access import AUTH, TOKEN, free_port, served_app
-from test_config_errors import processes_with
+from test_config_errors import CODE_UNDER_TEST, processes_with
+from test_worker_process import zeroed_report
 
 from backend.simulation.reference import Reference
 from backend.worker import HardwareWorker, SelectController, WorkerConfig
@@ -159,7 +160,7 @@ def test_worker_killed_in_the_app_the_run_is_stored_aborted_and_a_restart_is_cle
 # -- backend killed ----------------------------------------------------------------------------
 
 
-def serve(tmp_path, marker, port, hardware="sim"):
+def serve(tmp_path, marker, port, hardware="sim", stderr_path=None):
     environment = {
         **{k: v for k, v in os.environ.items() if not k.startswith("FLEXLAB_")},
         "FLEXLAB_DATA_DIR": str(tmp_path),
@@ -170,15 +171,17 @@ def serve(tmp_path, marker, port, hardware="sim"):
         "FLEXLAB_HARDWARE": hardware,
         "FLEXLAB_WATCHDOG_OVERRUNS": os.environ["FLEXLAB_WATCHDOG_OVERRUNS"],
         "FLEXLAB_CONFIG_ERROR_TEST": marker,
+        **CODE_UNDER_TEST,
     }
-    return subprocess.Popen(
-        [FLEXLAB, "serve"],
-        env=environment,
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    with open(stderr_path or os.devnull, "wb") as stderr:  # the worker inherits it
+        return subprocess.Popen(
+            [FLEXLAB, "serve"],
+            env=environment,
+            cwd=tmp_path,
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            start_new_session=True,
+        )
 
 
 def healthy(client):
@@ -188,13 +191,16 @@ def healthy(client):
         return False
 
 
-@pytest.mark.parametrize("hardware", ["das1600-emulated"])  # sim: test_worker_process
-def test_backend_killed_the_worker_zeroes_and_exits_and_a_restart_marks_the_run_aborted(
+@pytest.mark.parametrize("hardware", ["sim", "das1600-emulated"])
+def test_backend_killed_the_worker_zeroes_within_100_ms_and_a_restart_marks_the_run_aborted(
     tmp_path, hardware
 ):
+    """Time to zero: from the SIGKILL to the monotonic time the worker reports its DAQ
+    zeroed (the emulated card's D/A codes read back), on the worker's stderr."""
     port = free_port()
     marker = f"backend-kill-{hardware}-{os.getpid()}"
-    backend = serve(tmp_path, marker, port, hardware)
+    stderr_path = tmp_path / "serve-stderr.txt"
+    backend = serve(tmp_path, marker, port, hardware, stderr_path)
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as client:
             wait_for(lambda: healthy(client), timeout_s=60.0, what="the server")
@@ -213,10 +219,17 @@ def test_backend_killed_the_worker_zeroes_and_exits_and_a_restart_marks_the_run_
             )
             exited_ms = (time.monotonic() - killed) * 1e3
             run_s = killed - started
+            report = zeroed_report(stderr_path)
     finally:
         if backend.poll() is None:
             backend.kill()
     assert integrity(tmp_path / "flexlab.db") == "ok"  # opens cleanly before any restart
+    assert report is not None, stderr_path.read_text()[-2000:]
+    zeroed_at, line = report
+    zeroed_ms = (zeroed_at - killed) * 1e3
+    assert f"{hardware}: commanded current 0 A" in line
+    if hardware == "das1600-emulated":
+        assert "D/A codes [0, 0]" in line
 
     backend = serve(tmp_path, marker, port, hardware)
     try:
@@ -232,12 +245,14 @@ def test_backend_killed_the_worker_zeroes_and_exits_and_a_restart_marks_the_run_
     assert not status["estop"] and status["worker_alive"] and status["active_run"] is None
     lost_s = run_s - stored * PERIOD_S
     FIGURES[f"backend SIGKILL ({hardware})"] = {
-        "time_to_zero_current_ms (worker gone, upper bound)": round(exited_ms, 1),
+        "time_to_zero_current_ms": round(zeroed_ms, 1),
+        "worker_gone_ms (upper bound, /proc polled)": round(exited_ms, 1),
         "run_s_before_kill": round(run_s, 2),
         "samples_stored": stored,
         "data_lost_s (upper bound)": max(round(lost_s, 2), 0.0),
     }
-    assert stored > 0 and exited_ms < 2000.0  # typically < 100 ms (parent check 50 ms)
+    assert stored > 0 and 0.0 < zeroed_ms < 100.0  # the issue's bar (PR_SET_PDEATHSIG)
+    assert exited_ms < 2000.0
     assert lost_s < 3.0  # flush every 1 s + persister poll 0.2 s, on a loaded machine
 
 

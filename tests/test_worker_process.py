@@ -5,6 +5,7 @@ import multiprocessing
 import os
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from backend.worker import (
     WorkerConfig,
     WorkerStartupError,
 )
+from backend.worker.process import ZEROED_MARK
 from hardware.daq import DaqConfig, Das1600Config, EmulatedDas1600, EmulatedDas1600Daq, EmulatedRig
 from hardware.daq.sim import build_plant
 
@@ -120,10 +122,23 @@ def test_when_the_worker_dies_the_backend_zeroes_the_outputs_and_aborts_the_run(
     assert card.dac_codes == [0, 0]
 
 
-def _backend(pids):
-    """A backend process: starts a worker, reports its pid and the ring's, then idles."""
-    worker = HardwareWorker(config())
+def zeroed_report(stderr_path) -> tuple[float, str] | None:
+    """(monotonic time, line) of the worker's "outputs zeroed" line for a dead backend."""
+    for line in Path(stderr_path).read_text(errors="replace").splitlines():
+        if ZEROED_MARK in line:
+            return float(line.split(ZEROED_MARK)[1].split()[0]), line
+    return None
+
+
+def _backend(pids, backend, stderr_path):
+    """A backend process: starts a worker (its stderr into `stderr_path`), runs a step with
+    current flowing, reports the worker's pid, then idles."""
+    with open(stderr_path, "wb") as f:
+        os.dup2(f.fileno(), 2)  # the spawned worker inherits it
+    worker = HardwareWorker(config(backend))
     worker.start()
+    worker.command(SelectController("pd", PD_GAINS))
+    worker.start_run(STEP)
     pids.put(worker.pid)
     while True:
         time.sleep(1.0)
@@ -137,16 +152,28 @@ def _gone(pid: int) -> bool:
         return True
 
 
-def test_when_the_backend_dies_the_worker_zeroes_and_exits():
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_when_the_backend_dies_the_worker_zeroes_and_exits(tmp_path, backend):
+    """Zero output (the DAQ's command, the emulated card's D/A codes) within 100 ms."""
+    stderr_path = tmp_path / "stderr"
     context = multiprocessing.get_context("spawn")
     pids = context.Queue()
-    backend = context.Process(target=_backend, args=(pids,))
-    backend.start()
+    process = context.Process(target=_backend, args=(pids, backend, stderr_path))
+    process.start()
     try:
         worker_pid = pids.get(timeout=30.0)
+        time.sleep(0.3)  # current flowing
         assert not _gone(worker_pid)
-        os.kill(backend.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        os.kill(process.pid, signal.SIGKILL)
         wait_for(lambda: _gone(worker_pid), timeout_s=15.0, what="the worker to exit")
     finally:
-        backend.kill()
-        backend.join(5.0)
+        process.kill()
+        process.join(5.0)
+    report = zeroed_report(stderr_path)
+    assert report is not None, stderr_path.read_text()
+    zeroed_at, line = report
+    assert f"{backend}: commanded current 0 A" in line
+    if backend == "das1600-emulated":
+        assert "D/A codes [0, 0]" in line
+    assert 0.0 < (zeroed_at - killed) * 1e3 < 100.0, line

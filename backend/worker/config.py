@@ -24,7 +24,8 @@ class WorkerConfig:
       the last allowed CPU) and lock memory; each is skipped with a logged notice where the
       system refuses it.
     - `ring_capacity`: samples the shared-memory ring holds (65536 = 196 s at 3 ms).
-    - `parent_check_s`: how often the worker checks that the backend is alive.
+    - `parent_check_s`: how often the worker checks that the backend is alive (the
+      fallback: the kernel signals the backend's death at once, PR_SET_PDEATHSIG).
     """
 
     backend: str = "sim"

@@ -5,15 +5,25 @@ The main thread blocks on the command queue (at most `parent_check_s`), prepares
 command (builds controllers off the tick) and submits it to the core; it returns when
 asked to, when the loop thread ends, or when the backend is gone (the worker's parent
 changed). Then the outputs are zeroed and the DAQ released before the process exits.
+
+The backend's death is noticed at once, not at the next parent check: the kernel sends
+the worker `BACKEND_DEATH_SIGNAL` when its parent dies (prctl PR_SET_PDEATHSIG), and the
+handler ends the command wait. It acts only if the parent really changed (the kernel also
+sends it when the backend *thread* that spawned the worker ends). The parent check stays
+as the fallback. After zeroing for a dead backend the worker says so on stderr, with the
+monotonic time the outputs were zero (the fault tests measure from it).
 """
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import os
 import queue
+import signal
 import sys
 import threading
+import time
 import traceback
 from multiprocessing.queues import Queue
 
@@ -28,6 +38,14 @@ SHUTDOWN = "shutdown"
 BACKEND_DIED = "backend died"
 GIL_SWITCH_INTERVAL_S = 0.0005
 """The loop thread gets the GIL back within this when another thread of the worker holds it."""
+BACKEND_DEATH_SIGNAL = signal.SIGUSR1
+PR_SET_PDEATHSIG = 1
+ZEROED_MARK = "outputs zeroed at monotonic"
+"""In the line the worker writes to stderr after zeroing for a dead backend."""
+
+
+class BackendDied(Exception):
+    """Raised in the main thread by the handler of `BACKEND_DEATH_SIGNAL`."""
 
 
 def worker_main(
@@ -60,10 +78,15 @@ def worker_main(
     events.put({"event": "ready", "pid": os.getpid(), "notices": notices})
     reason = "worker error"
     try:
-        reason = _serve(core, commands, events, thread, parent_pid)
+        try:
+            watch_parent(parent_pid)
+            reason = _serve(core, commands, events, thread, parent_pid)
+        except BackendDied:
+            reason = BACKEND_DIED
         if reason == BACKEND_DIED:
             events.cancel_join_thread()  # nobody reads the events: never block the exit
     finally:
+        signal.signal(BACKEND_DEATH_SIGNAL, signal.SIG_IGN)  # shutting down already
         stop.set()
         thread.join(timeout=1.0)
         try:
@@ -71,8 +94,38 @@ def worker_main(
         except DaqError as exc:  # it says the outputs may still be driven
             events.put({"event": "exited", "reason": reason, "error": str(exc)})
             raise
+        if reason == BACKEND_DIED:
+            _report_zeroed(core, parent_pid)
         events.put({"event": "exited", "reason": reason, "error": None})
         ring.close()
+
+
+def watch_parent(parent_pid: int) -> None:
+    """Have the kernel signal this process when its parent dies; the handler raises
+    BackendDied (in the main thread) if the parent is no longer `parent_pid`."""
+
+    def parent_died(signum: int, frame: object) -> None:
+        if os.getppid() != parent_pid:
+            signal.signal(BACKEND_DEATH_SIGNAL, signal.SIG_IGN)  # raised once, never again
+            raise BackendDied
+
+    signal.signal(BACKEND_DEATH_SIGNAL, parent_died)
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, int(BACKEND_DEATH_SIGNAL), 0, 0, 0) != 0:
+        errno_ = ctypes.get_errno()
+        print(f"flexlab worker: PR_SET_PDEATHSIG failed: {os.strerror(errno_)}", file=sys.stderr)
+    if os.getppid() != parent_pid:  # it died before the request: no signal will come
+        raise BackendDied
+
+
+def _report_zeroed(core: LoopCore, parent_pid: int) -> None:
+    zeroed_at = time.monotonic()
+    print(
+        f"flexlab worker {os.getpid()}: the backend (pid {parent_pid}) died; {ZEROED_MARK}"
+        f" {zeroed_at:.6f} s ({core.daq.describe_outputs()})",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _loop_thread(

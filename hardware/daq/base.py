@@ -119,6 +119,10 @@ class Daq(ABC):
             self.is_open = False
             self._release()
 
+    def describe_outputs(self) -> str:
+        """What the outputs command now, for a log line (not the hot path)."""
+        return f"{self.name}: commanded current {self.commanded_current_a:g} A"
+
     def __enter__(self) -> Self:
         return self if self.is_open else self.open()
 

@@ -263,3 +263,7 @@ class EmulatedDas1600Daq(Das1600Daq):
         commanded_a = super()._write_current(current_a)
         self.rig.advance()
         return commanded_a
+
+    def describe_outputs(self) -> str:
+        card = self.rig.card
+        return f"{super().describe_outputs()}, D/A codes {card.dac_codes}, DO 0x{card.do_latch:X}"
