@@ -81,14 +81,17 @@ def read_accesses(card, loop) -> int:
 def inject(fault, loop):
     """Arm `fault` so that it hits the next tick; the commands to send before it. A port
     error is one failed access (the card answers again, so the driver can zero it; a card
-    that never answers again cannot be zeroed by software, and the driver says so)."""
+    that never answers again cannot be zeroed by software, and the driver says so). The
+    simulator has the card's fault model, one access per read, write and zeroing."""
+    emulated = loop.config.backend == "das1600-emulated"
+    faulty = loop.daq.rig.card if emulated else loop.daq
     if fault == "daq read error":
-        loop.daq.rig.card.fail_io(count=1, error=errno.EIO)
+        faulty.fail_io(count=1, error=errno.EIO)
     elif fault == "daq write error":
-        card = loop.daq.rig.card
-        card.fail_io(after_accesses=read_accesses(card, loop), count=1, error=errno.EIO)
+        before = read_accesses(faulty, loop) if emulated else 1
+        faulty.fail_io(after_accesses=before, count=1, error=errno.EIO)
     elif fault == "conversion stalls":
-        loop.daq.rig.card.stall_conversions = True
+        faulty.stall_conversions = True
     elif fault in ("e-stop in a run", "e-stop in an identification"):
         return [EStop(f"operator: {fault}")]
     return []
@@ -105,17 +108,15 @@ def start(fault, loop):
     return [SelectController("pd", PD_GAINS), StartRun(1, STEP)]
 
 
-CASES = [
-    ("daq read error", "das1600-emulated"),
-    ("daq write error", "das1600-emulated"),
-    ("conversion stalls", "das1600-emulated"),
-    ("controller exception", "sim"),
-    ("controller exception", "das1600-emulated"),
-    ("e-stop in a run", "sim"),
-    ("e-stop in a run", "das1600-emulated"),
-    ("e-stop in an identification", "sim"),
-    ("e-stop in an identification", "das1600-emulated"),
+FAULTS = [
+    "daq read error",
+    "daq write error",
+    "conversion stalls",
+    "controller exception",
+    "e-stop in a run",
+    "e-stop in an identification",
 ]
+CASES = [(fault, backend) for fault in FAULTS for backend in ("sim", "das1600-emulated")]
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,7 @@ from backend.simulation.reference import Reference
 from backend.worker import HardwareWorker, SelectController, WorkerConfig
 from backend.worker.ring import FLAG_ESTOP
 from hardware.daq import DaqConfig, EmulatedDas1600, EmulatedDas1600Daq, EmulatedRig
-from hardware.daq.sim import build_plant
+from hardware.daq.sim import SimDaq, build_plant
 
 FLEXLAB = str(Path(sys.executable).with_name("flexlab"))
 PERIOD_S = 0.003
@@ -77,48 +77,60 @@ def start_long_run(client) -> tuple[int, float]:
 # -- worker killed -----------------------------------------------------------------------------
 
 
-def test_worker_killed_the_backend_zeroes_the_card_within_100_ms():
-    """The backend's own path to the card (the same emulated card object the test reads)."""
+def held_outputs(backend):
+    """The backend's own path to the outputs, holding what they held when the worker died
+    mid-run: (safe_daq for HardwareWorker, predicate "the outputs are zero now")."""
     daq_config = DaqConfig()
+    if backend == "sim":
+        daq = SimDaq(daq_config, build_plant(daq_config.sim, daq_config.calibration))
+        daq.commanded_current_a = 1.5
+        return (lambda: daq), lambda: daq.commanded_current_a == 0.0 and not daq.is_open
     card = EmulatedDas1600(dac_range_v=daq_config.das1600.dac_range_v)
+    card.dac_codes = [3000, 4095]
 
     def safe_daq():
         rig = EmulatedRig(card, build_plant(daq_config.sim, daq_config.calibration), daq_config)
         return EmulatedDas1600Daq(daq_config, rig)
 
-    config = WorkerConfig(
-        backend="das1600-emulated", realtime=False, max_consecutive_overruns=10_000
-    )
+    return safe_daq, lambda: card.dac_codes == [0, 0]
+
+
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_worker_killed_the_backend_zeroes_the_outputs_within_100_ms(backend):
+    """The backend's own path to the outputs (the same DAQ / card object the test reads)."""
+    safe_daq, zero = held_outputs(backend)
+    config = WorkerConfig(backend=backend, realtime=False, max_consecutive_overruns=10_000)
     worker = HardwareWorker(config, safe_daq=safe_daq)
     worker.start()
     try:
         worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
         run_id = worker.start_run(Reference("step", 30.0))
         wait_for(lambda: worker.run(run_id) is not None, what="the run")
-        card.dac_codes = [3000, 4095]  # what the card holds when the worker dies mid-run
+        assert not zero()
         killed = time.monotonic()
         os.kill(worker.pid, signal.SIGKILL)
-        wait_for(lambda: card.dac_codes == [0, 0], timeout_s=10.0, what="zero", every_s=0.0005)
+        wait_for(zero, timeout_s=10.0, what="zero", every_s=0.0005)
         zeroed_ms = (time.monotonic() - killed) * 1e3
         record = worker.wait_for_run(run_id, timeout_s=10.0)
     finally:
         worker.stop()
     assert record.status == "aborted" and "worker died" in record.reason
-    FIGURES["worker SIGKILL (das1600-emulated): card zeroed by the backend"] = {
+    FIGURES[f"worker SIGKILL ({backend}): outputs zeroed by the backend"] = {
         "time_to_zero_current_ms": round(zeroed_ms, 1),
         "samples_lost": record.lost,
         "samples_recorded": len(record.samples),
     }
     assert record.lost == 0  # every published sample is in the record
-    assert zeroed_ms < 1000.0  # typically ~20 ms (one supervisor poll); 100 ms is the bar
+    assert zeroed_ms < 100.0  # the issue's bar; typically ~20 ms (one supervisor poll)
 
 
+@pytest.mark.parametrize("hardware", ["sim", "das1600-emulated"])
 def test_worker_killed_in_the_app_the_run_is_stored_aborted_and_a_restart_is_clean(
-    tmp_path,
+    tmp_path, hardware
 ):
     db_path = tmp_path / "flexlab.db"
     with (
-        served_app(tmp_path, hardware="das1600-emulated") as (base_url, app),
+        served_app(tmp_path, hardware=hardware) as (base_url, app),
         httpx.Client(base_url=base_url, timeout=30.0) as client,
     ):
         run_id, _ = start_long_run(client)
@@ -140,13 +152,13 @@ def test_worker_killed_in_the_app_the_run_is_stored_aborted_and_a_restart_is_cle
     assert refused.status_code == 503
     assert stored == len(record.samples) > 0 and record.lost == 0
     assert integrity(db_path) == "ok"
-    FIGURES["worker SIGKILL (das1600-emulated): app"] = {
+    FIGURES[f"worker SIGKILL ({hardware}): app"] = {
         "samples_lost": len(record.samples) - stored + record.lost,
         "samples_stored": stored,
     }
     # Restart on the same database: a clean worker, the run stays aborted with its data.
     with (
-        served_app(tmp_path, hardware="das1600-emulated") as (base_url, _app),
+        served_app(tmp_path, hardware=hardware) as (base_url, _app),
         httpx.Client(base_url=base_url, timeout=30.0) as client,
     ):
         assert client.get("/api/health").json()["status"] == "ok"

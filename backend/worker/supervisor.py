@@ -9,10 +9,10 @@
     worker.status()                                  # backend, E-stop, controller, run, timing
     worker.stop()
 
-A supervisor thread (every `poll_s`) drains the worker's events, assembles runs from the
-ring, and checks that the process lives. If it died, the backend opens the DAQ's safe path
-itself (open zeroes the outputs, close zeroes them again), aborts the active run with the
-data that arrived, and reports it in `status()`.
+A supervisor thread (every `poll_s`, and at once when the process ends) drains the
+worker's events, assembles runs from the ring, and checks that the process lives. If it
+died, the backend opens the DAQ's safe path itself (open zeroes the outputs, close zeroes
+them again), aborts the active run with the data that arrived, and reports it in `status()`.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import logging
 import multiprocessing
+import multiprocessing.connection
 import os
 import queue
 import threading
@@ -50,7 +51,8 @@ class HardwareWorker:
     """Starts, feeds, reads and supervises one hardware worker process.
 
     `safe_daq` builds the (unopened) DAQ the backend opens to zero the outputs when the
-    worker died; by default the configured backend.
+    worker died; by default the configured backend. It is built at `start`, so the death
+    path only opens and closes it.
     """
 
     def __init__(
@@ -82,6 +84,7 @@ class HardwareWorker:
         """Spawn the worker and wait until its loop runs; WorkerStartupError if it cannot."""
         if self._process is not None:
             raise RuntimeError("the hardware worker is already started")
+        self._safe = self._safe_daq()  # built now (touches nothing): the death path only opens
         self._ring = SampleRing.create(self.config.ring_capacity)
         self._commands = self._context.Queue()
         self._events = self._context.Queue()
@@ -226,12 +229,15 @@ class HardwareWorker:
     # -- supervision ---------------------------------------------------------------------
 
     def _supervise(self) -> None:
+        """Drain every `poll_s`; the process's sentinel wakes it at once when it dies."""
+        sentinel = self._process.sentinel
         while not self._stopping:
-            self._drain()
-            if not self._process.is_alive() and not self._stopping:
-                self._worker_died()
+            if not self._process.is_alive():
+                if not self._stopping:
+                    self._worker_died()  # zeroes first, then drains
                 return
-            time.sleep(self._poll_s)
+            self._drain()
+            multiprocessing.connection.wait([sentinel], self._poll_s)
 
     def _drain(self) -> None:
         """Events, then every new sample, into the recorder and the state."""
@@ -278,7 +284,7 @@ class HardwareWorker:
         """Zero the outputs through the DAQ ourselves; abort the run; report."""
         code = self._process.exitcode
         try:
-            with self._safe_daq():
+            with self._safe:
                 pass
             zeroed, error = True, None
         except DaqError as exc:

@@ -7,14 +7,12 @@ bench: sensors wired to A/D inputs, the amplifier reading the D/A and digital ou
 
 Faults are behaviours of the card, for the safety tests: `stall_conversions` (the busy
 bit never clears), `board_id` (a different card), `fail_io` (port accesses fail with the
-OSError the kernel would raise).
+OSError the kernel would raise) — the model `InjectedFaults` shares with the simulator.
 """
 
 from __future__ import annotations
 
-import errno
 import math
-import os
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -24,6 +22,7 @@ import numpy as np
 from hardware.daq import das1600 as reg
 from hardware.daq.config import GAIN_RANGES_V, DaqConfig
 from hardware.daq.das1600 import Das1600Daq
+from hardware.daq.faults import InjectedFaults
 from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
 
 if TYPE_CHECKING:
@@ -34,7 +33,7 @@ EXTENDED_FIRST, EXTENDED_LAST = 0x400, 0x407
 FLOATING_BUS = 0xFF
 
 
-class EmulatedDas1600:
+class EmulatedDas1600(InjectedFaults):
     """Register bank of a DAS-1601/1602 at `base_address`; implements `PortIO`.
 
     Pin voltages are `input_volts[channel]`. A conversion samples the selected channel
@@ -77,31 +76,7 @@ class EmulatedDas1600:
         self._busy_reads_left = 0
         self._pending = (0, 0)
         self._data_low = self._data_high = 0
-        self.stall_conversions = False
-        self._io_errors_skip = 0
-        self._io_errors_left = 0
-        self._io_errno = errno.EIO
         self.port_log: list[tuple[str, int, int]] | None = [] if record else None
-
-    # -- faults --------------------------------------------------------------------------
-
-    def fail_io(
-        self, after_accesses: int = 0, count: int | None = 1, error: int = errno.EIO
-    ) -> None:
-        """Let `count` port accesses (None: all) fail with OSError(`error`) after some succeed."""
-        self._io_errors_skip = after_accesses
-        self._io_errors_left = -1 if count is None else count
-        self._io_errno = error
-
-    def _access(self, port: int) -> None:
-        if self._io_errors_left == 0:
-            return
-        if self._io_errors_skip > 0:
-            self._io_errors_skip -= 1
-            return
-        if self._io_errors_left > 0:
-            self._io_errors_left -= 1
-        raise OSError(self._io_errno, f"{os.strerror(self._io_errno)} (I/O port 0x{port:X})")
 
     # -- what the outputs drive ----------------------------------------------------------
 

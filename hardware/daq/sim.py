@@ -1,4 +1,8 @@
-"""The simulator backend: the plant stepped one period per `write`, read without an A/D card."""
+"""The simulator backend: the plant stepped one period per `write`, read without an A/D card.
+
+It fails on purpose like the emulated card (`InjectedFaults`): an access is a `read`, a
+`write` or a zeroing of the outputs; `stall_conversions` makes a read time out as the
+DAS-1600 driver's stuck busy poll would."""
 
 from __future__ import annotations
 
@@ -8,7 +12,8 @@ import numpy as np
 
 from hardware.daq.base import Daq
 from hardware.daq.config import DaqConfig, SimConfig
-from hardware.daq.errors import SelfCheckError
+from hardware.daq.errors import ConversionTimeoutError, SelfCheckError
+from hardware.daq.faults import InjectedFaults
 from hardware.params import SAMPLE_PERIOD_S
 from hardware.plant import Plant, PlantOptions
 from hardware.sensors import SensorCalibration
@@ -21,7 +26,7 @@ def build_plant(sim: SimConfig, calibration: SensorCalibration) -> Plant:
     return Plant(model, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
 
 
-class SimDaq(Daq):
+class SimDaq(InjectedFaults, Daq):
     """Backend `sim`: `read` returns the plant's A/D volts, `write` steps the plant.
 
     The plant's own options decide noise and 12-bit quantisation of the inputs; the
@@ -42,14 +47,21 @@ class SimDaq(Daq):
             raise SelfCheckError(f"sim: the plant's sensor outputs are not finite: {volts}")
 
     def _read_volts(self, volts: np.ndarray) -> None:
+        self._access("sim: reading the inputs")
+        if self.stall_conversions:
+            raise ConversionTimeoutError(
+                "sim: A/D conversion of channel 0 did not finish (conversions stalled)"
+            )
         np.copyto(volts, self.plant.volts)
 
     def _write_current(self, current_a: float) -> float:
+        self._access("sim: writing the current")
         self.plant.step(current_a)
         return self.plant.applied_current
 
     def _zero_outputs(self) -> None:
         """Nothing is held between periods: the next `write` decides the current."""
+        self._access("sim: zeroing the outputs")
 
     def _release(self) -> None:
         """The plant stays (a reopened sim continues where it was)."""
