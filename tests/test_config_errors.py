@@ -3,6 +3,7 @@ traceback, and no hardware worker left behind. Each case is a real `flexlab serv
 process; the processes it may have spawned are found afterwards by a marker in their
 environment (a spawned worker inherits it)."""
 
+import json
 import os
 import socket
 import subprocess
@@ -12,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from backend.app.settings import Settings
+from backend.app.settings import REQUIRED_CALIBRATION, Settings
 from backend.cli import main
+from hardware.sensors import SensorCalibration
 
 FLEXLAB = str(Path(sys.executable).with_name("flexlab"))
 CODE_UNDER_TEST = {"PYTHONPATH": str(Path(__file__).resolve().parents[1])}
@@ -57,11 +59,11 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def assert_one_clear_line(status, output, leftover, *words):
+def assert_one_clear_line(status, output, leftover, *words, command="serve"):
     assert status == 1, output
     assert "Traceback" not in output and 'File "' not in output, output
     errors = [line for line in output.splitlines() if "error:" in line.lower()]
-    assert len(errors) == 1 and errors[0].startswith("flexlab serve: error: "), output
+    assert len(errors) == 1 and errors[0].startswith(f"flexlab {command}: error: "), output
     for word in words:
         assert word in errors[0], (word, errors[0])
     assert leftover == [], f"processes left running: {leftover}"
@@ -77,13 +79,22 @@ BAD_SETTINGS = [
     ({"FLEXLAB_CALIBRATION": '{"angle_v_per_rad": "x"}'}, ["FLEXLAB_CALIBRATION"]),
     ({"FLEXLAB_CALIBRATION": "[1, 2]"}, ["FLEXLAB_CALIBRATION"]),
     ({"FLEXLAB_HARDWARE": "labjack"}, ["FLEXLAB_HARDWARE"]),
+    ({"FLEXLAB_HARDWARE": "das1600"}, ["FLEXLAB_CALIBRATION", "das1600", "angle_v_per_rad"]),
+    (
+        {"FLEXLAB_HARDWARE": "das1600", "FLEXLAB_CALIBRATION": '{"angle_v_per_rad": 2}'},
+        ["FLEXLAB_CALIBRATION", "missing speed_v_per_rad_s"],
+    ),
+    (
+        {"FLEXLAB_HARDWARE": "das1600", "FLEXLAB_CALIBRATION": '{"tip_v_per_rad": 2}'},
+        ["FLEXLAB_CALIBRATION", "tip_v_per_rad"],
+    ),
     ({"FLEXLAB_HOST": "no-such-host.invalid"}, ["FLEXLAB_HOST"]),
     ({"FLEXLAB_HOST": "0.0.0.0"}, ["FLEXLAB_OPERATOR_TOKEN", "0.0.0.0"]),
 ]
 
 
 @pytest.mark.parametrize(
-    ("env", "words"), BAD_SETTINGS, ids=[next(iter(env.values())) for env, _ in BAD_SETTINGS]
+    ("env", "words"), BAD_SETTINGS, ids=[" ".join(env.values()) for env, _ in BAD_SETTINGS]
 )
 def test_a_bad_setting_is_one_line_naming_the_variable(tmp_path, monkeypatch, capsys, env, words):
     """In this process (the settings are checked before anything starts)."""
@@ -98,6 +109,40 @@ def test_a_bad_setting_is_one_line_naming_the_variable(tmp_path, monkeypatch, ca
 def test_empty_calibration_means_the_default(monkeypatch):
     monkeypatch.setenv("FLEXLAB_CALIBRATION", "")
     assert Settings().calibration == {}
+
+
+@pytest.mark.parametrize("hardware", ["sim", "das1600-emulated"])
+def test_the_simulated_rigs_keep_the_default_calibration(hardware):
+    daq = Settings(hardware=hardware).daq_config()
+    assert daq.calibration == SensorCalibration()
+
+
+def test_the_real_rig_takes_its_calibration_offsets_defaulting_to_zero():
+    gains = {name: 1.5 for name in REQUIRED_CALIBRATION}
+    daq = Settings(hardware="das1600", calibration=gains).daq_config()
+    assert daq.calibration == SensorCalibration(**gains)
+
+
+LOOP_CASES = [
+    (
+        "das1600-emulated",
+        {"FLEXLAB_DAS1600_BASE_ADDRESS": "0x123"},
+        ["FLEXLAB_DAS1600_BASE_ADDRESS", "0x123"],
+    ),
+    ("das1600", {}, ["FLEXLAB_CALIBRATION", "das1600"]),
+]
+
+
+@pytest.mark.parametrize(("backend", "env", "words"), LOOP_CASES, ids=["address", "calibration"])
+def test_flexlab_loop_refuses_the_settings_the_server_refuses(
+    tmp_path, monkeypatch, capsys, backend, env, words
+):
+    for name, value in environment(tmp_path, "in-process", env).items():
+        if name.startswith("FLEXLAB_"):
+            monkeypatch.setenv(name, value)
+    status = main(["loop", "--backend", backend, "--duration", "0.1"])
+    captured = capsys.readouterr()
+    assert_one_clear_line(status, captured.out + captured.err, [], *words, command="loop")
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +160,10 @@ def served(tmp_path_factory):
             "FLEXLAB_DATABASE_URL": f"postgresql://flexlab:s3cret@127.0.0.1:{free_port()}/x"
         },
         "port in use": {"FLEXLAB_PORT": str(port)},
-        "das1600 cannot open": {"FLEXLAB_HARDWARE": "das1600"},
+        "das1600 cannot open": {
+            "FLEXLAB_HARDWARE": "das1600",
+            "FLEXLAB_CALIBRATION": json.dumps(dict.fromkeys(REQUIRED_CALIBRATION, 2.0)),
+        },
     }
     started = {}
     for name, env in cases.items():

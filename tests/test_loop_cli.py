@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from backend.cli import main
+from backend.app.settings import REQUIRED_CALIBRATION
+from backend.cli import main, parser
+from backend.cli.loop import worker_config
 
 
 def test_loop_prints_the_run_metrics_and_timing_as_json(capsys, tmp_path):
@@ -32,7 +34,18 @@ def test_loop_prints_the_run_metrics_and_timing_as_json(capsys, tmp_path):
     np.testing.assert_allclose(table[:, 0], np.arange(201) * 0.003, atol=1e-9)
 
 
-def test_das1600_without_dev_port_is_one_clear_line(capsys):
+def test_loop_takes_the_daq_settings_of_the_server(monkeypatch, capsys):
+    """FLEXLAB_DAS1600_BASE_ADDRESS reaches the card: the emulated one decodes only it."""
+    monkeypatch.setenv("FLEXLAB_DAS1600_BASE_ADDRESS", "0x320")
+    args = parser().parse_args(["loop", "--backend", "das1600-emulated"])
+    assert worker_config(args).daq.das1600.base_address == 0x320
+    argv = ["loop", "--backend", "das1600-emulated", "--duration", "0.3", "--json"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "completed"
+
+
+def test_das1600_without_dev_port_is_one_clear_line(capsys, monkeypatch):
+    monkeypatch.setenv("FLEXLAB_CALIBRATION", json.dumps(dict.fromkeys(REQUIRED_CALIBRATION, 2.0)))
     assert main(["loop", "--backend", "das1600", "--duration", "0.1"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1

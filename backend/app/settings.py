@@ -6,7 +6,7 @@ import dataclasses
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BeforeValidator, Field, field_validator
+from pydantic import BeforeValidator, Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.storage.database import DEFAULT_DATABASE_URL
@@ -19,6 +19,15 @@ from hardware.sensors import SensorCalibration
 def _integer_any_base(value: Any) -> Any:
     """'0x300', '768' or 768 -> 768."""
     return int(value, 0) if isinstance(value, str) else value
+
+
+REQUIRED_CALIBRATION = (
+    "angle_v_per_rad",
+    "speed_v_per_rad_s",
+    "base_strain_v_per_v",
+    "second_strain_v_per_v",
+)
+"""The gains a real rig's FLEXLAB_CALIBRATION must give (the offsets default to 0 V)."""
 
 
 class Settings(BaseSettings):
@@ -37,7 +46,8 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     das1600_base_address: Annotated[int, BeforeValidator(_integer_any_base)] = 0x300
     das1600_model: Literal["1601", "1602"] = "1602"
-    calibration: dict[str, float] = Field(default_factory=dict)
+    calibration: dict[str, float] = Field(default_factory=dict, validate_default=True)
+    """Required on `das1600` (at least the four gains); the simulated rigs default it."""
     sim_payload_g: int = 0
     sim_seed: int = 0
     realtime: bool = True
@@ -47,12 +57,21 @@ class Settings(BaseSettings):
 
     @field_validator("calibration")
     @classmethod
-    def _known_calibration_fields(cls, value: dict[str, float]) -> dict[str, float]:
+    def _known_calibration_fields(
+        cls, value: dict[str, float], info: ValidationInfo
+    ) -> dict[str, float]:
         try:
             SensorCalibration(**value)  # unknown names and bad values raise, naming them
         except TypeError as exc:  # an unknown name: say which names there are
             known = ", ".join(f.name for f in dataclasses.fields(SensorCalibration))
             raise ValueError(f"{exc.args[0].split('() ')[-1]} (known: {known})") from None
+        missing = [name for name in REQUIRED_CALIBRATION if name not in value]
+        if info.data.get("hardware") == "das1600" and missing:
+            raise ValueError(
+                "the das1600 hardware needs the rig's calibration, not the simulator's"
+                f" defaults: missing {', '.join(missing)} (JSON, e.g."
+                f' {{"angle_v_per_rad": 2.0, ...}}; offsets default to 0 V)'
+            )
         return value
 
     @field_validator("sim_payload_g")
@@ -77,15 +96,18 @@ class Settings(BaseSettings):
         """The simulated payload; None on the real rig (the operator says what is mounted)."""
         return self.sim_payload_g if self.simulated else None
 
-    def worker_config(self) -> WorkerConfig:
-        daq = DaqConfig(
+    def daq_config(self) -> DaqConfig:
+        """The DAQ configuration of every backend: the server's and `flexlab loop`'s."""
+        return DaqConfig(
             calibration=SensorCalibration(**self.calibration),
             das1600=Das1600Config(base_address=self.das1600_base_address, model=self.das1600_model),
             sim=SimConfig(payload_g=self.sim_payload_g, seed=self.sim_seed),
         )
+
+    def worker_config(self) -> WorkerConfig:
         return WorkerConfig(
             backend=self.hardware,
-            daq=daq,
+            daq=self.daq_config(),
             realtime=self.realtime,
             max_consecutive_overruns=self.watchdog_overruns,
         )

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from backend.cli.gains import controller_from_args, gains_from_args
+from backend.cli.serve import load_settings
 from backend.cli.simulate import (
     add_controller_arguments,
     add_plant_arguments,
@@ -20,7 +21,7 @@ from backend.simulation.metrics import step_metrics
 from backend.simulation.reference import Reference
 from backend.worker import HardwareWorker, SelectController, WorkerConfig, WorkerStartupError
 from backend.worker.recorder import RunRecord
-from hardware.daq import BACKENDS, DaqConfig, SimConfig
+from hardware.daq import BACKENDS, SimConfig
 from hardware.params import payload_model
 
 TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
@@ -39,11 +40,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def worker_config(args: argparse.Namespace) -> WorkerConfig:
-    """The plant flags apply to the simulated backends (sim, das1600-emulated)."""
-    calibration = DaqConfig().calibration
-    options = dataclasses.replace(plant_options(args), calibration=calibration)
+    """The DAQ as the server configures it (`FLEXLAB_*` settings, `--backend` as
+    FLEXLAB_HARDWARE); the plant flags apply to the simulated backends."""
+    daq = load_settings({"hardware": args.backend}).daq_config()
+    options = dataclasses.replace(plant_options(args), calibration=daq.calibration)
     sim = SimConfig(payload_g=args.payload, seed=args.seed, plant_options=options)
-    return WorkerConfig(backend=args.backend, daq=DaqConfig(calibration=calibration, sim=sim))
+    return WorkerConfig(backend=args.backend, daq=dataclasses.replace(daq, sim=sim))
 
 
 def report(args: argparse.Namespace, record: RunRecord) -> dict:
