@@ -7,7 +7,9 @@ runs) for FLEXLAB_BENCH_LOAD_S seconds (default 60). Figures: samples dropped fo
 connected fast viewers (target 0), what the slow clients lost or whether they were closed
 (they must not slow the others), sample-to-viewer latency p95/p99 (relative to the
 fastest delivery), REST latency p95, and the loop's lateness p99 (worst 10 s window,
-target <= 0.5 ms) and overruns. Traffic stays on this machine, bounded in time.
+target <= 0.5 ms) and overruns, first for FLEXLAB_BENCH_BASELINE_S seconds (default 20)
+with no viewers and no requests on the same server, so "p99 unchanged" is a ratio within
+one run. Traffic stays on this machine, bounded in time.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ SLOW_READ_INTERVAL_S = 0.5
 SLOW_RCVBUF_BYTES = 4096
 REST_PER_S = 20.0
 DURATION_S = float(os.environ.get("FLEXLAB_BENCH_LOAD_S", "60"))
+BASELINE_S = float(os.environ.get("FLEXLAB_BENCH_BASELINE_S", "20"))
 
 
 async def _slow_client(url: str, port: int, stop_at: float) -> dict:
@@ -106,6 +109,7 @@ async def _loop_timing(base: str, stop_at: float) -> list[dict]:
 
 
 async def _measure(base: str) -> dict:
+    baseline = await _loop_timing(base, time.monotonic() + BASELINE_S)
     stop_at = time.monotonic() + DURATION_S
     ws_url = base.replace("http", "ws") + "/ws/live"
     fast = [_client(ws_url, stop_at) for _ in range(VIEWERS)]
@@ -118,6 +122,12 @@ async def _measure(base: str) -> dict:
     delays = np.concatenate([np.subtract(c[2], c[3]) for c in viewers])
     relative = delays - delays.min()
     received = [c[0] for c in viewers]
+    loaded_p99 = max(w["lateness_p99_ms"] for w in windows)
+    baseline_p99 = max(w["lateness_p99_ms"] for w in baseline)
+    print(
+        f"loop lateness p99 (worst 10 s): {baseline_p99:.3f} ms without load,"
+        f" {loaded_p99:.3f} ms under load (x{loaded_p99 / baseline_p99:.2f})"
+    )
     return {
         "duration_s": DURATION_S,
         "viewers": VIEWERS,
@@ -140,7 +150,11 @@ async def _measure(base: str) -> dict:
         "rest_requests_per_s": requests / DURATION_S,
         "rest_latency_p95_ms": float(np.percentile(latencies, 95) * 1e3),
         "rest_5xx": errors,
-        "loop_lateness_p99_ms_worst_10s": max(w["lateness_p99_ms"] for w in windows),
+        "baseline_s": BASELINE_S,
+        "loop_lateness_p99_ms_baseline_worst_10s": baseline_p99,
+        "loop_lateness_max_ms_baseline": max(w["lateness_max_ms"] for w in baseline),
+        "loop_lateness_p99_ms_worst_10s": loaded_p99,
+        "loop_lateness_p99_load_over_baseline": round(loaded_p99 / baseline_p99, 2),
         "loop_lateness_max_ms": max(w["lateness_max_ms"] for w in windows),
         "loop_overruns_worst_10s": max(w["overruns"] for w in windows),
     }
