@@ -79,6 +79,13 @@ BAD_SETTINGS = [
     ({"FLEXLAB_CALIBRATION": '{"angle_v_per_rad": "x"}'}, ["FLEXLAB_CALIBRATION"]),
     ({"FLEXLAB_CALIBRATION": "[1, 2]"}, ["FLEXLAB_CALIBRATION"]),
     ({"FLEXLAB_HARDWARE": "labjack"}, ["FLEXLAB_HARDWARE"]),
+    ({"FLEXLAB_DAS1600_CHANNELS": '{"angle": 1}'}, ["FLEXLAB_DAS1600_CHANNELS", "four different"]),
+    ({"FLEXLAB_DAS1600_CHANNELS": '{"pot": 0}'}, ["FLEXLAB_DAS1600_CHANNELS", "pot", "known"]),
+    ({"FLEXLAB_DAS1600_CHANNELS": '{"angle": 16}'}, ["FLEXLAB_DAS1600_CHANNELS", "0..15"]),
+    ({"FLEXLAB_DAS1600_DAC_RANGE_V": "[0, 7]"}, ["FLEXLAB_DAS1600_DAC_RANGE_V", "(0.0, 10.0)"]),
+    ({"FLEXLAB_MOTOR": '{"direction": "sideways"}'}, ["FLEXLAB_MOTOR", "sideways"]),
+    ({"FLEXLAB_MOTOR": '{"amps_per_volt": 0.1}'}, ["FLEXLAB_MOTOR", "D/A range"]),
+    ({"FLEXLAB_MOTOR": '{"throttle": 1}'}, ["FLEXLAB_MOTOR", "throttle", "known"]),
     ({"FLEXLAB_HARDWARE": "das1600"}, ["FLEXLAB_CALIBRATION", "das1600", "angle_v_per_rad"]),
     (
         {"FLEXLAB_HARDWARE": "das1600", "FLEXLAB_CALIBRATION": '{"angle_v_per_rad": 2}'},

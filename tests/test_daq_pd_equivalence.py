@@ -5,6 +5,7 @@ within the quantisation when it does not."""
 import numpy as np
 import pytest
 
+from backend.app.settings import Settings
 from backend.control.base import ANGLE, REFERENCE, new_sample
 from backend.control.pd import PD, PDGains
 from hardware.daq import (
@@ -74,6 +75,13 @@ CONFIGS = {
         motor=MotorOutput(direction="digital", direction_bit=1, positive_is_high=False),
         das1600=Das1600Config(dac_range_v=(-10.0, 10.0), base_address=0x280),
     ),
+    "rewired-by-the-settings": Settings(
+        hardware="das1600-emulated",
+        das1600_base_address="0x2A0",
+        das1600_channels={"angle": 7, "speed": 2, "base_strain": 0, "second_strain": 5},
+        das1600_dac_range_v=(-5.0, 5.0),
+        motor={"direction": "digital", "direction_bit": 3, "amps_per_volt": 1.0},
+    ).daq_config(),
 }
 
 

@@ -12,6 +12,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from backend.storage.database import DEFAULT_DATABASE_URL
 from backend.worker import WorkerConfig
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
+from hardware.daq.config import ChannelMap, MotorOutput
 from hardware.params import PAYLOADS
 from hardware.sensors import SensorCalibration
 
@@ -46,6 +47,12 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     das1600_base_address: Annotated[int, BeforeValidator(_integer_any_base)] = 0x300
     das1600_model: Literal["1601", "1602"] = "1602"
+    das1600_channels: dict[str, int] = Field(default_factory=dict, validate_default=True)
+    """The A/D input of each sensor (`ChannelMap`: angle, speed, base_strain, second_strain)."""
+    das1600_dac_range_v: tuple[float, float] = (0.0, 10.0)
+    """The D/A jumper range (`Das1600Config.dac_range_v`)."""
+    motor: dict[str, Any] = Field(default_factory=dict, validate_default=True)
+    """Amps to command volts and the direction signal (`MotorOutput` fields)."""
     calibration: dict[str, float] = Field(default_factory=dict, validate_default=True)
     """Required on `das1600` (at least the four gains); the simulated rigs default it."""
     sim_payload_g: int = 0
@@ -60,11 +67,7 @@ class Settings(BaseSettings):
     def _known_calibration_fields(
         cls, value: dict[str, float], info: ValidationInfo
     ) -> dict[str, float]:
-        try:
-            SensorCalibration(**value)  # unknown names and bad values raise, naming them
-        except TypeError as exc:  # an unknown name: say which names there are
-            known = ", ".join(f.name for f in dataclasses.fields(SensorCalibration))
-            raise ValueError(f"{exc.args[0].split('() ')[-1]} (known: {known})") from None
+        _built(SensorCalibration, value)
         missing = [name for name in REQUIRED_CALIBRATION if name not in value]
         if info.data.get("hardware") == "das1600" and missing:
             raise ValueError(
@@ -72,6 +75,27 @@ class Settings(BaseSettings):
                 f" defaults: missing {', '.join(missing)} (JSON, e.g."
                 f' {{"angle_v_per_rad": 2.0, ...}}; offsets default to 0 V)'
             )
+        return value
+
+    @field_validator("das1600_channels")
+    @classmethod
+    def _valid_channels(cls, value: dict[str, int]) -> dict[str, int]:
+        _built(ChannelMap, value)
+        return value
+
+    @field_validator("das1600_dac_range_v")
+    @classmethod
+    def _valid_dac_range(cls, value: tuple[float, float]) -> tuple[float, float]:
+        Das1600Config(dac_range_v=value)
+        return value
+
+    @field_validator("motor")
+    @classmethod
+    def _valid_motor(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        motor = _built(MotorOutput, value)
+        dac_range = info.data.get("das1600_dac_range_v")
+        if dac_range is not None:  # the motor's volts must fit the D/A range
+            DaqConfig(motor=motor, das1600=Das1600Config(dac_range_v=dac_range))
         return value
 
     @field_validator("sim_payload_g")
@@ -100,7 +124,13 @@ class Settings(BaseSettings):
         """The DAQ configuration of every backend: the server's and `flexlab loop`'s."""
         return DaqConfig(
             calibration=SensorCalibration(**self.calibration),
-            das1600=Das1600Config(base_address=self.das1600_base_address, model=self.das1600_model),
+            motor=MotorOutput(**self.motor),
+            das1600=Das1600Config(
+                base_address=self.das1600_base_address,
+                model=self.das1600_model,
+                channels=ChannelMap(**self.das1600_channels),
+                dac_range_v=self.das1600_dac_range_v,
+            ),
             sim=SimConfig(payload_g=self.sim_payload_g, seed=self.sim_seed),
         )
 
@@ -111,3 +141,13 @@ class Settings(BaseSettings):
             realtime=self.realtime,
             max_consecutive_overruns=self.watchdog_overruns,
         )
+
+
+def _built(kind: type, value: dict[str, Any]) -> Any:
+    """The dataclass `kind` from `value`; its own ValueError for a bad value, and one naming
+    the known fields for an unknown name."""
+    try:
+        return kind(**value)
+    except TypeError as exc:
+        known = ", ".join(f.name for f in dataclasses.fields(kind))
+        raise ValueError(f"{exc.args[0].split('() ')[-1]} (known: {known})") from None
