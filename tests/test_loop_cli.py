@@ -8,6 +8,7 @@ import pytest
 from backend.app.settings import REQUIRED_CALIBRATION
 from backend.cli import main, parser
 from backend.cli.loop import worker_config
+from backend.control.pd import PDGains
 
 
 def test_loop_prints_the_run_metrics_and_timing_as_json(capsys, tmp_path):
@@ -42,6 +43,18 @@ def test_loop_takes_the_daq_settings_of_the_server(monkeypatch, capsys):
     argv = ["loop", "--backend", "das1600-emulated", "--duration", "0.3", "--json"]
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["status"] == "completed"
+
+
+def test_a_safety_trip_aborts_the_run_and_exits_1(capsys):
+    """250 deg is beyond the worker's +-180 deg soft limit: the run is aborted on the way,
+    the report says why, and the command fails (the gains in effect are reported)."""
+    argv = ["loop", "--step-deg", "250", "--duration", "3", "--json", "--no-noise"]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    assert data["status"] == "aborted" and "angle soft limit" in data["reason"]
+    assert data["gains"] == vars(PDGains())
+    assert captured.err.startswith("flexlab loop: error: the run was aborted: angle soft limit")
 
 
 def test_das1600_without_dev_port_is_one_clear_line(capsys, monkeypatch):

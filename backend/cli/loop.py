@@ -13,10 +13,12 @@ from backend.cli.simulate import (
     add_controller_arguments,
     add_plant_arguments,
     add_run_arguments,
+    gains_of,
     plant_options,
     print_report,
     write_csv,
 )
+from backend.control.base import Controller
 from backend.simulation.metrics import step_metrics
 from backend.simulation.reference import Reference
 from backend.worker import HardwareWorker, SelectController, WorkerConfig, WorkerStartupError
@@ -48,7 +50,7 @@ def worker_config(args: argparse.Namespace) -> WorkerConfig:
     return WorkerConfig(backend=args.backend, daq=dataclasses.replace(daq, sim=sim))
 
 
-def report(args: argparse.Namespace, record: RunRecord) -> dict:
+def report(args: argparse.Namespace, controller: Controller, record: RunRecord) -> dict:
     dt = WorkerConfig().period_s
     metrics = step_metrics(
         dt,
@@ -62,7 +64,7 @@ def report(args: argparse.Namespace, record: RunRecord) -> dict:
         "backend": args.backend,
         "payload_g": args.payload,
         "controller": record.controller,
-        "gains": record.gains,
+        "gains": gains_of(controller),  # the gains in effect, defaults included
         "step_deg": args.step_deg,
         "duration_s": args.duration,
         "status": record.status,
@@ -74,7 +76,7 @@ def report(args: argparse.Namespace, record: RunRecord) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     config = worker_config(args)
-    controller_from_args(args, payload_model(args.payload))  # a bad gain names its flag
+    controller = controller_from_args(args, payload_model(args.payload))  # bad gain: its flag
     select = SelectController(args.controller, gains_from_args(args))
     worker = HardwareWorker(config)
     try:
@@ -92,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         worker.stop()
     if args.csv:
         write_csv(args.csv, record.table())
-    print_report(report(args, record), args.json)
+    print_report(report(args, controller, record), args.json)
     if record.status != "completed":
         print(f"flexlab loop: error: the run was {record.status}: {record.reason}", file=sys.stderr)
         return 1
