@@ -9,6 +9,7 @@ input (test_backlash_hides_the_modes_from_zero_mean_sines shows it).
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
@@ -82,17 +83,39 @@ def test_friction_recovered_within_10_percent():
         assert rel(found.kinetic_a, FRICTION.kinetic_a) < 0.10
 
 
-def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time():
-    """Beyond the thesis: a Schroeder multisine meets the stepped sine's tolerances (3 %
-    frequency, 25 % damping) at 0 g in at most 20 % of its experiment time."""
-    plan = MultisinePlan()
-    result = identify_strain(run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=4)), plan)
-    assert result.experiment_s <= 0.2 * SWEEP.duration_s
-    model = payload_model(0)
-    for fit, true in ((result.base, model.base_modes), (result.second, model.second_modes)):
-        for got, want in zip(fit.modes, true, strict=True):
-            assert rel(got.frequency_hz, want.frequency_hz) < 0.03
-            assert rel(got.damping, want.damping) < 0.25
+def mode_errors(result, payload: int) -> tuple[float, float]:
+    """The worst relative frequency and damping errors of all modes of G_2 and G_3."""
+    model = payload_model(payload)
+    pairs = [
+        (got, want)
+        for fit, true in ((result.base, model.base_modes), (result.second, model.second_modes))
+        for got, want in zip(fit.modes, true, strict=True)
+    ]
+    return (
+        max(rel(g.frequency_hz, w.frequency_hz) for g, w in pairs),
+        max(rel(g.damping, w.damping) for g, w in pairs),
+    )
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time(seed):
+    """Issue 6 acceptance, beyond the thesis: on the same simulator seed (0 g), the
+    Schroeder multisine's worst mode-frequency and damping errors against Tables 2-2/2-3
+    are no worse than the stepped sine's, in at most 20 % of its experiment time.
+
+    Measured (seed 3): 12.0 s vs 391.6 s (3.1 %); frequency 0.14 % vs 0.34 %, damping
+    1.3 % vs 3.5 %. No margin is needed: the multisine's lines all see the full record of
+    whole periods, where each stepped sine sees its own four periods only.
+    """
+    runs = {}
+    for name, plan in (("stepped", SWEEP), ("multisine", MultisinePlan())):
+        result = identify_strain(run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=seed)), plan)
+        runs[name] = (result.experiment_s, *mode_errors(result, 0))
+    print(f"seed {seed}: (experiment s, frequency error, damping error) {runs}")
+    (t_step, f_step, z_step), (t_multi, f_multi, z_multi) = runs["stepped"], runs["multisine"]
+    assert t_multi <= 0.2 * t_step
+    assert f_multi <= f_step and f_step < 0.03
+    assert z_multi <= z_step and z_step < 0.25
 
 
 def test_rig_delay_does_not_bias_the_estimates():
@@ -117,6 +140,51 @@ def test_rig_delay_does_not_bias_the_estimates():
     g1 = payload_model(0).rigid
     for name in ("b1", "a2", "a3"):
         assert rel(getattr(rigid.compensated, name), getattr(g1, name)) < 0.05
+
+
+DELAY_PLAN = algorithm_ii_plan(f_min_hz=5.0, points=40)
+
+
+@pytest.mark.parametrize("late", [0, 1])
+@pytest.mark.parametrize("plan", [DELAY_PLAN, MultisinePlan()], ids=["stepped", "multisine"])
+def test_the_rig_delay_is_found_without_being_given(plan, late):
+    """Issue 6: a recording with 0 or 1 extra tick of delay, analysed without being told
+    it, gives Tables 2-2/2-3 (0 g: every mode's frequency within 3 %, damping within
+    25 %) and reports the delay it found. Ignoring a tick costs 5 % on the 46 Hz mode."""
+    run = run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=3), delay_samples=late)
+    result = identify_strain(run, plan)
+    assert result.delay_samples == late and result.delay_estimated
+    assert set(result.delay_residuals) == {0, 1, 2, 3}
+    assert min(result.delay_residuals, key=result.delay_residuals.get) == late
+    frequency_error, damping_error = mode_errors(result, 0)
+    assert frequency_error < 0.03
+    assert damping_error < 0.25
+
+
+def test_the_dft_cross_check_agrees_with_rls_where_the_signal_is_strong(sweep):
+    """Sec 2.2's RLS estimate and the plain DFT at the excitation frequency agree within
+    5 % (complex, relative) at every point within 10 dB of the output's peak, where the
+    response dwarfs what separates them: slow drift of the strain over a window, which the
+    band-pass removes and the DFT does not. Measured, the same for seeds 3 and 5 (so not
+    noise): at most 1.5 % at 0 g, 4.5 % at 380 g (the 39 Hz point of G_2)."""
+    _, result = sweep
+    fr = result.response
+    for j in range(2):
+        magnitude = np.abs(fr.response[j])
+        strong = fr.valid[j] & (magnitude > magnitude.max() / 10 ** (10 / 20))
+        assert strong.sum() >= 10
+        assert np.max(np.abs(fr.dft[j, strong] / fr.response[j, strong] - 1.0)) < 0.05
+
+
+def test_on_a_multisine_the_dft_is_the_rls_estimate():
+    """A periodic steady state over whole periods: the band-pass is one complex factor per
+    line, cancelling in the ratio, and least squares over whole periods is the DFT; so
+    both estimates agree to rounding at every line."""
+    plan = MultisinePlan(3.0, 60.0, 40, 1.0)
+    fr = identify_strain(
+        run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=4)), plan, delay_samples=0
+    ).response
+    np.testing.assert_allclose(fr.dft, fr.response, rtol=1e-6)
 
 
 def test_backlash_hides_the_modes_from_zero_mean_sines():

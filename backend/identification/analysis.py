@@ -3,7 +3,8 @@
 Every function takes the recorded columns of a run (`Signals`, as `flexlab simulate --csv`
 writes them, or a rig's run) and returns a frozen result. `delay_samples` is the rig's
 delay from a recorded effort to the motor, beyond the zero-order hold (0 for flexlab's own
-loop and simulator, whose sample at tick k is read before effort k is applied).
+loop and simulator, whose sample at tick k is read before effort k is applied; often 1 on
+a rig). The strain analysis estimates it when it is None (`fitting.best_delay`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from backend.identification.fitting import (
     FirstOrderFit,
     ModesFit,
     SecondOrderFit,
+    best_delay,
     fit_first_order,
     fit_modes,
     fit_second_order,
@@ -204,12 +206,20 @@ def _segment_fit(
 
 @dataclass(frozen=True)
 class StrainIdentification:
-    """Algorithm II (Sec 2.2.2): the measured G_2, G_3 points and their mode fits."""
+    """Algorithm II (Sec 2.2.2): the measured G_2, G_3 points and their mode fits.
+
+    `delay_samples`: the rig delay the fits assume, given or (`delay_estimated`) the one
+    of 0 … MAX_DELAY_SAMPLES with the smallest summed residual of both fits, each tried
+    delay's in `delay_residuals`.
+    """
 
     response: FrequencyResponse
     base: ModesFit
     second: ModesFit
     experiment_s: float
+    delay_samples: int = 0
+    delay_estimated: bool = False
+    delay_residuals: dict[int, float] | None = None
 
 
 EFFORT_TOLERANCE_A = 5e-3
@@ -221,12 +231,13 @@ def identify_strain(
     plan: SteppedSinePlan | MultisinePlan,
     base_modes: int = 3,
     second_modes: int = 2,
-    delay_samples: int = 0,
+    delay_samples: int | None = None,
     clip_level: float = CLIP_LEVEL,
 ) -> StrainIdentification:
     """G_2 and G_3 from an open-loop stepped-sine or multisine run of `plan`.
 
-    Points where a strain signal reached the A/D limit are left out of its fit.
+    Points where a strain signal reached the A/D limit are left out of its fit. With
+    `delay_samples` None the rig delay is estimated (the best fit over 0 … 3 ticks).
     """
     _check_signals(s, plan.n_ticks)
     if len(s.t) != plan.n_ticks:
@@ -251,14 +262,30 @@ def identify_strain(
         starts,
         clip_levels=(clip_level, clip_level),
     )
-    fits = []
-    for output, n_modes, name in ((0, base_modes, "base"), (1, second_modes, "second")):
-        f, g = points(response, output)
-        try:
-            fits.append(fit_modes(f, g, n_modes, plan.dt, delay_samples))
-        except ValueError as exc:
-            raise ValueError(f"{name} strain: {exc}") from None
-    return StrainIdentification(response, fits[0], fits[1], plan.n_ticks * plan.dt)
+
+    def fit(delay: int) -> tuple[ModesFit, ModesFit]:
+        fits = []
+        for output, n_modes, name in ((0, base_modes, "base"), (1, second_modes, "second")):
+            f, g = points(response, output)
+            try:
+                fits.append(fit_modes(f, g, n_modes, plan.dt, delay))
+            except ValueError as exc:
+                raise ValueError(f"{name} strain: {exc}") from None
+        return fits[0], fits[1]
+
+    def residual(fits: tuple[ModesFit, ModesFit]) -> float:
+        return fits[0].goodness.residual + fits[1].goodness.residual
+
+    if delay_samples is None:
+        delay, (base, second), tried = best_delay(fit, residual)
+    else:
+        if not isinstance(delay_samples, int) or delay_samples < 0:
+            raise ValueError(f"delay_samples must be an integer >= 0, got {delay_samples!r}")
+        delay, (base, second) = delay_samples, fit(delay_samples)
+        tried = {delay: residual((base, second))}
+    return StrainIdentification(
+        response, base, second, plan.n_ticks * plan.dt, delay, delay_samples is None, tried
+    )
 
 
 @dataclass(frozen=True)

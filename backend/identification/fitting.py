@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import control
 import numpy as np
@@ -355,6 +356,46 @@ def fit_modes(
     p = _minimise(cost, full(fz))
     modes = tuple(sorted(modes_of(p), key=lambda m: m.frequency_hz))
     return ModesFit(modes, Goodness.of(model(p), data))
+
+
+MAX_DELAY_SAMPLES = 3
+"""The largest rig delay (ticks beyond the hold) `best_delay` tries by default."""
+
+FitT = TypeVar("FitT")
+
+
+def best_delay(
+    fit: Callable[[int], FitT],
+    residual: Callable[[FitT], float],
+    delays: Sequence[int] = range(MAX_DELAY_SAMPLES + 1),
+) -> tuple[int, FitT, dict[int, float]]:
+    """The delay (ticks beyond the hold) whose fit leaves the smallest residual.
+
+    `fit(d)` fits the data with delay d; the result of the best one is returned with the
+    delay and every tried delay's residual. A delay the data do not have shows as a
+    phase misfit growing with frequency (one tick off: about 40 times the true delay's
+    residual on the thesis's strain sweep, 6 times on the multisine), so the minimum is
+    sharp. Delays whose fit fails are
+    skipped (residual inf); if all fail, the first one's error is raised.
+    """
+    best: tuple[int, FitT] | None = None
+    tried: dict[int, float] = {}
+    first_error: ValueError | None = None
+    for d in delays:
+        try:
+            result = fit(d)
+        except ValueError as exc:
+            first_error = first_error or exc
+            tried[d] = math.inf
+            continue
+        tried[d] = float(residual(result))
+        if best is None or tried[d] < tried[best[0]]:
+            best = (d, result)
+    if best is None:
+        if first_error is None:
+            raise ValueError("no delay to try")
+        raise first_error
+    return best[0], best[1], tried
 
 
 def points(response: FrequencyResponse, output: int = 0) -> tuple[np.ndarray, np.ndarray]:
