@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from backend.cli import main
+from backend.identification.driver import run_plan
+from backend.identification.plans import SteppedSinePlan
+from backend.simulation.runner import COLUMNS
+from hardware.plant import Plant, PlantOptions
 
 
 def run_json(capsys, *argv: str) -> dict:
@@ -73,3 +78,97 @@ def test_a_run_of_another_plan_is_refused(tmp_path, capsys):
 def test_save_needs_simulate(tmp_path, capsys):
     assert main(["identify", "friction", "--csv", "x.csv", "--save", "y.csv"]) == 1
     assert "--save needs --simulate" in capsys.readouterr().err
+
+
+TABLE_2_2_HZ = {"base": [8.5, 22.0, 46.0], "second": [8.5, 21.0]}
+"""The 0 g modes of G_2 and G_3 (Eq 2-11, 2-15; Tables 2-2/2-3) [Hz]."""
+
+
+def assert_table_modes(out: dict) -> None:
+    """Every 0 g mode frequency within 3 % of the table (the acceptance tolerance)."""
+    for key, hz in TABLE_2_2_HZ.items():
+        assert [m["frequency_hz"] for m in out[key]["modes"]] == pytest.approx(hz, rel=0.03)
+
+
+@pytest.mark.parametrize("late", [0, 1])
+def test_a_recording_s_delay_is_found_without_the_flag(tmp_path, capsys, late):
+    """Issue 6: `identify strain --csv FILE --json` on a run recorded `late` ticks late
+    (a rig's delay beyond the hold) finds the delay itself and is not biased by it."""
+    path = tmp_path / "late.csv"
+    short = ["--no-backlash", "--f-min", "5", "--points", "40"]
+    run_json(
+        capsys, "strain", "--simulate", *short, "--delay-samples", str(late), "--save", str(path)
+    )
+    out = run_json(capsys, "strain", "--csv", str(path), "--f-min", "5", "--points", "40")
+    assert out["delay_samples"] == late and out["delay_estimated"] is True
+    assert min(out["delay_residuals"], key=out["delay_residuals"].get) == str(late)
+    assert_table_modes(out)
+    given = run_json(capsys, "strain", "--csv", str(path), *short[1:], "--delay-samples", "0")
+    assert given["delay_samples"] == 0 and given["delay_estimated"] is False
+
+
+def test_the_json_carries_the_dft_cross_check(capsys):
+    """Each response's points carry the plain-DFT estimate beside the RLS one; near the
+    first resonance (within 10 dB of the peak) they agree within 0.5 dB and 3 deg (see
+    test_the_dft_cross_check_agrees_with_rls_where_the_signal_is_strong)."""
+    out = run_json(
+        capsys, "strain", "--simulate", "--no-backlash", "--f-min", "5", "--points", "40"
+    )
+    for key in ("base_response", "second_response"):
+        points = out[key]
+        mag, dft_mag = np.array(points["magnitude_db"]), np.array(points["dft_magnitude_db"])
+        phase, dft_phase = np.array(points["phase_deg"]), np.array(points["dft_phase_deg"])
+        assert len(dft_mag) == len(dft_phase) == len(points["frequency_hz"]) == 40
+        strong = mag > mag.max() - 10.0
+        assert np.max(np.abs(dft_mag - mag)[strong]) < 0.5
+        assert np.max(np.abs((dft_phase - phase + 180.0) % 360.0 - 180.0)[strong]) < 3.0
+
+
+def write_run(path, s) -> None:
+    table = np.column_stack([getattr(s, c) for c in COLUMNS])
+    np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+
+
+def test_a_stepped_sine_of_another_schedule_is_described_by_frequencies_hz(tmp_path, capsys):
+    """A file from elsewhere: 30 sines 6-55 Hz, 2 s settling, 3 A (none of flexlab's
+    defaults) analyses once `--frequencies-hz` (comma-separated and repeated), `--settle`
+    and `--amplitude` describe it; without them the refusal names those flags."""
+    freqs = [float(f) for f in np.geomspace(6.0, 55.0, 30)]
+    plan = SteppedSinePlan(tuple(freqs), 3.0, settle_s=2.0)
+    path = tmp_path / "elsewhere.csv"
+    write_run(path, run_plan(plan, Plant(0, options=PlantOptions(backlash=False), seed=6)))
+    half = len(freqs) // 2
+    listed = [
+        "--frequencies-hz",
+        ",".join(f"{f!r}" for f in freqs[:half]),
+        "--frequencies-hz",
+        ",".join(f"{f!r}" for f in freqs[half:]),
+    ]
+    out = run_json(
+        capsys, "strain", "--csv", str(path), *listed, "--settle", "2", "--amplitude", "3"
+    )
+    assert_table_modes(out)
+    assert out["base_response"]["frequency_hz"] == pytest.approx(plan.frequencies_hz)
+    assert main(["identify", "strain", "--csv", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "--frequencies-hz" in err and "--settle" in err and "--amplitude" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("5,x", "not a number: 'x'"),
+        ("5,0", "must be in (0, 83.3333) Hz"),
+        ("90", "must be in (0, 83.3333) Hz"),
+        ("5,nan", "must be finite"),
+        ("5,7,5", "5 Hz given twice"),
+    ],
+)
+def test_bad_frequencies_hz_exit_2_with_one_line(capsys, value, message):
+    with pytest.raises(SystemExit) as exc:
+        main(["identify", "strain", "--simulate", "--frequencies-hz", value])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "--frequencies-hz" in err
+    assert len(err.strip().splitlines()) == 1

@@ -3,7 +3,10 @@
 KIND rigid (Algorithm I), strain (Algorithm II), multisine, friction. The data come from
 a recorded run (`--csv FILE` in the columns of `flexlab simulate --csv`) or from running
 the experiment's plan on the simulator (`--simulate`, plant flags as for simulate;
-`--save FILE` keeps that run). Plan flags must match the run a CSV was recorded with.
+`--save FILE` keeps that run). Plan flags must match the run a CSV was recorded with: a
+stepped sine from elsewhere is described by `--frequencies-hz` (or --f-min/--f-max/
+--points), `--settle` and `--amplitude`. Without `--delay-samples` the strain analyses
+estimate the rig delay (0 … 3 ticks, reported as `delay_samples`).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from backend.cli.args import non_negative_float, non_negative_int, positive_float
+from backend.cli.args import finite_float, non_negative_float, non_negative_int, positive_float
 from backend.cli.simulate import add_plant_arguments, plant_options, print_report
 from backend.identification.analysis import (
     RigidIdentification,
@@ -28,13 +31,49 @@ from backend.identification.plans import (
     MultisinePlan,
     RampPlan,
     SquareWavePlan,
+    SteppedSinePlan,
     algorithm_ii_plan,
 )
 from backend.simulation.runner import COLUMNS, Signals
-from hardware.params import FRICTION, Friction
+from hardware.params import FRICTION, SAMPLE_PERIOD_S, Friction
 from hardware.plant import Plant
 
 KINDS = ("rigid", "strain", "multisine", "friction")
+MAX_SINE_HZ = 0.25 / SAMPLE_PERIOD_S
+"""A stepped sine's frequencies stay below a quarter of the sampling rate (plans)."""
+SCHEDULE_FLAGS = {
+    "strain": "--frequencies-hz (or --f-min/--f-max/--points), --settle, --amplitude",
+    "multisine": "--f-min, --f-max, --components, --peak",
+}
+"""The flags that describe a strain experiment's schedule, for the refusal of a CSV."""
+
+
+def frequency_list(text: str) -> list[float]:
+    """Comma-separated frequencies [Hz], each in (0, MAX_SINE_HZ)."""
+    values = []
+    for part in text.split(","):
+        try:
+            f = finite_float(part.strip())
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"{exc} in {text!r}") from None
+        if not 0.0 < f < MAX_SINE_HZ:
+            raise argparse.ArgumentTypeError(
+                f"frequency {part.strip()} Hz must be in (0, {MAX_SINE_HZ:g}) Hz"
+            )
+        values.append(f)
+    return values
+
+
+class FrequenciesAction(argparse.Action):
+    """Collects repeated --frequencies-hz lists into one; a frequency given twice is an
+    argument error (exit 2)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        merged = [*(getattr(namespace, self.dest) or []), *values]
+        for i, f in enumerate(merged):
+            if f in merged[:i]:
+                parser.error(f"argument {option_string}: frequency {f:g} Hz given twice")
+        setattr(namespace, self.dest, merged)
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -48,8 +87,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--delay-samples",
         type=non_negative_int,
-        default=0,
-        help="ticks from a recorded effort to the motor beyond the hold (rig: often 1)",
+        default=None,
+        help="ticks from a recorded effort to the motor beyond the hold (rig: often 1); "
+        "strain, multisine: estimated (0-3) if not given; rigid: 0 if not given",
     )
     g = p.add_argument_group("rigid (Algorithm I)")
     g.add_argument("--kp", type=positive_float, default=1.3, help="P gain of the run [A/rad]")
@@ -72,6 +112,14 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     g.add_argument("--f-min", type=positive_float, default=0.5, help="lowest frequency [Hz]")
     g.add_argument("--f-max", type=positive_float, default=60.0, help="highest frequency [Hz]")
     g.add_argument("--points", type=non_negative_int, default=80, help="stepped-sine points")
+    g.add_argument(
+        "--frequencies-hz",
+        type=frequency_list,
+        action=FrequenciesAction,
+        metavar="F[,F...]",
+        help="stepped-sine frequencies [Hz] in the order run (comma-separated or repeated; "
+        "replaces --f-min/--f-max/--points)",
+    )
     g.add_argument("--amplitude", type=positive_float, default=4.0, help="sine amplitude [A]")
     g.add_argument("--settle", type=non_negative_float, default=3.0, help="settling [s]")
     g.add_argument("--components", type=non_negative_int, default=60, help="multisine lines")
@@ -89,6 +137,8 @@ def plan_of(args: argparse.Namespace):
     if args.kind == "rigid":
         return SquareWavePlan(period_s=args.period, kp=args.kp, kd=args.kd)
     if args.kind == "strain":
+        if args.frequencies_hz:
+            return SteppedSinePlan(tuple(args.frequencies_hz), args.amplitude, settle_s=args.settle)
         return algorithm_ii_plan(args.f_min, args.f_max, args.points, args.amplitude, args.settle)
     if args.kind == "multisine":
         return MultisinePlan(args.f_min, args.f_max, args.components, peak_a=args.peak)
@@ -112,12 +162,18 @@ def write_csv(path: str, s: Signals) -> None:
     np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
 
 
-def _points(frequency_hz: np.ndarray, response: np.ndarray) -> dict[str, list[float]]:
-    return {
+def _points(
+    frequency_hz: np.ndarray, response: np.ndarray, dft: np.ndarray | None = None
+) -> dict[str, list[float]]:
+    out = {
         "frequency_hz": frequency_hz.tolist(),
         "magnitude_db": (20.0 * np.log10(np.abs(response))).tolist(),
         "phase_deg": np.degrees(np.angle(response)).tolist(),
     }
+    if dft is not None:
+        out["dft_magnitude_db"] = (20.0 * np.log10(np.abs(dft))).tolist()
+        out["dft_phase_deg"] = np.degrees(np.angle(dft)).tolist()
+    return out
 
 
 def rigid_report(r: RigidIdentification) -> dict:
@@ -135,11 +191,14 @@ def strain_report(r: StrainIdentification) -> dict:
     fr = r.response
     return {
         "experiment_s": r.experiment_s,
+        "delay_samples": r.delay_samples,
+        "delay_estimated": r.delay_estimated,
+        "delay_residuals": {str(d): v for d, v in (r.delay_residuals or {}).items()},
         "base": r.base.as_dict(),
         "second": r.second.as_dict(),
         "clipped_points": {"base": int((~fr.valid[0]).sum()), "second": int((~fr.valid[1]).sum())},
-        "base_response": _points(fr.frequency_hz, fr.response[0]),
-        "second_response": _points(fr.frequency_hz, fr.response[1]),
+        "base_response": _points(fr.frequency_hz, fr.response[0], fr.dft[0]),
+        "second_response": _points(fr.frequency_hz, fr.response[1], fr.dft[1]),
     }
 
 
@@ -152,14 +211,14 @@ def run(args: argparse.Namespace) -> int:
     if args.save and not args.simulate:
         raise ValueError("--save needs --simulate")
     plan = plan_of(args)
+    d = args.delay_samples or 0
     if args.simulate:
         plant = Plant(args.payload, options=plant_options(args), seed=args.seed)
-        s = run_plan(plan, plant, delay_samples=args.delay_samples)
+        s = run_plan(plan, plant, delay_samples=d)
         if args.save:
             write_csv(args.save, s)
     else:
         s = read_csv(args.csv)
-    d = args.delay_samples
     if args.kind == "rigid":
         friction = Friction(FRICTION.breakaway_a, args.kinetic_a, args.viscous)
         result = rigid_report(
@@ -171,8 +230,15 @@ def run(args: argparse.Namespace) -> int:
         found = identify_friction(s)
         result = vars(found) | {"directions": [vars(x) for x in found.directions]}
     else:
+        if len(s.t) != plan.n_ticks:
+            raise ValueError(
+                f"the run has {len(s.t)} samples, the {args.kind} plan of these flags "
+                f"{plan.n_ticks} ({plan.n_ticks * plan.dt:g} s): describe the run's schedule "
+                f"with {SCHEDULE_FLAGS[args.kind]}"
+            )
+        delay = args.delay_samples
         result = strain_report(
-            identify_strain(s, plan, args.base_modes, args.second_modes, delay_samples=d)
+            identify_strain(s, plan, args.base_modes, args.second_modes, delay_samples=delay)
         )
     data = {"kind": args.kind, "samples": len(s.t), **result}
     print_report(data if args.json else _flat(data), args.json)
