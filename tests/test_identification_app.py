@@ -41,8 +41,9 @@ def finished(client, identification_id, timeout_s=60.0):
     return wait_for(done, timeout_s, f"identification {identification_id}"), seen
 
 
-def multisine_run() -> np.ndarray:
-    s = run_plan(MULTISINE_PLAN, Plant(0, options=PlantOptions(backlash=False), seed=4))
+def multisine_run(late: int = 0) -> np.ndarray:
+    plant = Plant(0, options=PlantOptions(backlash=False), seed=4)
+    s = run_plan(MULTISINE_PLAN, plant, delay_samples=late)
     return np.column_stack([getattr(s, c) for c in COLUMNS])
 
 
@@ -107,6 +108,12 @@ def test_cancel_ends_in_the_safe_state_and_estop_aborts(client):
     assert response.status_code == 200, response.text
     result, _ = finished(client, first["id"])
     assert result["status"] == "cancelled" and "stop" in result["error"]
+    # The progress keeps the experiment time until the cancel; no ETA once stopped.
+    progress = result["progress"]
+    duration_s = result["config"]["duration_s"]
+    assert 0.0 < progress["fraction"] < 1.0 and progress["eta_s"] is None
+    assert 0.0 < progress["elapsed_s"] == result["experiment_s"] < duration_s
+    assert progress["elapsed_s"] == pytest.approx(progress["fraction"] * duration_s, abs=0.01)
     wait_for(lambda: not client.get("/api/status").json()["enabled"], what="outputs disabled")
     assert client.get("/api/status").json()["experiment"] is None
     again = client.post(f"/api/identifications/{first['id']}/cancel", headers=AUTH)
@@ -141,6 +148,40 @@ def test_bad_identification_requests_name_the_field_and_change_nothing(client, b
     assert response.status_code == 422, response.text
     assert response.json()["field"] == field
     assert client.get("/api/identifications").json()["total"] == before
+
+
+def import_csv(client, table: np.ndarray, label: str) -> dict:
+    text = io.StringIO()
+    np.savetxt(text, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+    response = client.post(
+        f"/api/runs/import?label={label}&payload_g=0",
+        content=text.getvalue().encode(),
+        headers={**AUTH, "content-type": "text/csv"},
+    )
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def test_an_imported_run_recorded_a_tick_late_is_analysed_with_the_delay_found(client):
+    """Issue 6: a rig's recording (one tick of delay beyond the hold) analysed without
+    `delay_samples`: the delay is estimated, reported in the parameters, and the modes
+    are Table 2-2's within 3 %; each response carries the DFT cross-check."""
+    run = import_csv(client, multisine_run(late=1), "late")
+    body = {"kind": "multisine", "run_id": run["id"], "payload_label": "late", **MULTISINE}
+    started = client.post("/api/identifications", json=body, headers=AUTH)
+    assert started.status_code == 202, started.text
+    result, _ = finished(client, started.json()["id"])
+    assert result["status"] == "completed", result["error"]
+    assert result["config"]["delay_samples"] is None
+    parameters = result["results"]["parameters"]
+    assert parameters["delay_samples"] == 1 and parameters["delay_estimated"] is True
+    modes = parameters["base_modes"]
+    assert [m["frequency_hz"] for m in modes] == pytest.approx([8.5, 22.0, 46.0], rel=0.03)
+    for key in ("base", "second"):
+        points = result["results"]["frequency_response"][key]
+        # A multisine's DFT is its RLS estimate (test_on_a_multisine_the_dft_is_the_rls_estimate).
+        assert points["dft_magnitude_db"] == pytest.approx(points["magnitude_db"], abs=1e-4)
+        assert points["dft_phase_deg"] == pytest.approx(points["phase_deg"], abs=1e-3)
 
 
 def test_csv_import_is_a_run_that_a_multisine_analysis_takes(client):

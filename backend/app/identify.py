@@ -93,7 +93,13 @@ class IdentificationRequest(BaseModel):
     run_id: int | None = Field(
         default=None, ge=1, description="Analyse this stored run instead of running an experiment"
     )
-    delay_samples: int = Field(default=0, ge=0, le=100, description="Rig delay (analysis)")
+    delay_samples: int | None = Field(
+        default=None,
+        ge=0,
+        le=100,
+        description="Rig delay [ticks] for the analysis; unset: estimated (strain, "
+        "multisine: 0-3), 0 (rigid)",
+    )
     amplitude_deg: float | None = Field(default=None, ge=-180.0, le=180.0)
     period_s: float | None = Field(default=None, gt=0.0, le=600.0)
     periods: int | None = Field(default=None, ge=1, le=1000)
@@ -323,12 +329,22 @@ class Identifications:
         if record is None or record.status != "completed":
             status = "aborted" if record is None else record.status
             reason = "the worker is gone" if record is None else record.reason
+            ran = None if record is None or record.samples is None else len(record.samples)
             self._update(
                 identification_id,
                 status=IdentificationStatus.cancelled
                 if status == "stopped"
                 else IdentificationStatus.failed,
                 error=f"experiment {status}: {reason}",
+                # Where it stopped: the progress shows this fraction and time as elapsed.
+                **(
+                    {}
+                    if ran is None
+                    else {
+                        "progress": min(ran / plan.n_ticks, 1.0),
+                        "experiment_s": ran * worker.config.period_s,
+                    }
+                ),
             )
             return
         columns = {name: record.signal(name) for name in SIGNALS}

@@ -30,8 +30,11 @@ def numbers(values: Any) -> list[float | None]:
     return [number(v) for v in np.asarray(values, dtype=float).ravel()]
 
 
-def bode(frequency_hz: np.ndarray, response: np.ndarray, valid: Any = None) -> dict[str, Any]:
-    """Points of one response: magnitude [dB], phase [deg], real and imaginary parts."""
+def bode(
+    frequency_hz: np.ndarray, response: np.ndarray, valid: Any = None, dft: Any = None
+) -> dict[str, Any]:
+    """Points of one response: magnitude [dB], phase [deg], real and imaginary parts
+    (+ `valid`; + `dft_magnitude_db`, `dft_phase_deg`: the plain-DFT cross-check)."""
     response = np.asarray(response, dtype=complex)
     out = {
         "frequency_hz": numbers(frequency_hz),
@@ -42,6 +45,10 @@ def bode(frequency_hz: np.ndarray, response: np.ndarray, valid: Any = None) -> d
     }
     if valid is not None:
         out["valid"] = [bool(v) for v in valid]
+    if dft is not None:
+        dft = np.asarray(dft, dtype=complex)
+        out["dft_magnitude_db"] = numbers(20.0 * np.log10(np.abs(dft)))
+        out["dft_phase_deg"] = numbers(np.degrees(np.angle(dft)))
     return out
 
 
@@ -56,7 +63,8 @@ def analyse_identification(
     `residuals`, `goodness`, `analysis_s` (the ValueError of the analysis if it fails)."""
     start = time.perf_counter()
     s = _signals(columns)
-    delay = int(config.get("delay_samples", 0))
+    given = config.get("delay_samples")
+    delay = int(given or 0)
     if kind == "rigid":
         r = identify_rigid(
             s,
@@ -99,16 +107,18 @@ def analyse_identification(
             },
         }
     elif kind in ("strain", "multisine"):
-        r = identify_strain(s, plan, config["base_modes"], config["second_modes"], delay)
+        r = identify_strain(s, plan, config["base_modes"], config["second_modes"], given)
         fr = r.response
         out = {
             "frequency_response": {
-                "base": bode(fr.frequency_hz, fr.response[0], fr.valid[0]),
-                "second": bode(fr.frequency_hz, fr.response[1], fr.valid[1]),
+                "base": bode(fr.frequency_hz, fr.response[0], fr.valid[0], fr.dft[0]),
+                "second": bode(fr.frequency_hz, fr.response[1], fr.valid[1], fr.dft[1]),
             },
             "parameters": {
                 "base_modes": [_mode(m) for m in r.base.modes],
                 "second_modes": [_mode(m) for m in r.second.modes],
+                "delay_samples": r.delay_samples,
+                "delay_estimated": r.delay_estimated,
             },
             "residuals": {"base": r.base.goodness.residual, "second": r.second.goodness.residual},
             "goodness": {"base": r.base.goodness.as_dict(), "second": r.second.goodness.as_dict()},

@@ -177,7 +177,7 @@ function modeRows(fitted, thesis) {
 
 function showStrain(ident, results) {
   const { frequency_response: fr, parameters: p, goodness: g } = results;
-  const delay = ident.config.delay_samples ?? 0;
+  const delay = p.delay_samples ?? ident.config.delay_samples ?? 0;
   const thesis = ident.thesis;
   const parts = [
     ["base", "base_modes", "G_2: u → base strain", "plot-a-panel", "bode-a"],

@@ -26,7 +26,8 @@ def service(request: Request) -> Identifications:
 
 
 def public(row: Identification) -> dict[str, Any]:
-    """The identification as the API shows it: progress with elapsed and ETA, the results
+    """The identification as the API shows it: progress with elapsed and ETA (null once
+    not running), the results
     (None until completed) and the thesis's values for the same payload."""
     duration_s = float(row.config.get("duration_s") or 0.0)
     fraction = float(row.progress)
@@ -50,8 +51,10 @@ def public(row: Identification) -> dict[str, Any]:
         "run_id": row.run_id,
         "progress": {
             "fraction": fraction,
+            # Once not running: the experiment time it took (until it stopped, if
+            # cancelled or aborted), and no ETA.
             "elapsed_s": fraction * duration_s if running else row.experiment_s,
-            "eta_s": (1.0 - fraction) * duration_s if running else 0.0,
+            "eta_s": (1.0 - fraction) * duration_s if running else None,
         },
         "error": row.error,
         "experiment_s": row.experiment_s,
