@@ -124,7 +124,9 @@ function showProgress(ident) {
       : ident.status === "analysing"
         ? `experiment done (${seconds(ident.experiment_s)}); analysing in the process pool…`
         : ident.error
-          ? ident.error
+          ? elapsed === null
+            ? ident.error
+            : `${ident.error} (after ${seconds(elapsed)}, ${(100 * fraction).toFixed(0)} %)`
           : `experiment ${seconds(ident.experiment_s)}, analysis ${seconds(ident.analysis_s)}`;
   const link = byId("ident-result-link");
   link.href = `/identification-result.html?id=${ident.id}`;
