@@ -24,6 +24,7 @@ def _strain(name: str, plan, figures: dict) -> None:
         for got, want in zip(fit.modes, true, strict=True)
     ]
     figures[f"{name}_experiment_s"] = result.experiment_s
+    figures[f"{name}_delay_found"] = result.delay_samples
     figures[f"{name}_simulation_wall_s"] = t1 - t0
     figures[f"{name}_analysis_wall_s"] = t2 - t1
     figures[f"{name}_max_frequency_error_pct"] = 100 * max(
