@@ -13,6 +13,7 @@ from backend.identification.analysis import identify_friction, identify_rigid
 from backend.identification.driver import run_plan
 from backend.identification.fitting import (
     Mode,
+    best_delay,
     first_order_response,
     fit_first_order,
     fit_modes,
@@ -181,6 +182,29 @@ def test_fits_recover_exact_models():
         assert (got.frequency_hz, got.damping, got.gain) == pytest.approx(
             (want.frequency_hz, want.damping, want.gain), rel=1e-3
         )
+
+
+@pytest.mark.parametrize("late", [0, 2])
+def test_best_delay_finds_the_delay_of_exact_points(late):
+    """Noise-free Eq 2-11 points `late` ticks late: the fit with that delay is exact, every
+    other leaves a residual; a delay whose fit fails is skipped, all failing raise."""
+    f = np.geomspace(1.0, 60.0, 50)
+    true = list(payload_model(0).base_modes)
+    data = modes_response(true, 2 * np.pi * f, DT, late)
+    delay, fit, tried = best_delay(
+        lambda d: fit_modes(f, data, 3, DT, d), lambda r: r.goodness.residual
+    )
+    assert delay == late and fit.goodness.fit_percent > 99.9
+    assert all(tried[d] > 1e3 * tried[late] for d in tried if d != late)
+
+    def failing_at_one(d: int) -> int:
+        if d == 1:
+            raise ValueError("no fit")
+        return d
+
+    assert best_delay(failing_at_one, lambda d: abs(d - 1.5))[:2] == (2, 2)
+    with pytest.raises(ValueError, match="no fit"):
+        best_delay(failing_at_one, float, delays=[1])
 
 
 @pytest.mark.parametrize(
