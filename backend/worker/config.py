@@ -9,6 +9,9 @@ from backend.worker.commands import CommandPreparer
 from hardware.daq import BACKENDS, DaqConfig
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, payload_model
 
+MAX_SPIN_S = 0.001
+"""The longest busy wait before a deadline: the last fraction of a millisecond."""
+
 
 @dataclass(frozen=True)
 class WorkerConfig:
@@ -19,7 +22,8 @@ class WorkerConfig:
       Outside them the worker trips to the safe state (E-stop latched).
     - `max_consecutive_overruns`: the watchdog trips after this many overrun ticks in a row
       (a tick overruns when it ends after the next deadline).
-    - `spin_s`: the loop sleeps to `spin_s` before a deadline, then spins (bounded).
+    - `spin_s`: the loop sleeps to `spin_s` before a deadline, then spins: at most
+      `MAX_SPIN_S` and less than the period, so the loop's CPU use stays a fraction.
     - `realtime`: try SCHED_FIFO at `fifo_priority`, pin the loop thread to `cpu` (None:
       the last allowed CPU) and lock memory; each is skipped with a logged notice where the
       system refuses it.
@@ -56,8 +60,9 @@ class WorkerConfig:
                     f" got {self.angle_limits_rad!r}"
                 )
         _check_count("max_consecutive_overruns", self.max_consecutive_overruns, 1)
-        if not (isinstance(self.spin_s, int | float) and 0.0 <= self.spin_s < self.period_s):
-            raise ValueError(f"spin_s must be in [0, period_s), got {self.spin_s!r}")
+        spin_max = min(MAX_SPIN_S, self.period_s / 2)
+        if not (isinstance(self.spin_s, int | float) and 0.0 <= self.spin_s <= spin_max):
+            raise ValueError(f"spin_s must be in [0, {spin_max:g}] s, got {self.spin_s!r}")
         _check_count("fifo_priority", self.fifo_priority, 1)
         if self.cpu is not None:
             _check_count("cpu", self.cpu, 0)
