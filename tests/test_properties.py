@@ -117,9 +117,9 @@ def degenerate(draw):
     """A frequency response (rad/s, complex) with one flaw; the fit; the flaw's message."""
     fit, n_params = FITS[draw(st.sampled_from(sorted(FITS)))]
     n = draw(st.integers(n_params + 1, 40))
-    omega = np.array(
-        sorted(draw(st.lists(st.floats(0.1, 1000.0), min_size=n, max_size=n, unique=True)))
-    )
+    # Frequencies on a 1 mrad/s grid: distinct even after the Hz <-> rad/s round trip.
+    grid = draw(st.lists(st.integers(100, 1_000_000), min_size=n, max_size=n, unique=True))
+    omega = np.array(sorted(grid)) / 1000.0
     parts = draw(st.lists(st.tuples(GOOD_VALUE, GOOD_VALUE), min_size=n, max_size=n))
     data = np.array([complex(re, im) for re, im in parts])
     flaw = draw(st.sampled_from(sorted(FLAWS)))

@@ -23,7 +23,11 @@ from browser_harness import (
     free_port,
     wait_until_healthy,
 )
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Page, expect, sync_playwright
+
+expect.set_options(timeout=10_000)
+"""Assertions wait as long as actions: a loaded 2-core machine (the worker, the pool and
+Chromium share it) can take more than Playwright's default 5 s to switch the plant."""
 
 
 @pytest.fixture(scope="module")
