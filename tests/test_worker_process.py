@@ -177,3 +177,18 @@ def test_when_the_backend_dies_the_worker_zeroes_and_exits(tmp_path, backend):
     if backend == "das1600-emulated":
         assert "D/A codes [0, 0]" in line
     assert 0.0 < (zeroed_at - killed) * 1e3 < 100.0, line
+
+
+def test_a_stopped_worker_leaves_no_semaphore_behind():
+    """Its queues' semaphores are unlinked at stop, not left to exit handlers that a
+    signal-terminated server never runs (the resource tracker's "leaked semaphore")."""
+
+    def semaphores():
+        return {p.name for p in Path("/dev/shm").glob("sem.*")}
+
+    before = semaphores()
+    with HardwareWorker(config()) as worker:
+        wait_for(lambda: worker.write_index > 0, what="samples")
+        assert semaphores() - before  # the command and event queues'
+    # The command queue's feeder thread lets go of its two within moments of the stop.
+    wait_for(lambda: not semaphores() - before, timeout_s=5.0, what="the semaphores unlinked")

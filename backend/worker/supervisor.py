@@ -307,6 +307,9 @@ class HardwareWorker:
         for q in (self._commands, self._events):
             q.close()
             q.cancel_join_thread()
+        # Dropped, so their semaphores are unlinked now, not left to exit handlers that a
+        # signal-terminated server (uvicorn re-raises SIGTERM) never runs.
+        self._commands = self._events = None
         if self._ring is not None:
             self._ring.close()
         self._process = None
