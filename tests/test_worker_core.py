@@ -31,6 +31,7 @@ from backend.worker import (
 )
 from backend.worker.commands import CommandPreparer, ControllerChange, retune
 from backend.worker.ring import FIELD, FLAG_DAQ_FAULT, FLAG_ENABLED, FLAG_ESTOP, FLAG_OVERRUN
+from backend.worker.supervisor import outputs_enabled
 from hardware.daq import DaqConfig, SimConfig, create_daq
 from hardware.plant import Plant, PlantOptions
 
@@ -459,3 +460,15 @@ def test_a_live_gain_change_reaches_the_controller_inside_every_wrapper(wrappers
     efforts = [(active.step(sample), update.controller.step(sample)) for _ in range(20)]
     assert efforts[0][0] != pytest.approx(0.0)
     np.testing.assert_array_equal(*zip(*efforts, strict=True))
+
+
+def test_the_run_end_shows_in_the_status_before_the_next_tick_is_published():
+    """A run that ended in tick 100 (the controller still ran in it: its flag is set):
+    while tick 100 is the newest published, the status shows the state the run left."""
+    on, off = FLAG_ENABLED, 0
+    assert outputs_enabled(on, 100, run_active=False, after_run=(100, False)) is False
+    assert outputs_enabled(on, 100, run_active=False, after_run=(100, True)) is True
+    assert outputs_enabled(off, 101, run_active=False, after_run=(100, False)) is False
+    assert outputs_enabled(on, 101, run_active=False, after_run=(100, False)) is True  # Enable
+    assert outputs_enabled(on, 100, run_active=True, after_run=(90, False)) is True  # next run
+    assert outputs_enabled(off, 5, run_active=False, after_run=None) is False

@@ -54,8 +54,6 @@ def test_the_worker_process_publishes_batches_and_records_a_run(backend):
         record = worker.wait_for_run(run_id, timeout_s=15.0)
         later = worker.read_samples(first.next_index)
         assert later.first_index == first.next_index and later.lost == 0
-        # The status is that of the newest published tick: wait for the first one after the run.
-        wait_for(lambda: worker.write_index > record.last_tick + 1, what="a tick after the run")
         status = worker.status()
     assert record.status == "completed" and record.lost == 0 and len(record.samples) == 168
     assert record.signal("angle")[-1] > 0.05 and record.timing["ticks"] == 168

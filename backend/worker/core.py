@@ -436,5 +436,6 @@ class LoopCore:
                 "last_tick": last_tick,
                 "status": status,
                 "reason": reason,
+                "enabled_after": self.enabled,
             }
         )

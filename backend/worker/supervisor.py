@@ -204,16 +204,18 @@ class HardwareWorker:
         alive = self._process.is_alive()
         recent = self._ring.latest(round(STATUS_TIMING_WINDOW_S / self.config.period_s))
         flags = int(recent.data[-1, FIELD["flags"]]) if len(recent.data) else 0
+        newest = int(recent.data[-1, FIELD["tick"]]) if len(recent.data) else -1
         with self._lock:
             state = dict(self._state)
             active = self._recorder.active
+        enabled = outputs_enabled(flags, newest, active is not None, state.get("after_run"))
         return {
             "backend": self.config.backend,
             "alive": alive,
             "pid": self.pid,
             "estop": bool(flags & FLAG_ESTOP) or state["estop_reason"] is not None,
             "estop_reason": state["estop_reason"],
-            "enabled": bool(flags & FLAG_ENABLED),
+            "enabled": enabled,
             "controller": state["controller"],
             "gains": state["gains"],
             "reference": state["reference"],
@@ -272,6 +274,8 @@ class HardwareWorker:
                 state["controller"], state["gains"] = event["name"], event["gains"]
             elif kind == "reference":
                 state["reference"] = event["reference"]
+            elif kind == "run_ended":
+                state["after_run"] = (event["last_tick"], event["enabled_after"])
             elif kind == "rejected":
                 state["last_rejection"] = event
                 log.warning("hardware worker rejected %s: %s", event["command"], event["reason"])
@@ -314,6 +318,18 @@ class HardwareWorker:
             self._ring.close()
         self._process = None
         self._ring = None
+
+
+def outputs_enabled(
+    flags: int, newest_tick: int, run_active: bool, after_run: tuple[int, bool] | None
+) -> bool:
+    """Whether the controller drives the motor: the newest published tick's flag, except
+    just after a run has ended (`after_run`: its last tick and the state it left) while that
+    last tick is still the newest published - then the state the run left, so a status read
+    right after a run's end never shows it still enabled."""
+    if not run_active and after_run is not None and newest_tick <= after_run[0]:
+        return after_run[1]
+    return bool(flags & FLAG_ENABLED)
 
 
 def _progress(
