@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from backend.control.base import REFERENCE, SPEED, new_sample
+from backend.control.base import REFERENCE, SPEED, NoLinearForm, new_sample
 from backend.control.dither import Dithered, DitherGains
 from backend.control.lqr import LQR
 from backend.control.pd import PD, PDGains
@@ -49,7 +49,7 @@ def test_linear_system_is_exactly_the_step(name):
 
 
 def test_vssmc_has_no_linear_form():
-    with pytest.raises(NotImplementedError):
+    with pytest.raises(NoLinearForm, match="has no linear form"):
         VSSMC().linear_system()
 
 

@@ -333,6 +333,11 @@ def test_lqr_gives_eq_4_5_and_margins_show_the_low_pass_matters(client):
         "/api/analysis/margins", json={"controller": {"type": "pd", "kp": 99}}, headers=AUTH
     )
     assert bad.status_code == 422 and bad.json()["field"] == "controller.kp"
+    switching = client.post(
+        "/api/analysis/margins", json={"controller": {"type": "vssmc"}}, headers=AUTH
+    )
+    assert switching.status_code == 422 and switching.json()["field"] == "controller"
+    assert "no linear form" in switching.json()["detail"]
 
 
 def test_pd_surface_is_a_job_with_progress(client):

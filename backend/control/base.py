@@ -44,6 +44,10 @@ def clamp(sample: np.ndarray, out: np.ndarray, bound: float) -> None:
         out[k] = bound if v > bound else -bound if v < -bound else v
 
 
+class NoLinearForm(ValueError):
+    """The controller has no linear form to analyse (a switching law: the VSSMC)."""
+
+
 def check_gains(gains: Any) -> None:
     """Every gain of a gains dataclass must be a finite number."""
     for f in fields(gains):
@@ -108,4 +112,4 @@ class Controller(ABC):
     def linear_system(self) -> control.StateSpace:
         """The step as a discrete-time system (period dt): inputs the five sample channels,
         output the effort [A] before saturation, valid while no limit or switch acts."""
-        raise NotImplementedError(f"controller {self.name!r} has no linear form")
+        raise NoLinearForm(f"controller {self.name!r} has no linear form: it cannot be analysed")
