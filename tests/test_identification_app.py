@@ -195,15 +195,7 @@ def test_an_imported_run_recorded_a_tick_late_is_analysed_with_the_delay_found(c
 
 def test_csv_import_is_a_run_that_a_multisine_analysis_takes(client):
     table = multisine_run()
-    text = io.StringIO()
-    np.savetxt(text, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
-    response = client.post(
-        "/api/runs/import?label=ms&payload_g=0",
-        content=text.getvalue().encode(),
-        headers={**AUTH, "content-type": "text/csv"},
-    )
-    assert response.status_code == 201, response.text
-    run = response.json()
+    run = import_csv(client, table, "ms")
     assert run["backend"] == "import" and run["status"] == "completed" and run["metrics"]
     signals = client.get(f"/api/runs/{run['id']}/signals").json()
     np.testing.assert_allclose(signals["effort"], table[:, 6], rtol=1e-6, atol=1e-6)
@@ -221,16 +213,7 @@ def test_csv_import_is_a_run_that_a_multisine_analysis_takes(client):
 
 
 def import_run(client, s, label: str) -> int:
-    table = np.column_stack([getattr(s, c) for c in COLUMNS])
-    text = io.StringIO()
-    np.savetxt(text, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
-    response = client.post(
-        f"/api/runs/import?label={label}&payload_g=0",
-        content=text.getvalue().encode(),
-        headers={**AUTH, "content-type": "text/csv"},
-    )
-    assert response.status_code == 201, response.text
-    return response.json()["id"]
+    return import_csv(client, np.column_stack([getattr(s, c) for c in COLUMNS]), label)["id"]
 
 
 def analyse(client, body: dict) -> dict:
