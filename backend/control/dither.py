@@ -44,7 +44,7 @@ class Dithered(Controller):
 
     def _step(self, sample: np.ndarray) -> float:
         g = self._gains
-        u = self.inner.step(sample)
+        u = self.inner._step(sample)  # already clamped by our step
         dither = g.amplitude_a * math.sin(2.0 * math.pi * g.frequency_hz * self._tick * self.dt)
         self._tick += 1
         terms = self.terms

@@ -48,7 +48,7 @@ class Prefiltered(Controller):
         filtered[:] = sample
         for k, f in zip(self._index, self._filters, strict=True):
             filtered[k] = f.step(sample[k])
-        u = self.inner.step(filtered)
+        u = self.inner._step(filtered)  # clamped by our step; a low-pass keeps it within
         self.terms[:] = self.inner.terms
         return u
 
