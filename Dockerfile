@@ -4,13 +4,16 @@ FROM python:3.11-slim
 ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
     FLEXLAB_HOST=0.0.0.0 FLEXLAB_PORT=8000 \
     FLEXLAB_DATA_DIR=/data FLEXLAB_DATABASE_URL=sqlite:////data/flexlab.db
-WORKDIR /app
-COPY pyproject.toml README.md ./
+# A regular install, as tests/test_packaging.py checks it: the wheel built from these files
+# carries the frontend and the migrations inside the package; the sources are then removed.
+WORKDIR /src
+COPY pyproject.toml setup.py README.md ./
 COPY backend backend
 COPY hardware hardware
 COPY migrations migrations
 COPY frontend frontend
-RUN pip install .
+RUN pip install . && rm -rf /src
+WORKDIR /data
 VOLUME /data
 EXPOSE 8000
 HEALTHCHECK --interval=15s --timeout=5s --start-period=60s --retries=3 \

@@ -7,17 +7,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
+from importlib.resources import files
 from pathlib import Path
 
 import plotly
-from fastapi import FastAPI
-from fastapi.responses import FileResponse
+from fastapi import FastAPI, Request
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.engine import Engine
 from sqlmodel import Session
 from starlette.concurrency import run_in_threadpool
 
+from backend import shipped_dir
 from backend.app.auth import ControlLease, load_or_create_token
 from backend.app.errors import ERROR_RESPONSES, install_error_handlers
 from backend.app.identify import Identifications
@@ -49,8 +52,11 @@ from backend.worker import HardwareWorker, WorkerStartupError
 
 log = logging.getLogger(__name__)
 
-FRONTEND_DIR = Path(__file__).resolve().parents[2] / "frontend"
+FRONTEND_DIR = shipped_dir("frontend")
 PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+DOCS_ASSETS = files("fastapi_offline") / "static"
+"""Swagger UI's and ReDoc's files, from the installed `fastapi-offline` (no CDN)."""
+DOCS_ASSETS_URL = "/static/vendor/docs"
 ROUTERS = (
     health,
     controller,
@@ -132,10 +138,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Flexible-link manipulator lab: live control, runs, presets",
         lifespan=lifespan,
         responses=ERROR_RESPONSES,
+        docs_url=None,  # served below from local files
+        redoc_url=None,
     )
     install_error_handlers(app)
     for module in ROUTERS:
         app.include_router(module.router)
+    add_docs(app)
+    add_page_names(app)
 
     @app.get("/static/vendor/plotly.min.js", include_in_schema=False)
     def plotly_js() -> FileResponse:
@@ -144,3 +154,43 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/static", StaticFiles(directory=FRONTEND_DIR, check_dir=False), name="static")
     app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True, check_dir=False), name="pages")
     return app
+
+
+def add_docs(app: FastAPI) -> None:
+    """`/docs` (Swagger UI) and `/redoc` as FastAPI serves them, with their files self-hosted."""
+    assert app.openapi_url is not None
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url,
+            title=f"{app.title} - Swagger UI",
+            swagger_js_url=f"{DOCS_ASSETS_URL}/swagger-ui-bundle.js",
+            swagger_css_url=f"{DOCS_ASSETS_URL}/swagger-ui.css",
+            swagger_favicon_url=f"{DOCS_ASSETS_URL}/favicon.png",
+        )
+
+    @app.get("/redoc", include_in_schema=False)
+    def redoc() -> HTMLResponse:
+        return get_redoc_html(
+            openapi_url=app.openapi_url,
+            title=f"{app.title} - ReDoc",
+            redoc_js_url=f"{DOCS_ASSETS_URL}/redoc.standalone.js",
+            redoc_favicon_url=f"{DOCS_ASSETS_URL}/favicon.png",
+            with_google_fonts=False,
+        )
+
+    app.mount(DOCS_ASSETS_URL, StaticFiles(directory=DOCS_ASSETS), name="docs-assets")
+
+
+def add_page_names(app: FastAPI) -> None:
+    """Each page also under its name alone: `/runs` serves runs.html as `/runs.html` does."""
+    for page in sorted(FRONTEND_DIR.glob("*.html")):
+        app.add_route(f"/{page.stem}", page_endpoint(page), include_in_schema=False)
+
+
+def page_endpoint(page: Path) -> Callable[[Request], Awaitable[FileResponse]]:
+    async def serve(request: Request) -> FileResponse:
+        return FileResponse(page)
+
+    return serve

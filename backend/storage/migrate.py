@@ -1,11 +1,11 @@
 """Apply the Alembic migrations in migrations/ (the app's lifespan calls upgrade_to_head)."""
 
-from pathlib import Path
-
 from alembic import command
 from alembic.config import Config
 
-MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+from backend import shipped_dir
+
+MIGRATIONS_DIR = shipped_dir("migrations")
 
 
 def alembic_config(url: str) -> Config:
