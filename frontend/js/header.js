@@ -22,6 +22,12 @@ const PAGES = [
   { href: "/design.html", title: "Design" },
 ];
 
+/** A page's name whichever address opened it: "/runs" and "/runs.html" are one. */
+function pageName(path) {
+  const name = path.replace(/\.html$/, "").replace(/\/index$/, "/");
+  return name === "" ? "/" : name;
+}
+
 const HEADER_HTML = `
   <span class="brand">flexlab</span>
   <nav></nav>
@@ -55,7 +61,7 @@ export function mountHeader(report) {
     const link = document.createElement("a");
     link.href = page.href;
     link.textContent = page.title;
-    if (page.href === location.pathname || (page.href === "/" && location.pathname === "/index.html")) {
+    if (pageName(page.href) === pageName(location.pathname)) {
       link.setAttribute("aria-current", "page");
     }
     nav.append(link);

@@ -72,3 +72,5 @@ def test_a_page_opens_under_its_bare_name(server: Server, viewer_page: Page, nam
         name,
     )
     assert page.title() == expected_title
+    current = page.locator("header.app-header nav a[aria-current=page]")
+    expect(current).to_have_attribute("href", f"/{name}.html")  # the header marks this page
