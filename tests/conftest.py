@@ -5,6 +5,6 @@ import os
 pytest_plugins = ["pg.fixtures"]
 
 # The apps the tests start (in-process or as `flexlab serve` children, which inherit this)
-# share two cores with the test runner and Chromium: overruns there say nothing about the
-# loop, so their watchdog waits for many. The watchdog itself is tested on a fake clock.
-os.environ.setdefault("FLEXLAB_WATCHDOG_OVERRUNS", "1000")
+# share two cores with the test runner and Chromium: stalls there say nothing about the
+# loop, so their stall watchdog waits long. The watchdog itself is tested on a fake clock.
+os.environ.setdefault("FLEXLAB_WATCHDOG_MS", "1000")

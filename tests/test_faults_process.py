@@ -99,7 +99,7 @@ def held_outputs(backend):
 def test_worker_killed_the_backend_zeroes_the_outputs_within_100_ms(backend):
     """The backend's own path to the outputs (the same DAQ / card object the test reads)."""
     safe_daq, zero = held_outputs(backend)
-    config = WorkerConfig(backend=backend, realtime=False, max_consecutive_overruns=10_000)
+    config = WorkerConfig(backend=backend, realtime=False, watchdog_s=10.0)
     worker = HardwareWorker(config, safe_daq=safe_daq)
     worker.start()
     try:
@@ -181,7 +181,7 @@ def serve(tmp_path, marker, port, hardware="sim", stderr_path=None):
         "FLEXLAB_PORT": str(port),
         "FLEXLAB_OPERATOR_TOKEN": TOKEN,
         "FLEXLAB_HARDWARE": hardware,
-        "FLEXLAB_WATCHDOG_OVERRUNS": os.environ["FLEXLAB_WATCHDOG_OVERRUNS"],
+        "FLEXLAB_WATCHDOG_MS": os.environ["FLEXLAB_WATCHDOG_MS"],
         "FLEXLAB_CONFIG_ERROR_TEST": marker,
         **CODE_UNDER_TEST,
     }

@@ -29,7 +29,7 @@ from backend.worker import (
     WorkerConfig,
     run_loop,
 )
-from backend.worker.commands import CommandPreparer, ControllerChange, retune
+from backend.worker.commands import CommandPreparer, ControllerChange, PreparedRun, retune
 from backend.worker.ring import FIELD, FLAG_DAQ_FAULT, FLAG_ENABLED, FLAG_ESTOP, FLAG_OVERRUN
 from backend.worker.supervisor import outputs_enabled
 from hardware.daq import DaqConfig, SimConfig, create_daq
@@ -194,7 +194,9 @@ def test_a_timed_run_records_every_tick_and_matches_the_offline_simulation():
     np.testing.assert_allclose(record.signal("t"), offline.t, atol=1e-12)
     assert record.controller == "pd" and record.gains == PD_GAINS
     assert record.timing["ticks"] == 668 and record.timing["overruns"] == 0
-    assert not loop.core.enabled  # back to the state it found
+    assert loop.core.holding and loop.core.enabled  # the hold after a normal end (issue 10)
+    loop.run(1000)
+    assert not loop.core.holding and not loop.core.enabled  # back to the state it found
     loop.close()
 
 
@@ -280,20 +282,36 @@ def test_angle_soft_limit_trips_to_the_safe_state_and_keeps_the_faulting_tick(lo
     loop.close()
 
 
-@pytest.mark.parametrize("late_ticks", [3, 4])
-def test_watchdog_trips_after_k_consecutive_overruns(late_ticks):
-    period_and_a_bit = PERIOD_NS + 100_000
-    delays = {k: period_and_a_bit for k in range(20, 20 + late_ticks)}
-    loop = Loop(clock=FakeClock(delays_ns=delays), max_consecutive_overruns=4)
+def test_the_stall_watchdog_trips_on_a_200_ms_gap_between_ticks():
+    """No tick completed for 200 ms (limit 30 ms): the next tick trips before it drives."""
+    loop = Loop(clock=FakeClock(delays_ns={20: 200_000_000}))
     samples = loop.run(40, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
-    overrun = flags(samples) & FLAG_OVERRUN != 0
-    assert np.count_nonzero(overrun) == late_ticks and loop.core.overruns == late_ticks
-    record = loop.recorder.runs.get(1)
-    if late_ticks < 4:
-        assert not loop.core.estopped and record.status == "running"
-    else:
-        assert loop.core.estopped and record.status == "aborted"
-        assert record.reason == "watchdog: 4 consecutive overruns" and record.last_tick == 23
+    record = loop.recorder.runs[1]
+    assert loop.core.estopped and record.status == "aborted" and record.last_tick == 20
+    assert (
+        record.reason.startswith("watchdog: no tick completed for 20") and "30 ms" in record.reason
+    )
+    effort = col(samples, "effort")
+    assert np.all(effort[:20] != 0.0) and np.all(effort[20:] == 0.0)
+    loop.close()
+
+
+def test_many_slightly_late_ticks_do_not_trip_the_stall_watchdog():
+    """Each of 200 ticks overruns its deadline by 1 ms (the old watchdog tripped on the
+    5th in a row): the loop keeps running, the overruns are counted."""
+    late = {k: PERIOD_NS + 1_000_000 for k in range(20, 220)}
+    loop = Loop(clock=FakeClock(delays_ns=late))
+    samples = loop.run(300, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    assert np.count_nonzero(flags(samples) & FLAG_OVERRUN) >= 190
+    assert not loop.core.estopped and loop.recorder.runs[1].status == "running"
+    loop.close()
+
+
+def test_a_stall_while_idle_does_not_latch_the_estop():
+    """Zero current: a stall harms nothing, so it does not leave an E-stop to reset."""
+    loop = Loop(clock=FakeClock(delays_ns={5: 200_000_000}))
+    loop.run(20, at={0: [SelectController("pd", PD_GAINS)]})
+    assert not loop.core.estopped
     loop.close()
 
 
@@ -323,7 +341,7 @@ class ReturnsNaN(Raising):
 def test_a_controller_exception_or_nan_zeroes_the_output_and_aborts_the_run(loop, controller_class):
     change = ControllerChange(controller_class(PDGains()), controller_class.name, {}, retune=False)
     loop.core.submit(change)
-    loop.core.submit(StartRun(1))
+    loop.core.submit(PreparedRun(StartRun(1), None))
     samples = loop.run(10)
     record = loop.recorder.runs[1]
     assert record.status == "aborted" and record.reason.startswith(f"controller {change.name}")
@@ -418,7 +436,9 @@ def test_the_tick_allocates_nothing_that_stays():
         ("period_s", 0.0),
         ("current_limit_a", -1.0),
         ("angle_limits_rad", (1.0, -1.0)),
-        ("max_consecutive_overruns", 0),
+        ("watchdog_s", 0.0),
+        ("run_hold_s", -1.0),
+        ("oscillation_watchdog", "yes"),
         ("spin_s", 0.01),
         ("cpu", -1),
         ("ring_capacity", 1),

@@ -28,7 +28,7 @@ PD_GAINS = {"kp": 2.9, "kd": 1.4}
 
 def config(backend="sim", **fields):
     """Not real-time, and a watchdog a loaded test machine does not trip."""
-    defaults = {"realtime": False, "ring_capacity": 4096, "max_consecutive_overruns": 10_000}
+    defaults = {"realtime": False, "ring_capacity": 4096, "watchdog_s": 10.0}
     return WorkerConfig(**{"backend": backend, **defaults, **fields})
 
 

@@ -58,8 +58,12 @@ class Settings(BaseSettings):
     sim_payload_g: int = 0
     sim_seed: int = 0
     realtime: bool = True
-    watchdog_overruns: int = Field(default=5, ge=1)
-    """Consecutive overruns after which the worker's watchdog trips to the safe state."""
+    watchdog_ms: float = Field(default=30.0, gt=0.0)
+    """The worker's stall watchdog: no completed tick for this long trips the safe state."""
+    oscillation_watchdog: bool = True
+    """The worker's oscillation watchdog (a chattering effort or a saturated strain trips)."""
+    run_hold_s: float = Field(default=3.0, ge=0.0, le=60.0)
+    """The longest hold at a run's normal end (the run's controller until the arm is still)."""
     lease_ttl_s: float = Field(default=60.0, gt=0.0)
 
     @field_validator("calibration")
@@ -139,7 +143,9 @@ class Settings(BaseSettings):
             backend=self.hardware,
             daq=self.daq_config(),
             realtime=self.realtime,
-            max_consecutive_overruns=self.watchdog_overruns,
+            watchdog_s=self.watchdog_ms / 1000.0,
+            oscillation_watchdog=self.oscillation_watchdog,
+            run_hold_s=self.run_hold_s,
         )
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from backend.control.base import Controller
+from backend.control.homing import homing_controller
 from backend.control.registry import build_controller
 from backend.identification.plans import CLOSED_LOOP, OPEN_LOOP, ExcitationPlan
 from backend.simulation.reference import Reference
@@ -49,12 +50,16 @@ class StartRun:
     """Record every tick from now on; the controller runs (enabled) until the run ends.
 
     `reference` (if given) becomes the reference at the start; `duration_s` (if given)
-    ends the run as completed after that long.
+    ends the run as completed after that long. `controller` (if given) drives the run and
+    the controller the run found is live again after it (None: the live one, as it is).
+    `home_first`: the worker homes the arm (as `Home`) before the run's first tick.
     """
 
     run_id: int
     reference: Reference | None = None
     duration_s: float | None = None
+    controller: SelectController | None = None
+    home_first: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.run_id, bool) or not isinstance(self.run_id, int) or self.run_id < 1:
@@ -63,6 +68,22 @@ class StartRun:
             math.isfinite(self.duration_s) and self.duration_s > 0.0
         ):
             raise ValueError(f"duration_s must be positive and finite, got {self.duration_s!r}")
+        if self.controller is not None and not isinstance(self.controller, SelectController):
+            raise ValueError(f"controller must be a SelectController, got {self.controller!r}")
+        if not isinstance(self.home_first, bool):
+            raise ValueError(f"home_first must be true or false, got {self.home_first!r}")
+
+
+@dataclass(frozen=True)
+class Home:
+    """Bring the arm to 0 deg under the gentle homing controller, then restore the state
+    found; fails after `timeout_s`."""
+
+    timeout_s: float = 15.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.timeout_s, int | float) and 0.0 < self.timeout_s <= 600.0):
+            raise ValueError(f"timeout_s must be in (0, 600] s, got {self.timeout_s!r}")
 
 
 @dataclass(frozen=True)
@@ -117,6 +138,7 @@ Command = (
     | UpdateGains
     | SetReference
     | StartRun
+    | Home
     | StartExperiment
     | StopRun
     | EStop
@@ -131,12 +153,38 @@ class ControllerChange:
     """A prepared SelectController / UpdateGains: the new controller and its gain values.
 
     `retune` says the active controller keeps its state and only takes the new gains.
+    `base` (an UpdateGains's): the controller name and gains the change was prepared
+    against; the loop applies it only if its controller is still that one (a run's end may
+    have restored another in between), else it rejects it and changes nothing.
     """
 
     controller: Controller
     name: str
     gains: dict[str, Any]
     retune: bool
+    base: tuple[str, dict[str, Any]] | None = None
+
+
+@dataclass(frozen=True)
+class PreparedRun:
+    """A prepared StartRun: the command, its own controller built (None: the live one) and,
+    for `home_first`, the homing."""
+
+    start: StartRun
+    change: ControllerChange | None
+    home: PreparedHome | None = None
+
+    @property
+    def run_id(self) -> int:
+        return self.start.run_id
+
+
+@dataclass(frozen=True)
+class PreparedHome:
+    """A prepared Home: its timeout and the homing controller, built."""
+
+    timeout_s: float
+    controller: Controller
 
 
 @dataclass(frozen=True)
@@ -179,7 +227,10 @@ def retune(active: Controller, new: Controller) -> None:
 class CommandPreparer:
     """Follows the controller the commands select; builds what each command needs.
 
-    `model` is the LQR's design model (None: the registry's default, 0 g)."""
+    Its view of the live controller (`name`, `gains`) follows the commands it prepares and
+    is re-synchronised with the loop's truth by `sync` (a run's end restores the controller
+    the run found, which no command says). `model` is the LQR's design model (None: the
+    registry's default, 0 g)."""
 
     def __init__(
         self, dt: float, current_limit_a: float, model: PayloadModel | None = None
@@ -190,7 +241,11 @@ class CommandPreparer:
         self.name: str | None = None
         self.gains: dict[str, Any] = {}
 
-    def prepare(self, command: Command) -> Command | ControllerChange:
+    def sync(self, name: str | None, gains: dict[str, Any]) -> None:
+        """Take the loop's live controller as the view the next commands build on."""
+        self.name, self.gains = name, dict(gains)
+
+    def prepare(self, command: Command) -> Command | ControllerChange | PreparedRun:
         if isinstance(command, SelectController):
             return self._change(command.name, dict(command.gains), retune=False)
         if isinstance(command, UpdateGains):
@@ -198,14 +253,31 @@ class CommandPreparer:
                 raise ValueError("no controller selected: select one before changing gains")
             gains = {**self.gains, **command.gains}
             same = all(gains.get(k) == self.gains.get(k) for k in STRUCTURAL_GAINS)
-            return self._change(self.name, gains, retune=same)
+            base = (self.name, dict(self.gains))
+            return self._change(self.name, gains, retune=same, base=base)
         if isinstance(command, StartExperiment):
             return self._experiment(command)
+        if isinstance(command, Home):
+            return PreparedHome(command.timeout_s, homing_controller(self.dt))
         if not isinstance(command, Command):
             raise ValueError(f"not a loop command: {command!r}")
-        if self.name is None and isinstance(command, Enable | StartRun):
+        if isinstance(command, StartRun):
+            return self._run(command)
+        if self.name is None and isinstance(command, Enable):
             raise ValueError("no controller selected: select one before enabling or a run")
         return command
+
+    def _run(self, command: StartRun) -> PreparedRun:
+        selected = command.controller
+        if selected is None and self.name is None:
+            raise ValueError("no controller selected: select one before enabling or a run")
+        change = (
+            None
+            if selected is None
+            else self._change(selected.name, dict(selected.gains), retune=False)
+        )
+        home = PreparedHome(15.0, homing_controller(self.dt)) if command.home_first else None
+        return PreparedRun(command, change, home)
 
     def _experiment(self, command: StartExperiment) -> PreparedExperiment:
         plan = command.plan
@@ -229,9 +301,15 @@ class CommandPreparer:
             raise ValueError(f"the plan's current exceeds the {self.current_limit_a} A limit")
         return PreparedExperiment(command.run_id, False, values, None, "open_loop", {}, plan)
 
-    def _change(self, name: str, gains: dict[str, Any], retune: bool) -> ControllerChange:
+    def _change(
+        self,
+        name: str,
+        gains: dict[str, Any],
+        retune: bool,
+        base: tuple[str, dict[str, Any]] | None = None,
+    ) -> ControllerChange:
         controller = build_controller(
             name, gains, model=self.model, dt=self.dt, current_limit_a=self.current_limit_a
         )
         self.name, self.gains = name, gains
-        return ControllerChange(controller, name, gains, retune)
+        return ControllerChange(controller, name, gains, retune, base)

@@ -20,8 +20,12 @@ class WorkerConfig:
     - `current_limit_a`: software clamp of every commanded current.
     - `angle_limits_rad`: (low, high) soft limits of the measured angle; None: none.
       Outside them the worker trips to the safe state (E-stop latched).
-    - `max_consecutive_overruns`: the watchdog trips after this many overrun ticks in a row
-      (a tick overruns when it ends after the next deadline).
+    - `watchdog_s`: the stall watchdog trips when no tick completed for this long while the
+      loop drives the motor (a tick that merely overruns its deadline does not trip it).
+    - `oscillation_watchdog`: trip on a chattering effort (at the current limit on >= 90 %
+      of a 0.3 s window, >= 10 sign changes in it) or a strain at the A/D limit for 0.15 s.
+    - `run_hold_s`: the longest hold after a run's normal end (the run's controller keeps
+      the final reference until the arm is still).
     - `spin_s`: the loop sleeps to `spin_s` before a deadline, then spins: at most
       `MAX_SPIN_S` and less than the period, so the loop's CPU use stays a fraction.
     - `realtime`: try SCHED_FIFO at `fifo_priority`, pin the loop thread to `cpu` (None:
@@ -37,7 +41,9 @@ class WorkerConfig:
     period_s: float = SAMPLE_PERIOD_S
     current_limit_a: float = MOTOR_CURRENT_LIMIT_A
     angle_limits_rad: tuple[float, float] | None = (-math.pi, math.pi)
-    max_consecutive_overruns: int = 5
+    watchdog_s: float = 0.030
+    oscillation_watchdog: bool = True
+    run_hold_s: float = 3.0
     spin_s: float = 0.0005
     realtime: bool = True
     fifo_priority: int = 50
@@ -59,7 +65,13 @@ class WorkerConfig:
                     f"angle_limits_rad must be finite (low, high) with low < high,"
                     f" got {self.angle_limits_rad!r}"
                 )
-        _check_count("max_consecutive_overruns", self.max_consecutive_overruns, 1)
+        _check_positive("watchdog_s", self.watchdog_s)
+        if not isinstance(self.oscillation_watchdog, bool):
+            raise ValueError(
+                f"oscillation_watchdog must be a bool, got {self.oscillation_watchdog!r}"
+            )
+        if not (isinstance(self.run_hold_s, int | float) and 0.0 <= self.run_hold_s <= 60.0):
+            raise ValueError(f"run_hold_s must be in [0, 60] s, got {self.run_hold_s!r}")
         spin_max = min(MAX_SPIN_S, self.period_s / 2)
         if not (isinstance(self.spin_s, int | float) and 0.0 <= self.spin_s <= spin_max):
             raise ValueError(f"spin_s must be in [0, {spin_max:g}] s, got {self.spin_s!r}")

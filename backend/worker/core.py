@@ -4,10 +4,19 @@ with a fake clock.
 
 State: the loop always samples and publishes. The controller drives the motor only while
 `enabled` (an operator's Enable, or a run); otherwise the current is zero. A run records
-from `StartRun` to its end and then restores the enabled state it found. E-stop overrides
-everything and latches until `ResetEStop`; every safety trip (current NaN, angle soft
-limit, watchdog, DAQ error, controller exception) is a latched E-stop with its reason,
-and aborts the active run (its samples up to the fault are already published).
+from `StartRun` to its end (with its own controller if the command gives one). A normal end
+(completed, stopped) is followed by a hold: the run's controller keeps the final reference
+until the arm is still (or `run_hold_s`), then the state the run found is restored - the
+enabled state and the controller. E-stop overrides everything and latches until
+`ResetEStop`; every safety trip (current NaN, angle soft limit, stall watchdog, oscillation
+watchdog, DAQ error, controller exception) is a latched E-stop with its reason, cuts the
+current at once and aborts the active run (its samples up to the fault are published).
+A reset with the arm outside the soft limits enters recovery: only `Home` moves the arm
+(at most `RECOVERY_CURRENT_A`, only toward the range) until it is back inside.
+
+Homing (`Home`, or `StartRun(home_first=True)` before the run) drives the homing controller
+(backend/control/homing.py) to 0 rad until home or its timeout, then restores the state it
+found; its ticks, like the hold's, carry run_id 0.
 
 An identification experiment (`StartExperiment`, prepared off the tick into a tuple of
 values) is a run whose tick k takes value k of the plan: the reference of its own
@@ -28,18 +37,27 @@ from typing import Any
 
 import numpy as np
 
-from backend.control.base import ANGLE, REFERENCE, Controller
+from backend.control.base import ANGLE, REFERENCE, SPEED, Controller
 from backend.control.base import SAMPLE_FIELDS as CONTROLLER_FIELDS
+from backend.control.homing import (
+    HOME_ANGLE_RAD,
+    HOME_SETTLE_S,
+    HOME_SPEED_RAD_S,
+    HOMING_CURRENT_A,
+    RECOVERY_CURRENT_A,
+)
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
+    CommandPreparer,
     ControllerChange,
     Disable,
     Enable,
     EStop,
     PreparedExperiment,
+    PreparedHome,
+    PreparedRun,
     ResetEStop,
     SetReference,
-    StartRun,
     StopRun,
     rejection,
     retune,
@@ -57,8 +75,21 @@ from backend.worker.ring import (
     SampleRing,
 )
 from hardware.daq import Daq, DaqError
+from hardware.sensors import ADC_BITS, ADC_RANGE_V
 
 Event = dict[str, Any]
+
+STILL_SPEED_RAD_S = 0.05
+STILL_S = 0.2
+"""A hold ends once |speed| <= STILL_SPEED_RAD_S for STILL_S."""
+OSCILLATION_WINDOW_S = 0.3
+OSCILLATION_AT_LIMIT = 0.9
+"""Chatter: the effort at the current limit on this fraction of the window's ticks ..."""
+OSCILLATION_SIGN_CHANGES = 10
+"""... while changing sign at least this often in it (a time-optimal move: twice)."""
+STRAIN_SATURATED_S = 0.15
+SATURATED_CODES = 2
+"""A strain within this many A/D counts of full scale is at the A/D limit."""
 
 _SAMPLE = slice(FIELD["reference"], FIELD["reference"] + len(CONTROLLER_FIELDS))
 _TERMS = FIELD["term_0"]
@@ -82,11 +113,13 @@ class LoopCore:
         self.estop_reason: str | None = None
         self.daq_failed = False
         self.controller: Controller | None = None
-        self.controller_name: str | None = None
-        self.gains: dict[str, Any] = {}
+        self.live: tuple[str | None, dict[str, Any]] = (None, {})
+        """The live controller's name and gains, in one attribute: read from other threads."""
         self.run_id = 0
         self.overruns = 0
-        self.consecutive_overruns = 0
+        self.homing = False
+        self.holding = False
+        self.recovery: str | None = None
         self.submitted = 0
         """Commands submitted so far; the tick drains `_pending` only when this moved."""
         self._pending: deque = deque()
@@ -106,6 +139,43 @@ class LoopCore:
         self._experiment_tick0 = 0
         self._low_rad, self._high_rad = config.angle_limits_rad or (-math.inf, math.inf)
         self._limit_a = config.current_limit_a
+        self._command_a = 0.0
+        ticks = config.period_s
+        self._found: tuple[Controller, str, dict[str, Any]] | None = None
+        self._home: PreparedHome | None = None
+        self._home_run: PreparedRun | None = None
+        self._run_after_home: PreparedRun | None = None
+        self._home_tick0 = self._home_last_tick = self._home_settled = 0
+        self._home_settle_ticks = max(1, round(HOME_SETTLE_S / ticks))
+        self._home_limit_a = 0.0
+        self._enabled_before_home = False
+        self._hold_reference = 0.0
+        self._hold_tick0 = self._hold_last_tick = self._hold_still = 0
+        self._still_ticks = max(1, round(STILL_S / ticks))
+        self._watchdog_s = config.watchdog_s
+        n = max(1, round(OSCILLATION_WINDOW_S / ticks))
+        self._osc_on = config.oscillation_watchdog
+        self._osc_n = n
+        self._osc_limit_ticks = math.ceil(OSCILLATION_AT_LIMIT * n)
+        self._osc_at_limit = [0] * n  # preallocated windows; the counts run over them
+        self._osc_flipped = [0] * n
+        self._osc_i = self._osc_at_limit_count = self._osc_flip_count = self._osc_sign = 0
+        self._strain_ticks = max(1, round(STRAIN_SATURATED_S / ticks))
+        self._base_saturated = self._second_saturated = 0
+        ranges = (
+            (ADC_RANGE_V,) * 4 if config.backend == "sim" else config.daq.das1600.input_ranges_v
+        )
+        lsb = 2.0 / 2**ADC_BITS
+        self._base_limit_v = ranges[2] * (1.0 - SATURATED_CODES * lsb)
+        self._second_limit_v = ranges[3] * (1.0 - SATURATED_CODES * lsb)
+
+    @property
+    def controller_name(self) -> str | None:
+        return self.live[0]
+
+    @property
+    def gains(self) -> dict[str, Any]:
+        return self.live[1]
 
     # -- the backend side (another thread) -------------------------------------------------
 
@@ -118,16 +188,27 @@ class LoopCore:
     def estopped(self) -> bool:
         return self.estop_reason is not None
 
+    def sync(self, preparer: CommandPreparer) -> None:
+        """Give `preparer` the live controller, when no submitted command is still pending
+        (then the loop's own state is what the next command applies to)."""
+        if self.submitted == self._applied:
+            preparer.sync(*self.live)
+
     # -- one tick --------------------------------------------------------------------------
 
-    def cycle(self, t: float, lateness_s: float) -> None:
-        """Commands, read, control, safety, write; the row is published by `publish`."""
+    def cycle(self, t: float, lateness_s: float, stalled_s: float = 0.0) -> None:
+        """Commands, read, control, safety, write; the row is published by `publish`.
+
+        `stalled_s`: time since the previous tick completed (the stall watchdog's input)."""
         row = self._row
         self._t = t
         row[_TICK] = self.tick
         row[_T] = t
         row[_RUN] = 0.0
         row[_LATENESS] = lateness_s
+        if self._run_after_home is not None:
+            run, self._run_after_home = self._run_after_home, None
+            self._start_run(run, homed=True)
         if self.submitted != self._applied:
             self._apply_pending()
         row[_RUN] = self.run_id
@@ -135,11 +216,16 @@ class LoopCore:
         if experiment is not None:
             value = self._experiment_values[self.tick - self._experiment_tick0]
             self._sample[REFERENCE] = value if experiment.closed_loop else 0.0
+        elif self.homing:
+            self._sample[REFERENCE] = 0.0
+        elif self.holding:
+            self._sample[REFERENCE] = self._hold_reference
         else:
             reference = self._reference
             self._sample[REFERENCE] = (
                 0.0 if reference is None else reference.value(t - self._reference_t0)
             )
+        self._command_a = 0.0
         if self.daq_failed:
             self._measured.fill(np.nan)
             self._effort = 0.0
@@ -149,9 +235,20 @@ class LoopCore:
         except DaqError as exc:
             self._daq_fault(exc)
             return
+        if stalled_s > self._watchdog_s and (self.enabled or self.homing):
+            self.trip(
+                f"watchdog: no tick completed for {stalled_s * 1e3:.0f} ms"
+                f" (limit {self._watchdog_s * 1e3:g} ms)"
+            )
+        if self.recovery is not None and self._low_rad <= self._measured[0] <= self._high_rad:
+            self.recovery = None
+            self.emit({"event": "recovery_ended", "tick": self.tick})
         effort = 0.0
-        if self.enabled:
+        if self.homing:
+            effort = self._home_step()
+        elif self.enabled:
             effort = self._control() if experiment is None else self._excite(experiment, value)
+        self._command_a = effort
         try:
             self._effort = self.daq.write(effort)
         except DaqError as exc:
@@ -166,10 +263,7 @@ class LoopCore:
         if overrun:
             flags = FLAG_OVERRUN
             self.overruns += 1
-            self.consecutive_overruns += 1
-        else:
-            self.consecutive_overruns = 0
-        if self.enabled:
+        if self.enabled or self.homing:
             flags |= FLAG_ENABLED
         if row[_RUN]:
             flags |= FLAG_RUN
@@ -181,12 +275,63 @@ class LoopCore:
         if self.controller is not None and self._experiment is None:
             np.copyto(self._terms, self.controller.terms)
         self.ring.write(row)
-        if self.consecutive_overruns >= self.config.max_consecutive_overruns:
-            self.consecutive_overruns = 0
-            self.trip(f"watchdog: {self.config.max_consecutive_overruns} consecutive overruns")
+        if self._osc_on:
+            self._watch_oscillation()
         if self.run_id and self.tick == self._run_last_tick:
             self._end_run("completed", "duration reached")
+        elif self.holding:
+            self._hold_step()
         self.tick += 1
+
+    def _watch_oscillation(self) -> None:
+        """Running counts over the preallocated window: ticks with the effort at the limit,
+        sign changes; and how long each strain has been at the A/D limit."""
+        driving = self.enabled or self.homing
+        effort = self._command_a
+        limit = self._home_limit_a if self.homing else self._limit_a
+        at_limit = 1 if driving and (effort >= limit or effort <= -limit) else 0
+        sign = 1 if effort > 0.0 else -1 if effort < 0.0 else 0
+        flipped = 1 if driving and sign != 0 and self._osc_sign == -sign else 0
+        if sign != 0:
+            self._osc_sign = sign
+        i = self._osc_i
+        self._osc_at_limit_count += at_limit - self._osc_at_limit[i]
+        self._osc_flip_count += flipped - self._osc_flipped[i]
+        self._osc_at_limit[i] = at_limit
+        self._osc_flipped[i] = flipped
+        self._osc_i = i + 1 if i + 1 < self._osc_n else 0
+        volts = self.daq.volts
+        if driving and not self.daq_failed and abs(volts[2]) >= self._base_limit_v:
+            self._base_saturated += 1
+        else:
+            self._base_saturated = 0
+        if driving and not self.daq_failed and abs(volts[3]) >= self._second_limit_v:
+            self._second_saturated += 1
+        else:
+            self._second_saturated = 0
+        if (
+            self._osc_at_limit_count >= self._osc_limit_ticks
+            and self._osc_flip_count >= OSCILLATION_SIGN_CHANGES
+        ):
+            self.trip(
+                f"oscillation: effort at the {limit:g} A limit on {self._osc_at_limit_count}"
+                f" of the last {self._osc_n} ticks, {self._osc_flip_count} sign changes"
+            )
+        elif self._base_saturated >= self._strain_ticks:
+            self.trip(f"oscillation: base strain at the A/D limit for {STRAIN_SATURATED_S:g} s")
+        elif self._second_saturated >= self._strain_ticks:
+            self.trip(f"oscillation: second strain at the A/D limit for {STRAIN_SATURATED_S:g} s")
+
+    def _hold_step(self) -> None:
+        """A hold tick's end: still long enough, or the longest hold reached."""
+        speed = self._measured[SPEED - ANGLE]
+        self._hold_still = (
+            self._hold_still + 1 if -STILL_SPEED_RAD_S <= speed <= STILL_SPEED_RAD_S else 0
+        )
+        if self._hold_still >= self._still_ticks:
+            self._end_hold(still=True, last_tick=self.tick)
+        elif self.tick >= self._hold_last_tick:
+            self._end_hold(still=False, last_tick=self.tick)
 
     def _control(self) -> float:
         if not self._within_limits():
@@ -211,6 +356,43 @@ class LoopCore:
             self.trip(f"controller {experiment.name} raised {type(exc).__name__}: {exc}")
             return 0.0
         return self._clamped(effort, experiment.name)
+
+    def _home_step(self) -> float:
+        """A homing tick: the homing controller to 0 rad within its limit (in recovery:
+        only toward the allowed range); home once within the tolerances for a while."""
+        angle = self._measured[0]
+        if self.recovery is None and not self._within_limits():
+            return 0.0
+        controller = self._home.controller
+        try:
+            effort = self._clamped(controller.step(self._sample), "homing")
+        except Exception as exc:
+            self.trip(f"homing controller raised {type(exc).__name__}: {exc}")
+            return 0.0
+        limit = self._home_limit_a
+        effort = limit if effort > limit else -limit if effort < -limit else effort
+        if self.recovery is not None and (
+            (angle > self._high_rad and effort > 0.0) or (angle < self._low_rad and effort < 0.0)
+        ):
+            effort = 0.0
+        speed = self._measured[SPEED - ANGLE]
+        if -HOME_ANGLE_RAD <= angle <= HOME_ANGLE_RAD and (
+            -HOME_SPEED_RAD_S <= speed <= HOME_SPEED_RAD_S
+        ):
+            self._home_settled += 1
+            if self._home_settled >= self._home_settle_ticks:
+                self._end_home(None)
+                return 0.0
+        else:
+            self._home_settled = 0
+        if self.tick >= self._home_last_tick:
+            timeout_s = (self._home_last_tick - self._home_tick0) * self.config.period_s
+            self._end_home(
+                f"not home within {timeout_s:g} s: at {math.degrees(angle):.2f} deg,"
+                f" {speed:.3f} rad/s"
+            )
+            return 0.0
+        return effort
 
     def _within_limits(self) -> bool:
         angle = self._measured[0]
@@ -249,6 +431,14 @@ class LoopCore:
                 self._daq_fault(exc)
         if first:
             self.emit({"event": "estop", "tick": self.tick, "reason": reason})
+        self.recovery = None
+        if self.homing:
+            self._end_home(reason)
+        if self._run_after_home is not None:
+            run, self._run_after_home = self._run_after_home, None
+            self._reject(run.start, f"homing failed: E-stop latched once home ({reason})")
+        if self.holding:
+            self._end_hold(still=False, last_tick=self.tick)
         if self.run_id:
             self._end_run("aborted", reason)
 
@@ -272,8 +462,15 @@ class LoopCore:
                 return
             self.daq_failed = False
         self.estop_reason = None
-        self.consecutive_overruns = 0
         self.emit({"event": "estop_reset", "tick": self.tick})
+        angle = self._measured[0]
+        if angle < self._low_rad or angle > self._high_rad:
+            self.recovery = (
+                f"the arm is at {math.degrees(angle):.1f} deg, outside the soft limits"
+                f" {math.degrees(self._low_rad):.1f}..{math.degrees(self._high_rad):.1f} deg:"
+                f" only Home moves it (at most {RECOVERY_CURRENT_A:g} A, toward the range)"
+            )
+            self.emit({"event": "recovery", "tick": self.tick, "reason": self.recovery})
 
     # -- commands ----------------------------------------------------------------------------
 
@@ -284,34 +481,49 @@ class LoopCore:
             self._apply(command)
 
     def _apply(self, command: object) -> None:
+        moves = isinstance(command, Enable | PreparedRun | PreparedExperiment)
         if isinstance(command, EStop):
             self.trip(command.reason)
         elif isinstance(command, ResetEStop):
             self._reset_estop()
         elif isinstance(command, ControllerChange):
+            if self.holding:
+                self._end_hold(still=False, last_tick=self.tick - 1)
             self._change_controller(command)
         elif isinstance(command, SetReference):
             self._set_reference(command.reference)
-        elif self.estop_reason is not None and isinstance(
-            command, Enable | StartRun | PreparedExperiment
-        ):
+        elif isinstance(command, PreparedHome):
+            self._start_home(command)
+        elif moves and self.estop_reason is not None:
             self._reject(command, f"E-stop latched ({self.estop_reason}): reset it first")
+        elif moves and self.recovery is not None:
+            self._reject(command, f"recovery: {self.recovery}")
+        elif moves and self.homing:
+            self._reject(command, "homing in progress: wait for it or stop it first")
+        elif self.homing and isinstance(command, Disable | StopRun):
+            self._end_home(f"stopped by {type(command).__name__}")
         elif isinstance(command, Enable | Disable):
             if self.run_id:
                 self._enabled_before_run = isinstance(command, Enable)
             else:
+                if self.holding:
+                    self._end_hold(still=False, last_tick=self.tick - 1)
                 self._set_enabled(isinstance(command, Enable))
-        elif isinstance(command, StartRun):
+        elif isinstance(command, PreparedRun):
             self._start_run(command)
         elif isinstance(command, PreparedExperiment):
             self._start_experiment(command)
         elif isinstance(command, StopRun):
             if self.run_id:
                 self._end_run("stopped", "stop requested")
+            elif self.holding:
+                self._end_hold(still=False, last_tick=self.tick - 1)
         else:
             self._reject(command, "unknown command")
 
     def _reject(self, command: object, reason: str) -> None:
+        if isinstance(command, PreparedRun):
+            command = command.start
         self.emit(rejection(command, reason) | {"tick": self.tick})
 
     def _set_enabled(self, enabled: bool) -> None:
@@ -326,36 +538,60 @@ class LoopCore:
         self.emit({"event": "enabled" if enabled else "disabled", "tick": self.tick})
 
     def _change_controller(self, change: ControllerChange) -> None:
+        if change.base is not None and change.base != self.live:
+            name, gains = change.base
+            self._reject(
+                change,
+                f"gains not changed: they were for {name} {gains}, the live controller is now"
+                f" {self.controller_name} {self.gains} (a run ended in between): send them again",
+            )
+            return
         if change.retune and self.controller is not None:
             retune(self.controller, change.controller)
+            self._install(self.controller, change.name, change.gains)
         else:
-            self.controller = change.controller
-        self.controller_name = change.name
-        self.gains = change.gains
-        names = self.controller.term_names[:TERM_SLOTS]
+            self._install(change.controller, change.name, change.gains)
+
+    def _install(
+        self, controller: Controller, name: str, gains: dict[str, Any], restored: bool = False
+    ) -> None:
+        """`controller` becomes the live one; a "controller" event says so."""
+        self.controller = controller
+        self.live = (name, gains)
+        names = controller.term_names[:TERM_SLOTS]
         self._row[_TERMS:] = np.nan
         self._terms = self._row[_TERMS : _TERMS + len(names)]
-        self.emit(
-            {
-                "event": "controller",
-                "tick": self.tick,
-                "name": change.name,
-                "gains": dict(change.gains),
-                "term_names": list(names),
-            }
-        )
+        event = {
+            "event": "controller",
+            "tick": self.tick,
+            "name": name,
+            "gains": dict(gains),
+            "term_names": list(names),
+        }
+        if restored:
+            event["restored"] = True
+        self.emit(event)
 
     def _set_reference(self, reference: Reference) -> None:
         self._reference = reference
         self._reference_t0 = self._t
         self.emit({"event": "reference", "tick": self.tick, "reference": asdict(reference)})
 
-    def _start_run(self, command: StartRun) -> None:
-        if self.controller is None:
+    def _start_run(self, prepared: PreparedRun, homed: bool = False) -> None:
+        command = prepared.start
+        if prepared.change is None and self.controller is None:
             self._reject(command, "no controller selected")
             return
         if self.run_id:
-            self._end_run("stopped", f"run {command.run_id} started")
+            self._end_run("stopped", f"run {command.run_id} started", hold=False)
+        if self.holding:
+            self._end_hold(still=False, last_tick=self.tick - 1)
+        if command.home_first and not homed:
+            self._start_home(prepared.home, run=prepared)
+            return
+        if prepared.change is not None:
+            self._found = (self.controller, *self.live)
+            self._install(prepared.change.controller, prepared.change.name, prepared.change.gains)
         if command.reference is not None:
             self._set_reference(command.reference)
         self._enabled_before_run = self.enabled
@@ -377,12 +613,80 @@ class LoopCore:
                 "term_names": list(self.controller.term_names[:TERM_SLOTS]),
                 "reference": None if self._reference is None else asdict(self._reference),
                 "duration_s": command.duration_s,
+                "home_first": command.home_first,
             }
         )
 
+    def _start_home(self, home: PreparedHome, run: PreparedRun | None = None) -> None:
+        """Homing from this tick; `run` (a home_first StartRun) starts once home."""
+        refusal = None
+        if self.estop_reason is not None:
+            refusal = f"E-stop latched ({self.estop_reason}): reset it first"
+        elif self.run_id:
+            refusal = f"run {self.run_id} is active: stop it or wait for it to end"
+        elif self.homing:
+            refusal = "homing already in progress"
+        elif self._experiment is not None:
+            refusal = "an experiment is active"
+        if refusal is not None:
+            self._home_failed(refusal, elapsed_s=0.0, run=run)
+            return
+        if self.holding:
+            self._end_hold(still=False, last_tick=self.tick - 1)
+        limit = RECOVERY_CURRENT_A if self.recovery is not None else HOMING_CURRENT_A
+        self._home_limit_a = min(limit, self._limit_a)
+        home.controller.current_limit_a = self._home_limit_a
+        home.controller.reset()
+        self._home, self._home_run = home, run
+        self._enabled_before_home, self.enabled = self.enabled, False
+        self._home_tick0 = self.tick
+        self._home_last_tick = self.tick + round(home.timeout_s / self.config.period_s)
+        self._home_settled = 0
+        self.homing = True
+        self.emit({"event": "homing_started", "tick": self.tick})
+
+    def _end_home(self, failure: str | None) -> None:
+        """Homing over (`failure` None: home): report, restore the enabled state found, and
+        start the waiting home_first run at the next tick (or refuse it)."""
+        self.homing = False
+        elapsed_s = (self.tick - self._home_tick0) * self.config.period_s
+        run, self._home_run, self._home = self._home_run, None, None
+        if self._enabled_before_home and self.estop_reason is None and self.recovery is None:
+            self.controller.reset()
+            self.enabled = True
+        if failure is not None:
+            self._home_failed(failure, elapsed_s, run)
+            return
+        self.emit(
+            {
+                "event": "homed",
+                "tick": self.tick,
+                "angle_deg": math.degrees(self._measured[0]),
+                "speed_rad_s": float(self._measured[SPEED - ANGLE]),
+                "elapsed_s": elapsed_s,
+            }
+        )
+        self._run_after_home = run
+
+    def _home_failed(self, reason: str, elapsed_s: float, run: PreparedRun | None) -> None:
+        angle = float(self._measured[0])
+        self.emit(
+            {
+                "event": "home_failed",
+                "tick": self.tick,
+                "reason": reason,
+                "angle_deg": math.degrees(angle) if angle == angle else None,
+                "elapsed_s": elapsed_s,
+            }
+        )
+        if run is not None:
+            self._reject(run.start, f"homing failed: {reason}")
+
     def _start_experiment(self, experiment: PreparedExperiment) -> None:
         if self.run_id:
-            self._end_run("stopped", f"experiment {experiment.run_id} started")
+            self._end_run("stopped", f"experiment {experiment.run_id} started", hold=False)
+        if self.holding:
+            self._end_hold(still=False, last_tick=self.tick - 1)
         self._enabled_before_run = False  # the safe state after the experiment
         self.run_id = experiment.run_id
         self._experiment = experiment
@@ -414,21 +718,41 @@ class LoopCore:
 
     def shutdown(self, reason: str) -> None:
         """After the last tick: abort the active run, zero the outputs, release the DAQ."""
+        if self.homing:
+            self._end_home(f"worker stopped: {reason}")
         if self.run_id:
             self._end_run("aborted", f"worker stopped: {reason}", last_tick=self.tick - 1)
+        if self.holding:
+            self._end_hold(still=False, last_tick=self.tick - 1)
+        self._run_after_home = None
         self.enabled = False
         self.daq.close()
 
-    def _end_run(self, status: str, reason: str, last_tick: int | None = None) -> None:
+    def _end_run(
+        self, status: str, reason: str, last_tick: int | None = None, hold: bool = True
+    ) -> None:
         """A run holds the ticks whose `run_id` column is its id: a command ends it before
-        the tick (the run was not active in it), a fault or its duration within the tick."""
+        the tick (the run was not active in it), a fault or its duration within the tick.
+        A normal end (completed, stopped) with the motor driven starts the hold; otherwise
+        the state the run found is restored at once."""
         run_id, self.run_id = self.run_id, 0
         if last_tick is None:
             last_tick = self.tick if self._row[_RUN] == run_id else self.tick - 1
-        if self._experiment is not None:
+        experiment = self._experiment is not None
+        if experiment:
             self._experiment = None
             self._experiment_values = ()
-        self.enabled = self._enabled_before_run and self.estop_reason is None
+        hold = (
+            hold
+            and not experiment
+            and status in ("completed", "stopped")
+            and self.enabled
+            and self.estop_reason is None
+            and self.config.run_hold_s > 0.0
+        )
+        enabled_after = self._enabled_before_run and self.estop_reason is None
+        if not hold:
+            self.enabled = enabled_after
         self.emit(
             {
                 "event": "run_ended",
@@ -436,6 +760,47 @@ class LoopCore:
                 "last_tick": last_tick,
                 "status": status,
                 "reason": reason,
-                "enabled_after": self.enabled,
+                "enabled_after": enabled_after,
+                "hold": hold,
             }
         )
+        if hold:
+            self.holding = True
+            self._hold_reference = float(self._sample[REFERENCE])
+            self._hold_tick0 = last_tick + 1
+            self._hold_last_tick = last_tick + round(self.config.run_hold_s / self.config.period_s)
+            self._hold_still = 0
+        else:
+            self._restore_found()
+
+    def _end_hold(self, still: bool, last_tick: int) -> None:
+        """The hold is over (after tick `last_tick`): report it, restore the state found."""
+        self.holding = False
+        hold_s = (last_tick - self._hold_tick0 + 1) * self.config.period_s
+        self.emit({"event": "hold_ended", "tick": self.tick, "hold_s": hold_s, "still": still})
+        self.enabled = self._enabled_before_run and self.estop_reason is None
+        self._restore_found()
+
+    def _restore_found(self) -> None:
+        """The controller the run found is live again (if the run had its own)."""
+        if self._found is None:
+            return
+        controller, name, gains = self._found
+        self._found = None
+        if controller is None:  # the run found none: none again
+            self.controller, self.live = None, (None, {})
+            self.enabled = False
+            self.emit(
+                {
+                    "event": "controller",
+                    "tick": self.tick,
+                    "name": None,
+                    "gains": {},
+                    "term_names": [],
+                    "restored": True,
+                }
+            )
+            return
+        self._install(controller, name, gains, restored=True)
+        if self.enabled:
+            controller.reset()

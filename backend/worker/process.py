@@ -167,6 +167,7 @@ def _serve(
             continue
         if message == SHUTDOWN:
             return "shutdown requested"
+        core.sync(preparer)
         try:
             core.submit(preparer.prepare(message))
         except ValueError as exc:

@@ -30,7 +30,14 @@ from typing import Any
 
 from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
-from backend.worker.commands import Command, StartExperiment, StartRun, StopRun
+from backend.worker.commands import (
+    Command,
+    Home,
+    SelectController,
+    StartExperiment,
+    StartRun,
+    StopRun,
+)
 from backend.worker.config import WorkerConfig
 from backend.worker.process import SHUTDOWN, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
@@ -41,6 +48,8 @@ from hardware.daq import Daq, DaqError, create_daq
 log = logging.getLogger(__name__)
 
 STATUS_TIMING_WINDOW_S = 10.0
+HOME_REPORT_MARGIN_S = 5.0
+"""How long past a Home's timeout `home` waits for the worker's report."""
 
 
 class WorkerStartupError(RuntimeError):
@@ -153,11 +162,37 @@ class HardwareWorker:
             self._preparer.prepare(command)
             self._commands.put(command)
 
-    def start_run(self, reference: Reference | None = None, duration_s: float | None = None) -> int:
-        """Start a run; its id."""
+    def start_run(
+        self,
+        reference: Reference | None = None,
+        duration_s: float | None = None,
+        controller: SelectController | None = None,
+        home_first: bool = False,
+    ) -> int:
+        """Start a run (with its own controller, after homing); its id."""
         run_id = next(self._run_ids)
-        self.command(StartRun(run_id, reference, duration_s))
+        self.command(StartRun(run_id, reference, duration_s, controller, home_first))
         return run_id
+
+    def home(self, timeout_s: float = 15.0) -> dict[str, Any]:
+        """Home the arm; blocks until the worker reports: the "homed" or "home_failed" event
+        (a refused Home is a "home_failed" with the refusal's reason)."""
+        with self._lock:
+            seen = self._state.get("home_reports", 0)
+        self.command(Home(timeout_s))
+        deadline = time.monotonic() + timeout_s + HOME_REPORT_MARGIN_S
+        with self._changed:
+            while self._state.get("home_reports", 0) == seen:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0 or self._process is None or not self._process.is_alive():
+                    return {
+                        "event": "home_failed",
+                        "reason": f"no report from the hardware worker within {timeout_s:g} s",
+                        "angle_deg": None,
+                        "elapsed_s": None,
+                    }
+                self._changed.wait(min(remaining, self._poll_s * 5))
+            return self._state["home_result"]
 
     def start_experiment(self, plan: ExcitationPlan) -> int:
         """Start an identification experiment (a run that executes `plan`); its run id."""
@@ -226,6 +261,9 @@ class HardwareWorker:
             "notices": state.get("notices", []),
             "last_rejection": state.get("last_rejection"),
             "worker_death": state.get("worker_death"),
+            "homing": state.get("homing", False),
+            "holding": state.get("holding", False),
+            "recovery": state.get("recovery"),
         }
 
     # -- supervision ---------------------------------------------------------------------
@@ -268,14 +306,29 @@ class HardwareWorker:
                 state["startup_error"] = event["error"]
             elif kind == "estop":
                 state["estop_reason"] = event["reason"]
+                state["recovery"] = None
             elif kind == "estop_reset":
                 state["estop_reason"] = None
             elif kind == "controller":
                 state["controller"], state["gains"] = event["name"], event["gains"]
+                self._preparer.sync(event["name"], event["gains"])  # a run's end restores
+            elif kind == "homing_started":
+                state["homing"] = True
+            elif kind in ("homed", "home_failed"):
+                state["homing"] = False
+                state["home_result"] = event
+                state["home_reports"] = state.get("home_reports", 0) + 1
+            elif kind == "hold_ended":
+                state["holding"] = False
+            elif kind == "recovery":
+                state["recovery"] = event["reason"]
+            elif kind == "recovery_ended":
+                state["recovery"] = None
             elif kind == "reference":
                 state["reference"] = event["reference"]
             elif kind == "run_ended":
                 state["after_run"] = (event["last_tick"], event["enabled_after"])
+                state["holding"] = event.get("hold", False)
             elif kind == "rejected":
                 state["last_rejection"] = event
                 log.warning("hardware worker rejected %s: %s", event["command"], event["reason"])

@@ -50,15 +50,17 @@ class MonotonicClock:
 
 def run_loop(core: LoopCore, clock: Clock, period_ns: int, should_stop: Callable[[], bool]) -> None:
     """Tick k at start + k * period until `should_stop()`; a tick that ends after the next
-    deadline is an overrun, and deadlines already past are skipped (never caught up)."""
+    deadline is an overrun, and deadlines already past are skipped (never caught up). Each
+    tick is told how long it has been since the previous one completed (the stall watchdog)."""
     period_s = period_ns * 1e-9
-    start = clock.now_ns() + period_ns
+    ended = clock.now_ns()
+    start = ended + period_ns
     slot = 0
     while not should_stop():
         deadline = start + slot * period_ns
         clock.wait_until(deadline)
         began = clock.now_ns()
-        core.cycle(slot * period_s, (began - deadline) * 1e-9)
+        core.cycle(slot * period_s, (began - deadline) * 1e-9, (began - ended) * 1e-9)
         ended = clock.now_ns()
         core.publish((ended - began) * 1e-9, ended > deadline + period_ns)
         slot += 1
