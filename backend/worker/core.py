@@ -82,6 +82,15 @@ Event = dict[str, Any]
 STILL_SPEED_RAD_S = 0.05
 STILL_S = 0.2
 """A hold ends once |speed| <= STILL_SPEED_RAD_S for STILL_S."""
+RECOVERED_RAD = math.radians(1.0)
+"""Recovery ends once the arm is this far inside the soft limits (not on the edge, where
+noise alone would trip the limit again)."""
+HOLD_BRAKE_FRACTION = 1.0 / 3.0
+"""The last third of a hold that has not found the arm still brakes instead: a controller
+in a limit cycle (the issue's PD kp 11) never stills it, and cutting the current then lets
+the arm coast."""
+BRAKE_A_PER_RAD_S = 2.0
+"""The brake: effort = -BRAKE_A_PER_RAD_S * speed, within the homing current."""
 OSCILLATION_WINDOW_S = 0.3
 OSCILLATION_AT_LIMIT = 0.9
 """Chatter: the effort at the current limit on this fraction of the window's ticks ..."""
@@ -150,7 +159,7 @@ class LoopCore:
         self._home_limit_a = 0.0
         self._enabled_before_home = False
         self._hold_reference = 0.0
-        self._hold_tick0 = self._hold_last_tick = self._hold_still = 0
+        self._hold_tick0 = self._hold_last_tick = self._hold_still = self._brake_tick = 0
         self._still_ticks = max(1, round(STILL_S / ticks))
         self._watchdog_s = config.watchdog_s
         n = max(1, round(OSCILLATION_WINDOW_S / ticks))
@@ -240,12 +249,16 @@ class LoopCore:
                 f"watchdog: no tick completed for {stalled_s * 1e3:.0f} ms"
                 f" (limit {self._watchdog_s * 1e3:g} ms)"
             )
-        if self.recovery is not None and self._low_rad <= self._measured[0] <= self._high_rad:
+        if self.recovery is not None and (
+            self._low_rad + RECOVERED_RAD <= self._measured[0] <= self._high_rad - RECOVERED_RAD
+        ):
             self.recovery = None
             self.emit({"event": "recovery_ended", "tick": self.tick})
         effort = 0.0
         if self.homing:
             effort = self._home_step()
+        elif self.holding and self.tick >= self._brake_tick:
+            effort = self._brake()
         elif self.enabled:
             effort = self._control() if experiment is None else self._excite(experiment, value)
         self._command_a = effort
@@ -386,13 +399,20 @@ class LoopCore:
         else:
             self._home_settled = 0
         if self.tick >= self._home_last_tick:
-            timeout_s = (self._home_last_tick - self._home_tick0) * self.config.period_s
             self._end_home(
-                f"not home within {timeout_s:g} s: at {math.degrees(angle):.2f} deg,"
+                f"not home within {self._home.timeout_s:g} s: at {math.degrees(angle):.2f} deg,"
                 f" {speed:.3f} rad/s"
             )
             return 0.0
         return effort
+
+    def _brake(self) -> float:
+        """A braking tick of the hold: speed feedback only, within the homing current."""
+        if not self._within_limits():
+            return 0.0
+        effort = -BRAKE_A_PER_RAD_S * self._measured[SPEED - ANGLE]
+        limit = HOMING_CURRENT_A
+        return limit if effort > limit else -limit if effort < -limit else effort
 
     def _within_limits(self) -> bool:
         angle = self._measured[0]
@@ -768,7 +788,9 @@ class LoopCore:
             self.holding = True
             self._hold_reference = float(self._sample[REFERENCE])
             self._hold_tick0 = last_tick + 1
-            self._hold_last_tick = last_tick + round(self.config.run_hold_s / self.config.period_s)
+            hold_ticks = round(self.config.run_hold_s / self.config.period_s)
+            self._hold_last_tick = last_tick + hold_ticks
+            self._brake_tick = self._hold_tick0 + round(hold_ticks * (1.0 - HOLD_BRAKE_FRACTION))
             self._hold_still = 0
         else:
             self._restore_found()
