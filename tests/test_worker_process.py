@@ -15,6 +15,7 @@ from backend.worker import (
     EStop,
     HardwareWorker,
     SelectController,
+    UpdateGains,
     WorkerConfig,
     WorkerStartupError,
 )
@@ -193,3 +194,30 @@ def test_a_stopped_worker_leaves_no_semaphore_behind():
         assert semaphores() - before  # the command and event queues'
     # The command queue's feeder thread lets go of its two within moments of the stop.
     wait_for(lambda: not semaphores() - before, timeout_s=5.0, what="the semaphores unlinked")
+
+
+def test_a_run_with_its_own_controller_then_home_through_the_worker_process():
+    """The status follows the loop's truth: the run's controller while it runs, the live one
+    (with its gains) after its hold; a gain change then builds on that one; Home homes and
+    is refused while a run is active."""
+    with HardwareWorker(config()) as worker:
+        worker.command(SelectController("pd", PD_GAINS))
+        own = SelectController("pid", {"kp": 4.0, "kd": 1.5, "ki": 1.0})
+        run_id = worker.start_run(Reference("step", 30.0), duration_s=1.0, controller=own)
+        wait_for(lambda: worker.status()["controller"] == "pid", what="the run's controller")
+        during = worker.status()
+        worker.wait_for_run(run_id, timeout_s=15.0)
+        wait_for(lambda: worker.status()["controller"] == "pd", what="the live controller back")
+        after = worker.status()
+        worker.command(UpdateGains({"kd": 1.0}))
+        wait_for(lambda: worker.status()["gains"] == {"kp": 2.9, "kd": 1.0}, what="the new kd")
+        homed = worker.home()
+        busy = worker.start_run(Reference("step", 10.0))
+        wait_for(lambda: worker.status()["active_run"] == busy, what="the second run")
+        refused = worker.home()
+        worker.stop_run()
+    assert during["gains"] == own.gains and during["active_run"] == run_id
+    assert after["gains"] == PD_GAINS and not after["holding"] and not after["enabled"]
+    assert homed["event"] == "homed" and abs(homed["angle_deg"]) <= 0.5, homed
+    assert refused["event"] == "home_failed"
+    assert refused["reason"].startswith(f"run {busy} is active")

@@ -780,7 +780,7 @@ class LoopCore:
                 "last_tick": last_tick,
                 "status": status,
                 "reason": reason,
-                "enabled_after": enabled_after,
+                "enabled_after": hold or enabled_after,  # a hold drives the motor
                 "hold": hold,
             }
         )
