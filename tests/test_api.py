@@ -150,7 +150,10 @@ def test_runs_filter_and_paginate(client):
         finished_run(
             client, start_run(client, {**RUN, "duration_s": 0.03, "label": label, "tags": tags})
         )
-    lqr = {**RUN, "controller": {"type": "lqr"}, "duration_s": 0.03, "label": "filter lqr"}
+    # The Kalman observer: the thesis's difference observer chatters, and the oscillation
+    # watchdog trips in the hold after the run (issue 10), leaving the E-stop latched.
+    lqr_kalman = {"type": "lqr", "observer": "kalman"}
+    lqr = {**RUN, "controller": lqr_kalman, "duration_s": 0.03, "label": "filter lqr"}
     finished_run(client, start_run(client, lqr))
 
     def labels(query):

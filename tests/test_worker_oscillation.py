@@ -15,6 +15,7 @@ from backend.control.base import Controller
 from backend.control.pd import PDGains
 from backend.worker import SelectController, StartRun
 from backend.worker.commands import ControllerChange, PreparedRun
+from hardware.daq import DaqConfig, Das1600Config
 
 FIGURES: dict[str, float] = {}
 
@@ -96,3 +97,18 @@ def test_the_watchdog_costs_little_per_tick():
         loop.close()
     FIGURES["watchdog_per_tick_us"] = (costs[True] - costs[False]) * 1e6
     assert costs[True] - costs[False] < 50e-6
+
+
+def test_a_strain_at_the_ad_limit_for_150_ms_trips():
+    """A DAS-1601 with the base strain on its +-0.1 V range: a 100 deg step's base strain
+    (about 0.8 V/A at up to 5 A) sits at the A/D limit."""
+    daq = DaqConfig(das1600=Das1600Config(model="1601", gain_codes=(0, 0, 2, 0)))
+    loop = Loop("das1600-emulated", daq_config=daq)
+    samples = loop.run(300, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    record = loop.recorder.runs[1]
+    assert record.reason == "oscillation: base strain at the A/D limit for 0.15 s"
+    saturated = np.abs(col(samples, "base_strain")) >= col(samples, "base_strain").max() * 0.99
+    last = record.last_tick
+    assert np.all(saturated[last - 49 : last + 1]) and not saturated[last - 50]  # 0.15 s
+    assert np.all(col(samples, "effort")[last + 1 :] == 0.0)
+    loop.close()

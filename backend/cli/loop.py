@@ -44,10 +44,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def worker_config(args: argparse.Namespace) -> WorkerConfig:
     """The DAQ as the server configures it (`FLEXLAB_*` settings, `--backend` as
     FLEXLAB_HARDWARE); the plant flags apply to the simulated backends."""
-    daq = load_settings({"hardware": args.backend}).daq_config()
+    settings = load_settings({"hardware": args.backend})
+    daq = settings.daq_config()
     options = dataclasses.replace(plant_options(args), calibration=daq.calibration)
     sim = SimConfig(payload_g=args.payload, seed=args.seed, plant_options=options)
-    return WorkerConfig(backend=args.backend, daq=dataclasses.replace(daq, sim=sim))
+    # The loop's safety settings (watchdogs, hold) as the server's too.
+    return dataclasses.replace(settings.worker_config(), daq=dataclasses.replace(daq, sim=sim))
 
 
 def report(args: argparse.Namespace, controller: Controller, record: RunRecord) -> dict:

@@ -452,6 +452,9 @@ class LoopCore:
         if first:
             self.emit({"event": "estop", "tick": self.tick, "reason": reason})
         self.recovery = None
+        for k in range(self._osc_n):  # the next drive starts its watch afresh
+            self._osc_at_limit[k] = self._osc_flipped[k] = 0
+        self._osc_at_limit_count = self._osc_flip_count = 0
         if self.homing:
             self._end_home(reason)
         if self._run_after_home is not None:
