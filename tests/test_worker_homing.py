@@ -11,8 +11,8 @@ import pytest
 from test_worker_core import PD_GAINS, Loop, col
 
 from backend.simulation.reference import Reference
-from backend.worker import Enable, ResetEStop, SelectController, StartRun
-from backend.worker.commands import Home, PreparedRun
+from backend.worker import Enable, Home, ResetEStop, SelectController, StartRun
+from backend.worker.commands import PreparedRun
 
 FIGURES: dict[str, float] = {}
 

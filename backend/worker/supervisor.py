@@ -3,7 +3,8 @@
     worker = HardwareWorker(WorkerConfig(backend="sim"))
     worker.start()                                   # spawns the process, waits for ready
     worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
-    run_id = worker.start_run(Reference("step", 100.0), duration_s=5.0)
+    worker.home()                                    # blocks: the "homed" / "home_failed" event
+    run_id = worker.start_run(Reference("step", 100.0), duration_s=5.0)  # controller=, home_first=
     batch = worker.read_samples(since_index)         # whole batches from the ring
     record = worker.wait_for_run(run_id, timeout_s=10.0)
     worker.status()                                  # backend, E-stop, controller, run, timing
