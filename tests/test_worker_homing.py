@@ -11,7 +11,7 @@ import pytest
 from test_worker_core import PD_GAINS, Loop, col
 
 from backend.simulation.reference import Reference
-from backend.worker import Enable, Home, ResetEStop, SelectController, StartRun
+from backend.worker import Enable, EStop, Home, ResetEStop, SelectController, StartRun
 from backend.worker.commands import PreparedRun
 
 FIGURES: dict[str, float] = {}
@@ -147,4 +147,19 @@ def test_recovery_after_the_arm_coasted_past_the_soft_limit(backend):
     FIGURES[f"recovery_home_from_185_deg_{backend}_s"] = event(loop, "homed")["elapsed_s"]
     loop.run(500, at={loop.core.tick: [StartRun(4, step, duration_s=1.0)]})
     assert loop.recorder.runs[4].status == "completed"
+    loop.close()
+
+
+def test_an_estop_during_homing_cuts_the_current_and_refuses_the_waiting_run():
+    loop = Loop("das1600-emulated")
+    place(loop, 100.0)
+    start = StartRun(1, Reference("step", 30.0), home_first=True)
+    samples = loop.run(200, at={0: [SelectController("pd", PD_GAINS), start], 100: [EStop()]})
+    failed = event(loop, "home_failed")
+    assert (failed["tick"], failed["reason"]) == (100, "operator E-stop")
+    assert event(loop, "rejected")["reason"] == "homing failed: operator E-stop"
+    assert np.any(col(samples, "effort")[:100] != 0.0) and np.all(
+        col(samples, "effort")[100:] == 0.0
+    )
+    assert loop.daq.rig.card.dac_codes[0] == 0 and not loop.core.homing
     loop.close()

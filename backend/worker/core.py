@@ -382,6 +382,8 @@ class LoopCore:
         except Exception as exc:
             self.trip(f"homing controller raised {type(exc).__name__}: {exc}")
             return 0.0
+        if not self.homing:  # it returned NaN: tripped
+            return 0.0
         limit = self._home_limit_a
         effort = limit if effort > limit else -limit if effort < -limit else effort
         if self.recovery is not None and (
