@@ -19,6 +19,8 @@ HOMING_CURRENT_A = 2.0
 RECOVERY_CURRENT_A = 1.0
 HOME_ANGLE_RAD = math.radians(0.5)
 HOME_SPEED_RAD_S = 0.05
+HOME_TIMEOUT_S = 15.0
+"""A homing not home by then has failed."""
 HOME_SETTLE_S = 0.1
 """Home = within both tolerances for this long (not one noisy sample passing through 0)."""
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from backend.control.base import Controller
-from backend.control.homing import homing_controller
+from backend.control.homing import HOME_TIMEOUT_S, homing_controller
 from backend.control.registry import build_controller
 from backend.identification.plans import CLOSED_LOOP, OPEN_LOOP, ExcitationPlan
 from backend.simulation.reference import Reference
@@ -79,7 +79,7 @@ class Home:
     """Bring the arm to 0 deg under the gentle homing controller, then restore the state
     found; fails after `timeout_s`."""
 
-    timeout_s: float = 15.0
+    timeout_s: float = HOME_TIMEOUT_S
 
     def __post_init__(self) -> None:
         if not (isinstance(self.timeout_s, int | float) and 0.0 < self.timeout_s <= 600.0):
@@ -276,7 +276,9 @@ class CommandPreparer:
             if selected is None
             else self._change(selected.name, dict(selected.gains), retune=False)
         )
-        home = PreparedHome(15.0, homing_controller(self.dt)) if command.home_first else None
+        home = (
+            PreparedHome(HOME_TIMEOUT_S, homing_controller(self.dt)) if command.home_first else None
+        )
         return PreparedRun(command, change, home)
 
     def _experiment(self, command: StartExperiment) -> PreparedExperiment:

@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from backend.control.homing import HOME_TIMEOUT_S
 from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
@@ -175,7 +176,7 @@ class HardwareWorker:
         self.command(StartRun(run_id, reference, duration_s, controller, home_first))
         return run_id
 
-    def home(self, timeout_s: float = 15.0) -> dict[str, Any]:
+    def home(self, timeout_s: float = HOME_TIMEOUT_S) -> dict[str, Any]:
         """Home the arm; blocks until the worker reports: the "homed" or "home_failed" event
         (a refused Home is a "home_failed" with the refusal's reason)."""
         with self._lock:
