@@ -568,7 +568,8 @@ class LoopCore:
             self._reject(
                 change,
                 f"gains not changed: they were for {name} {gains}, the live controller is now"
-                f" {self.controller_name} {self.gains} (a run ended in between): send them again",
+                f" {self.controller_name} {self.gains} (a run started or ended in between):"
+                " send them again",
             )
             return
         if change.retune and self.controller is not None:
@@ -651,8 +652,6 @@ class LoopCore:
             refusal = f"run {self.run_id} is active: stop it or wait for it to end"
         elif self.homing:
             refusal = "homing already in progress"
-        elif self._experiment is not None:
-            refusal = "an experiment is active"
         if refusal is not None:
             self._home_failed(refusal, elapsed_s=0.0, run=run)
             return
