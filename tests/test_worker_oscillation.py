@@ -85,18 +85,16 @@ def test_a_bang_bang_move_with_two_sign_changes_does_not_trip():
 
 
 def test_the_watchdog_costs_little_per_tick():
-    """Per-tick cost of the watchdog, measured on the core (reported in the notes)."""
-    costs = {}
-    for on in (False, True):
-        loop = Loop(oscillation_watchdog=on)
-        loop.run(10, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
-        began = time.perf_counter()
-        for _ in range(3000):
-            loop.core._watch_oscillation() if on else None
-        costs[on] = (time.perf_counter() - began) / 3000
-        loop.close()
-    FIGURES["watchdog_per_tick_us"] = (costs[True] - costs[False]) * 1e6
-    assert costs[True] - costs[False] < 50e-6
+    """Per-tick cost of the watchdog while a run drives the motor (reported in the notes)."""
+    loop = Loop()
+    loop.run(10, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    began = time.perf_counter()
+    for _ in range(3000):
+        loop.core._watch_oscillation()
+    per_tick_s = (time.perf_counter() - began) / 3000
+    FIGURES["watchdog_per_tick_us"] = per_tick_s * 1e6
+    assert per_tick_s < 50e-6 and not loop.core.estopped
+    loop.close()
 
 
 def test_a_strain_at_the_ad_limit_for_150_ms_trips():
