@@ -803,8 +803,17 @@ class LoopCore:
         """The hold is over (after tick `last_tick`): report it, restore the state found."""
         self.holding = False
         hold_s = (last_tick - self._hold_tick0 + 1) * self.config.period_s
-        self.emit({"event": "hold_ended", "tick": self.tick, "hold_s": hold_s, "still": still})
         self.enabled = self._enabled_before_run and self.estop_reason is None
+        self.emit(
+            {
+                "event": "hold_ended",
+                "tick": self.tick,
+                "hold_s": hold_s,
+                "still": still,
+                "last_tick": last_tick,
+                "enabled_after": self.enabled,
+            }
+        )
         self._restore_found()
 
     def _restore_found(self) -> None:

@@ -320,8 +320,9 @@ class HardwareWorker:
                 state["homing"] = False
                 state["home_result"] = event
                 state["home_reports"] = state.get("home_reports", 0) + 1
-            elif kind == "hold_ended":
+            elif kind == "hold_ended":  # its last tick was published enabled, as a run's
                 state["holding"] = False
+                state["after_run"] = (event["last_tick"], event["enabled_after"])
             elif kind == "recovery":
                 state["recovery"] = event["reason"]
             elif kind == "recovery_ended":
