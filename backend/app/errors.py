@@ -34,7 +34,17 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 
 class Conflict(Exception):
-    """409: the request is valid but the lab's state refuses it (run active, E-stop, lease)."""
+    """409: the request is valid but the lab's state refuses it (run active, E-stop, lease).
+    `extra`: further fields of the body beside `detail` (issue 10: the pre-flight's
+    `analysis`)."""
+
+    def __init__(self, message: str, extra: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.extra = extra or {}
+
+
+class GatewayTimeout(Exception):
+    """504: the lab did not get there in time (issue 10: homing)."""
 
 
 class NotFound(Exception):
@@ -96,9 +106,14 @@ def _plain(status_code: int):
     return handler
 
 
+async def _conflict(_request: Request, exc: Conflict) -> JSONResponse:
+    return JSONResponse(status_code=409, content={"detail": str(exc), **exc.extra})
+
+
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(InvalidInput, _invalid_input)
-    app.add_exception_handler(Conflict, _plain(409))
+    app.add_exception_handler(Conflict, _conflict)
+    app.add_exception_handler(GatewayTimeout, _plain(504))
     app.add_exception_handler(NotFound, _plain(404))
     app.add_exception_handler(Unavailable, _plain(503))

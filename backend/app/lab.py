@@ -12,18 +12,32 @@ from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy.engine import Engine
+from sqlmodel import Session
 
 from backend.app.auth import ControlLease
 from backend.app.controllers import checked_gains, default_gains
-from backend.app.errors import Conflict, InvalidInput, Unavailable
+from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, Unavailable
 from backend.app.persister import RunPersister, TrackedRun
+from backend.app.plant_models import PlantModel, identified_models, resolve, thesis_models
+from backend.app.preflight import Verdict, preflight
 from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
 from backend.storage.models import RunCreate
 from backend.storage.recorder import RunRecorder as StoredRun
-from backend.worker import EStop, HardwareWorker, ResetEStop, SelectController, StopRun, UpdateGains
+from backend.worker import (
+    EStop,
+    HardwareWorker,
+    ResetEStop,
+    RunRecord,
+    SelectController,
+    StopRun,
+    UpdateGains,
+)
+from backend.worker.ring import FIELD
 
 CONFIRM_TIMEOUT_S = 2.0
 """How long a command may take to show in the worker's state (it applies within a tick)."""
+HOME_TIMEOUT_S = 15.0
+"""How long homing may take (`POST /api/home`, a run's `home_first`)."""
 INITIAL_CONTROLLER = ControllerSpec(type="pd")
 STATUS_TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
 
@@ -97,23 +111,65 @@ class Lab:
 
     # -- control -----------------------------------------------------------------------------
 
-    def select_controller(self, spec: ControllerSpec, field_prefix: str = "") -> ControllerState:
-        """Select the controller with its gains (defaults for the missing ones), live."""
+    def select_controller(
+        self, spec: ControllerSpec, field_prefix: str = "", force: bool | None = None
+    ) -> ControllerState:
+        """Select the controller with its gains (defaults for the missing ones), live.
+        `force` False/True: pre-flight it first, refusing a predicted-unstable one unless
+        True; None (the app's own selections): no pre-flight."""
         checked_gains(spec.type, spec.gains, field_prefix)
         gains = {**default_gains(spec.type), **spec.gains}
+        if force is not None:
+            self.check_preflight(spec.type, gains, force)
         with self._command_lock:
             self._send(SelectController(spec.type, gains))
             return self._confirm_controller(spec.type, gains)
 
-    def update_gains(self, gains: dict[str, Any]) -> ControllerState:
-        """Change some gains of the live controller; the others keep their values."""
+    def update_gains(self, gains: dict[str, Any], force: bool = False) -> ControllerState:
+        """Change some gains of the live controller; the others keep their values.
+        Pre-flighted: Conflict for a predicted-unstable result unless `force`."""
         with self._command_lock:
             current = self.controller()
             if current is None:
                 raise Conflict("no controller selected: PUT /api/controller first")
             checked_gains(current.type, gains)
+            merged = {**current.gains, **gains}
+            self.check_preflight(current.type, merged, force)
             self._send(UpdateGains(gains))
-            return self._confirm_controller(current.type, {**current.gains, **gains})
+            return self._confirm_controller(current.type, merged)
+
+    # -- pre-flight --------------------------------------------------------------------------
+
+    def analysis_model(self) -> PlantModel:
+        """The plant model the pre-flight judges on: the simulated plant's; on the rig the
+        newest identified model of its payload, else the thesis's (0 g if unknown)."""
+        with Session(self.engine) as session:
+            if self.plant is not None:
+                return resolve(session, self.plant)
+            same = [m for m in identified_models(session) if m.payload_g == self.payload_g]
+        if same:
+            return max(same, key=lambda m: max(m.identifications.values()))
+        thesis = {m.payload_g: m for m in thesis_models()}
+        return thesis.get(self.payload_g, thesis[0])
+
+    def preflight(self, controller_type: str, gains: dict[str, Any]) -> Verdict:
+        """The verdict on the controller with its full gains on `analysis_model()`."""
+        model = self.analysis_model()
+        return preflight(
+            controller_type,
+            gains,
+            model.model,
+            model.id,
+            design_model=self.worker.config.command_preparer().model,
+            dt=self.worker.config.period_s,
+        )
+
+    def check_preflight(self, controller_type: str, gains: dict[str, Any], force: bool) -> Verdict:
+        """The verdict; Conflict with the analysis if predicted unstable and not `force`."""
+        verdict = self.preflight(controller_type, gains)
+        if verdict.refused and not force:
+            raise Conflict(verdict.detail, {"analysis": verdict.analysis})
+        return verdict
 
     def _check_free(self) -> None:
         """Conflict unless the worker is alive, the E-stop clear and no run active."""
@@ -127,17 +183,41 @@ class Lab:
             raise Conflict(f"run{shown} is active: stop it or wait for it to end")
 
     def start_run(self, request: RunRequest) -> int:
-        """Select the run's controller, start the run on the worker, store it; its id.
-
-        Conflict if a run is active or the E-stop is latched."""
+        """Start the run on the worker with the requested controller, or the live one
+        exactly as it is; store it as it started (the controller and gains of the worker's
+        run_started event) and return its id. Pre-flighted (Conflict with the analysis for a
+        predicted-unstable controller unless `force`); with `home_first` the worker homes
+        the arm first (Conflict if homing fails). Conflict if a run is active or the E-stop
+        is latched."""
         payload_g = self._payload(request.payload_g)
         reference = request.reference.reference()
         with self._run_lock:
             self._check_free()
-            controller = self.select_controller(request.controller, "controller.")
-            ring_index = self.worker.write_index
-            worker_run_id = self.worker.start_run(reference, request.duration_s)
-            self._await_run_start(worker_run_id)
+            with self._command_lock:  # no gain change between the pre-flight and the start
+                if request.controller is None:
+                    live = self.controller()
+                    if live is None:
+                        raise Conflict("no controller selected: PUT /api/controller first")
+                    controller_type, gains, select = live.type, live.gains, None
+                else:
+                    spec = request.controller
+                    checked_gains(spec.type, spec.gains, "controller.")
+                    controller_type = spec.type
+                    gains = {**default_gains(spec.type), **spec.gains}
+                    select = SelectController(spec.type, gains)
+                verdict = self.check_preflight(controller_type, gains, request.force)
+                ring_index = self.worker.write_index
+                try:
+                    worker_run_id = self.worker.start_run(
+                        reference,
+                        request.duration_s,
+                        controller=select,
+                        home_first=request.home_first,
+                    )
+                except RuntimeError as exc:
+                    raise Unavailable(str(exc)) from None
+            timeout_s = CONFIRM_TIMEOUT_S + (HOME_TIMEOUT_S if request.home_first else 0.0)
+            record = self._await_run_start(worker_run_id, timeout_s)
             stored = StoredRun(
                 self.engine,
                 RunCreate(
@@ -145,9 +225,11 @@ class Lab:
                     tags=request.tags,
                     backend=self.worker.config.backend,
                     payload_g=payload_g,
-                    controller_type=controller.type,
-                    gains=controller.gains,
+                    controller_type=record.controller,
+                    gains=record.gains,
                     reference=request.reference.model_dump(),
+                    home_first=request.home_first,
+                    forced=verdict.refused,
                 ),
             )
             self.persister.track(
@@ -161,6 +243,33 @@ class Lab:
                 )
             )
             return stored.run_id
+
+    def home(self) -> dict[str, Any]:
+        """Bring the arm to 0 deg (the worker's `Home`): `{angle_deg, speed_rad_s,
+        elapsed_s}`; Conflict if refused (run active, E-stop latched, busy), GatewayTimeout
+        if not home within HOME_TIMEOUT_S."""
+        with self._run_lock:
+            self._check_free()
+            try:
+                event = self.worker.home(HOME_TIMEOUT_S)
+            except TimeoutError as exc:
+                raise GatewayTimeout(f"not home within {HOME_TIMEOUT_S:g} s: {exc}") from None
+            except RuntimeError as exc:
+                raise Unavailable(str(exc)) from None
+        if event["event"] == "homed":
+            return {key: event[key] for key in ("angle_deg", "speed_rad_s", "elapsed_s")}
+        reason = event["reason"]
+        if event.get("elapsed_s", 0.0) >= 0.99 * HOME_TIMEOUT_S:
+            raise GatewayTimeout(
+                f"not home within {HOME_TIMEOUT_S:g} s: {reason} (at"
+                f" {event.get('angle_deg', float('nan')):.1f} deg)"
+            )
+        raise Conflict(f"homing refused: {reason}")
+
+    def angle_rad(self) -> float | None:
+        """The newest published sample's measured angle (None before the first tick)."""
+        batch = self.worker.read_samples(max(self.worker.write_index - 1, 0))
+        return float(batch.data[-1, FIELD["angle"]]) if len(batch.data) else None
 
     def start_experiment(self, plan: Any, run: RunCreate) -> TrackedRun:
         """Start an identification experiment (`plan`, an ExcitationPlan) on the worker as
@@ -270,9 +379,14 @@ class Lab:
         if not state["alive"]:
             raise Unavailable(f"the hardware worker is not running: {state['worker_death']}")
 
-    def _await(self, predicate: Callable[[dict[str, Any]], bool], what: str) -> dict[str, Any]:
+    def _await(
+        self,
+        predicate: Callable[[dict[str, Any]], bool],
+        what: str,
+        timeout_s: float = CONFIRM_TIMEOUT_S,
+    ) -> dict[str, Any]:
         """The worker's state once `predicate` holds (bounded poll of a real process)."""
-        deadline = time.monotonic() + CONFIRM_TIMEOUT_S
+        deadline = time.monotonic() + timeout_s
         while True:
             state = self.worker.status()
             if predicate(state):
@@ -289,7 +403,11 @@ class Lab:
         )
         return ControllerState(type=controller_type, gains=gains)
 
-    def _await_run_start(self, worker_run_id: int) -> None:
+    def _await_run_start(
+        self, worker_run_id: int, timeout_s: float = CONFIRM_TIMEOUT_S
+    ) -> RunRecord:
+        """The worker's record of the run once it started; Conflict if refused."""
+
         def started_or_rejected(state: dict[str, Any]) -> bool:
             rejection = state.get("last_rejection") or {}
             return (
@@ -297,9 +415,11 @@ class Lab:
                 or rejection.get("run_id") == worker_run_id
             )
 
-        state = self._await(started_or_rejected, "the run's start")
-        if self.worker.run(worker_run_id) is None:
+        state = self._await(started_or_rejected, "the run's start", timeout_s)
+        record = self.worker.run(worker_run_id)
+        if record is None:
             raise Conflict(f"the worker refused the run: {state['last_rejection']['reason']}")
+        return record
 
 
 def _experiment_progress(active: TrackedRun | None, progress: dict | None) -> dict | None:

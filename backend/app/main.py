@@ -29,6 +29,7 @@ from backend.app.routes import (
     design,
     estop,
     health,
+    home,  # issue 10 (part runs): POST /api/home
     identifications,
     imports,
     jobs,
@@ -65,6 +66,7 @@ ROUTERS = (
     plant,
     design,
     jobs,
+    home,  # issue 10 (part runs)
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""

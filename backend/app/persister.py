@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from backend.simulation.metrics import Metrics, step_metrics
+from backend.simulation.metrics import step_metrics
 from backend.storage.models import RunStatus
 from backend.storage.recorder import RunRecorder as StoredRun
 from backend.worker import SIGNALS, EStop, HardwareWorker, RunRecord
@@ -152,15 +152,7 @@ class RunPersister:
             run.stored.append(rest[:, SIGNAL_COLUMNS])
         metrics = None
         if len(record.samples):
-            signals = {name: record.signal(name) for name in SIGNALS}
-            metrics = step_metrics(
-                self.worker.config.period_s,
-                signals["reference"],
-                signals["angle"],
-                signals["effort"],
-                signals["base_strain"],
-                signals["second_strain"],
-            )[0]
+            metrics = run_metrics(record, self.worker.config.period_s, run.duration_s)
         self._close(run, RunStatus(record.status), record.reason, metrics, record.timing)
 
     def _close(
@@ -168,7 +160,7 @@ class RunPersister:
         run: TrackedRun,
         status: RunStatus,
         reason: str | None,
-        metrics: Metrics | None,
+        metrics: dict[str, float | bool | None] | None,
         timing: dict | None = None,
     ) -> None:
         run.stored.finish(status, reason, metrics=metrics, timing=timing)
@@ -176,3 +168,25 @@ class RunPersister:
             self._runs.pop(run.run_id, None)
         run.done.set()
         log.info("run %d %s: %s", run.run_id, status.value, reason)
+
+
+def run_metrics(
+    record: RunRecord, period_s: float, requested_s: float | None
+) -> dict[str, float | bool | None]:
+    """A run's step metrics over its stored `t` and its travel from the first sample, with
+    `duration_s` (the loop time the samples cover) and `complete` (false when that is less
+    than the requested duration)."""
+    signals = {name: record.signal(name) for name in SIGNALS}
+    t = signals["t"]
+    metrics = step_metrics(
+        period_s,
+        signals["reference"],
+        signals["angle"],
+        signals["effort"],
+        signals["base_strain"],
+        signals["second_strain"],
+        t=t,
+    )[0].as_dict()
+    duration_s = float(t[-1] - t[0]) + period_s
+    complete = requested_s is None or duration_s >= requested_s - 0.5 * period_s
+    return {**metrics, "duration_s": duration_s, "complete": complete}

@@ -24,6 +24,25 @@ class ControllerSpec(BaseModel):
         return dict(self.model_extra or {})
 
 
+class ControllerSelection(ControllerSpec):
+    """`PUT /api/controller`: a ControllerSpec; `force` applies a predicted-unstable one."""
+
+    force: bool = Field(default=False, description="Apply it although predicted unstable")
+
+
+class PreflightRequest(BaseModel):
+    """`POST /api/controller/preflight`: a ControllerSpec, or without `type` some gains
+    merged with the live controller's (as `PATCH /api/controller/gains`)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str | None = Field(default=None, description="pd, pid, pidp, lqr or vssmc")
+
+    @property
+    def gains(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
 class ReferenceSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -44,7 +63,11 @@ class ReferenceSpec(BaseModel):
 class RunRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    controller: ControllerSpec
+    controller: ControllerSpec | None = Field(
+        default=None, description="Omitted: the live controller exactly as it is"
+    )
+    home_first: bool = Field(default=False, description="Home the arm to 0 deg first")
+    force: bool = Field(default=False, description="Run although predicted unstable")
     reference: ReferenceSpec = Field(default_factory=ReferenceSpec)
     duration_s: float = Field(gt=0.0, le=MAX_RUN_DURATION_S)
     payload_g: int | None = None

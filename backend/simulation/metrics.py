@@ -1,6 +1,8 @@
 """Step-response metrics of a run, vectorised over a batch (last axis = time).
 
-Definitions (the reference's final value r_f, the step r_f - theta(0)):
+Definitions (the reference's final value r_f, the step r_f - theta(0): the travel from
+where the run started, not the reference's absolute value; integrals and times over the
+sample times t, each sample held until the next):
 - iae [rad s]: integral of |r - theta| dt.
 - overshoot: largest excursion beyond r_f in the step's direction, as a fraction of the step.
 - settling_time_s: from the start until theta stays within 2 % of the step around r_f;
@@ -9,6 +11,7 @@ Definitions (the reference's final value r_f, the step r_f - theta(0)):
 - peak_current_a: largest |effort|.
 - base_strain_peak_v, second_strain_peak_v: largest |strain|.
 - second_strain_settling_time_s: until |second strain| stays below 5 % of its peak.
+- step_deg: the step r_f - theta(0) [deg] the other metrics judge.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ class Metrics:
     base_strain_peak_v: float
     second_strain_peak_v: float
     second_strain_settling_time_s: float
+    step_deg: float = math.nan
 
     def as_dict(self) -> dict[str, float | None]:
         """JSON-ready: an infinite settling time (never settled) becomes None."""
@@ -51,16 +55,21 @@ class BatchMetrics:
     base_strain_peak_v: np.ndarray
     second_strain_peak_v: np.ndarray
     second_strain_settling_time_s: np.ndarray
+    step_deg: np.ndarray
 
     def __getitem__(self, i: int) -> Metrics:
         return Metrics(**{k: float(v[i]) for k, v in asdict(self).items()})
 
 
-def _settle_time(outside: np.ndarray, dt: float) -> np.ndarray:
-    """Time of the first sample after which `outside` (…, T) is False for good."""
+def _settle_time(outside: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Time (from the first sample) of the first sample after which `outside` (…, T) is False
+    for good; `t` (…, T+1): the sample times, then the time the last sample ends."""
     n = outside.shape[-1]
     last = n - 1 - np.argmax(outside[..., ::-1], axis=-1)
-    settled = np.where(outside.any(axis=-1), (last + 1) * dt, 0.0)
+    after = np.take_along_axis(
+        np.broadcast_to(t, (*outside.shape[:-1], n + 1)), last[..., None] + 1, -1
+    )
+    settled = np.where(outside.any(axis=-1), after[..., 0] - t[..., 0], 0.0)
     return np.where(outside[..., -1], np.inf, settled)
 
 
@@ -71,11 +80,20 @@ def step_metrics(
     effort: np.ndarray,
     base_strain: np.ndarray,
     second_strain: np.ndarray,
+    t: np.ndarray | None = None,
 ) -> BatchMetrics:
-    """Metrics of runs sampled every dt; arrays shaped (T,) or (N, T)."""
+    """Metrics of runs sampled every dt; arrays shaped (T,) or (N, T).
+
+    `t` (T,) or (N, T): the sample times where they are not k * dt (a loaded loop that
+    skipped deadlines); each sample counts until the next, the last for dt."""
     reference, angle, effort, base_strain, second_strain = (
         np.atleast_2d(a) for a in (reference, angle, effort, base_strain, second_strain)
     )
+    n = angle.shape[1]
+    t = np.arange(n) * dt if t is None else np.asarray(t, dtype=np.float64)
+    t = np.atleast_2d(t)
+    ends = np.concatenate([t, t[:, -1:] + dt], axis=1)
+    held = np.diff(ends, axis=1)
     error = reference - angle
     r_final = reference[:, -1]
     step = r_final - angle[:, 0]
@@ -85,16 +103,18 @@ def step_metrics(
     beyond = np.max(direction[:, None] * (angle - r_final[:, None]), axis=1)
     overshoot = np.maximum(beyond, 0.0) / safe_size
     outside = np.abs(angle - r_final[:, None]) > SETTLING_BAND * safe_size[:, None]
-    window = max(1, min(angle.shape[1], round(STEADY_STATE_WINDOW_S / dt)))
+    window = ends[:, 1:] > ends[:, -1:] - STEADY_STATE_WINDOW_S + 0.5 * dt
+    window[:, -1] = True
     second_peak = np.max(np.abs(second_strain), axis=1)
     strain_outside = np.abs(second_strain) > STRAIN_SETTLING_FRACTION * second_peak[:, None]
     return BatchMetrics(
-        iae=np.sum(np.abs(error), axis=1) * dt,
+        iae=np.sum(np.abs(error) * held, axis=1),
         overshoot=overshoot,
-        settling_time_s=_settle_time(outside, dt),
-        steady_state_error_deg=np.degrees(np.mean(error[:, -window:], axis=1)),
+        settling_time_s=_settle_time(outside, ends),
+        steady_state_error_deg=np.degrees(np.sum(error * window, axis=1) / np.sum(window, axis=1)),
         peak_current_a=np.max(np.abs(effort), axis=1),
         base_strain_peak_v=np.max(np.abs(base_strain), axis=1),
         second_strain_peak_v=second_peak,
-        second_strain_settling_time_s=_settle_time(strain_outside, dt),
+        second_strain_settling_time_s=_settle_time(strain_outside, ends),
+        step_deg=np.degrees(step),
     )

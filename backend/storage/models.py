@@ -71,6 +71,16 @@ class RunBase(SQLModel):
     controller_type: str = Field(max_length=40, index=True)
     gains: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
     reference: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
+    home_first: bool = Field(
+        default=False,
+        sa_column_kwargs={"server_default": sa.false()},
+        description="The arm was homed to 0 deg before the run's first sample",
+    )
+    forced: bool = Field(
+        default=False,
+        sa_column_kwargs={"server_default": sa.false()},
+        description="Started with force: true although its controller was predicted unstable",
+    )
 
 
 class RunCreate(RunBase):
@@ -85,9 +95,12 @@ class Run(RunBase, table=True):
         index=True,
     )
     reason: str | None = Field(default=None, description="Why the run stopped or aborted")
+    start_angle_deg: float | None = Field(
+        default=None, description="The angle of the run's first sample [deg]"
+    )
     started_at: datetime = Field(default_factory=utc_now, sa_type=UTCDateTime)
     ended_at: datetime | None = Field(default=None, sa_type=UTCDateTime)
-    metrics: dict[str, float | None] | None = Field(default=None, sa_type=JSON)
+    metrics: dict[str, float | bool | None] | None = Field(default=None, sa_type=JSON)
     timing: dict[str, float | int | None] | None = Field(default=None, sa_type=JSON)
     gain_changes: list["RunGainChange"] = Relationship(
         cascade_delete=True,
@@ -118,9 +131,10 @@ class RunPublic(RunBase):
     id: int
     status: RunStatus
     reason: str | None
+    start_angle_deg: float | None
     started_at: datetime
     ended_at: datetime | None
-    metrics: dict[str, float | None] | None
+    metrics: dict[str, float | bool | None] | None
     timing: LoopTiming | None
     gain_changes: list[GainChangePublic] = []
 

@@ -34,6 +34,7 @@ from backend.storage.signals import CHANNELS, encode_chunk
 
 DEFAULT_FLUSH_INTERVAL_S = 1.0
 T = CHANNELS.index("t")
+ANGLE = CHANNELS.index("angle")
 
 
 def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray]:
@@ -82,6 +83,8 @@ class RunRecorder:
         self._pending_gain_changes: list[RunGainChange] = []
         self._next_seq = 0
         self._t0: float | None = None
+        self._start_angle_deg: float | None = None
+        """The first sample's angle, written with the first flush that holds it."""
         self._last_flush = clock()
         self._finished = False
 
@@ -92,6 +95,7 @@ class RunRecorder:
         if len(columns[0]):
             if self._t0 is None:
                 self._t0 = float(columns[T][0])
+                self._start_angle_deg = float(np.degrees(columns[ANGLE][0]))
             columns[T] = columns[T] - self._t0
             self._pending.append(columns)
         self.flush_if_due()
@@ -123,12 +127,13 @@ class RunRecorder:
         self,
         status: RunStatus | str,
         reason: str | None = None,
-        metrics: Metrics | None = None,
+        metrics: Metrics | Mapping[str, float | bool | None] | None = None,
         timing: LoopTiming | Mapping[str, float | int] | None = None,
         ended_at: datetime | None = None,
     ) -> None:
         """Commit what is buffered and close the run, in one transaction. `timing` may be
-        the worker's timing summary as it is (its extra keys are kept)."""
+        the worker's timing summary as it is (its extra keys are kept); `metrics` a
+        Metrics or the dict to store."""
         self._check_open()
         status = RunStatus(status)
         if status is RunStatus.running:
@@ -138,7 +143,7 @@ class RunRecorder:
             run = session.get_one(Run, self.run_id)
             run.status = status
             run.reason = reason
-            run.metrics = metrics.as_dict() if metrics is not None else None
+            run.metrics = metrics.as_dict() if isinstance(metrics, Metrics) else metrics
             run.timing = None if timing is None else LoopTiming.model_validate(timing).model_dump()
             run.ended_at = ended_at or utc_now()
             session.commit()
@@ -146,6 +151,8 @@ class RunRecorder:
         self._finished = True
 
     def _write_pending(self, session: Session) -> None:
+        if self._start_angle_deg is not None:
+            session.get_one(Run, self.run_id).start_angle_deg = self._start_angle_deg
         if self._pending:
             for channel, parts in zip(CHANNELS, zip(*self._pending, strict=True), strict=True):
                 session.add(
@@ -159,6 +166,7 @@ class RunRecorder:
         session.add_all(self._pending_gain_changes)
 
     def _clear_pending(self) -> None:
+        self._start_angle_deg = None
         if self._pending:
             self._next_seq += 1
         self._pending = []

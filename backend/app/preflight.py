@@ -1,0 +1,120 @@
+"""Pre-flight: the closed loop of a requested controller on the current plant model.
+
+The same analysis as `POST /api/analysis/margins` (backend.design.frequency: the
+controller's own `linear_system()` around the linear model G_L, zero-order hold at the
+loop's period), on a coarser frequency grid, and cached per controller, gains and model:
+what decides is the closed-loop poles (stable iff all inside the unit circle); the margins
+come along for the verdict shown beside the gains.
+"""
+
+from __future__ import annotations
+
+import cmath
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+from backend.control.base import NoLinearForm
+from backend.control.registry import build_controller
+from backend.design.frequency import analyse_loop, frequency_grid
+from hardware.params import PayloadModel
+
+PREFLIGHT_POINTS = 100
+"""Base frequency grid of the margins (dense points are added around each mode)."""
+STABLE = "stable"
+UNSTABLE = "predicted unstable"
+NOT_ANALYSABLE = "not analysable"
+
+
+@dataclass(frozen=True)
+class Verdict:
+    verdict: str
+    """stable, predicted unstable or not analysable."""
+    detail: str
+    analysis: dict[str, Any] | None
+    """{stable, gain_margin, phase_margin_deg, unstable_modes: [{frequency_hz, damping}]}."""
+
+    @property
+    def refused(self) -> bool:
+        return self.verdict == UNSTABLE
+
+    def public(self) -> dict[str, Any]:
+        return {"analysis": self.analysis, "verdict": self.verdict, "detail": self.detail}
+
+
+def preflight(
+    controller_type: str,
+    gains: dict[str, Any],
+    model: PayloadModel,
+    model_id: str,
+    design_model: PayloadModel | None = None,
+    dt: float | None = None,
+) -> Verdict:
+    """The verdict on `controller_type` with its full `gains` on `model` (`model_id` names
+    it in the detail); an LQR without `K` designs its own on `design_model` (the worker's)."""
+    frozen = json.dumps(gains, sort_keys=True)
+    return _preflight(controller_type, frozen, model, model_id, design_model or model, dt)
+
+
+@lru_cache(maxsize=256)
+def _preflight(
+    controller_type: str,
+    gains_json: str,
+    model: PayloadModel,
+    model_id: str,
+    design_model: PayloadModel,
+    dt: float | None,
+) -> Verdict:
+    gains = json.loads(gains_json)
+    timing = {} if dt is None else {"dt": dt}
+    built = build_controller(controller_type, gains, model=design_model, **timing)
+    try:
+        result = analyse_loop(built, model, frequency_grid(model, built.dt, PREFLIGHT_POINTS))
+    except NoLinearForm:
+        return Verdict(
+            NOT_ANALYSABLE,
+            f"{controller_type} has no linear form: the closed loop on {model_id} cannot be"
+            " predicted (allowed)",
+            None,
+        )
+    modes = _unstable_modes(result.closed_loop_poles, built.dt)
+    analysis = {
+        "stable": result.stable,
+        "gain_margin": _number(result.gain_margin),
+        "phase_margin_deg": _number(result.phase_margin_deg),
+        "unstable_modes": modes,
+    }
+    margins = f"gain margin {_shown(result.gain_margin)}, phase margin" + (
+        f" {_shown(result.phase_margin_deg)} deg"
+    )
+    if result.stable:
+        return Verdict(STABLE, f"{controller_type} on {model_id}: stable ({margins})", analysis)
+    shown = ", ".join(f"{m['frequency_hz']:.1f} Hz (damping {m['damping']:.3f})" for m in modes)
+    return Verdict(
+        UNSTABLE,
+        f"predicted unstable: {controller_type} on {model_id} has {len(modes)} closed-loop"
+        f' mode(s) growing: {shown}; {margins}. Send "force": true to apply it anyway',
+        analysis,
+    )
+
+
+def _unstable_modes(poles_z: Any, dt: float) -> list[dict[str, float]]:
+    """The closed-loop poles outside the unit circle (one per conjugate pair), as s-plane
+    natural frequency [Hz] and damping ratio (negative: growing)."""
+    modes = []
+    for z in sorted(poles_z, key=abs, reverse=True):
+        if abs(z) < 1.0 or z.imag < 0.0:
+            continue
+        s = cmath.log(complex(z)) / dt
+        modes.append({"frequency_hz": abs(s) / (2.0 * math.pi), "damping": -s.real / abs(s)})
+    return modes
+
+
+def _number(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _shown(value: float) -> str:
+    return f"{value:.3g}" if math.isfinite(value) else "inf"
