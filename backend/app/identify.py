@@ -9,6 +9,7 @@ about twice a second) and then for the pool; nothing here runs on the event loop
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from typing import Any, Literal
@@ -16,11 +17,13 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 from sqlmodel import Session
 
-from backend.app.errors import InvalidInput, NotFound
+from backend.app.errors import Conflict, InvalidInput, NotFound
 from backend.app.jobs import Jobs
 from backend.app.lab import Lab
 from backend.app.persister import TrackedRun
+from backend.app.plant_models import PlantModel
 from backend.app.tasks import analyse_identification
+from backend.identification.driver import run_plan
 from backend.identification.plans import (
     MultisinePlan,
     RampPlan,
@@ -40,6 +43,7 @@ from backend.storage.models import Run, RunCreate
 from backend.storage.signals import read_signals
 from backend.worker import SIGNALS
 from hardware.params import FRICTION
+from hardware.plant import Plant, PlantOptions
 
 log = logging.getLogger(__name__)
 
@@ -240,6 +244,36 @@ def public_config(kind: str, config: dict[str, Any], plan: Any) -> dict[str, Any
     return out
 
 
+def planned_travel_rad(plan: Any, model: PlantModel, start_rad: float) -> tuple[float, float]:
+    """The lowest and highest angle [rad] the plan drives the arm to from `start_rad`,
+    predicted on `model` (its linear part, friction and backlash; no sensor noise)."""
+    options = PlantOptions(noise=False, quantisation=False, friction_params=model.friction)
+    plant = Plant(model.model, plan.dt, options)
+    plant.reset(start_rad)
+    angle = run_plan(plan, plant).angle
+    return float(angle.min()), float(angle.max())
+
+
+def check_travel(lab: Lab, kind: str, plan: Any) -> None:
+    """Conflict naming the start angle and `POST /api/home` where the plan's travel from
+    the arm's angle, predicted on the lab's plant model, would cross a soft limit."""
+    limits = lab.worker.config.angle_limits_rad
+    start = lab.angle_rad()
+    if limits is None or start is None:
+        return
+    low, high = planned_travel_rad(plan, lab.analysis_model(), start)
+    low_limit, high_limit = limits
+    if low_limit <= low and high <= high_limit:
+        return
+    value, limit = (low, low_limit) if low < low_limit else (high, high_limit)
+    raise Conflict(
+        f"the {kind} experiment would cross the soft limit {math.degrees(limit):.0f} deg:"
+        f" from the start angle {math.degrees(start):.1f} deg its planned travel reaches"
+        f" {math.degrees(value):.0f} deg; bring the arm home first (POST /api/home) or"
+        " plan less travel"
+    )
+
+
 class Identifications:
     """Starts identifications and carries each to its result (one thread each)."""
 
@@ -256,6 +290,7 @@ class Identifications:
             return self._start_analysis(request, kind, config, plan)
         payload_g = self.lab._payload(request.payload_g)
         label = _label(request.payload_label, payload_g)
+        check_travel(self.lab, kind, plan)
         closed = kind == "rigid"
         if closed:
             with Session(self.lab.engine) as session:

@@ -10,18 +10,20 @@ come along for the verdict shown beside the gains.
 from __future__ import annotations
 
 import cmath
+import copy
 import json
 import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
-from backend.control.base import NoLinearForm
+from backend.control.base import Controller, NoLinearForm
+from backend.control.lqr import LQRGains
 from backend.control.registry import build_controller
 from backend.design.frequency import analyse_loop, frequency_grid
 from hardware.params import PayloadModel
 
-PREFLIGHT_POINTS = 100
+PREFLIGHT_POINTS = 40
 """Base frequency grid of the margins (dense points are added around each mode)."""
 STABLE = "stable"
 UNSTABLE = "predicted unstable"
@@ -68,8 +70,7 @@ def _preflight(
     dt: float | None,
 ) -> Verdict:
     gains = json.loads(gains_json)
-    timing = {} if dt is None else {"dt": dt}
-    built = build_controller(controller_type, gains, model=design_model, **timing)
+    built = _built(controller_type, gains, design_model, dt)
     try:
         result = analyse_loop(built, model, frequency_grid(model, built.dt, PREFLIGHT_POINTS))
     except NoLinearForm:
@@ -98,6 +99,27 @@ def _preflight(
         f' mode(s) growing: {shown}; {margins}. Send "force": true to apply it anyway',
         analysis,
     )
+
+
+def _built(
+    controller_type: str, gains: dict[str, Any], design_model: PayloadModel, dt: float | None
+) -> Controller:
+    """The controller as the worker builds it. An LQR without dither is its cached design
+    (per filter, observer, model) with the requested K: a new K costs no new design."""
+    timing = {} if dt is None else {"dt": dt}
+    if controller_type != "lqr" or gains.get("dither_a"):
+        return build_controller(controller_type, gains, model=design_model, **timing)
+    structure = {k: v for k, v in gains.items() if k not in ("K", "dither_a", "dither_hz")}
+    built = copy.copy(_lqr_design(json.dumps(structure, sort_keys=True), design_model, dt))
+    if "K" in gains:
+        built.set_gains(LQRGains(tuple(gains["K"])))
+    return built
+
+
+@lru_cache(maxsize=16)
+def _lqr_design(structure_json: str, design_model: PayloadModel, dt: float | None) -> Controller:
+    timing = {} if dt is None else {"dt": dt}
+    return build_controller("lqr", json.loads(structure_json), model=design_model, **timing)
 
 
 def _unstable_modes(poles_z: Any, dt: float) -> list[dict[str, float]]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import control
 import numpy as np
@@ -56,8 +57,10 @@ class LoopAnalysis:
         return self.omega / (2.0 * math.pi)
 
 
+@lru_cache(maxsize=32)
 def discrete_plant(model: PayloadModel, dt: float) -> control.StateSpace:
-    """G_L with outputs (angle, speed, base strain, second strain), ZOH at dt."""
+    """G_L with outputs (angle, speed, base strain, second strain), ZOH at dt (cached per
+    model: do not modify the result)."""
     return control.c2d(linear_plant(model).sys(), dt, "zoh")
 
 
