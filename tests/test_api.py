@@ -50,11 +50,16 @@ def wait_for(predicate, timeout_s=15.0, what="condition"):
 
 
 def finished_run(client, run_id):
+    """The stored run once it ended and the end hold is over (issue 10: the lab is back in
+    the state the run found)."""
+
     def ended():
         run = client.get(f"/api/runs/{run_id}").json()
         return run if run["status"] != "running" else None
 
-    return wait_for(ended, what=f"run {run_id} to end")
+    run = wait_for(ended, what=f"run {run_id} to end")
+    wait_for(lambda: not client.get("/api/status").json()["holding"], what="the hold to end")
+    return run
 
 
 def start_run(client, body=RUN, headers=AUTH):
@@ -150,7 +155,10 @@ def test_runs_filter_and_paginate(client):
         finished_run(
             client, start_run(client, {**RUN, "duration_s": 0.03, "label": label, "tags": tags})
         )
-    lqr = {**RUN, "controller": {"type": "lqr"}, "duration_s": 0.03, "label": "filter lqr"}
+    # An LQR with a K predicted stable: the thesis's is predicted unstable (issue 10) and
+    # would trip the oscillation watchdog in the run's end hold.
+    stable_lqr = {"type": "lqr", "K": [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}
+    lqr = {**RUN, "controller": stable_lqr, "duration_s": 0.03, "label": "filter lqr"}
     finished_run(client, start_run(client, lqr))
 
     def labels(query):

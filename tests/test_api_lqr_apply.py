@@ -20,19 +20,26 @@ def test_a_designed_k_applies_to_the_live_lqr_and_shows_in_the_status(client):
     design = client.post("/api/design/lqr", json={"model": "thesis:0", "R": 2.0}, headers=AUTH)
     assert design.status_code == 200, design.text
     K = design.json()["K"]
-    applied = client.put("/api/controller", json={"type": "lqr", "K": K}, headers=AUTH)
+    # On the full 0 g model this K is predicted unstable (issue 10): applied with force.
+    refused = client.put("/api/controller", json={"type": "lqr", "K": K}, headers=AUTH)
+    assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
+    body = {"type": "lqr", "K": K, "force": True}
+    applied = client.put("/api/controller", json=body, headers=AUTH)
     assert applied.status_code == 200, applied.text
     assert applied.json()["gains"]["K"] == K
     status = client.get("/api/status").json()
     assert status["controller"]["type"] == "lqr" and status["controller"]["gains"]["K"] == K
 
     halved = [k / 2 for k in K]
-    patched = client.patch("/api/controller/gains", json={"K": halved}, headers=AUTH)
+    patched = client.patch(
+        "/api/controller/gains", json={"K": halved, "force": True}, headers=AUTH
+    )
     assert patched.status_code == 200, patched.text
     assert client.get("/api/controller").json()["gains"]["K"] == halved
 
     # Without K the live LQR designs its own again (Eq 4-5), K no longer in the gains.
-    plain = client.put("/api/controller", json={"type": "lqr"}, headers=AUTH).json()
+    body = {"type": "lqr", "force": True}
+    plain = client.put("/api/controller", json=body, headers=AUTH).json()
     assert "K" not in plain["gains"]
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
 
@@ -74,7 +81,8 @@ def test_the_registry_uses_a_given_k_and_refuses_non_finite_ones():
 
 
 def test_the_lqr_observer_is_chosen_by_name_and_a_bad_one_changes_nothing(client):
-    chosen = client.put("/api/controller", json={"type": "lqr", "observer": "kalman"}, headers=AUTH)
+    body = {"type": "lqr", "observer": "kalman", "force": True}  # predicted unstable too
+    chosen = client.put("/api/controller", json=body, headers=AUTH)
     assert chosen.status_code == 200, chosen.text
     assert client.get("/api/status").json()["controller"]["gains"]["observer"] == "kalman"
     bad = client.patch("/api/controller/gains", json={"observer": "luenberger"}, headers=AUTH)

@@ -101,6 +101,10 @@ class Lab:
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
+            "homing": state.get("homing", False),
+            "holding": state.get("holding", False),
+            "recovery": state.get("recovery"),
+            "worker_restarts": state.get("worker_restarts", 0),
         }
 
     def controller(self) -> ControllerState | None:
@@ -252,19 +256,16 @@ class Lab:
             self._check_free()
             try:
                 event = self.worker.home(HOME_TIMEOUT_S)
-            except TimeoutError as exc:
-                raise GatewayTimeout(f"not home within {HOME_TIMEOUT_S:g} s: {exc}") from None
             except RuntimeError as exc:
                 raise Unavailable(str(exc)) from None
         if event["event"] == "homed":
             return {key: event[key] for key in ("angle_deg", "speed_rad_s", "elapsed_s")}
-        reason = event["reason"]
-        if event.get("elapsed_s", 0.0) >= 0.99 * HOME_TIMEOUT_S:
-            raise GatewayTimeout(
-                f"not home within {HOME_TIMEOUT_S:g} s: {reason} (at"
-                f" {event.get('angle_deg', float('nan')):.1f} deg)"
-            )
-        raise Conflict(f"homing refused: {reason}")
+        reason, elapsed_s = event["reason"], event.get("elapsed_s")
+        if elapsed_s is None or elapsed_s >= 0.99 * HOME_TIMEOUT_S:  # no report, or timed out
+            angle = event.get("angle_deg")
+            at = "" if angle is None else f" (at {angle:.1f} deg)"
+            raise GatewayTimeout(f"not home within {HOME_TIMEOUT_S:g} s: {reason}{at}")
+        raise Conflict(f"homing {'refused' if elapsed_s == 0.0 else 'failed'}: {reason}")
 
     def angle_rad(self) -> float | None:
         """The newest published sample's measured angle (None before the first tick)."""
