@@ -31,9 +31,7 @@ def test_a_designed_k_applies_to_the_live_lqr_and_shows_in_the_status(client):
     assert status["controller"]["type"] == "lqr" and status["controller"]["gains"]["K"] == K
 
     halved = [k / 2 for k in K]
-    patched = client.patch(
-        "/api/controller/gains", json={"K": halved, "force": True}, headers=AUTH
-    )
+    patched = client.patch("/api/controller/gains", json={"K": halved, "force": True}, headers=AUTH)
     assert patched.status_code == 200, patched.text
     assert client.get("/api/controller").json()["gains"]["K"] == halved
 
