@@ -210,3 +210,17 @@ def test_experiments_refuse_a_travel_across_a_soft_limit(client):
     cancel = client.post(f"/api/identifications/{identification_id}/cancel", headers=AUTH)
     assert cancel.status_code == 200
     wait_for(lambda: client.get("/api/status").json()["active_run"] is None, what="the stop")
+
+
+def test_a_run_the_server_shutdown_ends_is_aborted_and_incomplete(tmp_path):
+    """Issue 10, item 5 (the app's side): a SIGTERM-like shutdown during a run stored it as
+    `stopped` / "stop requested"; it is `aborted`, reason `server shut down`, and its metrics
+    say it covers less than the requested duration."""
+    body = {"reference": {"type": "step", "amplitude_deg": 10.0}, "duration_s": 60.0}
+    with make_client(tmp_path) as first:
+        run_id = start_run(first, body)
+        wait_for(lambda: first.get(f"/api/runs/{run_id}/signals").json()["t"], what="samples")
+    with make_client(tmp_path) as second:
+        run = second.get(f"/api/runs/{run_id}").json()
+    assert run["status"] == "aborted" and run["reason"] == "server shut down"
+    assert run["metrics"]["complete"] is False and run["metrics"]["duration_s"] < 60.0

@@ -22,7 +22,8 @@ from backend.worker.ring import FIELD
 log = logging.getLogger(__name__)
 
 SIGNAL_COLUMNS = [FIELD[name] for name in SIGNALS]
-SHUTDOWN_REASON = "aborted: flexlab server shut down"
+SHUTDOWN_REASON = "server shut down"
+"""The reason of a run the server's shutdown aborted."""
 
 
 @dataclass

@@ -101,6 +101,7 @@ def store_import(lab: Any, data: np.ndarray, run: RunCreate) -> int:
         column["effort"],
         column["base_strain"],
         column["second_strain"],
+        t=column["t"],  # issue 10: over the file's own times
     )[0]
     stored.finish(RunStatus.completed, "imported", metrics=metrics)
     return stored.run_id
