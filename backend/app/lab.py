@@ -17,7 +17,7 @@ from sqlmodel import Session
 from backend.app.auth import ControlLease
 from backend.app.controllers import checked_gains, default_gains
 from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, Unavailable
-from backend.app.persister import SHUTDOWN_REASON, RunPersister, TrackedRun
+from backend.app.persister import RunPersister, TrackedRun
 from backend.app.plant_models import PlantModel, identified_models, resolve, thesis_models
 from backend.app.preflight import Verdict, preflight
 from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
@@ -67,11 +67,11 @@ class Lab:
         self.select_controller(INITIAL_CONTROLLER)
 
     def shutdown(self) -> None:
-        """Abort an active run (stored as aborted, reason `server shut down`: the current is
-        cut at once), store what arrived, stop the worker (outputs zeroed)."""
+        """Abort an active run at once (E-stop, current cut: stored `aborted`, reason
+        `server shut down`), store what arrived, stop the worker (outputs zeroed)."""
         active = self.persister.active()
         if active is not None and self.worker.status()["alive"]:
-            self._send(EStop(SHUTDOWN_REASON))
+            self.worker.command(EStop("server shut down"))
             active.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s)
         self.persister.stop()
         self.worker.stop()
@@ -101,10 +101,10 @@ class Lab:
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
-            "homing": state.get("homing", False),
-            "holding": state.get("holding", False),
-            "recovery": state.get("recovery"),
-            "worker_restarts": state.get("worker_restarts", 0),
+            "worker_restarts": state.get("worker_restarts", 0),  # part "super" (issue 10)
+            "homing": state["homing"],
+            "holding": state["holding"],
+            "recovery": state["recovery"],
         }
 
     def controller(self) -> ControllerState | None:
