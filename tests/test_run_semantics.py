@@ -6,14 +6,21 @@ import time
 
 import numpy as np
 import pytest
+from sqlmodel import Session
 
 from backend.app.controllers import default_gains
 from backend.app.identify import planned_travel_rad
 from backend.app.persister import run_metrics
-from backend.app.plant_models import thesis_models
+from backend.app.plant_models import current_model, thesis_models
 from backend.app.preflight import NOT_ANALYSABLE, STABLE, UNSTABLE, preflight
 from backend.identification.plans import RampPlan, SquareWavePlan
 from backend.simulation.metrics import step_metrics
+from backend.storage.identifications import (
+    Identification,
+    IdentificationKind,
+    IdentificationStatus,
+    create_identification,
+)
 from backend.worker import RunRecord
 from backend.worker.ring import FIELD
 from hardware.params import PAYLOADS
@@ -51,8 +58,9 @@ def metrics_of(t: np.ndarray, c: dict[str, np.ndarray]):
 
 
 def test_skipped_deadlines_do_not_change_iae_or_settling():
-    """Ten 200 ms gaps (a loaded loop skipped deadlines): the IAE over the stored t is that
-    of the gap-free run; counted at 3 ms per tick (the old way) it would be ~13 % low."""
+    """Ten 200 ms gaps (a loaded loop skipped deadlines), half of them in the transient: the
+    IAE over the stored t is that of the gap-free run within 2 % (the trapezoid across each
+    gap); counted at 3 ms per tick (the old way) it is more than 10 % low."""
     full = np.arange(round(5.0 / DT)) * DT
     keep = np.ones(len(full), bool)
     for start in np.linspace(0.05, 3.0, 10):
@@ -62,7 +70,7 @@ def test_skipped_deadlines_do_not_change_iae_or_settling():
     whole = metrics_of(full, columns(full, 0.0, 100.0))
     c = columns(gaps, 0.0, 100.0)
     gapped = metrics_of(gaps, c)
-    assert gapped.iae == pytest.approx(whole.iae, rel=0.01)
+    assert gapped.iae == pytest.approx(whole.iae, rel=0.02)
     per_tick = np.sum(np.abs(c["reference"] - c["angle"])) * DT  # "3 ms per tick"
     assert per_tick < 0.9 * whole.iae
     assert gapped.settling_time_s == pytest.approx(whole.settling_time_s, abs=0.21)
@@ -157,3 +165,31 @@ def test_planned_travel_is_predicted_from_the_start_angle():
     # Algorithm I's square wave is absolute (0 -> 100 deg): from 100 deg it swings to 0.
     low, high = planned_travel_rad(SquareWavePlan(periods=1), model, math.radians(100.0))
     assert math.degrees(low) < 10.0 and math.degrees(high) < 110.0
+
+
+# -- the model the pre-flight judges on ------------------------------------------------------
+
+
+def test_the_rig_is_judged_on_its_newest_identified_model_else_the_thesis(db_engine):
+    def model(plant_id, payload_g):
+        with Session(db_engine) as session:
+            return current_model(session, plant_id, payload_g)
+
+    assert model(None, 75).id == "thesis:75" and model(None, None).id == "thesis:0"
+    assert model("thesis:380", 75).id == "thesis:380"
+    with Session(db_engine) as session:
+        for label, payload_g in (("rig 75 g", 75), ("other 0 g", 0), ("newer 75 g", 75)):
+            create_identification(
+                session,
+                Identification(
+                    kind=IdentificationKind.friction,
+                    payload_label=label,
+                    payload_g=payload_g,
+                    config={},
+                    status=IdentificationStatus.completed,
+                    parameters={"breakaway_a": 0.4, "kinetic_a": 0.3},
+                ),
+            )
+    chosen = model(None, 75)
+    assert chosen.id == "identified:newer 75 g" and chosen.friction.kinetic_a == 0.3
+    assert model(None, 0).id == "identified:other 0 g"

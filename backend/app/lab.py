@@ -18,7 +18,7 @@ from backend.app.auth import ControlLease
 from backend.app.controllers import checked_gains, default_gains
 from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, Unavailable
 from backend.app.persister import RunPersister, TrackedRun
-from backend.app.plant_models import PlantModel, identified_models, resolve, thesis_models
+from backend.app.plant_models import PlantModel, current_model
 from backend.app.preflight import Verdict, preflight
 from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
 from backend.storage.models import RunCreate
@@ -145,16 +145,9 @@ class Lab:
     # -- pre-flight --------------------------------------------------------------------------
 
     def analysis_model(self) -> PlantModel:
-        """The plant model the pre-flight judges on: the simulated plant's; on the rig the
-        newest identified model of its payload, else the thesis's (0 g if unknown)."""
+        """The plant model the pre-flight and the planned travel judge on (`current_model`)."""
         with Session(self.engine) as session:
-            if self.plant is not None:
-                return resolve(session, self.plant)
-            same = [m for m in identified_models(session) if m.payload_g == self.payload_g]
-        if same:
-            return max(same, key=lambda m: max(m.identifications.values()))
-        thesis = {m.payload_g: m for m in thesis_models()}
-        return thesis.get(self.payload_g, thesis[0])
+            return current_model(session, self.plant, self.payload_g)
 
     def preflight(self, controller_type: str, gains: dict[str, Any]) -> Verdict:
         """The verdict on the controller with its full gains on `analysis_model()`."""

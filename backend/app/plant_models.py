@@ -129,3 +129,16 @@ def resolve(session: Session, model_id: str, field: str = "model") -> PlantModel
             return assemble(label, rows)
     known = ", ".join(m.id for m in all_models(session))
     raise InvalidInput(field, f"unknown model {model_id!r} (known: {known})")
+
+
+def current_model(session: Session, plant_id: str | None, payload_g: int | None) -> PlantModel:
+    """The model the lab's loop is judged on (pre-flight, planned travel): the simulated
+    plant's (`plant_id`); on the rig (None) the newest identified model of its payload,
+    else the thesis's (0 g if the payload is unknown)."""
+    if plant_id is not None:
+        return resolve(session, plant_id)
+    same = [m for m in identified_models(session) if m.payload_g == payload_g]
+    if same:
+        return max(same, key=lambda m: max(m.identifications.values()))
+    thesis = {m.payload_g: m for m in thesis_models()}
+    return thesis.get(payload_g, thesis[0])

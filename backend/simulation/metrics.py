@@ -2,7 +2,7 @@
 
 Definitions (the reference's final value r_f, the step r_f - theta(0): the travel from
 where the run started, not the reference's absolute value; integrals and times over the
-sample times t, each sample held until the next):
+sample times t, so a skipped deadline changes neither):
 - iae [rad s]: integral of |r - theta| dt.
 - overshoot: largest excursion beyond r_f in the step's direction, as a fraction of the step.
 - settling_time_s: from the start until theta stays within 2 % of the step around r_f;
@@ -85,7 +85,7 @@ def step_metrics(
     """Metrics of runs sampled every dt; arrays shaped (T,) or (N, T).
 
     `t` (T,) or (N, T): the sample times where they are not k * dt (a loaded loop that
-    skipped deadlines); each sample counts until the next, the last for dt."""
+    skipped deadlines): integrals by the trapezoid rule across gaps, times from `t`."""
     reference, angle, effort, base_strain, second_strain = (
         np.atleast_2d(a) for a in (reference, angle, effort, base_strain, second_strain)
     )
@@ -93,7 +93,10 @@ def step_metrics(
     t = np.arange(n) * dt if t is None else np.asarray(t, dtype=np.float64)
     t = np.atleast_2d(t)
     ends = np.concatenate([t, t[:, -1:] + dt], axis=1)
-    held = np.diff(ends, axis=1)
+    # Each sample stands for the time halfway to its neighbours (one period at the ends):
+    # the trapezoid rule across a gap, exactly dt per sample where none was skipped.
+    padded = np.concatenate([t[:, :1] - dt, t, t[:, -1:] + dt], axis=1)
+    weight = 0.5 * (padded[:, 2:] - padded[:, :-2])
     error = reference - angle
     r_final = reference[:, -1]
     step = r_final - angle[:, 0]
@@ -108,7 +111,7 @@ def step_metrics(
     second_peak = np.max(np.abs(second_strain), axis=1)
     strain_outside = np.abs(second_strain) > STRAIN_SETTLING_FRACTION * second_peak[:, None]
     return BatchMetrics(
-        iae=np.sum(np.abs(error) * held, axis=1),
+        iae=np.sum(np.abs(error) * weight, axis=1),
         overshoot=overshoot,
         settling_time_s=_settle_time(outside, ends),
         steady_state_error_deg=np.degrees(np.sum(error * window, axis=1) / np.sum(window, axis=1)),
