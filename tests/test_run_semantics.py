@@ -134,22 +134,40 @@ def test_thesis_pd_is_stable_and_vssmc_not_analysable():
 
 @pytest.mark.parametrize("controller_type", ["pd", "pid", "pidp", "lqr", "vssmc"])
 def test_preflight_costs_at_most_50_ms(controller_type):
-    """Each check on fresh gains (nothing cached): the fastest of five under 50 ms (the
-    fastest: the machine is shared); a repeated check comes from the cache."""
-    costs = []
-    for n in range(5):
-        # another dither frequency (dither off): new gains, the same loop
-        gains = {**default_gains(controller_type), "dither_hz": 11.0 + n + time.time() % 1}
-        start = time.perf_counter()
-        preflight(controller_type, gains, MODEL, "thesis:0")
-        costs.append(time.perf_counter() - start)
+    """The gate of PUT / PATCH / a run's start on fresh gains (nothing cached): the fastest
+    of five under 50 ms (the fastest: the machine is shared); the verdict with margins (the
+    page's) is printed; a repeated check comes from the cache."""
+
+    def cost(margins):
+        costs = []
+        for n in range(5):
+            # another dither frequency (dither off): new gains, the same loop
+            gains = {**default_gains(controller_type), "dither_hz": 11.0 + n + time.time() % 1}
+            start = time.perf_counter()
+            verdict = preflight(controller_type, gains, MODEL, "thesis:0", margins=margins)
+            costs.append(time.perf_counter() - start)
+        return costs, gains, verdict
+
+    gate, gains, verdict = cost(margins=False)
+    full, _, _ = cost(margins=True)
     print(
-        f"pre-flight {controller_type}: min {min(costs) * 1e3:.1f} ms, max {max(costs) * 1e3:.1f}"
+        f"pre-flight {controller_type} ({verdict.verdict}): gate min {min(gate) * 1e3:.1f} ms"
+        f" max {max(gate) * 1e3:.1f}; with margins min {min(full) * 1e3:.1f} ms"
+        f" max {max(full) * 1e3:.1f}"
     )
-    assert min(costs) < 0.050
+    assert min(gate) < 0.050
     start = time.perf_counter()
-    preflight(controller_type, gains, MODEL, "thesis:0")
+    preflight(controller_type, gains, MODEL, "thesis:0", margins=False)
     assert time.perf_counter() - start < 0.002
+
+
+def test_the_gate_and_the_full_verdict_agree():
+    for controller_type, gains in (("pd", {"kp": 2.9, "kd": 1.4}), ("pd", {"kp": 11.0})):
+        gate = preflight(controller_type, gains, MODEL, "thesis:0", margins=False)
+        full = preflight(controller_type, gains, MODEL, "thesis:0")
+        assert gate.verdict == full.verdict
+    assert gate.analysis == full.analysis  # refused: the 409 carries the margins
+    assert full.analysis["gain_margin"] is not None
 
 
 # -- planned travel of the experiments -----------------------------------------------------

@@ -149,8 +149,11 @@ class Lab:
         with Session(self.engine) as session:
             return current_model(session, self.plant, self.payload_g)
 
-    def preflight(self, controller_type: str, gains: dict[str, Any]) -> Verdict:
-        """The verdict on the controller with its full gains on `analysis_model()`."""
+    def preflight(
+        self, controller_type: str, gains: dict[str, Any], margins: bool = True
+    ) -> Verdict:
+        """The verdict on the controller with its full gains on `analysis_model()`
+        (`margins` False: from the closed-loop poles alone when stable)."""
         model = self.analysis_model()
         return preflight(
             controller_type,
@@ -159,11 +162,12 @@ class Lab:
             model.id,
             design_model=self.worker.config.command_preparer().model,
             dt=self.worker.config.period_s,
+            margins=margins,
         )
 
     def check_preflight(self, controller_type: str, gains: dict[str, Any], force: bool) -> Verdict:
         """The verdict; Conflict with the analysis if predicted unstable and not `force`."""
-        verdict = self.preflight(controller_type, gains)
+        verdict = self.preflight(controller_type, gains, margins=False)
         if verdict.refused and not force:
             raise Conflict(verdict.detail, {"analysis": verdict.analysis})
         return verdict

@@ -17,10 +17,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
+import numpy as np
+
 from backend.control.base import Controller, NoLinearForm
 from backend.control.lqr import LQRGains
 from backend.control.registry import build_controller
-from backend.design.frequency import analyse_loop, frequency_grid
+from backend.design.frequency import analyse_loop, closed_loop_poles, frequency_grid
 from hardware.params import PayloadModel
 
 PREFLIGHT_POINTS = 40
@@ -53,11 +55,14 @@ def preflight(
     model_id: str,
     design_model: PayloadModel | None = None,
     dt: float | None = None,
+    margins: bool = True,
 ) -> Verdict:
     """The verdict on `controller_type` with its full `gains` on `model` (`model_id` names
-    it in the detail); an LQR without `K` designs its own on `design_model` (the worker's)."""
+    it in the detail); an LQR without `K` designs its own on `design_model` (the worker's).
+    `margins` False (the gates of PUT, PATCH and a run's start): a stable verdict from the
+    closed-loop poles alone, its analysis without margins (null)."""
     frozen = json.dumps(gains, sort_keys=True)
-    return _preflight(controller_type, frozen, model, model_id, design_model or model, dt)
+    return _preflight(controller_type, frozen, model, model_id, design_model or model, dt, margins)
 
 
 @lru_cache(maxsize=256)
@@ -68,11 +73,12 @@ def _preflight(
     model_id: str,
     design_model: PayloadModel,
     dt: float | None,
+    margins: bool,
 ) -> Verdict:
     gains = json.loads(gains_json)
     built = _built(controller_type, gains, design_model, dt)
     try:
-        result = analyse_loop(built, model, frequency_grid(model, built.dt, PREFLIGHT_POINTS))
+        poles = closed_loop_poles(built, model)
     except NoLinearForm:
         return Verdict(
             NOT_ANALYSABLE,
@@ -80,6 +86,11 @@ def _preflight(
             " predicted (allowed)",
             None,
         )
+    if not margins and np.all(np.abs(poles) < 1.0):
+        analysis = {"stable": True, "gain_margin": None, "phase_margin_deg": None}
+        detail = f"{controller_type} on {model_id}: stable (every closed-loop pole inside"
+        return Verdict(STABLE, detail + " the unit circle)", {**analysis, "unstable_modes": []})
+    result = analyse_loop(built, model, frequency_grid(model, built.dt, PREFLIGHT_POINTS))
     modes = _unstable_modes(result.closed_loop_poles, built.dt)
     analysis = {
         "stable": result.stable,

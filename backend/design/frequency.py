@@ -94,20 +94,34 @@ def _mode_damping(poles_z: np.ndarray, model: PayloadModel, dt: float) -> tuple:
     return tuple(ModeDamping(abs(p) / (2.0 * math.pi), -p.real / abs(p)) for p in chosen)
 
 
+def _feedback(controller: Controller) -> control.StateSpace:
+    """The controller's feedback u = C(z) y from (angle, speed, base, second strain)."""
+    return controller.linear_system()[:, ANGLE : SECOND_STRAIN + 1]
+
+
+def _poles(plant: control.StateSpace, feedback: control.StateSpace) -> np.ndarray:
+    return np.linalg.eigvals(control.feedback(plant, feedback, sign=1).A)
+
+
+def closed_loop_poles(controller: Controller, model: PayloadModel) -> np.ndarray:
+    """The z-plane poles of controller + G_L alone (stable iff all inside the unit circle):
+    what `analyse_loop` finds, without the frequency response and margins."""
+    return _poles(discrete_plant(model, controller.dt), _feedback(controller))
+
+
 def analyse_loop(
     controller: Controller, model: PayloadModel, omega: np.ndarray | None = None
 ) -> LoopAnalysis:
     """Margins, Nyquist data, closed-loop poles and mode damping of controller + G_L."""
     dt = controller.dt
     plant = discrete_plant(model, dt)
-    feedback = controller.linear_system()[:, ANGLE : SECOND_STRAIN + 1]
+    feedback = _feedback(controller)
     loop = -feedback * plant
     omega = frequency_grid(model, dt) if omega is None else omega
     response = np.asarray(loop(np.exp(1j * omega * dt))).reshape(-1)
     frd = control.frd(response, omega, smooth=True)
     gm, pm, sm, w_pc, w_gc, _ = control.stability_margins(frd)
-    closed = control.feedback(plant, feedback, sign=1)
-    poles = np.linalg.eigvals(closed.A)
+    poles = _poles(plant, feedback)
     return LoopAnalysis(
         omega=omega,
         response=response,
