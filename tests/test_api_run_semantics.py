@@ -7,7 +7,11 @@ import re
 import time
 
 import pytest
-from test_api import AUTH, finished_run, make_client, start_run, wait_for
+from fastapi.testclient import TestClient
+from test_api import AUTH, TOKEN, finished_run, make_client, start_run, wait_for
+
+from backend.app.main import create_app
+from backend.app.settings import Settings
 
 STILL = {"reference": {"type": "step", "amplitude_deg": 0.0}, "duration_s": 0.03}
 """A short run that holds the arm where it is (0 deg): its end hold is over at once."""
@@ -224,3 +228,20 @@ def test_a_run_the_server_shutdown_ends_is_aborted_and_incomplete(tmp_path):
         run = second.get(f"/api/runs/{run_id}").json()
     assert run["status"] == "aborted" and run["reason"] == "server shut down"
     assert run["metrics"]["complete"] is False and run["metrics"]["duration_s"] < 60.0
+
+
+def test_home_not_reached_in_time_is_a_504_naming_the_timeout(tmp_path):
+    settings = Settings(
+        database_url=f"sqlite:///{tmp_path / 'flexlab.db'}",
+        operator_token=TOKEN,
+        data_dir=tmp_path,
+        realtime=False,
+        home_timeout_s=0.1,
+    )
+    with TestClient(create_app(settings)) as client:
+        move_to(client, 30.0)
+        response = client.post("/api/home", headers=AUTH)
+        assert response.status_code == 504, response.text
+        assert response.json()["detail"].startswith("not home within 0.1 s")
+        wait_for(lambda: not client.get("/api/status").json()["homing"], what="homing to end")
+        assert not client.get("/api/status").json()["enabled"]  # the state found: disabled

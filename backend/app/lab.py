@@ -36,8 +36,6 @@ from backend.worker.ring import FIELD
 
 CONFIRM_TIMEOUT_S = 2.0
 """How long a command may take to show in the worker's state (it applies within a tick)."""
-HOME_TIMEOUT_S = 15.0
-"""How long homing may take (`POST /api/home`, a run's `home_first`)."""
 INITIAL_CONTROLLER = ControllerSpec(type="pd")
 STATUS_TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
 
@@ -50,12 +48,15 @@ class Lab:
         lease: ControlLease,
         payload_g: int | None,
         simulated: bool,
+        home_timeout_s: float = 15.0,
     ) -> None:
         self.worker = worker
         self.engine = engine
         self.lease = lease
         self.payload_g = payload_g
         self.simulated = simulated
+        self.home_timeout_s = home_timeout_s
+        """How long homing may take (`POST /api/home`, a run's `home_first`)."""
         self.persister = RunPersister(worker)
         self.plant = f"thesis:{payload_g}" if simulated and payload_g is not None else None
         """The simulated plant's model id (PUT /api/plant); None on the real rig."""
@@ -217,7 +218,7 @@ class Lab:
                     )
                 except RuntimeError as exc:
                     raise Unavailable(str(exc)) from None
-            timeout_s = CONFIRM_TIMEOUT_S + (HOME_TIMEOUT_S if request.home_first else 0.0)
+            timeout_s = CONFIRM_TIMEOUT_S + (self.home_timeout_s if request.home_first else 0.0)
             record = self._await_run_start(worker_run_id, timeout_s)
             stored = StoredRun(
                 self.engine,
@@ -248,20 +249,20 @@ class Lab:
     def home(self) -> dict[str, Any]:
         """Bring the arm to 0 deg (the worker's `Home`): `{angle_deg, speed_rad_s,
         elapsed_s}`; Conflict if refused (run active, E-stop latched, busy), GatewayTimeout
-        if not home within HOME_TIMEOUT_S."""
+        if not home within `home_timeout_s`."""
         with self._run_lock:
             self._check_free()
             try:
-                event = self.worker.home(HOME_TIMEOUT_S)
+                event = self.worker.home(self.home_timeout_s)
             except RuntimeError as exc:
                 raise Unavailable(str(exc)) from None
         if event["event"] == "homed":
             return {key: event[key] for key in ("angle_deg", "speed_rad_s", "elapsed_s")}
         reason, elapsed_s = event["reason"], event.get("elapsed_s")
-        if elapsed_s is None or elapsed_s >= 0.99 * HOME_TIMEOUT_S:  # no report, or timed out
+        if elapsed_s is None or elapsed_s >= 0.99 * self.home_timeout_s:  # no report, or timed out
             angle = event.get("angle_deg")
             at = "" if angle is None else f" (at {angle:.1f} deg)"
-            raise GatewayTimeout(f"not home within {HOME_TIMEOUT_S:g} s: {reason}{at}")
+            raise GatewayTimeout(f"not home within {self.home_timeout_s:g} s: {reason}{at}")
         raise Conflict(f"homing {'refused' if elapsed_s == 0.0 else 'failed'}: {reason}")
 
     def angle_rad(self) -> float | None:

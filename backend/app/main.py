@@ -106,6 +106,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             ControlLease(settings.lease_ttl_s),
             payload_g=settings.payload_g,
             simulated=settings.simulated,
+            home_timeout_s=settings.home_timeout_s,  # issue 10 (part runs)
         )
         app.state.lab = lab
         app.state.jobs = Jobs()

@@ -64,6 +64,8 @@ class Settings(BaseSettings):
     """The worker's oscillation watchdog (a chattering effort or a saturated strain trips)."""
     run_hold_s: float = Field(default=3.0, ge=0.0, le=60.0)
     """The longest hold at a run's normal end (the run's controller until the arm is still)."""
+    home_timeout_s: float = Field(default=15.0, gt=0.0, le=120.0)
+    """How long homing may take (`POST /api/home`, a run's home_first): part runs, issue 10."""
     lease_ttl_s: float = Field(default=60.0, gt=0.0)
 
     @field_validator("calibration")
