@@ -155,8 +155,8 @@ def test_runs_filter_and_paginate(client):
         finished_run(
             client, start_run(client, {**RUN, "duration_s": 0.03, "label": label, "tags": tags})
         )
-    # An LQR with a K predicted stable: the thesis's is predicted unstable (issue 10) and
-    # would trip the oscillation watchdog in the run's end hold.
+    # An LQR with a K predicted stable: the thesis's is predicted unstable (issue 10), as is
+    # the Kalman observer's; the difference observer's chatters and trips the watchdog.
     stable_lqr = {"type": "lqr", "K": [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}
     lqr = {**RUN, "controller": stable_lqr, "duration_s": 0.03, "label": "filter lqr"}
     finished_run(client, start_run(client, lqr))

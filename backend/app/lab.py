@@ -21,6 +21,7 @@ from backend.app.persister import RunPersister, TrackedRun
 from backend.app.plant_models import PlantModel, current_model
 from backend.app.preflight import Verdict, preflight
 from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
+from backend.control.homing import HOME_TIMEOUT_S
 from backend.storage.models import RunCreate
 from backend.storage.recorder import RunRecorder as StoredRun
 from backend.worker import (
@@ -48,7 +49,7 @@ class Lab:
         lease: ControlLease,
         payload_g: int | None,
         simulated: bool,
-        home_timeout_s: float = 15.0,
+        home_timeout_s: float = HOME_TIMEOUT_S,
     ) -> None:
         self.worker = worker
         self.engine = engine
@@ -56,7 +57,7 @@ class Lab:
         self.payload_g = payload_g
         self.simulated = simulated
         self.home_timeout_s = home_timeout_s
-        """How long homing may take (`POST /api/home`, a run's `home_first`)."""
+        """How long `POST /api/home` may take (a run's `home_first`: the worker's 15 s)."""
         self.persister = RunPersister(worker)
         self.plant = f"thesis:{payload_g}" if simulated and payload_g is not None else None
         """The simulated plant's model id (PUT /api/plant); None on the real rig."""
@@ -218,7 +219,8 @@ class Lab:
                     )
                 except RuntimeError as exc:
                     raise Unavailable(str(exc)) from None
-            timeout_s = CONFIRM_TIMEOUT_S + (self.home_timeout_s if request.home_first else 0.0)
+            # home_first homes within the worker's HOME_TIMEOUT_S, then starts the run
+            timeout_s = CONFIRM_TIMEOUT_S + (HOME_TIMEOUT_S if request.home_first else 0.0)
             record = self._await_run_start(worker_run_id, timeout_s)
             stored = StoredRun(
                 self.engine,

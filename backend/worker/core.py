@@ -382,6 +382,8 @@ class LoopCore:
         except Exception as exc:
             self.trip(f"homing controller raised {type(exc).__name__}: {exc}")
             return 0.0
+        if not self.homing:  # it returned NaN: tripped
+            return 0.0
         limit = self._home_limit_a
         effort = limit if effort > limit else -limit if effort < -limit else effort
         if self.recovery is not None and (
@@ -452,6 +454,9 @@ class LoopCore:
         if first:
             self.emit({"event": "estop", "tick": self.tick, "reason": reason})
         self.recovery = None
+        for k in range(self._osc_n):  # the next drive starts its watch afresh
+            self._osc_at_limit[k] = self._osc_flipped[k] = 0
+        self._osc_at_limit_count = self._osc_flip_count = 0
         if self.homing:
             self._end_home(reason)
         if self._run_after_home is not None:
@@ -563,7 +568,8 @@ class LoopCore:
             self._reject(
                 change,
                 f"gains not changed: they were for {name} {gains}, the live controller is now"
-                f" {self.controller_name} {self.gains} (a run ended in between): send them again",
+                f" {self.controller_name} {self.gains} (a run started or ended in between):"
+                " send them again",
             )
             return
         if change.retune and self.controller is not None:
@@ -646,8 +652,6 @@ class LoopCore:
             refusal = f"run {self.run_id} is active: stop it or wait for it to end"
         elif self.homing:
             refusal = "homing already in progress"
-        elif self._experiment is not None:
-            refusal = "an experiment is active"
         if refusal is not None:
             self._home_failed(refusal, elapsed_s=0.0, run=run)
             return
@@ -780,7 +784,7 @@ class LoopCore:
                 "last_tick": last_tick,
                 "status": status,
                 "reason": reason,
-                "enabled_after": enabled_after,
+                "enabled_after": hold or enabled_after,  # a hold drives the motor
                 "hold": hold,
             }
         )
@@ -799,8 +803,17 @@ class LoopCore:
         """The hold is over (after tick `last_tick`): report it, restore the state found."""
         self.holding = False
         hold_s = (last_tick - self._hold_tick0 + 1) * self.config.period_s
-        self.emit({"event": "hold_ended", "tick": self.tick, "hold_s": hold_s, "still": still})
         self.enabled = self._enabled_before_run and self.estop_reason is None
+        self.emit(
+            {
+                "event": "hold_ended",
+                "tick": self.tick,
+                "hold_s": hold_s,
+                "still": still,
+                "last_tick": last_tick,
+                "enabled_after": self.enabled,
+            }
+        )
         self._restore_found()
 
     def _restore_found(self) -> None:

@@ -3,7 +3,8 @@
     worker = HardwareWorker(WorkerConfig(backend="sim"))
     worker.start()                                   # spawns the process, waits for ready
     worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
-    run_id = worker.start_run(Reference("step", 100.0), duration_s=5.0)
+    worker.home()                                    # blocks: the "homed" / "home_failed" event
+    run_id = worker.start_run(Reference("step", 100.0), duration_s=5.0)  # controller=, home_first=
     batch = worker.read_samples(since_index)         # whole batches from the ring
     record = worker.wait_for_run(run_id, timeout_s=10.0)
     worker.status()                                  # backend, E-stop, controller, run, timing
@@ -28,6 +29,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from backend.control.homing import HOME_TIMEOUT_S
 from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
@@ -174,7 +176,7 @@ class HardwareWorker:
         self.command(StartRun(run_id, reference, duration_s, controller, home_first))
         return run_id
 
-    def home(self, timeout_s: float = 15.0) -> dict[str, Any]:
+    def home(self, timeout_s: float = HOME_TIMEOUT_S) -> dict[str, Any]:
         """Home the arm; blocks until the worker reports: the "homed" or "home_failed" event
         (a refused Home is a "home_failed" with the refusal's reason)."""
         with self._lock:
@@ -318,8 +320,9 @@ class HardwareWorker:
                 state["homing"] = False
                 state["home_result"] = event
                 state["home_reports"] = state.get("home_reports", 0) + 1
-            elif kind == "hold_ended":
+            elif kind == "hold_ended":  # its last tick was published enabled, as a run's
                 state["holding"] = False
+                state["after_run"] = (event["last_tick"], event["enabled_after"])
             elif kind == "recovery":
                 state["recovery"] = event["reason"]
             elif kind == "recovery_ended":
