@@ -12,15 +12,28 @@ from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy.engine import Engine
+from sqlmodel import Session
 
 from backend.app.auth import ControlLease
 from backend.app.controllers import checked_gains, default_gains
-from backend.app.errors import Conflict, InvalidInput, Unavailable
+from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, Unavailable
 from backend.app.persister import RunPersister, TrackedRun
+from backend.app.plant_models import PlantModel, current_model
+from backend.app.preflight import Verdict, preflight
 from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
+from backend.control.homing import HOME_TIMEOUT_S
 from backend.storage.models import RunCreate
 from backend.storage.recorder import RunRecorder as StoredRun
-from backend.worker import EStop, HardwareWorker, ResetEStop, SelectController, StopRun, UpdateGains
+from backend.worker import (
+    EStop,
+    HardwareWorker,
+    ResetEStop,
+    RunRecord,
+    SelectController,
+    StopRun,
+    UpdateGains,
+)
+from backend.worker.ring import FIELD
 
 CONFIRM_TIMEOUT_S = 2.0
 """How long a command may take to show in the worker's state (it applies within a tick)."""
@@ -36,12 +49,15 @@ class Lab:
         lease: ControlLease,
         payload_g: int | None,
         simulated: bool,
+        home_timeout_s: float = HOME_TIMEOUT_S,
     ) -> None:
         self.worker = worker
         self.engine = engine
         self.lease = lease
         self.payload_g = payload_g
         self.simulated = simulated
+        self.home_timeout_s = home_timeout_s
+        """How long `POST /api/home` may take (a run's `home_first`: the worker's 15 s)."""
         self.persister = RunPersister(worker)
         self.plant = f"thesis:{payload_g}" if simulated and payload_g is not None else None
         """The simulated plant's model id (PUT /api/plant); None on the real rig."""
@@ -53,11 +69,11 @@ class Lab:
         self.select_controller(INITIAL_CONTROLLER)
 
     def shutdown(self) -> None:
-        """Stop an active run (stored as stopped), store what arrived, stop the worker
-        (outputs zeroed)."""
+        """Abort an active run at once (E-stop, current cut: stored `aborted`, reason
+        `server shut down`), store what arrived, stop the worker (outputs zeroed)."""
         active = self.persister.active()
         if active is not None and self.worker.status()["alive"]:
-            self.worker.stop_run()
+            self.worker.command(EStop("server shut down"))
             active.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s)
         self.persister.stop()
         self.worker.stop()
@@ -87,6 +103,10 @@ class Lab:
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
+            "worker_restarts": state.get("worker_restarts", 0),  # part "super" (issue 10)
+            "homing": state["homing"],
+            "holding": state["holding"],
+            "recovery": state["recovery"],
         }
 
     def controller(self) -> ControllerState | None:
@@ -97,23 +117,62 @@ class Lab:
 
     # -- control -----------------------------------------------------------------------------
 
-    def select_controller(self, spec: ControllerSpec, field_prefix: str = "") -> ControllerState:
-        """Select the controller with its gains (defaults for the missing ones), live."""
+    def select_controller(
+        self, spec: ControllerSpec, field_prefix: str = "", force: bool | None = None
+    ) -> ControllerState:
+        """Select the controller with its gains (defaults for the missing ones), live.
+        `force` False/True: pre-flight it first, refusing a predicted-unstable one unless
+        True; None (the app's own selections): no pre-flight."""
         checked_gains(spec.type, spec.gains, field_prefix)
         gains = {**default_gains(spec.type), **spec.gains}
+        if force is not None:
+            self.check_preflight(spec.type, gains, force)
         with self._command_lock:
             self._send(SelectController(spec.type, gains))
             return self._confirm_controller(spec.type, gains)
 
-    def update_gains(self, gains: dict[str, Any]) -> ControllerState:
-        """Change some gains of the live controller; the others keep their values."""
+    def update_gains(self, gains: dict[str, Any], force: bool = False) -> ControllerState:
+        """Change some gains of the live controller; the others keep their values.
+        Pre-flighted: Conflict for a predicted-unstable result unless `force`."""
         with self._command_lock:
             current = self.controller()
             if current is None:
                 raise Conflict("no controller selected: PUT /api/controller first")
             checked_gains(current.type, gains)
+            merged = {**current.gains, **gains}
+            self.check_preflight(current.type, merged, force)
             self._send(UpdateGains(gains))
-            return self._confirm_controller(current.type, {**current.gains, **gains})
+            return self._confirm_controller(current.type, merged)
+
+    # -- pre-flight --------------------------------------------------------------------------
+
+    def analysis_model(self) -> PlantModel:
+        """The plant model the pre-flight and the planned travel judge on (`current_model`)."""
+        with Session(self.engine) as session:
+            return current_model(session, self.plant, self.payload_g)
+
+    def preflight(
+        self, controller_type: str, gains: dict[str, Any], margins: bool = True
+    ) -> Verdict:
+        """The verdict on the controller with its full gains on `analysis_model()`
+        (`margins` False: from the closed-loop poles alone when stable)."""
+        model = self.analysis_model()
+        return preflight(
+            controller_type,
+            gains,
+            model.model,
+            model.id,
+            design_model=self.worker.config.command_preparer().model,
+            dt=self.worker.config.period_s,
+            margins=margins,
+        )
+
+    def check_preflight(self, controller_type: str, gains: dict[str, Any], force: bool) -> Verdict:
+        """The verdict; Conflict with the analysis if predicted unstable and not `force`."""
+        verdict = self.preflight(controller_type, gains, margins=False)
+        if verdict.refused and not force:
+            raise Conflict(verdict.detail, {"analysis": verdict.analysis})
+        return verdict
 
     def _check_free(self) -> None:
         """Conflict unless the worker is alive, the E-stop clear and no run active."""
@@ -127,17 +186,42 @@ class Lab:
             raise Conflict(f"run{shown} is active: stop it or wait for it to end")
 
     def start_run(self, request: RunRequest) -> int:
-        """Select the run's controller, start the run on the worker, store it; its id.
-
-        Conflict if a run is active or the E-stop is latched."""
+        """Start the run on the worker with the requested controller, or the live one
+        exactly as it is; store it as it started (the controller and gains of the worker's
+        run_started event) and return its id. Pre-flighted (Conflict with the analysis for a
+        predicted-unstable controller unless `force`); with `home_first` the worker homes
+        the arm first (Conflict if homing fails). Conflict if a run is active or the E-stop
+        is latched."""
         payload_g = self._payload(request.payload_g)
         reference = request.reference.reference()
         with self._run_lock:
             self._check_free()
-            controller = self.select_controller(request.controller, "controller.")
-            ring_index = self.worker.write_index
-            worker_run_id = self.worker.start_run(reference, request.duration_s)
-            self._await_run_start(worker_run_id)
+            with self._command_lock:  # no gain change between the pre-flight and the start
+                if request.controller is None:
+                    live = self.controller()
+                    if live is None:
+                        raise Conflict("no controller selected: PUT /api/controller first")
+                    controller_type, gains, select = live.type, live.gains, None
+                else:
+                    spec = request.controller
+                    checked_gains(spec.type, spec.gains, "controller.")
+                    controller_type = spec.type
+                    gains = {**default_gains(spec.type), **spec.gains}
+                    select = SelectController(spec.type, gains)
+                verdict = self.check_preflight(controller_type, gains, request.force)
+                ring_index = self.worker.write_index
+                try:
+                    worker_run_id = self.worker.start_run(
+                        reference,
+                        request.duration_s,
+                        controller=select,
+                        home_first=request.home_first,
+                    )
+                except RuntimeError as exc:
+                    raise Unavailable(str(exc)) from None
+            # home_first homes within the worker's HOME_TIMEOUT_S, then starts the run
+            timeout_s = CONFIRM_TIMEOUT_S + (HOME_TIMEOUT_S if request.home_first else 0.0)
+            record = self._await_run_start(worker_run_id, timeout_s)
             stored = StoredRun(
                 self.engine,
                 RunCreate(
@@ -145,9 +229,11 @@ class Lab:
                     tags=request.tags,
                     backend=self.worker.config.backend,
                     payload_g=payload_g,
-                    controller_type=controller.type,
-                    gains=controller.gains,
+                    controller_type=record.controller,
+                    gains=record.gains,
                     reference=request.reference.model_dump(),
+                    home_first=request.home_first,
+                    forced=verdict.refused,
                 ),
             )
             self.persister.track(
@@ -161,6 +247,30 @@ class Lab:
                 )
             )
             return stored.run_id
+
+    def home(self) -> dict[str, Any]:
+        """Bring the arm to 0 deg (the worker's `Home`): `{angle_deg, speed_rad_s,
+        elapsed_s}`; Conflict if refused (run active, E-stop latched, busy), GatewayTimeout
+        if not home within `home_timeout_s`."""
+        with self._run_lock:
+            self._check_free()
+            try:
+                event = self.worker.home(self.home_timeout_s)
+            except RuntimeError as exc:
+                raise Unavailable(str(exc)) from None
+        if event["event"] == "homed":
+            return {key: event[key] for key in ("angle_deg", "speed_rad_s", "elapsed_s")}
+        reason, elapsed_s = event["reason"], event.get("elapsed_s")
+        if elapsed_s is None or elapsed_s >= 0.99 * self.home_timeout_s:  # no report, or timed out
+            angle = event.get("angle_deg")
+            at = "" if angle is None else f" (at {angle:.1f} deg)"
+            raise GatewayTimeout(f"not home within {self.home_timeout_s:g} s: {reason}{at}")
+        raise Conflict(f"homing {'refused' if elapsed_s == 0.0 else 'failed'}: {reason}")
+
+    def angle_rad(self) -> float | None:
+        """The newest published sample's measured angle (None before the first tick)."""
+        batch = self.worker.read_samples(max(self.worker.write_index - 1, 0))
+        return float(batch.data[-1, FIELD["angle"]]) if len(batch.data) else None
 
     def start_experiment(self, plan: Any, run: RunCreate) -> TrackedRun:
         """Start an identification experiment (`plan`, an ExcitationPlan) on the worker as
@@ -270,9 +380,14 @@ class Lab:
         if not state["alive"]:
             raise Unavailable(f"the hardware worker is not running: {state['worker_death']}")
 
-    def _await(self, predicate: Callable[[dict[str, Any]], bool], what: str) -> dict[str, Any]:
+    def _await(
+        self,
+        predicate: Callable[[dict[str, Any]], bool],
+        what: str,
+        timeout_s: float = CONFIRM_TIMEOUT_S,
+    ) -> dict[str, Any]:
         """The worker's state once `predicate` holds (bounded poll of a real process)."""
-        deadline = time.monotonic() + CONFIRM_TIMEOUT_S
+        deadline = time.monotonic() + timeout_s
         while True:
             state = self.worker.status()
             if predicate(state):
@@ -289,7 +404,11 @@ class Lab:
         )
         return ControllerState(type=controller_type, gains=gains)
 
-    def _await_run_start(self, worker_run_id: int) -> None:
+    def _await_run_start(
+        self, worker_run_id: int, timeout_s: float = CONFIRM_TIMEOUT_S
+    ) -> RunRecord:
+        """The worker's record of the run once it started; Conflict if refused."""
+
         def started_or_rejected(state: dict[str, Any]) -> bool:
             rejection = state.get("last_rejection") or {}
             return (
@@ -297,9 +416,11 @@ class Lab:
                 or rejection.get("run_id") == worker_run_id
             )
 
-        state = self._await(started_or_rejected, "the run's start")
-        if self.worker.run(worker_run_id) is None:
+        state = self._await(started_or_rejected, "the run's start", timeout_s)
+        record = self.worker.run(worker_run_id)
+        if record is None:
             raise Conflict(f"the worker refused the run: {state['last_rejection']['reason']}")
+        return record
 
 
 def _experiment_progress(active: TrackedRun | None, progress: dict | None) -> dict | None:

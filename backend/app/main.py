@@ -32,6 +32,7 @@ from backend.app.routes import (
     design,
     estop,
     health,
+    home,  # issue 10 (part runs): POST /api/home
     identifications,
     imports,
     jobs,
@@ -71,6 +72,7 @@ ROUTERS = (
     plant,
     design,
     jobs,
+    home,  # issue 10 (part runs)
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
@@ -110,6 +112,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             ControlLease(settings.lease_ttl_s),
             payload_g=settings.payload_g,
             simulated=settings.simulated,
+            home_timeout_s=settings.home_timeout_s,  # issue 10 (part runs)
         )
         app.state.lab = lab
         app.state.jobs = Jobs()
