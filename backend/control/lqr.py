@@ -47,6 +47,18 @@ from hardware.linear import zoh
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
 
 N_STATES = 9
+STATE_NAMES = (
+    "X1 θ − r",
+    "X2 ω",
+    "X3 α",
+    "X4 base strain",
+    "X5 base strain rate",
+    "X6 −f",
+    "X7 −f′",
+    "X8 −f″",
+    "X9 −f‴",
+)
+"""The states of Eq 4-3 as the Design page labels Q's rows and columns."""
 
 THESIS_Q = np.zeros((N_STATES, N_STATES))
 THESIS_Q[0, 0], THESIS_Q[0, 2], THESIS_Q[2, 0], THESIS_Q[2, 2], THESIS_Q[5, 5] = (

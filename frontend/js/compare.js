@@ -9,11 +9,14 @@ import {
   formatMetric,
   formatNumber,
   formatReference,
+  formatStartAngle,
   runTitle,
 } from "./run-format.js";
 import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 
 const RUNS_LISTED = 200;
+/** Runs whose start angles differ by more than this are not the same move [deg]. */
+const START_TOLERANCE_DEG = 1;
 const COLORS = ["#1f6feb", "#cf222e", "#1a7f37", "#8250df", "#bf8700", "#0598bc", "#e16f24"];
 
 const byId = (id) => document.getElementById(id);
@@ -54,7 +57,10 @@ function showChoices(runs) {
       const ids = chosenIds().filter((id) => id !== run.id);
       choose(box.checked ? [...ids, run.id] : ids);
     });
-    label.append(box, ` ${runTitle(run)} · ${run.controller_type.toUpperCase()} · ${run.status}`);
+    label.append(
+      box,
+      ` ${runTitle(run)} · ${run.controller_type.toUpperCase()} · ${run.status} · from ${formatStartAngle(run)}`,
+    );
     return label;
   });
   byId("run-choices").replaceChildren(...choices);
@@ -65,7 +71,7 @@ async function signalsOf(id) {
   return signalsById.get(id);
 }
 
-function headerRow(runs, color) {
+function headerRow(runs, color, outliers) {
   const row = document.createElement("tr");
   row.append(document.createElement("th"));
   runs.forEach((run, index) => {
@@ -75,27 +81,59 @@ function headerRow(runs, color) {
     swatch.className = "swatch";
     swatch.style.background = color(index);
     th.append(swatch, runTitle(run));
+    if (outliers.has(run)) {
+      th.classList.add("start-differs");
+      th.title = `started from ${formatStartAngle(run)}, not where the others did`;
+      th.append(" ⚠");
+    }
     row.append(th);
   });
   return row;
 }
 
-function tableRow(title, values) {
+function tableRow(title, values, marked = () => false) {
   const row = document.createElement("tr");
   const th = document.createElement("th");
   th.textContent = title;
-  row.append(th, ...values.map((value) => cell(value, "number")));
+  row.append(th, ...values.map((value, i) => cell(value, marked(i) ? "number start-differs" : "number")));
   return row;
 }
 
-function fillTable(table, runs, rows, color) {
-  table.querySelector("thead").replaceChildren(headerRow(runs, color));
+/** The runs that did not start where the others did: the reference is the run with the
+ *  most others within START_TOLERANCE_DEG of it (the first on a tie); marked are those
+ *  farther than that from it. Runs stored without a start angle are left out. */
+function startOutliers(runs) {
+  const known = runs.filter((run) => typeof run.start_angle_deg === "number");
+  const near = (a, b) => Math.abs(a.start_angle_deg - b.start_angle_deg) <= START_TOLERANCE_DEG;
+  let reference = null;
+  let most = -1;
+  for (const run of known) {
+    const count = known.filter((other) => near(run, other)).length;
+    if (count > most) [reference, most] = [run, count];
+  }
+  return { reference, outliers: new Set(known.filter((run) => !near(run, reference))) };
+}
+
+function showStartWarning({ reference, outliers }) {
+  const warning = byId("start-warning");
+  warning.hidden = outliers.size === 0;
+  if (warning.hidden) return;
+  const named = [...outliers].map((run) => `${runTitle(run)} from ${formatStartAngle(run)}`);
+  warning.textContent =
+    `Start angles differ by more than ${START_TOLERANCE_DEG}°: ${named.join(", ")}, ` +
+    `but ${runTitle(reference)} from ${formatStartAngle(reference)}. ` +
+    "The same reference is not the same move from another start (start runs with Home first).";
+}
+
+function fillTable(table, runs, rows, color, outliers) {
+  table.querySelector("thead").replaceChildren(headerRow(runs, color, outliers));
   table.querySelector("tbody").replaceChildren(...rows);
 }
 
-function gainRows(runs) {
+function gainRows(runs, outliers) {
   const names = [...new Set(runs.flatMap((run) => Object.keys(run.gains ?? {})))];
   return [
+    tableRow("start angle", runs.map(formatStartAngle), (i) => outliers.has(runs[i])),
     tableRow("controller", runs.map((run) => run.controller_type.toUpperCase())),
     ...names.map((name) => tableRow(name, runs.map((run) => formatNumber(run.gains?.[name])))),
     tableRow("gain changes", runs.map((run) => String(run.gain_changes?.length ?? 0))),
@@ -120,6 +158,8 @@ async function render() {
   const layout = signalLayout({ xTitle: "t from run start [s]", showLegend: true });
   await Plotly.react(plot, traces, layout, PLOT_CONFIG);
   plot.dataset.runsShown = ids.join(",");
+  const starts = startOutliers(runs);
+  showStartWarning(starts);
   fillTable(
     byId("metrics-table"),
     runs,
@@ -129,8 +169,9 @@ async function render() {
       tableRow("status", runs.map((run) => run.status)),
     ],
     color,
+    starts.outliers,
   );
-  fillTable(byId("gains-table"), runs, gainRows(runs), color);
+  fillTable(byId("gains-table"), runs, gainRows(runs, starts.outliers), color, starts.outliers);
 }
 
 async function start() {

@@ -3,7 +3,7 @@
 // second-strain low-pass and their margins (Figures 3-26/3-27), and an LQR design whose K
 // is applied to the live controller in one click.
 
-import { control, get, operatorToken, post } from "./api.js";
+import { control, get, post } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
 import { PLOT_CONFIG, unwrapDeg } from "./freq.js";
 
@@ -12,6 +12,7 @@ const byId = (id) => document.getElementById(id);
 const message = byId("message");
 let catalogue = [];
 let designedK = null;
+let designedVerdict = null;
 
 function report(error) {
   message.classList.remove("ok");
@@ -62,64 +63,91 @@ async function waitForJob(id, progress, state) {
   }
 }
 
+/** Colour-bar ticks of a log10 scale: 1, 2, 5 × 10^n over [low, high] (values of F). */
+function logTicks(low, high) {
+  const ticks = [];
+  for (let n = Math.floor(Math.log10(low)); n <= Math.ceil(Math.log10(high)); n += 1) {
+    for (const m of [1, 2, 5]) {
+      const v = m * 10 ** n;
+      if (v >= low && v <= high) ticks.push(v);
+    }
+  }
+  return ticks.length >= 2 ? ticks : [low, high].map((v) => Number(v.toPrecision(2)));
+}
+
+/** Where the optimum's label goes, in pixels from the marker: toward the middle of the
+ *  grid, so that it stays inside the plot and off the marker. */
+function labelOffset(best, kp, kd) {
+  const right = best.kp > (kp[0] + kp[kp.length - 1]) / 2;
+  const top = best.kd > (kd[0] + kd[kd.length - 1]) / 2;
+  return { ax: right ? -70 : 70, ay: top ? 50 : -50 };
+}
+
 function showSurface(result) {
   const { kp, kd, cost, feasible, best } = result;
-  // Grids are [kp][kd]; Plotly's z is [y][x] with x = kp, y = kd.
-  const z = kd.map((_, j) => kp.map((_, i) => (feasible[i][j] ? cost[i][j] : null)));
-  const zAll = kd.map((_, j) => kp.map((_, i) => cost[i][j]));
-  const infeasible = { x: [], y: [] };
-  kp.forEach((p, i) => kd.forEach((d, j) => {
-    if (!feasible[i][j]) {
-      infeasible.x.push(p);
-      infeasible.y.push(d);
-    }
-  }));
+  // Grids are [kp][kd]; Plotly's z is [y][x] with x = kp, y = kd. F spans decades (a
+  // feasible IAE of ~1 against penalties of 10 per violated constraint): log colours.
+  const logF = kd.map((_, j) => kp.map((_, i) => (cost[i][j] > 0 ? Math.log10(cost[i][j]) : null)));
+  const shade = kd.map((_, j) => kp.map((_, i) => (feasible[i][j] ? null : 1)));
+  const values = cost.flat().filter((v) => v > 0);
+  const ticks = logTicks(Math.min(...values), Math.max(...values));
   const traces = [
     {
-      type: "contour",
+      type: "heatmap",
       x: kp,
       y: kd,
-      z: zAll,
-      name: "F (all)",
-      colorscale: "Greys",
-      showscale: false,
-      opacity: 0.35,
-      contours: { coloring: "heatmap" },
-      hoverinfo: "skip",
-    },
-    {
-      type: "contour",
-      x: kp,
-      y: kd,
-      z,
-      name: "F (feasible)",
+      z: logF,
+      name: "F",
       colorscale: "Viridis",
       reversescale: true,
-      connectgaps: false,
-      colorbar: { title: { text: "F" } },
-      contours: { coloring: "heatmap", showlabels: true },
-      hovertemplate: "kp %{x:.3f}<br>kd %{y:.3f}<br>F %{z:.3f}<extra></extra>",
+      zsmooth: false,
+      colorbar: {
+        title: { text: "F [rad·s]" },
+        tickvals: ticks.map(Math.log10),
+        ticktext: ticks.map(String),
+      },
+      customdata: kd.map((_, j) => kp.map((_, i) => [cost[i][j], feasible[i][j] ? "feasible" : "violates a constraint"])),
+      hovertemplate: "kp %{x:.3f}<br>kd %{y:.3f}<br>F %{customdata[0]:.3f}<br>%{customdata[1]}<extra></extra>",
     },
     {
-      type: "scatter",
-      mode: "markers",
-      x: infeasible.x,
-      y: infeasible.y,
-      name: "violates a constraint",
-      marker: { symbol: "x", size: 5, color: "#cf222e" },
+      // The infeasible region: a translucent white veil, so its colours pale but stay
+      // readable, and the feasible cells stand out at full strength.
+      type: "heatmap",
+      x: kp,
+      y: kd,
+      z: shade,
+      name: "pale: infeasible (violates a constraint)",
+      colorscale: [[0, "rgba(255, 255, 255, 0.62)"], [1, "rgba(255, 255, 255, 0.62)"]],
+      showscale: false,
+      showlegend: true,
+      zsmooth: false,
       hoverinfo: "skip",
     },
   ];
+  const annotations = [];
   if (best) {
     traces.push({
       type: "scatter",
-      mode: "markers+text",
+      mode: "markers",
       x: [best.kp],
       y: [best.kd],
       name: "optimum",
-      text: [`optimum kp ${best.kp.toFixed(2)}, kd ${best.kd.toFixed(2)}`],
-      textposition: "top right",
-      marker: { symbol: "star", size: 16, color: "#ff7b00", line: { color: "#1d232b", width: 1 } },
+      marker: { symbol: "star", size: 18, color: "#ff7b00", line: { color: "#ffffff", width: 1.5 } },
+      hovertemplate: "optimum<br>kp %{x:.3f}<br>kd %{y:.3f}<extra></extra>",
+    });
+    annotations.push({
+      x: best.kp,
+      y: best.kd,
+      ...labelOffset(best, kp, kd),
+      text: `optimum kp ${best.kp.toFixed(2)}, kd ${best.kd.toFixed(2)}<br>F ${fmt(best.cost, 3)}`,
+      showarrow: true,
+      arrowhead: 0,
+      arrowcolor: "#1d232b",
+      standoff: 9,
+      bgcolor: "rgba(255, 255, 255, 0.92)",
+      bordercolor: "#1d232b",
+      borderpad: 4,
+      font: { size: 12, color: "#1d232b" },
     });
   }
   Plotly.newPlot(
@@ -131,6 +159,7 @@ function showSurface(result) {
       xaxis: { title: { text: "kp [A/rad]" } },
       yaxis: { title: { text: "kd [A·s/rad]" } },
       legend: { orientation: "h", y: -0.15 },
+      annotations,
     },
     PLOT_CONFIG,
   );
@@ -290,16 +319,27 @@ async function analyse(event) {
 // -- LQR ---------------------------------------------------------------------------------
 
 let defaultQ = null;
+let stateNames = [];
 
+/** Q as a labelled 9 × 9 grid: a header row and column with the state names of Eq 4-3. */
 function showQ(Q) {
-  const inputs = [];
-  Q.forEach((row, i) =>
+  const cells = [document.createElement("span")];
+  const header = (text, axis) => {
+    const head = document.createElement("span");
+    head.className = `q-head q-${axis}`;
+    head.textContent = text;
+    head.title = text;
+    return head;
+  };
+  for (const name of stateNames) cells.push(header(name.split(" ")[0], "col"));
+  Q.forEach((row, i) => {
+    cells.push(header(stateNames[i], "row"));
     row.forEach((value, j) => {
       const input = document.createElement("input");
       input.type = "number";
       input.step = "any";
       input.value = value;
-      input.title = `Q[${i + 1}][${j + 1}]`;
+      input.title = `Q[${stateNames[i]}][${stateNames[j]}]`;
       input.dataset.i = i;
       input.dataset.j = j;
       if (i === j) input.className = "diagonal";
@@ -308,10 +348,10 @@ function showQ(Q) {
         const mirror = byId("lqr-q").querySelector(`input[data-i="${j}"][data-j="${i}"]`);
         if (mirror !== input) mirror.value = input.value;
       });
-      inputs.push(input);
-    }),
-  );
-  byId("lqr-q").replaceChildren(...inputs);
+      cells.push(input);
+    });
+  });
+  byId("lqr-q").replaceChildren(...cells);
 }
 
 function readQ() {
@@ -327,28 +367,78 @@ async function designLqr(event) {
   const form = byId("lqr-form");
   const body = {
     model: form.model.value,
-    Q: defaultQ === null ? null : readQ(),
+    Q: readQ(),
     R: Number(byId("lqr-r").value),
     dt: Number(byId("lqr-dt").value),
   };
   const design = await post("/api/design/lqr", body);
-  if (defaultQ === null) {
-    defaultQ = design.Q;
-    showQ(design.Q);
-  }
   designedK = design.K;
+  designedVerdict = null;
   byId("lqr-k").textContent = `[${design.K.map((k) => k.toPrecision(5)).join(", ")}]`;
   const radius = Math.max(...design.closed_loop_poles.map(([re, im]) => Math.hypot(re, im)));
   byId("lqr-poles").textContent = `on ${design.model}: largest closed-loop pole |z| = ${radius.toFixed(4)}`;
   byId("lqr-apply").disabled = false;
+  designedVerdict = await lqrVerdict(design.model, design.K);
   document.body.dataset.lqr = "designed";
 }
 
+/** The design's own analysis: the loop of the LQR controller (its estimators and the
+ *  low-pass included) on the design's model, as POST /api/analysis/margins finds it. */
+async function lqrVerdict(model, K) {
+  const r = await post("/api/analysis/margins", { model, controller: { type: "lqr", K } });
+  const verdict = byId("lqr-verdict");
+  verdict.className = `badge ${r.stable ? "ok" : "bad"}`;
+  verdict.textContent = `${r.stable ? "stable" : "UNSTABLE"} on ${model}: ${describeAnalysis(r)}`;
+  verdict.hidden = false;
+  return r;
+}
+
+/** Gain and phase margin and the unstable modes of an analysis (the pre-flight's or the
+ *  margins route's), in one line. */
+function describeAnalysis(a) {
+  const parts = [`gain margin ${fmt(a.gain_margin, 3)}`, `phase margin ${fmt(a.phase_margin_deg, 3)}°`];
+  const modes = a.unstable_modes ?? [];
+  if (modes.length) {
+    parts.push(
+      `unstable modes ${modes.map((m) => `${m.frequency_hz.toFixed(1)} Hz (ζ ${m.damping.toFixed(3)})`).join(", ")}`,
+    );
+  }
+  return parts.join(", ");
+}
+
+/** PUT the designed K. Never past a verdict of "unstable" without the operator's yes: the
+ *  design's own analysis asks before sending, and the server's pre-flight 409 `predicted
+ *  unstable` (its analysis shown) asks before sending again with `"force": true`. */
 async function applyLqr() {
   if (!designedK) return;
-  const state = await control("PUT", "/api/controller", { type: "lqr", K: designedK });
+  const spec = { type: "lqr", K: designedK };
+  let force = false;
+  if (designedVerdict && !designedVerdict.stable) {
+    force = confirm(
+      `This design's own analysis says UNSTABLE (${describeAnalysis(designedVerdict)}).\n` +
+        "Apply it to the live controller anyway?",
+    );
+    if (!force) return refuseApply("not applied: the design's own analysis says unstable");
+  }
+  let state;
+  try {
+    state = await control("PUT", "/api/controller", force ? { ...spec, force } : spec);
+  } catch (error) {
+    if (error.status !== 409 || !error.message.startsWith("predicted unstable")) throw error;
+    const analysis = error.body?.analysis;
+    report(`${error.message}${analysis ? ` — ${describeAnalysis(analysis)}` : ""}`);
+    if (!confirm(`The server refused: ${error.message}.\nApply it anyway (force)?`)) {
+      return refuseApply(`not applied: ${error.message}`);
+    }
+    state = await control("PUT", "/api/controller", { ...spec, force: true });
+  }
   say(`live controller: ${state.type.toUpperCase()} with K = [${state.gains.K.map((k) => k.toPrecision(4)).join(", ")}]`);
   document.body.dataset.lqr = "applied";
+}
+
+function refuseApply(text) {
+  report(text);
+  document.body.dataset.lqr = "refused";
 }
 
 async function start() {
@@ -357,15 +447,13 @@ async function start() {
   byId("margins-type").replaceChildren(...catalogue.map((c) => new Option(c.type.toUpperCase(), c.type)));
   byId("margins-type").value = "pidp";
   showGainFields("pidp");
-  // The default Q (Eq 4-4) comes from the backend's own default design (a viewer without
-  // the token sees it after the first design).
-  const first = operatorToken()
-    ? await post("/api/design/lqr", { model: "thesis:0" }).catch(() => null)
-    : null;
-  if (first) {
-    defaultQ = first.Q;
-    showQ(first.Q);
-  }
+  // Q of Eq 4-4 and the state names from the backend, for a viewer too.
+  const defaults = await get("/api/design/lqr/defaults");
+  stateNames = defaults.states;
+  defaultQ = defaults.Q;
+  byId("lqr-r").value = defaults.R;
+  byId("lqr-dt").value = defaults.dt;
+  showQ(defaultQ);
   document.body.dataset.ready = "true";
 }
 

@@ -5,6 +5,7 @@
 
 import { get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
+import { identificationPlan } from "./run-format.js";
 import {
   PLOT_CONFIG,
   bodeLayout,
@@ -256,6 +257,7 @@ async function show() {
   const badge = byId("result-status");
   badge.textContent = ident.status;
   badge.className = `badge ${ident.status === "completed" ? "ok" : ident.status === "failed" ? "bad" : "warn"}`;
+  byId("result-plan").textContent = identificationPlan({ kind: ident.kind, ...ident.config });
   byId("result-times").textContent = `experiment ${fmt(ident.experiment_s, 3)} s · analysis ${fmt(ident.analysis_s, 3)} s`;
   if (ident.run_id) {
     const link = byId("result-run");
@@ -263,7 +265,9 @@ async function show() {
     link.hidden = false;
   }
   if (ident.status !== "completed") {
-    message.textContent = ident.error ?? `not completed yet (${ident.status})`;
+    message.textContent = ident.error
+      ? `${ident.status}: ${ident.error}`
+      : `not completed yet (${ident.status})`;
     return;
   }
   if (ident.kind === "rigid") showRigid(ident, ident.results);

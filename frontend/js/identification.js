@@ -1,12 +1,23 @@
 // Identification page: launch an experiment (kind, its parameters with the thesis's
 // defaults, a payload label), follow its progress (GET /api/identifications/{id}) with a
-// progress bar, cancel it; the stored identifications, each linking to its result.
+// progress bar and its signals live from the /ws/live stream, cancel it; the stored
+// identifications with their plans, each linking to its result (a failed one with its
+// reason). Coming back to the page (reload, navigation) follows the running one again.
 
 import { control, get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
+import { connectLive } from "./live-socket.js";
+import { identificationPlan } from "./run-format.js";
+import { SampleWindow } from "./sample-window.js";
+import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 
 const POLL_MS = 400;
 const LISTED = 50;
+const LIVE_WINDOW_S = 20;
+const SAMPLE_RATE_HZ = 1 / 0.003;
+const DRAW_EVERY_MS = 200;
+const PX_PER_SLICE = 2;
+const ACTIVE = new Set(["running", "analysing"]);
 
 /** Each kind's parameters, defaults as API.md gives them (the thesis's). */
 export const KIND_PARAMS = {
@@ -106,9 +117,15 @@ function request() {
 
 const seconds = (s) => (s === null || s === undefined ? "–" : `${Number(s).toFixed(1)} s`);
 
+const planOf = (ident) => identificationPlan({ kind: ident.kind, ...ident.config });
+const resultHref = (ident) => `/identification-result.html?id=${ident.id}`;
+
 function showProgress(ident) {
   byId("ident-progress-box").hidden = false;
   byId("ident-title").textContent = `identification ${ident.id} · ${ident.kind} · ${ident.payload_label}`;
+  byId("ident-plan").textContent = planOf(ident);
+  liveRecording = ident.status === "running";
+  byId("ident-live").hidden = !liveRecording && samples.length === 0;
   const badge = byId("ident-status");
   badge.textContent = ident.status;
   badge.className = `badge ${
@@ -129,8 +146,10 @@ function showProgress(ident) {
             : `${ident.error} (after ${seconds(elapsed)}, ${(100 * fraction).toFixed(0)} %)`
           : `experiment ${seconds(ident.experiment_s)}, analysis ${seconds(ident.analysis_s)}`;
   const link = byId("ident-result-link");
-  link.href = `/identification-result.html?id=${ident.id}`;
-  link.hidden = ident.status !== "completed";
+  link.href = resultHref(ident);
+  link.hidden = !["completed", "failed", "cancelled"].includes(ident.status);
+  link.textContent =
+    ident.status === "completed" ? "Open the result →" : `Open the result (${ident.status}: ${ident.error ?? "no reason given"}) →`;
   const active = ident.status === "running" || ident.status === "analysing";
   byId("ident-cancel").disabled = ident.status !== "running";
   byId("ident-start").disabled = active;
@@ -141,7 +160,7 @@ async function poll() {
   if (followed === null) return;
   const ident = await get(`/api/identifications/${followed}`);
   showProgress(ident);
-  if (ident.status === "running" || ident.status === "analysing") {
+  if (ACTIVE.has(ident.status)) {
     pollTimer = setTimeout(() => poll().catch(report), POLL_MS);
   } else {
     await listIdentifications();
@@ -149,6 +168,7 @@ async function poll() {
 }
 
 function follow(id) {
+  if (id !== followed) samples.clear();
   followed = id;
   const url = new URL(location.href);
   url.searchParams.set("follow", id);
@@ -172,46 +192,97 @@ async function cancel() {
   showProgress(ident);
 }
 
+/** The id cell: a link to the result (completed, failed or cancelled: the page gives the
+ *  reason) or, while active, to following it here. */
+function idCell(ident) {
+  const cell = document.createElement("td");
+  const link = document.createElement("a");
+  link.textContent = ident.id;
+  if (ACTIVE.has(ident.status)) {
+    link.href = "#";
+    link.addEventListener("click", (e) => {
+      e.preventDefault();
+      follow(ident.id);
+    });
+  } else {
+    link.href = resultHref(ident);
+  }
+  cell.append(link);
+  return cell;
+}
+
+function statusCell(ident) {
+  const cell = document.createElement("td");
+  const badge = document.createElement("span");
+  badge.className = `badge ${{ completed: "ok", failed: "bad", cancelled: "warn" }[ident.status] ?? ""}`;
+  badge.textContent = ident.status;
+  cell.append(badge);
+  if (ident.error) {
+    const reason = document.createElement("a");
+    reason.className = "ident-reason";
+    reason.href = resultHref(ident);
+    reason.textContent = ident.error;
+    cell.append(" ", reason);
+  }
+  return cell;
+}
+
 async function listIdentifications() {
   const page = await get(`/api/identifications?limit=${LISTED}`);
   const rows = page.items.map((ident) => {
     const row = document.createElement("tr");
-    const cells = [
-      ident.id,
-      ident.kind,
-      ident.payload_label,
-      ident.status,
-      ident.experiment_s === null ? "–" : ident.experiment_s.toFixed(1),
-      ident.analysis_s === null ? "–" : ident.analysis_s.toFixed(1),
-      new Date(ident.created_at).toLocaleString(),
-    ];
-    cells.forEach((value, i) => {
+    row.dataset.identId = ident.id;
+    const text = (value, className = "") => {
       const cell = document.createElement("td");
-      if (i === 4 || i === 5) cell.className = "number";
-      if (i === 0 && ident.status === "completed") {
-        const link = document.createElement("a");
-        link.href = `/identification-result.html?id=${ident.id}`;
-        link.textContent = value;
-        cell.append(link);
-      } else if (i === 0 && (ident.status === "running" || ident.status === "analysing")) {
-        const link = document.createElement("a");
-        link.href = "#";
-        link.textContent = value;
-        link.addEventListener("click", (e) => {
-          e.preventDefault();
-          follow(ident.id);
-        });
-        cell.append(link);
-      } else {
-        cell.textContent = value;
-      }
-      row.append(cell);
-    });
+      cell.textContent = value;
+      if (className) cell.className = className;
+      return cell;
+    };
+    row.append(
+      idCell(ident),
+      text(ident.kind),
+      text(planOf(ident), "ident-plan"),
+      text(ident.payload_label),
+      statusCell(ident),
+      text(ident.experiment_s === null ? "–" : ident.experiment_s.toFixed(1), "number"),
+      text(ident.analysis_s === null ? "–" : ident.analysis_s.toFixed(1), "number"),
+      text(new Date(ident.created_at).toLocaleString()),
+    );
     return row;
   });
   byId("ident-table").querySelector("tbody").replaceChildren(...rows);
   return page.items;
 }
+
+// -- the experiment's signals, live --------------------------------------------------------
+
+const samples = new SampleWindow(Math.ceil(LIVE_WINDOW_S * SAMPLE_RATE_HZ * 1.2));
+const livePlot = byId("ident-live-plot");
+const liveLayout = signalLayout({ xTitle: "t [s] on the loop clock" });
+let liveRecording = false;
+let drawnRevision = -1;
+
+function drawLive() {
+  if (byId("ident-live").hidden || samples.revision === drawnRevision) return;
+  const widthPx = livePlot.clientWidth - liveLayout.margin.l - liveLayout.margin.r;
+  const shown = samples.envelope(LIVE_WINDOW_S, Math.max(1, widthPx / PX_PER_SLICE));
+  liveLayout.xaxis.range = shown.range;
+  liveLayout.datarevision = samples.revision;
+  Plotly.react(livePlot, signalTraces((channel) => shown[channel], { color: "#1f6feb" }), liveLayout, PLOT_CONFIG);
+  drawnRevision = samples.revision;
+  livePlot.dataset.samplesShown = samples.length;
+  livePlot.dataset.latestT = shown.range[1];
+}
+
+connectLive({
+  onState: (state) => {
+    byId("ident-live-state").textContent = state;
+  },
+  onFrame: (frame) => {
+    if (frame.type === "samples" && liveRecording) samples.append(frame);
+  },
+});
+setInterval(drawLive, DRAW_EVERY_MS);
 
 kindSelect.addEventListener("change", showParams);
 byId("launch-form").addEventListener("submit", (e) => launch(e).catch(report));
@@ -221,7 +292,7 @@ showParams();
 listIdentifications()
   .then((items) => {
     const asked = new URLSearchParams(location.search).get("follow");
-    const running = items.find((i) => i.status === "running" || i.status === "analysing");
+    const running = items.find((i) => ACTIVE.has(i.status));
     if (asked) follow(Number(asked));
     else if (running) follow(running.id);
   })

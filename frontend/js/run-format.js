@@ -29,10 +29,41 @@ export function durationSeconds(run) {
   return (Date.parse(run.ended_at) - Date.parse(run.started_at)) / 1000;
 }
 
+/** What an identification's experiment does, from its parameters (`kind` among them):
+ *  a run's stored reference, or an identification's config with its kind. */
+export function identificationPlan(p) {
+  const hz = (low, high) => `${formatNumber(low)}–${formatNumber(high)} Hz`;
+  switch (p.kind) {
+    case "rigid":
+      return `square 0 → ${formatNumber(p.amplitude_deg)}° → 0, ${p.periods} × ${formatNumber(p.period_s)} s, PD ${formatNumber(p.kp)}/${formatNumber(p.kd)}`;
+    case "strain": {
+      const freqs = p.frequencies_hz
+        ? `${p.frequencies_hz.length} frequencies`
+        : `${hz(p.f_min_hz, p.f_max_hz)}, ${p.points} frequencies`;
+      return `stepped sine ${freqs}, ${formatNumber(p.amplitude_a)} A, ${p.periods} periods each`;
+    }
+    case "multisine":
+      return `multisine ${hz(p.f_min_hz, p.f_max_hz)}, ${p.components} components, ${p.periods} × ${formatNumber(p.period_s)} s, ${formatNumber(p.peak_a)} A peak`;
+    case "friction":
+      return `current ramps ±${formatNumber(p.peak_a)} A at ${formatNumber(p.rate_a_per_s)} A/s`;
+    default:
+      return p.kind ?? "";
+  }
+}
+
 export function formatReference(reference) {
   if (!reference?.type) return "–";
+  if (reference.type === "identification") {
+    return `identification ${reference.kind}: ${identificationPlan(reference)}`;
+  }
   const period = reference.period_s ? `, ${reference.period_s} s` : "";
   return `${reference.type} ${reference.amplitude_deg}°${period}`;
+}
+
+/** Where the run started (its first sample's angle); "—" for a run stored without it. */
+export function formatStartAngle(run) {
+  const angle = run.start_angle_deg;
+  return angle === null || angle === undefined ? "—" : `${angle.toFixed(1)}°`;
 }
 
 /** The gains in short; the dither's gains only when it is on (dither_a > 0). */

@@ -11,6 +11,7 @@ import {
   formatMetric,
   formatNumber,
   formatReference,
+  formatStartAngle,
   formatTime,
 } from "./run-format.js";
 
@@ -115,6 +116,7 @@ const COLUMNS = [
   { title: "controller", render: (run) => cell(run.controller_type.toUpperCase()) },
   { title: "gains", render: (run) => cell(formatGains(run.gains)) },
   { title: "reference", render: (run) => cell(formatReference(run.reference)) },
+  { title: "start angle", numeric: true, render: formatStartAngle },
   { title: "tags", render: (run) => cell(run.tags.join(", ")) },
   { title: "started", render: (run) => cell(formatTime(run.started_at)) },
   { title: "length [s]", numeric: true, render: (run) => formatNumber(durationSeconds(run)) },

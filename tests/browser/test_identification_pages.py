@@ -82,22 +82,71 @@ def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
     screenshot(page, "identification-result")
 
 
-def test_the_design_page_computes_a_pd_surface_and_marks_the_optimum(
+def overlap_px(a: dict, b: dict) -> float:
+    """Area [px²] two bounding boxes share."""
+    dx = min(a["right"], b["right"]) - max(a["left"], b["left"])
+    dy = min(a["bottom"], b["bottom"]) - max(a["top"], b["top"])
+    return max(dx, 0.0) * max(dy, 0.0)
+
+
+def box(page: Page, selector: str) -> dict:
+    return page.eval_on_selector(
+        selector,
+        """(e) => { const r = e.getBoundingClientRect();
+            return {left: r.left, right: r.right, top: r.top, bottom: r.bottom}; }""",
+    )
+
+
+def test_the_pd_surface_is_a_log_heatmap_of_f_over_the_whole_grid_with_the_optimum_labelled(
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
     open_as_operator(page, server, "/design.html")
     page.wait_for_selector("body[data-ready=true]")
     form = page.locator("#surface-form")
-    for name, value in (("kp_points", "6"), ("kd_points", "5"), ("duration_s", "5")):
+    # The page's 100 deg step on the full model: kp above 2.9 A/rad asks more than 5 A, so
+    # about half the grid violates a constraint.
+    for name, value in (("kp_points", "24"), ("kd_points", "16"), ("duration_s", "10")):
         form.locator(f"input[name={name}]").fill(value)
-    form.locator("input[name=linear]").check()
     page.click("#surface-start")
-    page.wait_for_selector("body[data-surface=ready]", timeout=60_000)
+    page.wait_for_selector("body[data-surface=ready]", timeout=90_000)
     assert page.eval_on_selector("#surface-progress", "(p) => p.value") == 1.0
-    names = [t["name"] for t in plotted_traces(page, "surface-plot")]
-    assert "optimum" in names and "F (feasible)" in names
+    traces = page.evaluate(
+        """() => document.getElementById('surface-plot').data.map((t) => ({
+            type: t.type, name: t.name, symbol: t.marker?.symbol ?? null,
+            cells: (t.z ?? []).flat().filter((v) => v !== null).length,
+            z: t.z ?? null, ticktext: t.colorbar?.ticktext ?? null}))"""
+    )
+    heat, shade = traces[0], traces[1]
+    assert heat["type"] == "heatmap" and heat["cells"] == 24 * 16, "F on every cell"
+    # Log colours: the colour axis is log10 F, its ticks read in F (2, 5, 10, 20 ...).
+    assert {"2", "5", "10", "20"} <= set(heat["ticktext"])
+    assert 0 < shade["cells"] < 24 * 16, "the infeasible region is shaded, not all of it"
+    assert not any(t["symbol"] == "x" for t in traces), "no wall of crosses"
+    # F of the infeasible cells carries at least one penalty of 10: above every feasible F.
+    infeasible = [
+        10**v
+        for row_f, row_s in zip(heat["z"], shade["z"], strict=True)
+        for v, s in zip(row_f, row_s, strict=True)
+        if s is not None
+    ]
+    assert min(infeasible) > 10.0
+    optimum = page.locator("#surface-plot .scatterlayer .point").last
+    label = page.locator("#surface-plot .annotation-text-g").first
+    expect(label).to_contain_text("optimum kp")
+    marker = optimum.bounding_box()
+    text = label.bounding_box()
+    assert marker and text
+    as_box = lambda b: {  # noqa: E731
+        "left": b["x"], "right": b["x"] + b["width"], "top": b["y"], "bottom": b["y"] + b["height"]
+    }
+    assert overlap_px(as_box(marker), as_box(text)) == 0.0, "the label is clear of the marker"
+    plot_area = box(page, "#surface-plot .nsewdrag")
+    assert overlap_px(as_box(text), plot_area) == text["width"] * text["height"], (
+        "the label is inside the plot"
+    )
     expect(page.locator("#surface-best")).to_contain_text("optimum: kp")
+    page.locator("#surface-plot").scroll_into_view_if_needed()
     screenshot(page, "design-pd-surface")
 
 

@@ -14,7 +14,7 @@ from backend.app.errors import InvalidInput
 from backend.app.plant_models import DEFAULT_MODEL, resolve
 from backend.app.schemas import ControllerSpec
 from backend.app.tasks import loop_margins, lqr_design, pd_surface_combine, pd_surface_part
-from backend.control.lqr import N_STATES, THESIS_Q
+from backend.control.lqr import N_STATES, STATE_NAMES, THESIS_Q, THESIS_R
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 
 router = APIRouter(tags=["design"])
@@ -121,6 +121,18 @@ def _q_matrix(Q: list | None) -> list[list[float]]:
     if len(Q) != N_STATES or any(len(row) != N_STATES for row in Q):
         raise InvalidInput("Q", f"must be {N_STATES}x{N_STATES}")
     return Q
+
+
+@router.get("/api/design/lqr/defaults")
+def lqr_defaults() -> dict[str, Any]:
+    """The LQR design's defaults (Q, R of Eq 4-4, the loop's dt) and the state names of
+    Eq 4-3, for anyone (the Design page fills its Q grid before a first design)."""
+    return {
+        "states": list(STATE_NAMES),
+        "Q": THESIS_Q.tolist(),
+        "R": float(THESIS_R[0, 0]),
+        "dt": SAMPLE_PERIOD_S,
+    }
 
 
 @router.post("/api/design/lqr")
