@@ -14,6 +14,8 @@ from playwright.sync_api import Page, expect
 
 IDENTIFICATION_TIMEOUT_MS = 60_000
 """Two 10 s periods of Algorithm I (20 s of experiment) and its analysis, with margin."""
+POOL_TIMEOUT_MS = 60_000
+"""A computation in the process pool, on a loaded 2-core machine."""
 
 
 @pytest.fixture(autouse=True)
@@ -169,15 +171,71 @@ def test_the_design_page_shows_margins_with_and_without_the_low_pass(
     screenshot(page, "design-margins")
 
 
-def test_an_lqr_design_applies_its_k_to_the_live_controller(
+def test_a_viewer_sees_the_lqr_q_of_eq_4_4_labelled_with_the_states_before_any_design(
+    server: Server, viewer_page: Page
+) -> None:
+    page = viewer_page
+    page.goto(server.url + "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    expect(page.locator(".token-state")).to_have_text("viewer")
+    grid = page.locator("#lqr-q")
+    expect(grid.locator("input")).to_have_count(81)
+    q = {
+        (int(i), int(j)): float(v)
+        for i, j, v in grid.locator("input").evaluate_all(
+            "(inputs) => inputs.map((e) => [e.dataset.i, e.dataset.j, e.value])"
+        )
+    }
+    eq_4_4 = {(0, 0): 8.4, (0, 2): 1.6, (2, 0): 1.6, (2, 2): 0.4, (5, 5): 6.0}
+    assert q == {key: eq_4_4.get(key, 0.0) for key in q}
+    rows = grid.locator(".q-row").all_inner_texts()
+    assert rows[0] == "X1 θ − r" and rows[3] == "X4 base strain" and rows[5] == "X6 −f"
+    assert grid.locator(".q-col").all_inner_texts() == [f"X{n}" for n in range(1, 10)]
+    assert page.input_value("#lqr-r") == "1"
+    page.locator("#lqr-form").scroll_into_view_if_needed()
+    screenshot(page, "design-lqr-q-viewer")
+
+
+def design_lqr(page: Page, server: Server, r: str) -> None:
+    open_as_operator(page, server, "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    page.fill("#lqr-r", r)
+    page.click("#lqr-design")
+    # The design and its analysis run in the process pool: its first use starts it.
+    page.wait_for_selector("body[data-lqr=designed]", timeout=POOL_TIMEOUT_MS)
+
+
+def test_apply_asks_before_it_sends_a_design_its_own_analysis_calls_unstable(
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
-    open_as_operator(page, server, "/design.html")
-    page.wait_for_selector("body[data-ready=true]")
-    page.fill("#lqr-r", "2")
-    page.click("#lqr-design")
-    page.wait_for_selector("body[data-lqr=designed]")
+    before = server.get("/api/controller")
+    design_lqr(page, server, "1")
+    # Eq 4-4's design with the controller's own estimators on thesis:0: GM 0.29 (issue 10).
+    verdict = page.locator("#lqr-verdict")
+    expect(verdict).to_contain_text("UNSTABLE on thesis:0: gain margin 0.29")
+    asked: list[str] = []
+
+    def dismiss(dialog) -> None:
+        asked.append(dialog.message)
+        dialog.dismiss()
+
+    page.once("dialog", dismiss)
+    page.click("#lqr-apply")
+    page.wait_for_selector("body[data-lqr=refused]")
+    assert "UNSTABLE" in asked[0] and "gain margin 0.29" in asked[0]
+    expect(page.locator("#message")).to_contain_text("not applied")
+    assert server.get("/api/controller") == before, "nothing was sent"
+    screenshot(page, "design-lqr-unstable-refused")
+
+
+def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    design_lqr(page, server, "2")
+    expect(page.locator("#lqr-verdict")).to_contain_text("UNSTABLE")
+    page.once("dialog", lambda dialog: dialog.accept())
     page.click("#lqr-apply")
     page.wait_for_selector("body[data-lqr=applied]")
     expect(page.locator("#message")).to_contain_text("live controller: LQR")
