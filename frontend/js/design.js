@@ -426,18 +426,26 @@ async function applyLqr() {
   } catch (error) {
     if (error.status !== 409 || !error.message.startsWith("predicted unstable")) throw error;
     const analysis = error.body?.analysis;
-    report(`${error.message}${analysis ? ` — ${describeAnalysis(analysis)}` : ""}`);
-    if (!confirm(`The server refused: ${error.message}.\nApply it anyway (force)?`)) {
-      return refuseApply(`not applied: ${error.message}`);
+    const refusal = `${error.message}${analysis ? ` (${describeAnalysis(analysis)})` : ""}`;
+    showApplyState(refusal);
+    if (!confirm(`The server refused: ${refusal}.\nApply it anyway (force)?`)) {
+      return refuseApply(`not applied: ${refusal}`);
     }
     state = await control("PUT", "/api/controller", { ...spec, force: true });
   }
+  showApplyState(force ? "applied (forced)" : "applied", true);
   say(`live controller: ${state.type.toUpperCase()} with K = [${state.gains.K.map((k) => k.toPrecision(4)).join(", ")}]`);
   document.body.dataset.lqr = "applied";
 }
 
+function showApplyState(text, ok = false) {
+  const state = byId("lqr-apply-state");
+  state.classList.toggle("ok", ok);
+  state.textContent = text;
+}
+
 function refuseApply(text) {
-  report(text);
+  showApplyState(text);
   document.body.dataset.lqr = "refused";
 }
 

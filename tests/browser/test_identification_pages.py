@@ -224,7 +224,7 @@ def test_apply_asks_before_it_sends_a_design_its_own_analysis_calls_unstable(
     page.click("#lqr-apply")
     page.wait_for_selector("body[data-lqr=refused]")
     assert "UNSTABLE" in asked[0] and "gain margin 0.29" in asked[0]
-    expect(page.locator("#message")).to_contain_text("not applied")
+    expect(page.locator("#lqr-apply-state")).to_contain_text("not applied")
     assert server.get("/api/controller") == before, "nothing was sent"
     screenshot(page, "design-lqr-unstable-refused")
 
@@ -236,7 +236,9 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
     design_lqr(page, server, "2")
     expect(page.locator("#lqr-verdict")).to_contain_text("UNSTABLE")
     page.once("dialog", lambda dialog: dialog.accept())
-    page.click("#lqr-apply")
+    with page.expect_request("**/api/controller") as sent:
+        page.click("#lqr-apply")
+    assert sent.value.post_data_json["force"] is True
     page.wait_for_selector("body[data-lqr=applied]")
     expect(page.locator("#message")).to_contain_text("live controller: LQR")
     status = server.get("/api/status")
@@ -244,6 +246,63 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
     shown = page.inner_text("#lqr-k")
     assert f"{status['controller']['gains']['K'][0]:.4g}"[:4] in shown
     screenshot(page, "design-lqr-applied")
+
+
+def simulate_plant(page: Page, server: Server, model: str) -> None:
+    open_as_operator(page, server, "/payloads.html")
+    page.wait_for_selector("body[data-ready=true]")
+    rows = page.locator("#table-g1 tbody tr", has_text=model)
+    rows.first.get_by_role("button", name="Simulate").click()
+    # The worker restarts on the new plant: seconds on a loaded machine.
+    expect(page.locator("#plant-state")).to_have_text(
+        f"simulated plant: {model}", timeout=POOL_TIMEOUT_MS
+    )
+
+
+def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_confirmed(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    # Designed on thesis:0 with R = 10 the loop is stable there (its own analysis), but
+    # the server's pre-flight runs it on the simulated plant, here thesis:380: unstable.
+    before = server.get("/api/controller")
+    simulate_plant(page, server, "thesis:380")
+    try:
+        design_lqr(page, server, "10")
+        expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0")
+        asked: list[str] = []
+
+        def dismiss(dialog) -> None:
+            asked.append(dialog.message)
+            dialog.dismiss()
+
+        page.once("dialog", dismiss)
+        page.click("#lqr-apply")
+        page.wait_for_selector("body[data-lqr=refused]")
+        assert asked[0].startswith("The server refused: predicted unstable")
+        state = page.locator("#lqr-apply-state")
+        expect(state).to_contain_text("not applied: predicted unstable")
+        expect(state).to_contain_text("gain margin 0.49")  # the 409's analysis
+        expect(state).to_contain_text("unstable modes 21.0 Hz")
+        assert server.get("/api/controller") == before
+        screenshot(page, "design-lqr-preflight-refused")
+
+        page.once("dialog", lambda dialog: dialog.accept())
+        with page.expect_request(
+            lambda r: r.url.endswith("/api/controller") and "force" in (r.post_data or "")
+        ) as forced:
+            page.click("#lqr-apply")
+        assert forced.value.post_data_json["force"] is True
+        page.wait_for_selector("body[data-lqr=applied]")
+        assert server.get("/api/controller")["type"] == "lqr"
+    finally:
+        # The controller found, under the page's lease, before the plant goes back.
+        page.evaluate(
+            """(c) => import('/js/api.js').then((api) =>
+                api.control('PUT', '/api/controller', {type: c.type, ...c.gains}))""",
+            before,
+        )
+        simulate_plant(page, server, "thesis:0")
 
 
 def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
