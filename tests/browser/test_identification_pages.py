@@ -61,7 +61,23 @@ def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
     page.wait_for_function(f"() => document.getElementById('ident-progress').value > {first}")
     expect(page.locator("#ident-progress-text")).to_contain_text("left")
     assert server.get("/api/status")["experiment"]["fraction"] > 0.0
+    plan = "square 0 → 100° → 0, 2 × 10 s, PD 1.3/0.62"
+    expect(page.locator("#ident-plan")).to_have_text(plan)
+    # The experiment's signals, live from the stream.
+    page.wait_for_function(
+        "() => Number(document.getElementById('ident-live-plot').dataset.samplesShown) > 300"
+    )
     screenshot(page, "identification-running")
+    # Back on the page (a reload): the same identification, still running, still plotted.
+    ident_id = page.inner_text("#ident-title").split()[1]
+    page.goto(server.url + "/identification.html")
+    expect(page.locator("#ident-title")).to_contain_text(f"identification {ident_id} ")
+    expect(page.locator("#ident-status")).to_have_text("running")
+    page.wait_for_function(
+        "() => Number(document.getElementById('ident-live-plot').dataset.samplesShown) > 300"
+    )
+    row = page.locator(f"#ident-table tr[data-ident-id='{ident_id}']")
+    expect(row.locator("td.ident-plan")).to_have_text(plan)
 
     expect(page.locator("#ident-status")).to_have_text(
         "completed", timeout=IDENTIFICATION_TIMEOUT_MS
@@ -82,6 +98,38 @@ def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
     expect(page.locator("#param-tables")).to_contain_text("9.51")  # the thesis's b1, 0 g
     page.locator("#bode-a .main-svg").first.wait_for()
     screenshot(page, "identification-result")
+
+    # The identification's run in the run list: its plan, not "undefined°".
+    page.goto(server.url + "/runs.html?label=identification")
+    run = page.locator("#runs-table tbody tr", has_text="identification rigid (browser 0 g)")
+    expect(run).to_contain_text(f"identification rigid: {plan}")
+    expect(page.locator("#runs-table")).not_to_contain_text("undefined")
+
+
+def test_a_failed_identification_links_to_its_result_page_with_the_reason(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/identification.html")
+    page.select_option("#ident-kind", "friction")
+    page.fill("#ident-label", "browser e-stopped")
+    page.click("#ident-start")
+    expect(page.locator("#ident-status")).to_have_text("running")
+    page.click("button.estop")
+    expect(page.locator("#ident-status")).to_have_text("failed")
+    link = page.locator("#ident-result-link")
+    expect(link).to_contain_text("failed: experiment aborted")
+    ident_id = page.inner_text("#ident-title").split()[1]
+    reason = page.locator(f"#ident-table tr[data-ident-id='{ident_id}'] .ident-reason")
+    expect(reason).to_contain_text("experiment aborted")
+    screenshot(page, "identification-failed")
+    reason.click()
+    page.wait_for_url(f"**/identification-result.html?id={ident_id}")
+    expect(page.locator("#result-status")).to_have_text("failed")
+    expect(page.locator("#message")).to_contain_text("failed: experiment aborted")
+    expect(page.locator("#result-plan")).to_contain_text("current ramps ±0.8 A")
+    page.click("button.estop-reset")
+    server.wait_for("/api/status", lambda s: s["estop"] is False)
 
 
 def overlap_px(a: dict, b: dict) -> float:
@@ -299,7 +347,7 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
         # The controller found, under the page's lease, before the plant goes back.
         page.evaluate(
             """(c) => import('/js/api.js').then((api) =>
-                api.control('PUT', '/api/controller', {type: c.type, ...c.gains}))""",
+                api.control('PUT', '/api/controller', {type: c.type, ...c.gains, force: true}))""",
             before,
         )
         simulate_plant(page, server, "thesis:0")
