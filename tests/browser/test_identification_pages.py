@@ -188,7 +188,10 @@ def test_the_pd_surface_is_a_log_heatmap_of_f_over_the_whole_grid_with_the_optim
     text = label.bounding_box()
     assert marker and text
     as_box = lambda b: {  # noqa: E731
-        "left": b["x"], "right": b["x"] + b["width"], "top": b["y"], "bottom": b["y"] + b["height"]
+        "left": b["x"],
+        "right": b["x"] + b["width"],
+        "top": b["y"],
+        "bottom": b["y"] + b["height"],
     }
     assert overlap_px(as_box(marker), as_box(text)) == 0.0, "the label is clear of the marker"
     plot_area = box(page, "#surface-plot .nsewdrag")

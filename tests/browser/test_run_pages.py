@@ -30,7 +30,10 @@ class Operator:
         self.lease = self.send("POST", "/api/lease")["lease_id"]
 
     def send(self, method: str, path: str, body: Any = None) -> Any:
-        headers = {"Authorization": f"Bearer {self.server.token}", "Content-Type": "application/json"}
+        headers = {
+            "Authorization": f"Bearer {self.server.token}",
+            "Content-Type": "application/json",
+        }
         if getattr(self, "lease", None):
             headers["X-Lease-Id"] = self.lease
         request = urllib.request.Request(
@@ -95,7 +98,9 @@ def test_runs_show_their_start_angle_and_the_comparison_marks_one_started_elsewh
     expect(warning).to_contain_text(f"#{homed['id']} start at home")
     start_row = page.locator("#gains-table tbody tr", has_text="start angle")
     expect(start_row.locator("td.start-differs")).to_have_count(1)
-    expect(start_row.locator("td.start-differs")).to_have_text(f"{elsewhere['start_angle_deg']:.1f}°")
+    expect(start_row.locator("td.start-differs")).to_have_text(
+        f"{elsewhere['start_angle_deg']:.1f}°"
+    )
     expect(page.locator("#metrics-table thead th.start-differs")).to_contain_text(
         f"#{elsewhere['id']}"
     )
