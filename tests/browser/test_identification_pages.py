@@ -153,11 +153,9 @@ def test_the_pd_surface_is_a_log_heatmap_of_f_over_the_whole_grid_with_the_optim
     page = operator_page
     open_as_operator(page, server, "/design.html")
     page.wait_for_selector("body[data-ready=true]")
-    form = page.locator("#surface-form")
-    # The page's 100 deg step on the full model: kp above 2.9 A/rad asks more than 5 A, so
-    # about half the grid violates a constraint.
-    for name, value in (("kp_points", "24"), ("kd_points", "16"), ("duration_s", "10")):
-        form.locator(f"input[name={name}]").fill(value)
+    # The page's defaults: a 100 deg step on the full model, 50 x 50 gains. Above 2.9 A/rad
+    # kp asks more than 5 A, and most pairs overshoot or do not settle: most of the grid is
+    # infeasible.
     page.click("#surface-start")
     page.wait_for_selector("body[data-surface=ready]", timeout=90_000)
     assert page.eval_on_selector("#surface-progress", "(p) => p.value") == 1.0
@@ -168,10 +166,10 @@ def test_the_pd_surface_is_a_log_heatmap_of_f_over_the_whole_grid_with_the_optim
             z: t.z ?? null, ticktext: t.colorbar?.ticktext ?? null}))"""
     )
     heat, shade = traces[0], traces[1]
-    assert heat["type"] == "heatmap" and heat["cells"] == 24 * 16, "F on every cell"
+    assert heat["type"] == "heatmap" and heat["cells"] == 50 * 50, "F on every cell"
     # Log colours: the colour axis is log10 F, its ticks read in F (2, 5, 10, 20 ...).
     assert {"2", "5", "10", "20"} <= set(heat["ticktext"])
-    assert 0 < shade["cells"] < 24 * 16, "the infeasible region is shaded, not all of it"
+    assert 0 < shade["cells"] < 50 * 50, "the infeasible region is shaded, not all of it"
     assert not any(t["symbol"] == "x" for t in traces), "no wall of crosses"
     # F of the infeasible cells carries at least one penalty of 10: above every feasible F.
     infeasible = [
