@@ -378,7 +378,7 @@ async function designLqr(event) {
   const radius = Math.max(...design.closed_loop_poles.map(([re, im]) => Math.hypot(re, im)));
   byId("lqr-poles").textContent = `on ${design.model}: largest closed-loop pole |z| = ${radius.toFixed(4)}`;
   byId("lqr-apply").disabled = false;
-  designedVerdict = await lqrVerdict(design.model, design.K);
+  [designedVerdict] = await Promise.all([lqrVerdict(design.model, design.K), preflightVerdict(design.K)]);
   document.body.dataset.lqr = "designed";
 }
 
@@ -391,6 +391,16 @@ async function lqrVerdict(model, K) {
   verdict.textContent = `${r.stable ? "stable" : "UNSTABLE"} on ${model}: ${describeAnalysis(r)}`;
   verdict.hidden = false;
   return r;
+}
+
+/** The server's pre-flight of the design on the plant the loop runs (POST
+ *  /api/controller/preflight, which changes nothing): what Apply will be told. */
+async function preflightVerdict(K) {
+  const { verdict, detail } = await post("/api/controller/preflight", { type: "lqr", K });
+  const badge = byId("lqr-preflight");
+  badge.className = `badge ${{ stable: "ok", "predicted unstable": "bad" }[verdict] ?? "warn"}`;
+  badge.textContent = `pre-flight on the live plant: ${verdict === "stable" ? verdict : detail}`;
+  badge.hidden = false;
 }
 
 /** Gain and phase margin and the unstable modes of an analysis (the pre-flight's or the

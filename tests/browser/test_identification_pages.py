@@ -319,6 +319,9 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
     try:
         design_lqr(page, server, "10")
         expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0")
+        expect(page.locator("#lqr-preflight")).to_contain_text(
+            "pre-flight on the live plant: predicted unstable: lqr on thesis:380"
+        )
         asked: list[str] = []
 
         def dismiss(dialog) -> None:
