@@ -245,6 +245,16 @@ def test_a_viewer_sees_the_lqr_q_of_eq_4_4_labelled_with_the_states_before_any_d
     screenshot(page, "design-lqr-q-viewer")
 
 
+def restore_controller(page: Page, controller: dict) -> None:
+    """PUT `controller` (as GET /api/controller gives it) under the page's lease, forced: a
+    later test must not find a forced, unstable LQR live (a plant switch re-selects it)."""
+    page.evaluate(
+        """(c) => import('/js/api.js').then((api) =>
+            api.control('PUT', '/api/controller', {type: c.type, ...c.gains, force: true}))""",
+        controller,
+    )
+
+
 def design_lqr(page: Page, server: Server, r: str) -> None:
     open_as_operator(page, server, "/design.html")
     page.wait_for_selector("body[data-ready=true]")
@@ -282,6 +292,7 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
+    before = server.get("/api/controller")
     design_lqr(page, server, "2")
     expect(page.locator("#lqr-verdict")).to_contain_text("UNSTABLE")
     page.once("dialog", lambda dialog: dialog.accept())
@@ -295,6 +306,27 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
     shown = page.inner_text("#lqr-k")
     assert f"{status['controller']['gains']['K'][0]:.4g}"[:4] in shown
     screenshot(page, "design-lqr-applied")
+    restore_controller(page, before)
+
+
+def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/payloads.html")
+    page.wait_for_selector("body[data-ready=true]")
+    g1 = page.locator("#table-g1 tbody tr")
+    expect(g1).to_have_count(5)  # the thesis's four and the one identified above
+    expect(page.locator("#table-g1")).to_contain_text("identified:browser 0 g")
+    expect(page.locator("#table-g2")).to_contain_text("Eq 2-11")
+    traces = {t["name"] for t in plotted_traces(page, "g1-plot")}
+    assert {"thesis:0", "thesis:380", "identified:browser 0 g"} <= traces
+    screenshot(page, "payloads")
+    g1.filter(has_text="thesis:380").get_by_role("button", name="Simulate").click()
+    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:380")
+    assert server.get("/api/status")["plant"] == "thesis:380"
+    g1.filter(has_text="thesis:0").first.get_by_role("button", name="Simulate").click()
+    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:0")
 
 
 def simulate_plant(page: Page, server: Server, model: str) -> None:
@@ -348,30 +380,6 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
         page.wait_for_selector("body[data-lqr=applied]")
         assert server.get("/api/controller")["type"] == "lqr"
     finally:
-        # The controller found, under the page's lease, before the plant goes back.
-        page.evaluate(
-            """(c) => import('/js/api.js').then((api) =>
-                api.control('PUT', '/api/controller', {type: c.type, ...c.gains, force: true}))""",
-            before,
-        )
+        # The controller found, before the plant goes back.
+        restore_controller(page, before)
         simulate_plant(page, server, "thesis:0")
-
-
-def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
-    server: Server, operator_page: Page
-) -> None:
-    page = operator_page
-    open_as_operator(page, server, "/payloads.html")
-    page.wait_for_selector("body[data-ready=true]")
-    g1 = page.locator("#table-g1 tbody tr")
-    expect(g1).to_have_count(5)  # the thesis's four and the one identified above
-    expect(page.locator("#table-g1")).to_contain_text("identified:browser 0 g")
-    expect(page.locator("#table-g2")).to_contain_text("Eq 2-11")
-    traces = {t["name"] for t in plotted_traces(page, "g1-plot")}
-    assert {"thesis:0", "thesis:380", "identified:browser 0 g"} <= traces
-    screenshot(page, "payloads")
-    g1.filter(has_text="thesis:380").get_by_role("button", name="Simulate").click()
-    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:380")
-    assert server.get("/api/status")["plant"] == "thesis:380"
-    g1.filter(has_text="thesis:0").first.get_by_role("button", name="Simulate").click()
-    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:0")
