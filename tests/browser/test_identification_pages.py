@@ -15,7 +15,8 @@ from playwright.sync_api import Page, expect
 IDENTIFICATION_TIMEOUT_MS = 60_000
 """Two 10 s periods of Algorithm I (20 s of experiment) and its analysis, with margin."""
 POOL_TIMEOUT_MS = 60_000
-"""A computation in the process pool, on a loaded 2-core machine."""
+"""A computation in the process pool, or a worker restarted on a new plant (measured 3-8 s
+per switch at load 9-14 on this 2-core machine, where 10 s was too short), when loaded."""
 
 
 @pytest.fixture(autouse=True)
@@ -323,10 +324,14 @@ def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
     assert {"thesis:0", "thesis:380", "identified:browser 0 g"} <= traces
     screenshot(page, "payloads")
     g1.filter(has_text="thesis:380").get_by_role("button", name="Simulate").click()
-    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:380")
+    expect(page.locator("#plant-state")).to_have_text(
+        "simulated plant: thesis:380", timeout=POOL_TIMEOUT_MS
+    )
     assert server.get("/api/status")["plant"] == "thesis:380"
     g1.filter(has_text="thesis:0").first.get_by_role("button", name="Simulate").click()
-    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:0")
+    expect(page.locator("#plant-state")).to_have_text(
+        "simulated plant: thesis:0", timeout=POOL_TIMEOUT_MS
+    )
 
 
 def simulate_plant(page: Page, server: Server, model: str) -> None:
