@@ -76,6 +76,12 @@ const message = byId("message");
 const kindSelect = byId("ident-kind");
 let followed = null;
 let pollTimer = null;
+/** The stream's samples while the followed identification's experiment runs. */
+const samples = new SampleWindow(Math.ceil(LIVE_WINDOW_S * SAMPLE_RATE_HZ * 1.2));
+const livePlot = byId("ident-live-plot");
+const liveLayout = signalLayout({ xTitle: "t [s] on the loop clock" });
+let liveRecording = false;
+let drawnRevision = -1;
 
 function report(error) {
   message.classList.remove("ok");
@@ -150,9 +156,8 @@ function showProgress(ident) {
   link.hidden = !["completed", "failed", "cancelled"].includes(ident.status);
   link.textContent =
     ident.status === "completed" ? "Open the result →" : `Open the result (${ident.status}: ${ident.error ?? "no reason given"}) →`;
-  const active = ident.status === "running" || ident.status === "analysing";
   byId("ident-cancel").disabled = ident.status !== "running";
-  byId("ident-start").disabled = active;
+  byId("ident-start").disabled = ACTIVE.has(ident.status);
 }
 
 async function poll() {
@@ -256,11 +261,6 @@ async function listIdentifications() {
 
 // -- the experiment's signals, live --------------------------------------------------------
 
-const samples = new SampleWindow(Math.ceil(LIVE_WINDOW_S * SAMPLE_RATE_HZ * 1.2));
-const livePlot = byId("ident-live-plot");
-const liveLayout = signalLayout({ xTitle: "t [s] on the loop clock" });
-let liveRecording = false;
-let drawnRevision = -1;
 
 function drawLive() {
   if (byId("ident-live").hidden || samples.revision === drawnRevision) return;
