@@ -14,6 +14,9 @@ from playwright.sync_api import Page, expect
 
 IDENTIFICATION_TIMEOUT_MS = 60_000
 """Two 10 s periods of Algorithm I (20 s of experiment) and its analysis, with margin."""
+POOL_TIMEOUT_MS = 60_000
+"""A computation in the process pool, or a worker restarted on a new plant (measured 3-8 s
+per switch at load 9-14 on this 2-core machine, where 10 s was too short), when loaded."""
 
 
 @pytest.fixture(autouse=True)
@@ -59,7 +62,23 @@ def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
     page.wait_for_function(f"() => document.getElementById('ident-progress').value > {first}")
     expect(page.locator("#ident-progress-text")).to_contain_text("left")
     assert server.get("/api/status")["experiment"]["fraction"] > 0.0
+    plan = "square 0 → 100° → 0, 2 × 10 s, PD 1.3/0.62"
+    expect(page.locator("#ident-plan")).to_have_text(plan)
+    # The experiment's signals, live from the stream.
+    page.wait_for_function(
+        "() => Number(document.getElementById('ident-live-plot').dataset.samplesShown) > 300"
+    )
     screenshot(page, "identification-running")
+    # Back on the page (a reload): the same identification, still running, still plotted.
+    ident_id = page.inner_text("#ident-title").split()[1]
+    page.goto(server.url + "/identification.html")
+    expect(page.locator("#ident-title")).to_contain_text(f"identification {ident_id} ")
+    expect(page.locator("#ident-status")).to_have_text("running")
+    page.wait_for_function(
+        "() => Number(document.getElementById('ident-live-plot').dataset.samplesShown) > 300"
+    )
+    row = page.locator(f"#ident-table tr[data-ident-id='{ident_id}']")
+    expect(row.locator("td.ident-plan")).to_have_text(plan)
 
     expect(page.locator("#ident-status")).to_have_text(
         "completed", timeout=IDENTIFICATION_TIMEOUT_MS
@@ -81,23 +100,105 @@ def test_an_identification_moves_its_progress_bar_and_shows_the_fitted_bode(
     page.locator("#bode-a .main-svg").first.wait_for()
     screenshot(page, "identification-result")
 
+    # The identification's run in the run list: its plan, not "undefined°".
+    page.goto(server.url + "/runs.html?label=identification")
+    run = page.locator("#runs-table tbody tr", has_text="identification rigid (browser 0 g)")
+    expect(run).to_contain_text(f"identification rigid: {plan}")
+    expect(page.locator("#runs-table")).not_to_contain_text("undefined")
 
-def test_the_design_page_computes_a_pd_surface_and_marks_the_optimum(
+
+def test_a_failed_identification_links_to_its_result_page_with_the_reason(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    open_as_operator(page, server, "/identification.html")
+    page.select_option("#ident-kind", "friction")
+    page.fill("#ident-label", "browser e-stopped")
+    page.click("#ident-start")
+    expect(page.locator("#ident-status")).to_have_text("running")
+    page.click("button.estop")
+    expect(page.locator("#ident-status")).to_have_text("failed")
+    link = page.locator("#ident-result-link")
+    expect(link).to_contain_text("failed: experiment aborted")
+    ident_id = page.inner_text("#ident-title").split()[1]
+    reason = page.locator(f"#ident-table tr[data-ident-id='{ident_id}'] .ident-reason")
+    expect(reason).to_contain_text("experiment aborted")
+    screenshot(page, "identification-failed")
+    reason.click()
+    page.wait_for_url(f"**/identification-result.html?id={ident_id}")
+    expect(page.locator("#result-status")).to_have_text("failed")
+    expect(page.locator("#message")).to_contain_text("failed: experiment aborted")
+    expect(page.locator("#result-plan")).to_contain_text("current ramps ±0.8 A")
+    page.click("button.estop-reset")
+    server.wait_for("/api/status", lambda s: s["estop"] is False)
+
+
+def overlap_px(a: dict, b: dict) -> float:
+    """Area [px²] two bounding boxes share."""
+    dx = min(a["right"], b["right"]) - max(a["left"], b["left"])
+    dy = min(a["bottom"], b["bottom"]) - max(a["top"], b["top"])
+    return max(dx, 0.0) * max(dy, 0.0)
+
+
+def box(page: Page, selector: str) -> dict:
+    return page.eval_on_selector(
+        selector,
+        """(e) => { const r = e.getBoundingClientRect();
+            return {left: r.left, right: r.right, top: r.top, bottom: r.bottom}; }""",
+    )
+
+
+def test_the_pd_surface_is_a_log_heatmap_of_f_over_the_whole_grid_with_the_optimum_labelled(
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
     open_as_operator(page, server, "/design.html")
     page.wait_for_selector("body[data-ready=true]")
-    form = page.locator("#surface-form")
-    for name, value in (("kp_points", "6"), ("kd_points", "5"), ("duration_s", "5")):
-        form.locator(f"input[name={name}]").fill(value)
-    form.locator("input[name=linear]").check()
+    # The page's defaults: a 100 deg step on the full model, 50 x 50 gains. Above 2.9 A/rad
+    # kp asks more than 5 A, and most pairs overshoot or do not settle: most of the grid is
+    # infeasible.
     page.click("#surface-start")
-    page.wait_for_selector("body[data-surface=ready]", timeout=60_000)
+    page.wait_for_selector("body[data-surface=ready]", timeout=90_000)
     assert page.eval_on_selector("#surface-progress", "(p) => p.value") == 1.0
-    names = [t["name"] for t in plotted_traces(page, "surface-plot")]
-    assert "optimum" in names and "F (feasible)" in names
+    traces = page.evaluate(
+        """() => document.getElementById('surface-plot').data.map((t) => ({
+            type: t.type, name: t.name, symbol: t.marker?.symbol ?? null,
+            cells: (t.z ?? []).flat().filter((v) => v !== null).length,
+            z: t.z ?? null, ticktext: t.colorbar?.ticktext ?? null}))"""
+    )
+    heat, shade = traces[0], traces[1]
+    assert heat["type"] == "heatmap" and heat["cells"] == 50 * 50, "F on every cell"
+    # Log colours: the colour axis is log10 F, its ticks read in F (2, 5, 10, 20 ...).
+    assert {"2", "5", "10", "20"} <= set(heat["ticktext"])
+    assert 0 < shade["cells"] < 50 * 50, "the infeasible region is shaded, not all of it"
+    assert not any(t["symbol"] == "x" for t in traces), "no wall of crosses"
+    # F of the infeasible cells carries at least one penalty of 10: above every feasible F.
+    infeasible = [
+        10**v
+        for row_f, row_s in zip(heat["z"], shade["z"], strict=True)
+        for v, s in zip(row_f, row_s, strict=True)
+        if s is not None
+    ]
+    assert min(infeasible) > 10.0
+    optimum = page.locator("#surface-plot .scatterlayer .point").last
+    label = page.locator("#surface-plot .annotation-text-g").first
+    expect(label).to_contain_text("optimum kp")
+    marker = optimum.bounding_box()
+    text = label.bounding_box()
+    assert marker and text
+    as_box = lambda b: {  # noqa: E731
+        "left": b["x"],
+        "right": b["x"] + b["width"],
+        "top": b["y"],
+        "bottom": b["y"] + b["height"],
+    }
+    assert overlap_px(as_box(marker), as_box(text)) == 0.0, "the label is clear of the marker"
+    plot_area = box(page, "#surface-plot .nsewdrag")
+    assert overlap_px(as_box(text), plot_area) == text["width"] * text["height"], (
+        "the label is inside the plot"
+    )
     expect(page.locator("#surface-best")).to_contain_text("optimum: kp")
+    page.locator("#surface-plot").scroll_into_view_if_needed()
     screenshot(page, "design-pd-surface")
 
 
@@ -120,16 +221,85 @@ def test_the_design_page_shows_margins_with_and_without_the_low_pass(
     screenshot(page, "design-margins")
 
 
-def test_an_lqr_design_applies_its_k_to_the_live_controller(
+def test_a_viewer_sees_the_lqr_q_of_eq_4_4_labelled_with_the_states_before_any_design(
+    server: Server, viewer_page: Page
+) -> None:
+    page = viewer_page
+    page.goto(server.url + "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    expect(page.locator(".token-state")).to_have_text("viewer")
+    grid = page.locator("#lqr-q")
+    expect(grid.locator("input")).to_have_count(81)
+    q = {
+        (int(i), int(j)): float(v)
+        for i, j, v in grid.locator("input").evaluate_all(
+            "(inputs) => inputs.map((e) => [e.dataset.i, e.dataset.j, e.value])"
+        )
+    }
+    eq_4_4 = {(0, 0): 8.4, (0, 2): 1.6, (2, 0): 1.6, (2, 2): 0.4, (5, 5): 6.0}
+    assert q == {key: eq_4_4.get(key, 0.0) for key in q}
+    rows = grid.locator(".q-row").all_inner_texts()
+    assert rows[0] == "X1 θ − r" and rows[3] == "X4 base strain" and rows[5] == "X6 −f"
+    assert grid.locator(".q-col").all_inner_texts() == [f"X{n}" for n in range(1, 10)]
+    assert page.input_value("#lqr-r") == "1"
+    page.locator("#lqr-form").scroll_into_view_if_needed()
+    screenshot(page, "design-lqr-q-viewer")
+
+
+def restore_controller(page: Page, controller: dict) -> None:
+    """PUT `controller` (as GET /api/controller gives it) under the page's lease, forced: a
+    later test must not find a forced, unstable LQR live (a plant switch re-selects it)."""
+    page.evaluate(
+        """(c) => import('/js/api.js').then((api) =>
+            api.control('PUT', '/api/controller', {type: c.type, ...c.gains, force: true}))""",
+        controller,
+    )
+
+
+def design_lqr(page: Page, server: Server, r: str) -> None:
+    open_as_operator(page, server, "/design.html")
+    page.wait_for_selector("body[data-ready=true]")
+    page.fill("#lqr-r", r)
+    page.click("#lqr-design")
+    # The design and its analysis run in the process pool: its first use starts it.
+    page.wait_for_selector("body[data-lqr=designed]", timeout=POOL_TIMEOUT_MS)
+
+
+def test_apply_asks_before_it_sends_a_design_its_own_analysis_calls_unstable(
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
-    open_as_operator(page, server, "/design.html")
-    page.wait_for_selector("body[data-ready=true]")
-    page.fill("#lqr-r", "2")
-    page.click("#lqr-design")
-    page.wait_for_selector("body[data-lqr=designed]")
+    before = server.get("/api/controller")
+    design_lqr(page, server, "1")
+    # Eq 4-4's design with the controller's own estimators on thesis:0: GM 0.29 (issue 10).
+    verdict = page.locator("#lqr-verdict")
+    expect(verdict).to_contain_text("UNSTABLE on thesis:0: gain margin 0.29")
+    asked: list[str] = []
+
+    def dismiss(dialog) -> None:
+        asked.append(dialog.message)
+        dialog.dismiss()
+
+    page.once("dialog", dismiss)
     page.click("#lqr-apply")
+    page.wait_for_selector("body[data-lqr=refused]")
+    assert "UNSTABLE" in asked[0] and "gain margin 0.29" in asked[0]
+    expect(page.locator("#lqr-apply-state")).to_contain_text("not applied")
+    assert server.get("/api/controller") == before, "nothing was sent"
+    screenshot(page, "design-lqr-unstable-refused")
+
+
+def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    before = server.get("/api/controller")
+    design_lqr(page, server, "2")
+    expect(page.locator("#lqr-verdict")).to_contain_text("UNSTABLE")
+    page.once("dialog", lambda dialog: dialog.accept())
+    with page.expect_request("**/api/controller") as sent:
+        page.click("#lqr-apply")
+    assert sent.value.post_data_json["force"] is True
     page.wait_for_selector("body[data-lqr=applied]")
     expect(page.locator("#message")).to_contain_text("live controller: LQR")
     status = server.get("/api/status")
@@ -137,6 +307,7 @@ def test_an_lqr_design_applies_its_k_to_the_live_controller(
     shown = page.inner_text("#lqr-k")
     assert f"{status['controller']['gains']['K'][0]:.4g}"[:4] in shown
     screenshot(page, "design-lqr-applied")
+    restore_controller(page, before)
 
 
 def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
@@ -153,7 +324,67 @@ def test_the_payload_page_tables_the_models_and_switches_the_simulated_plant(
     assert {"thesis:0", "thesis:380", "identified:browser 0 g"} <= traces
     screenshot(page, "payloads")
     g1.filter(has_text="thesis:380").get_by_role("button", name="Simulate").click()
-    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:380")
+    expect(page.locator("#plant-state")).to_have_text(
+        "simulated plant: thesis:380", timeout=POOL_TIMEOUT_MS
+    )
     assert server.get("/api/status")["plant"] == "thesis:380"
     g1.filter(has_text="thesis:0").first.get_by_role("button", name="Simulate").click()
-    expect(page.locator("#plant-state")).to_have_text("simulated plant: thesis:0")
+    expect(page.locator("#plant-state")).to_have_text(
+        "simulated plant: thesis:0", timeout=POOL_TIMEOUT_MS
+    )
+
+
+def simulate_plant(page: Page, server: Server, model: str) -> None:
+    open_as_operator(page, server, "/payloads.html")
+    page.wait_for_selector("body[data-ready=true]")
+    rows = page.locator("#table-g1 tbody tr", has_text=model)
+    rows.first.get_by_role("button", name="Simulate").click()
+    # The worker restarts on the new plant: seconds on a loaded machine.
+    expect(page.locator("#plant-state")).to_have_text(
+        f"simulated plant: {model}", timeout=POOL_TIMEOUT_MS
+    )
+
+
+def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_confirmed(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    # Designed on thesis:0 with R = 10 the loop is stable there (its own analysis), but
+    # the server's pre-flight runs it on the simulated plant, here thesis:380: unstable.
+    before = server.get("/api/controller")
+    simulate_plant(page, server, "thesis:380")
+    try:
+        design_lqr(page, server, "10")
+        expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0")
+        expect(page.locator("#lqr-preflight")).to_contain_text(
+            "pre-flight on the live plant: predicted unstable: lqr on thesis:380"
+        )
+        asked: list[str] = []
+
+        def dismiss(dialog) -> None:
+            asked.append(dialog.message)
+            dialog.dismiss()
+
+        page.once("dialog", dismiss)
+        page.click("#lqr-apply")
+        page.wait_for_selector("body[data-lqr=refused]")
+        assert asked[0].startswith("The server refused: predicted unstable")
+        state = page.locator("#lqr-apply-state")
+        expect(state).to_contain_text("not applied: predicted unstable")
+        expect(state).to_contain_text("gain margin 0.49")  # the 409's analysis
+        expect(state).to_contain_text("unstable modes 21.0 Hz")
+        assert server.get("/api/controller") == before
+        screenshot(page, "design-lqr-preflight-refused")
+
+        page.once("dialog", lambda dialog: dialog.accept())
+        with page.expect_request(
+            lambda r: r.url.endswith("/api/controller") and "force" in (r.post_data or "")
+        ) as forced:
+            page.click("#lqr-apply")
+        assert forced.value.post_data_json["force"] is True
+        page.wait_for_selector("body[data-lqr=applied]")
+        assert server.get("/api/controller")["type"] == "lqr"
+    finally:
+        # The controller found, before the plant goes back.
+        restore_controller(page, before)
+        simulate_plant(page, server, "thesis:0")
