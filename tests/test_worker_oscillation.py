@@ -58,6 +58,20 @@ def test_a_pd_step_of_100_deg_does_not_trip(backend):
     loop.close()
 
 
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_the_thesis_sliding_mode_chatters_by_design_and_runs_to_its_end(backend):
+    """Sec 4.2's VSSMC switches at +-5 A nearly every tick while it slides: that is its law,
+    not instability, so only the strain criterion watches it."""
+    loop = Loop(backend)
+    samples = loop.run(2800, at={0: [SelectController("vssmc"), StartRun(1, STEP, duration_s=8.0)]})
+    record = loop.recorder.runs[1]
+    assert record.status == "completed" and not loop.core.estopped
+    run_effort = col(samples, "effort")[record.first_tick : record.last_tick + 1]
+    assert np.mean(np.abs(run_effort) >= 4.99) > 0.9  # it did chatter at the limit
+    assert np.count_nonzero(np.diff(np.sign(run_effort))) > 1000
+    loop.close()
+
+
 class BangBang(Controller):
     """A time-optimal-like move: full current one way, then the other, then off (two sign
     changes: accelerate, brake)."""

@@ -63,6 +63,9 @@ class Controller(ABC):
 
     name: ClassVar[str]
     term_names: ClassVar[tuple[str, ...]]
+    switching_law: ClassVar[bool] = False
+    """True for a law that switches the current's sign at the limit by design (sliding
+    mode): the worker's oscillation watchdog then judges it by the strains only."""
 
     def __init__(
         self,

@@ -63,6 +63,7 @@ class VSSMC(Controller):
 
     name = "vssmc"
     term_names = ("surface", "angle", "speed", "acceleration")
+    switching_law = True
 
     def __init__(
         self,

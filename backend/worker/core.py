@@ -325,6 +325,7 @@ class LoopCore:
         if (
             self._osc_at_limit_count >= self._osc_limit_ticks
             and self._osc_flip_count >= OSCILLATION_SIGN_CHANGES
+            and not self._switching_law_drives()
         ):
             self.trip(
                 f"oscillation: effort at the {limit:g} A limit on {self._osc_at_limit_count}"
@@ -334,6 +335,19 @@ class LoopCore:
             self.trip(f"oscillation: base strain at the A/D limit for {STRAIN_SATURATED_S:g} s")
         elif self._second_saturated >= self._strain_ticks:
             self.trip(f"oscillation: second strain at the A/D limit for {STRAIN_SATURATED_S:g} s")
+
+    def _switching_law_drives(self) -> bool:
+        """Whether a sliding-mode law (or a wrapper around one) drives the motor now: its
+        chatter at the limit is its design, not instability (checked only when the effort
+        criterion is met)."""
+        if self.homing:
+            return False
+        controller = self.controller if self._experiment is None else self._experiment.controller
+        while controller is not None:
+            if controller.switching_law:
+                return True
+            controller = getattr(controller, "inner", None)
+        return False
 
     def _hold_step(self) -> None:
         """A hold tick's end: still long enough, or the longest hold reached."""
