@@ -186,18 +186,21 @@ def test_scripted_gain_sweep_with_home_first_starts_every_run_at_zero(client):
 
 def test_experiments_refuse_a_travel_across_a_soft_limit(client):
     """The default friction experiment started at 100 deg is refused, naming the start
-    angle and POST /api/home; one whose ramps fit is refused there and accepted from 0."""
+    angle and that it fits from no start; one whose ramps fit is refused there, naming the
+    start angles it fits from and POST /api/home, and accepted from 0."""
     client.put("/api/controller", json={"type": "pd", "kp": 2.9, "kd": 1.4}, headers=AUTH)
     move_to(client, 100.0)
     total = client.get("/api/identifications").json()["total"]
     fitting = {"kind": "friction", "peak_a": 0.7, "rate_a_per_s": 0.2}  # ~115 deg of travel
-    for body in ({"kind": "friction"}, fitting):
+    for body, remedy in (({"kind": "friction"}, "from any start"), (fitting, "POST /api/home")):
         refused = client.post("/api/identifications", json=body, headers=AUTH)
         assert refused.status_code == 409, refused.text
         detail = refused.json()["detail"]
-        assert "POST /api/home" in detail and "soft limit 180 deg" in detail
+        assert remedy in detail and "soft limit 180 deg" in detail
         start = float(re.search(r"start angle (-?[\d.]+) deg", detail).group(1))
         assert start == pytest.approx(100.0, abs=6.0)  # PD 2.9/1.4 stops short by friction
+    first, last = re.search(r"fits from start angles (-?\d+)\.\.(-?\d+) deg", detail).groups()
+    assert int(first) < 0 < int(last) < 100
     assert client.get("/api/identifications").json()["total"] == total
 
     assert client.post("/api/home", headers=AUTH).status_code == 200

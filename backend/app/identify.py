@@ -255,8 +255,9 @@ def planned_travel_rad(plan: Any, model: PlantModel, start_rad: float) -> tuple[
 
 
 def check_travel(lab: Lab, kind: str, plan: Any) -> None:
-    """Conflict naming the start angle and `POST /api/home` where the plan's travel from
-    the arm's angle, predicted on the lab's plant model, would cross a soft limit."""
+    """Conflict naming the start angle where the plan's travel from the arm's angle,
+    predicted on the lab's plant model, would cross a soft limit: with the start angles it
+    would fit from (`POST /api/home` when 0 is one), or that it fits from none."""
     limits = lab.worker.config.angle_limits_rad
     start = lab.angle_rad()
     if limits is None or start is None:
@@ -266,12 +267,25 @@ def check_travel(lab: Lab, kind: str, plan: Any) -> None:
     if low_limit <= low and high <= high_limit:
         return
     value, limit = (low, low_limit) if low < low_limit else (high, high_limit)
-    raise Conflict(
-        f"the {kind} experiment would cross the soft limit {math.degrees(limit):.0f} deg:"
-        f" from the start angle {math.degrees(start):.1f} deg its planned travel reaches"
-        f" {math.degrees(value):.0f} deg; bring the arm home first (POST /api/home) or"
-        " plan less travel"
+    where = (
+        f"the {kind} experiment would cross the soft limit {math.degrees(limit):.0f} deg: from"
+        f" the start angle {math.degrees(start):.1f} deg its planned travel reaches"
+        f" {math.degrees(value):.0f} deg"
     )
+    # The model is the same at every angle, so the travel only shifts with the start.
+    first, last = low_limit - (low - start), high_limit - (high - start)
+    if first > last:
+        raise Conflict(
+            f"{where}; it spans {math.degrees(high - low):.0f} deg, more than the soft limits"
+            " allow from any start: plan less travel"
+        )
+    fits = f"it fits from start angles {math.degrees(first):.0f}..{math.degrees(last):.0f} deg"
+    remedy = (
+        "bring the arm home first (POST /api/home)"
+        if first <= 0.0 <= last
+        else "move the arm there first"
+    )
+    raise Conflict(f"{where}; {fits}: {remedy}")
 
 
 class Identifications:
