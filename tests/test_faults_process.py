@@ -141,15 +141,17 @@ def test_worker_killed_in_the_app_the_run_is_stored_aborted_and_a_restart_is_cle
             lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r,
             what="the run to be stored",
         )
-        health = client.get("/api/health")
-        status = client.get("/api/status").json()
         record = next(iter(r for r in worker._recorder.runs.values()))
         stored = stored_samples(client, run_id)
+        # A new worker follows (tests/test_supervision_process.py), its E-stop latched.
+        status = wait_for(
+            lambda: (s := client.get("/api/status").json())["worker_alive"] and s,
+            what="the new worker",
+        )
         refused = client.post("/api/runs", json=LONG_RUN, headers=AUTH)
     assert run["status"] == "aborted" and "worker died" in run["reason"]
-    assert health.status_code == 503 and health.json()["worker_alive"] is False
     assert status["worker_death"]["outputs_zeroed_by_backend"] is True
-    assert refused.status_code == 503
+    assert refused.status_code == 409 and "worker restarted after" in refused.json()["detail"]
     assert stored == len(record.samples) > 0 and record.lost == 0
     assert integrity(db_path) == "ok"
     FIGURES[f"worker SIGKILL ({hardware}): app"] = {

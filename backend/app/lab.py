@@ -53,11 +53,11 @@ class Lab:
         self.select_controller(INITIAL_CONTROLLER)
 
     def shutdown(self) -> None:
-        """Stop an active run (stored as stopped), store what arrived, stop the worker
-        (outputs zeroed)."""
+        """Abort an active run at once (E-stop, current cut: stored `aborted`, reason
+        `server shut down`), store what arrived, stop the worker (outputs zeroed)."""
         active = self.persister.active()
         if active is not None and self.worker.status()["alive"]:
-            self.worker.stop_run()
+            self.worker.command(EStop("server shut down"))
             active.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s)
         self.persister.stop()
         self.worker.stop()
@@ -87,6 +87,7 @@ class Lab:
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
+            "worker_restarts": state["worker_restarts"],  # part "super" (issue 10)
         }
 
     def controller(self) -> ControllerState | None:

@@ -30,6 +30,8 @@ class WorkerConfig:
     - `ring_capacity`: samples the shared-memory ring holds (65536 = 196 s at 3 ms).
     - `parent_check_s`: how often the worker checks that the backend is alive (the
       fallback: the kernel signals the backend's death at once, PR_SET_PDEATHSIG).
+    - `start_estop_reason`: the loop starts with the E-stop latched for this reason (the
+      supervisor's restart after a worker death); None: it starts clear.
     """
 
     backend: str = "sim"
@@ -44,6 +46,7 @@ class WorkerConfig:
     cpu: int | None = None
     ring_capacity: int = 65536
     parent_check_s: float = 0.05
+    start_estop_reason: str | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:

@@ -106,6 +106,9 @@ class LoopCore:
         self._experiment_tick0 = 0
         self._low_rad, self._high_rad = config.angle_limits_rad or (-math.inf, math.inf)
         self._limit_a = config.current_limit_a
+        # A restarted worker (the supervisor's, after a death) starts latched.
+        if config.start_estop_reason is not None:
+            self.trip(config.start_estop_reason)
 
     # -- the backend side (another thread) -------------------------------------------------
 

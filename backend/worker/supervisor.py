@@ -12,7 +12,9 @@
 A supervisor thread (every `poll_s`, and at once when the process ends) drains the
 worker's events, assembles runs from the ring, and checks that the process lives. If it
 died, the backend opens the DAQ's safe path itself (open zeroes the outputs, close zeroes
-them again), aborts the active run with the data that arrived, and reports it in `status()`.
+them again), aborts the active run with the data that arrived, reports it in `status()`,
+and starts a new worker on the same ring with the E-stop latched (`worker restarted after
+<cause>`), unless more than `MAX_DEATHS` deaths came within `DEATH_WINDOW_S`.
 """
 
 from __future__ import annotations
@@ -23,14 +25,23 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import queue
+import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
-from backend.worker.commands import Command, StartExperiment, StartRun, StopRun
+from backend.worker.commands import (
+    Command,
+    SelectController,
+    StartExperiment,
+    StartRun,
+    StopRun,
+)
 from backend.worker.config import WorkerConfig
 from backend.worker.process import SHUTDOWN, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
@@ -41,6 +52,39 @@ from hardware.daq import Daq, DaqError, create_daq
 log = logging.getLogger(__name__)
 
 STATUS_TIMING_WINDOW_S = 10.0
+RESTART_TIMEOUT_S = 30.0
+"""How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
+MAX_DEATHS = 3
+DEATH_WINDOW_S = 60.0
+
+
+class RestartPolicy:
+    """Restart after a worker death unless it is the (`max_deaths` + 1)-th within `window_s`
+    seconds of `clock`."""
+
+    def __init__(
+        self,
+        max_deaths: int = MAX_DEATHS,
+        window_s: float = DEATH_WINDOW_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.max_deaths = max_deaths
+        self.window_s = window_s
+        self._clock = clock
+        self._deaths: deque[float] = deque()
+
+    def refusal(self) -> str | None:
+        """Record a death now; None if a restart may follow, else why not."""
+        now = self._clock()
+        self._deaths.append(now)
+        while now - self._deaths[0] > self.window_s:
+            self._deaths.popleft()
+        if len(self._deaths) <= self.max_deaths:
+            return None
+        return (
+            f"{len(self._deaths)} worker deaths within {self.window_s:g} s (more than"
+            f" {self.max_deaths}): not restarted again; restart flexlab"
+        )
 
 
 class WorkerStartupError(RuntimeError):
@@ -52,7 +96,8 @@ class HardwareWorker:
 
     `safe_daq` builds the (unopened) DAQ the backend opens to zero the outputs when the
     worker died; by default the configured backend. It is built at `start`, so the death
-    path only opens and closes it.
+    path only opens and closes it. After a death a new worker process is started on the
+    same ring, E-stop latched, as `restart_policy` allows (default: `RestartPolicy()`).
     """
 
     def __init__(
@@ -61,11 +106,13 @@ class HardwareWorker:
         safe_daq: Callable[[], Daq] | None = None,
         start_method: str = "spawn",
         poll_s: float = 0.02,
+        restart_policy: RestartPolicy | None = None,
     ) -> None:
         self.config = config
         self._safe_daq = safe_daq or (lambda: create_daq(config.backend, config.daq))
         self._context = multiprocessing.get_context(start_method)
         self._poll_s = poll_s
+        self._restart_policy = restart_policy or RestartPolicy()
         self._preparer = config.command_preparer()
         self._recorder = RunRecorder(config.period_s)
         self._run_ids = itertools.count(1)
@@ -86,49 +133,66 @@ class HardwareWorker:
             raise RuntimeError("the hardware worker is already started")
         self._safe = self._safe_daq()  # built now (touches nothing): the death path only opens
         self._ring = SampleRing.create(self.config.ring_capacity)
-        self._commands = self._context.Queue()
-        self._events = self._context.Queue()
-        self._process = self._context.Process(
+        try:
+            self._spawn(self.config, timeout_s, {})
+        except WorkerStartupError:
+            self._cleanup()
+            raise
+        self._thread = threading.Thread(target=self._supervise, name="worker-supervisor")
+        self._thread.daemon = True
+        self._thread.start()
+
+    def _spawn(self, config: WorkerConfig, timeout_s: float, kept: dict[str, Any]) -> None:
+        """Start a worker process on the ring with new queues and wait for its "ready";
+        the state starts afresh but for `kept`. WorkerStartupError if it does not start (the
+        process is killed, its queues are left for `_cleanup` / `_close_queues`)."""
+        commands, events = self._context.Queue(), self._context.Queue()
+        process = self._context.Process(
             target=worker_main,
-            args=(self.config, self._ring.name, self._commands, self._events, os.getpid()),
+            args=(config, self._ring.name, commands, events, os.getpid()),
             name="flexlab-hardware-worker",
             daemon=True,
         )
-        self._state = {"estop_reason": None, "controller": None, "gains": {}, "reference": None}
-        self._process.start()
+        with self._lock:
+            self._commands, self._events, self._process = commands, events, process
+            self._state = {
+                "estop_reason": config.start_estop_reason,
+                "controller": None,
+                "gains": {},
+                "reference": None,
+                **kept,
+            }
+        process.start()
         deadline = time.monotonic() + timeout_s
-        while "ready" not in self._state:
+        while "ready" not in self._state and not self._stopping:
             remaining = deadline - time.monotonic()
             try:
-                event = self._events.get(timeout=max(min(remaining, 0.1), 0.0))
+                event = events.get(timeout=max(min(remaining, 0.1), 0.0))
             except queue.Empty:
                 event = None
             if event is not None:
                 self._handle(event)
-            if "startup_error" in self._state or (not self._process.is_alive() and event is None):
-                error = self._state.get("startup_error", "the worker process exited at start-up")
-                self._cleanup()
-                raise WorkerStartupError(error)
+            if "startup_error" in self._state or (not process.is_alive() and event is None):
+                process.kill()
+                raise WorkerStartupError(
+                    self._state.get("startup_error", "the worker process exited at start-up")
+                )
             if remaining <= 0.0:
-                self._process.kill()
-                self._cleanup()
+                process.kill()
                 raise WorkerStartupError(f"the worker did not start within {timeout_s:g} s")
-        self._thread = threading.Thread(target=self._supervise, name="worker-supervisor")
-        self._thread.daemon = True
-        self._thread.start()
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Ask the worker to stop (outputs zeroed, active run aborted), wait, clean up."""
         if self._process is None:
             return
         self._stopping = True
+        if self._thread is not None:  # it ends at its next poll (or mid-restart)
+            self._thread.join(timeout_s)
         self._commands.put(SHUTDOWN)
         self._process.join(timeout_s)
         if self._process.is_alive():
             self._process.kill()
             self._process.join(timeout_s)
-        if self._thread is not None:
-            self._thread.join(timeout_s)
         self._drain()
         self._cleanup()
 
@@ -198,10 +262,11 @@ class HardwareWorker:
 
     def status(self) -> dict[str, Any]:
         """Backend, liveness, E-stop, enabled, controller and gains, reference, active run,
-        timing of the last `STATUS_TIMING_WINDOW_S`, notices, and a worker death if any."""
+        timing of the last `STATUS_TIMING_WINDOW_S`, notices, the last worker death if any
+        (`restarts_stopped` says why no new worker was started) and the restarts so far."""
         if self._ring is None:
             raise RuntimeError("the hardware worker is not started")
-        alive = self._process.is_alive()
+        alive = self._process.is_alive() and "ready" in self._state  # a restart: not yet
         recent = self._ring.latest(round(STATUS_TIMING_WINDOW_S / self.config.period_s))
         flags = int(recent.data[-1, FIELD["flags"]]) if len(recent.data) else 0
         newest = int(recent.data[-1, FIELD["tick"]]) if len(recent.data) else -1
@@ -226,20 +291,53 @@ class HardwareWorker:
             "notices": state.get("notices", []),
             "last_rejection": state.get("last_rejection"),
             "worker_death": state.get("worker_death"),
+            "worker_restarts": state.get("restarts", 0),
         }
 
     # -- supervision ---------------------------------------------------------------------
 
     def _supervise(self) -> None:
-        """Drain every `poll_s`; the process's sentinel wakes it at once when it dies."""
-        sentinel = self._process.sentinel
+        """Drain every `poll_s`; the process's sentinel wakes it at once when it dies. After a
+        death: zero, abort the run, and restart the worker while the policy allows it."""
         while not self._stopping:
             if not self._process.is_alive():
-                if not self._stopping:
-                    self._worker_died()  # zeroes first, then drains
-                return
+                if self._stopping:
+                    return
+                reason = self._worker_died()  # zeroes first, then drains
+                if not self._restart(reason):
+                    return
+                continue
             self._drain()
-            multiprocessing.connection.wait([sentinel], self._poll_s)
+            multiprocessing.connection.wait([self._process.sentinel], self._poll_s)
+
+    def _restart(self, death: str) -> bool:
+        """A new worker on the same ring (the live stream reads on), E-stop latched with
+        `worker restarted after <death>`, the live controller selected again; False when the
+        policy refuses or the new worker does not start (the status says why)."""
+        refusal = self._restart_policy.refusal()
+        with self._lock:
+            old = dict(self._state)
+        if refusal is None:
+            self._close_queues()
+            config = replace(self.config, start_estop_reason=f"worker restarted after {death}")
+            kept = {"worker_death": old["worker_death"], "restarts": old.get("restarts", 0) + 1}
+            try:
+                self._spawn(config, RESTART_TIMEOUT_S, kept)
+            except WorkerStartupError as exc:
+                refusal = f"the restart failed: {exc}"
+        if refusal is not None:
+            with self._changed:
+                self._state["worker_death"] = {**old["worker_death"], "restarts_stopped": refusal}
+                self._changed.notify_all()
+            log.error("hardware worker not restarted: %s", refusal)
+            return False
+        log.warning("hardware worker restarted (pid %s), E-stop latched", self.pid)
+        if old["controller"] is not None:
+            try:
+                self.command(SelectController(old["controller"], old["gains"]))
+            except (RuntimeError, ValueError) as exc:  # dead again: the next loop sees it
+                log.error("the live controller was not selected again: %s", exc)
+        return True
 
     def _drain(self) -> None:
         """Events, then every new sample, into the recorder and the state."""
@@ -284,8 +382,9 @@ class HardwareWorker:
             self._recorder.feed_event(event)
             self._changed.notify_all()
 
-    def _worker_died(self) -> None:
-        """Zero the outputs through the DAQ ourselves; abort the run; report."""
+    def _worker_died(self) -> str:
+        """Zero the outputs through the DAQ ourselves; abort the run; report; the death's
+        reason."""
         code = self._process.exitcode
         try:
             with self._safe:
@@ -294,10 +393,14 @@ class HardwareWorker:
         except DaqError as exc:
             zeroed, error = False, str(exc)
         self._drain()
-        reason = f"hardware worker died (exit code {code})"
+        cause = f"exit code {code}"
+        if code is not None and code < 0:
+            cause += f", {signal.Signals(-code).name}"
+        reason = f"hardware worker died ({cause})"
         with self._changed:
             self._recorder.abort_active(reason)
             self._state["worker_death"] = {
+                "reason": reason,
                 "exit_code": code,
                 "outputs_zeroed_by_backend": zeroed,
                 "zeroing_error": error,
@@ -306,18 +409,22 @@ class HardwareWorker:
         log.error(
             "%s; outputs %s", reason, "zeroed by the backend" if zeroed else f"NOT zeroed: {error}"
         )
+        return reason
 
     def _cleanup(self) -> None:
+        self._close_queues()
+        if self._ring is not None:
+            self._ring.close()
+        self._process = None
+        self._ring = None
+
+    def _close_queues(self) -> None:
         for q in (self._commands, self._events):
             q.close()
             q.cancel_join_thread()
         # Dropped, so their semaphores are unlinked now, not left to exit handlers that a
         # signal-terminated server (uvicorn re-raises SIGTERM) never runs.
         self._commands = self._events = None
-        if self._ring is not None:
-            self._ring.close()
-        self._process = None
-        self._ring = None
 
 
 def outputs_enabled(

@@ -1,0 +1,121 @@
+"""The supervisor restarts a dead hardware worker (SIGKILL), on real processes on the
+simulator and the emulated DAS-1600: outputs zeroed by the backend as before, then a new
+worker on the same ring within 5 s with the E-stop latched (`worker restarted after ...`),
+the live controller selected again; more than 3 deaths in 60 s and it stops restarting.
+
+The time from the SIGKILL to the new worker's first sample is written to
+test-output/fault-figures-process.json (the fault tests' figures)."""
+
+import os
+import signal
+import time
+
+import pytest
+from test_faults_process import FIGURES, figures, held_outputs, wait_for  # noqa: F401 (fixture)
+
+from backend.simulation.reference import Reference
+from backend.worker import HardwareWorker, ResetEStop, SelectController, WorkerConfig
+from backend.worker.supervisor import RestartPolicy
+
+
+def test_the_policy_allows_three_deaths_in_a_window_and_refuses_the_fourth():
+    now = [0.0]
+    policy = RestartPolicy(max_deaths=3, window_s=60.0, clock=lambda: now[0])
+    for t in (0.0, 20.0, 40.0):
+        now[0] = t
+        assert policy.refusal() is None
+    now[0] = 59.0
+    assert "4 worker deaths within 60 s" in policy.refusal()
+
+
+def test_the_policy_forgets_deaths_older_than_the_window():
+    now = [0.0]
+    policy = RestartPolicy(max_deaths=3, window_s=60.0, clock=lambda: now[0])
+    for t in (0.0, 20.0, 40.0, 60.5):  # the first is 60.5 s old at the fourth
+        now[0] = t
+        assert policy.refusal() is None
+    now[0] = 61.0
+    assert policy.refusal() is not None  # 20, 40, 60.5, 61: four within 60 s
+
+
+def worker_for(backend, policy=None):
+    safe_daq, zero = held_outputs(backend)
+    config = WorkerConfig(backend=backend, realtime=False, max_consecutive_overruns=10_000)
+    return HardwareWorker(config, safe_daq=safe_daq, restart_policy=policy), zero
+
+
+def kill_and_wait_for_restart(worker, restarts):
+    """SIGKILL the worker; (ms to a new worker's first sample, the status then)."""
+    old_pid, index = worker.pid, worker.write_index
+    killed = time.monotonic()
+    os.kill(old_pid, signal.SIGKILL)
+    wait_for(
+        lambda: (
+            worker.status()["worker_restarts"] == restarts
+            and worker.status()["alive"]
+            and worker.write_index > index + 1
+        ),
+        timeout_s=10.0,
+        what="a new worker's samples",
+        every_s=0.005,
+    )
+    return (time.monotonic() - killed) * 1e3, worker.status()
+
+
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_a_killed_worker_is_restarted_latched_and_a_run_works_after_a_reset(backend):
+    worker, zero = worker_for(backend)
+    worker.start()
+    try:
+        worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
+        run_id = worker.start_run(Reference("step", 30.0))
+        wait_for(lambda: worker.run(run_id) is not None, what="the run")
+        old_pid = worker.pid
+        restart_ms, status = kill_and_wait_for_restart(worker, 1)
+        aborted = worker.wait_for_run(run_id, timeout_s=10.0)
+        assert zero()  # the backend zeroed the held outputs before the restart
+        wait_for(lambda: worker.status()["controller"] == "pd", what="the controller again")
+        gains = worker.status()["gains"]
+        refused = worker.start_run(Reference("step", 10.0), duration_s=0.3)
+        wait_for(lambda: worker.status()["last_rejection"], what="the refusal")
+        rejection = worker.status()["last_rejection"]
+        worker.command(ResetEStop())
+        wait_for(lambda: not worker.status()["estop"], what="the reset")
+        after = worker.start_run(Reference("step", 10.0), duration_s=0.3)
+        record = worker.wait_for_run(after, timeout_s=10.0)
+    finally:
+        worker.stop()
+    assert aborted.status == "aborted" and "worker died" in aborted.reason
+    assert status["pid"] != old_pid and status["estop"]
+    assert status["estop_reason"] == (
+        "worker restarted after hardware worker died (exit code -9, SIGKILL)"
+    )
+    assert status["worker_death"]["outputs_zeroed_by_backend"] is True
+    assert "restarts_stopped" not in status["worker_death"]
+    assert gains["kp"] == 2.9 and gains["kd"] == 1.4
+    assert rejection["run_id"] == refused and "E-stop latched" in rejection["reason"]
+    assert record.status == "completed" and len(record.samples) > 0 and record.lost == 0
+    FIGURES[f"worker SIGKILL ({backend}): new worker's first sample"] = {
+        "restart_ms": round(restart_ms, 1)
+    }
+    assert restart_ms < 5000.0  # the issue's bar
+
+
+def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why():
+    now = [100.0]  # frozen: the four deaths fall within the 60 s window
+    worker, _ = worker_for("sim", RestartPolicy(clock=lambda: now[0]))
+    worker.start()
+    try:
+        for restarts in (1, 2, 3):
+            kill_and_wait_for_restart(worker, restarts)
+        os.kill(worker.pid, signal.SIGKILL)
+        death = wait_for(
+            lambda: (worker.status()["worker_death"] or {}).get("restarts_stopped"),
+            timeout_s=10.0,
+            what="the refusal",
+        )
+        status = worker.status()
+    finally:
+        worker.stop()
+    assert death.startswith("4 worker deaths within 60 s")
+    assert not status["alive"] and status["worker_restarts"] == 3
