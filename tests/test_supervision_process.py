@@ -12,7 +12,16 @@ import time
 import httpx
 import pytest
 from test_access import AUTH, free_port, served_app
-from test_faults_process import LONG_RUN, healthy, serve, start_long_run, stored_samples, wait_for
+from test_faults_process import (  # noqa: F401 (figures: the fixture)
+    FIGURES,
+    LONG_RUN,
+    figures,
+    healthy,
+    serve,
+    start_long_run,
+    stored_samples,
+    wait_for,
+)
 from websockets.sync.client import connect
 
 SHORT_RUN = {**LONG_RUN, "duration_s": 0.5, "label": "after restart"}
@@ -39,7 +48,10 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
         run_id, _ = start_long_run(client)
         wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
         before = next_samples_frame(websocket)
-        killed_pid = app.state.lab.worker.pid
+        worker = app.state.lab.worker
+        wait_for(lambda: worker.spare_ready, what="the spare worker process")
+        killed_pid = worker.pid
+        killed = time.monotonic()
         os.kill(killed_pid, signal.SIGKILL)
         run = wait_for(
             lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r,
@@ -53,7 +65,9 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
             ),
             timeout_s=10.0,
             what="a new worker",
+            every_s=0.005,
         )
+        restarted_ms = (time.monotonic() - killed) * 1e3
         refused = client.post("/api/runs", json=SHORT_RUN, headers=AUTH)
         resumed = wait_for(
             lambda: (f := next_samples_frame(websocket))["index"] > status["samples_written"] and f,
@@ -78,6 +92,10 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
     assert resumed["index"] > before["index"] and len(resumed["t"]) > 0
     assert reset.status_code == 200 and not reset.json()["estop"]
     assert completed["status"] == "completed"
+    FIGURES[f"worker SIGKILL ({hardware}): app, /api/status shows the new worker"] = {
+        "restart_ms": round(restarted_ms, 1)
+    }
+    assert restarted_ms < 5000.0
 
 
 def test_sigterm_during_a_run_stores_it_aborted_server_shut_down(tmp_path):

@@ -38,10 +38,13 @@ def test_the_policy_forgets_deaths_older_than_the_window():
     assert policy.refusal() is not None  # 20, 40, 60.5, 61: four within 60 s
 
 
-def worker_for(backend, policy=None):
+def worker_for(backend, policy=None, spare=False):
     safe_daq, zero = held_outputs(backend)
-    config = WorkerConfig(backend=backend, realtime=False, max_consecutive_overruns=10_000)
-    return HardwareWorker(config, safe_daq=safe_daq, restart_policy=policy), zero
+    config = WorkerConfig(
+        backend=backend, realtime=False, max_consecutive_overruns=10_000, spare_worker=spare
+    )
+    worker = HardwareWorker(config, safe_daq=safe_daq, restart_policy=policy, spare_delay_s=0.0)
+    return worker, zero
 
 
 def kill_and_wait_for_restart(worker, restarts):
@@ -64,9 +67,11 @@ def kill_and_wait_for_restart(worker, restarts):
 
 @pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
 def test_a_killed_worker_is_restarted_latched_and_a_run_works_after_a_reset(backend):
-    worker, zero = worker_for(backend)
+    """With the spare worker process the app keeps (FLEXLAB_WORKER_SPARE, on by default)."""
+    worker, zero = worker_for(backend, spare=True)
     worker.start()
     try:
+        wait_for(lambda: worker.spare_ready, what="the spare worker process")
         worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
         run_id = worker.start_run(Reference("step", 30.0))
         wait_for(lambda: worker.run(run_id) is not None, what="the run")
@@ -95,19 +100,19 @@ def test_a_killed_worker_is_restarted_latched_and_a_run_works_after_a_reset(back
     assert gains["kp"] == 2.9 and gains["kd"] == 1.4
     assert rejection["run_id"] == refused and "E-stop latched" in rejection["reason"]
     assert record.status == "completed" and len(record.samples) > 0 and record.lost == 0
-    FIGURES[f"worker SIGKILL ({backend}): new worker's first sample"] = {
+    FIGURES[f"worker SIGKILL ({backend}): new worker's first sample (spare)"] = {
         "restart_ms": round(restart_ms, 1)
     }
     assert restart_ms < 5000.0  # the issue's bar
 
 
 def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why():
+    """Without a spare: each restart spawns (the cold path, timed for the figures)."""
     now = [100.0]  # frozen: the four deaths fall within the 60 s window
     worker, _ = worker_for("sim", RestartPolicy(clock=lambda: now[0]))
     worker.start()
     try:
-        for restarts in (1, 2, 3):
-            kill_and_wait_for_restart(worker, restarts)
+        cold_ms = [kill_and_wait_for_restart(worker, n)[0] for n in (1, 2, 3)]
         os.kill(worker.pid, signal.SIGKILL)
         death = wait_for(
             lambda: (worker.status()["worker_death"] or {}).get("restarts_stopped"),
@@ -117,5 +122,8 @@ def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why
         status = worker.status()
     finally:
         worker.stop()
+    FIGURES["worker SIGKILL (sim): new worker's first sample (no spare, spawned)"] = {
+        "restart_ms": [round(ms, 1) for ms in cold_ms]
+    }
     assert death.startswith("4 worker deaths within 60 s")
     assert not status["alive"] and status["worker_restarts"] == 3

@@ -60,7 +60,10 @@ class Settings(BaseSettings):
     realtime: bool = True
     watchdog_overruns: int = Field(default=5, ge=1)
     """Consecutive overruns after which the worker's watchdog trips to the safe state."""
-    lease_ttl_s: float = Field(default=60.0, gt=0.0)
+    lease_ttl_s: float = Field(default=15.0, gt=0.0)
+    """The control lease expires this long after its last use (the page renews it)."""
+    worker_spare: bool = True
+    """Keep a spare worker process ready, so a restart after a worker death is quick."""
 
     @field_validator("calibration")
     @classmethod
@@ -140,6 +143,7 @@ class Settings(BaseSettings):
             daq=self.daq_config(),
             realtime=self.realtime,
             max_consecutive_overruns=self.watchdog_overruns,
+            spare_worker=self.worker_spare,
         )
 
 

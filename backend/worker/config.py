@@ -32,6 +32,8 @@ class WorkerConfig:
       fallback: the kernel signals the backend's death at once, PR_SET_PDEATHSIG).
     - `start_estop_reason`: the loop starts with the E-stop latched for this reason (the
       supervisor's restart after a worker death); None: it starts clear.
+    - `spare_worker`: the supervisor keeps a spare worker process imported and waiting,
+      so a restart after a death takes a DAQ open, not a spawn (~2 s, more under load).
     """
 
     backend: str = "sim"
@@ -47,6 +49,7 @@ class WorkerConfig:
     ring_capacity: int = 65536
     parent_check_s: float = 0.05
     start_estop_reason: str | None = None
+    spare_worker: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:

@@ -54,6 +54,7 @@ log = logging.getLogger(__name__)
 STATUS_TIMING_WINDOW_S = 10.0
 RESTART_TIMEOUT_S = 30.0
 """How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
+SPARE_DELAY_S = 5.0
 MAX_DEATHS = 3
 DEATH_WINDOW_S = 60.0
 
@@ -97,7 +98,9 @@ class HardwareWorker:
     `safe_daq` builds the (unopened) DAQ the backend opens to zero the outputs when the
     worker died; by default the configured backend. It is built at `start`, so the death
     path only opens and closes it. After a death a new worker process is started on the
-    same ring, E-stop latched, as `restart_policy` allows (default: `RestartPolicy()`).
+    same ring, E-stop latched, as `restart_policy` allows (default: `RestartPolicy()`);
+    with `WorkerConfig.spare_worker` a spare process, started `spare_delay_s` after a
+    worker is ready (not to compete with a start-up), becomes it at once.
     """
 
     def __init__(
@@ -107,6 +110,7 @@ class HardwareWorker:
         start_method: str = "spawn",
         poll_s: float = 0.02,
         restart_policy: RestartPolicy | None = None,
+        spare_delay_s: float = SPARE_DELAY_S,
     ) -> None:
         self.config = config
         self._safe_daq = safe_daq or (lambda: create_daq(config.backend, config.daq))
@@ -120,6 +124,9 @@ class HardwareWorker:
         self._changed = threading.Condition(self._lock)
         self._ring: SampleRing | None = None
         self._process = None
+        self._spare: tuple[Any, Any, Any, Any] | None = None
+        self._spare_due: float | None = None
+        self._spare_delay_s = spare_delay_s
         self._thread: threading.Thread | None = None
         self._stopping = False
         self._read_index = 0
@@ -146,13 +153,21 @@ class HardwareWorker:
         """Start a worker process on the ring with new queues and wait for its "ready";
         the state starts afresh but for `kept`. WorkerStartupError if it does not start (the
         process is killed, its queues are left for `_cleanup` / `_close_queues`)."""
-        commands, events = self._context.Queue(), self._context.Queue()
-        process = self._context.Process(
-            target=worker_main,
-            args=(config, self._ring.name, commands, events, os.getpid()),
-            name="flexlab-hardware-worker",
-            daemon=True,
-        )
+        spare, self._spare = self._spare, None
+        from_spare = spare is not None and spare[0].is_alive()
+        if from_spare:  # imported already (or importing): it starts at once
+            process, commands, events, _ = spare
+            commands.put(config)
+        else:
+            if spare is not None:
+                _close(spare[1:3])
+            commands, events = self._context.Queue(), self._context.Queue()
+            process = self._context.Process(
+                target=worker_main,
+                args=(config, self._ring.name, commands, events, os.getpid()),
+                name="flexlab-hardware-worker",
+                daemon=True,
+            )
         with self._lock:
             self._commands, self._events, self._process = commands, events, process
             self._state = {
@@ -162,7 +177,8 @@ class HardwareWorker:
                 "reference": None,
                 **kept,
             }
-        process.start()
+        if not from_spare:
+            process.start()
         deadline = time.monotonic() + timeout_s
         while "ready" not in self._state and not self._stopping:
             remaining = deadline - time.monotonic()
@@ -180,6 +196,36 @@ class HardwareWorker:
             if remaining <= 0.0:
                 process.kill()
                 raise WorkerStartupError(f"the worker did not start within {timeout_s:g} s")
+        if config.spare_worker:
+            self._spare_due = time.monotonic() + self._spare_delay_s
+
+    def _start_spare(self) -> tuple[Any, Any, Any, Any]:
+        """A spare worker process (its queues, and the event it sets once imported): it
+        waits for the config of a restart, so a restart does not wait for a spawn and its
+        imports."""
+        commands, events = self._context.Queue(), self._context.Queue()
+        ready = self._context.Event()
+        process = self._context.Process(
+            target=spare_main,
+            args=(
+                self._ring.name,
+                commands,
+                events,
+                os.getpid(),
+                self.config.parent_check_s,
+                ready,
+            ),
+            name="flexlab-hardware-worker-spare",
+            daemon=True,
+        )
+        process.start()
+        return process, commands, events, ready
+
+    @property
+    def spare_ready(self) -> bool:
+        """Whether a spare worker process is imported and waiting (`spare_worker`)."""
+        spare = self._spare
+        return spare is not None and spare[3].is_set() and spare[0].is_alive()
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Ask the worker to stop (outputs zeroed, active run aborted), wait, clean up."""
@@ -195,6 +241,11 @@ class HardwareWorker:
             self._process.join(timeout_s)
         self._drain()
         self._cleanup()
+        spare, self._spare = self._spare, None
+        if spare is not None:  # it holds nothing (no DAQ, no ring): killed, not waited for
+            spare[0].kill()
+            spare[0].join(timeout_s)
+            _close(spare[1:3])
 
     def __enter__(self) -> HardwareWorker:
         self.start()
@@ -308,6 +359,8 @@ class HardwareWorker:
                     return
                 continue
             self._drain()
+            if self._spare_due is not None and time.monotonic() >= self._spare_due:
+                self._spare, self._spare_due = self._start_spare(), None
             multiprocessing.connection.wait([self._process.sentinel], self._poll_s)
 
     def _restart(self, death: str) -> bool:
@@ -419,12 +472,40 @@ class HardwareWorker:
         self._ring = None
 
     def _close_queues(self) -> None:
-        for q in (self._commands, self._events):
-            q.close()
-            q.cancel_join_thread()
+        _close((self._commands, self._events))
         # Dropped, so their semaphores are unlinked now, not left to exit handlers that a
         # signal-terminated server (uvicorn re-raises SIGTERM) never runs.
         self._commands = self._events = None
+
+
+def _close(queues: tuple[Any, ...]) -> None:
+    for q in queues:
+        q.close()
+        q.cancel_join_thread()
+
+
+def spare_main(
+    ring_name: str,
+    commands: Any,
+    events: Any,
+    parent_pid: int,
+    parent_check_s: float,
+    ready: Any,
+) -> None:
+    """Entry point of a spare worker process (imported: `ready` is set): its first message
+    is the WorkerConfig to run the worker with (`worker_main`); the backend's death ends it
+    (it never opened the DAQ)."""
+    ready.set()
+    while os.getppid() == parent_pid:
+        try:
+            message = commands.get(timeout=parent_check_s)
+        except queue.Empty:
+            continue
+        except KeyboardInterrupt:  # the terminal's Ctrl-C: the backend stops it
+            continue
+        if isinstance(message, WorkerConfig):
+            worker_main(message, ring_name, commands, events, parent_pid)
+        return
 
 
 def outputs_enabled(
