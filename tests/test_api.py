@@ -285,7 +285,7 @@ def test_presets_create_list_conflict_delete(client):
 def test_the_control_lease_admits_one_operator_until_released(client):
     mine = client.post("/api/lease", headers=AUTH).json()
     lease_id = mine["lease_id"]
-    assert mine["expires_in_s"] == 60.0 and client.get("/api/lease").json()["held"]
+    assert mine["expires_in_s"] == 15.0 and client.get("/api/lease").json()["held"]
     theirs = client.post("/api/lease", headers=AUTH)
     assert theirs.status_code == 409 and "lease" in theirs.json()["detail"]
     refused = client.put("/api/controller", json={"type": "pd"}, headers=AUTH)

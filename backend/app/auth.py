@@ -6,6 +6,7 @@ import logging
 import secrets
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,7 @@ from backend.app.errors import Conflict
 log = logging.getLogger(__name__)
 
 TOKEN_FILE = "operator-token"
+TAKEN_OVER_KEPT = 16
 
 
 def load_or_create_token(configured: str | None, data_dir: Path) -> str:
@@ -44,7 +46,10 @@ class LeaseState:
 
 
 class ControlLease:
-    """One lease at a time, expiring `ttl_s` after its last use; `clock` in seconds."""
+    """One lease at a time, expiring `ttl_s` after its last use; `clock` in seconds.
+
+    `acquire(..., take_over=True)` takes it from another holder; the ids taken over (the
+    last `TAKEN_OVER_KEPT`) get a Conflict saying so while someone else holds the lease."""
 
     def __init__(self, ttl_s: float, clock: Callable[[], float] = time.monotonic) -> None:
         self.ttl_s = ttl_s
@@ -52,12 +57,17 @@ class ControlLease:
         self._lock = threading.Lock()
         self._lease_id: str | None = None
         self._expires_at = 0.0
+        self._taken_over: deque[str] = deque(maxlen=TAKEN_OVER_KEPT)
 
-    def acquire(self, lease_id: str | None) -> tuple[str, float]:
-        """Take the lease, or renew it if `lease_id` holds it; Conflict if another holds it."""
+    def acquire(self, lease_id: str | None, take_over: bool = False) -> tuple[str, float]:
+        """Take the lease, or renew it if `lease_id` holds it; Conflict if another holds it,
+        unless `take_over` (the other holder's id then stops working)."""
         with self._lock:
             if self._held_by_other(lease_id):
-                raise Conflict(self._held_message())
+                if not take_over:
+                    raise Conflict(self._held_message(lease_id))
+                self._taken_over.append(self._lease_id)
+                log.warning("control lease taken over")
             if self._lease_id is None or self._lease_id != lease_id:
                 self._lease_id = secrets.token_urlsafe(16)
             self._expires_at = self._clock() + self.ttl_s
@@ -68,7 +78,7 @@ class ControlLease:
         operator holds the lease."""
         with self._lock:
             if self._held_by_other(lease_id):
-                raise Conflict(self._held_message())
+                raise Conflict(self._held_message(lease_id))
             if self._lease_id is not None:
                 self._expires_at = self._clock() + self.ttl_s
 
@@ -76,7 +86,7 @@ class ControlLease:
         """Give the lease up; Conflict if `lease_id` is not the one held."""
         with self._lock:
             if self._held_by_other(lease_id):
-                raise Conflict(self._held_message())
+                raise Conflict(self._held_message(lease_id))
             self._lease_id = None
 
     def state(self) -> LeaseState:
@@ -93,9 +103,15 @@ class ControlLease:
     def _held_by_other(self, lease_id: str | None) -> bool:
         return self._active() and lease_id != self._lease_id
 
-    def _held_message(self) -> str:
+    def _held_message(self, lease_id: str | None) -> str:
         remaining_s = self._expires_at - self._clock()
+        if lease_id is not None and lease_id in self._taken_over:
+            return (
+                "the control lease was taken over by another operator: take it back with"
+                ' POST /api/lease {"take_over": true}'
+            )
         return (
             "the control lease is held by another operator (X-Lease-Id): it is released or"
-            f" expires in {remaining_s:.0f} s"
+            f" expires in {remaining_s:.0f} s; POST /api/lease"
+            ' {"take_over": true} takes it'
         )

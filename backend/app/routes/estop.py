@@ -1,5 +1,5 @@
 """E-stop: latch it (token only, never the lease: anyone with the token can stop the rig)
-and reset it (the lease holder)."""
+and reset it (any token holder while no lease is held, else only the lease holder)."""
 
 from typing import Any
 
@@ -19,4 +19,5 @@ def estop(lab: LabDep, _: OperatorDep, request: EStopRequest | None = None) -> d
 
 @router.post("/reset")
 def reset(lab: LabDep, _: ControlDep) -> dict[str, Any]:
+    """Clear the E-stop; 409 while another operator holds the lease."""
     return lab.reset_estop()

@@ -1,11 +1,20 @@
-"""The control lease: one operator at a time."""
+"""The control lease: one operator at a time (a closing page releases it with a
+`fetch(..., {keepalive: true})` DELETE, which, unlike `navigator.sendBeacon`, sends headers)."""
 
 from fastapi import APIRouter, Response, status
+from pydantic import BaseModel, ConfigDict
 
 from backend.app.deps import LeaseDep, LeaseIdHeader, OperatorDep
 from backend.app.schemas import LeaseGranted, LeaseStatus
 
 router = APIRouter(prefix="/api/lease", tags=["lease"])
+
+
+class LeaseRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    take_over: bool = False
+    """Take the lease from another holder (its next request gets 409 `taken over`)."""
 
 
 @router.get("")
@@ -15,9 +24,16 @@ def lease_status(lease: LeaseDep) -> LeaseStatus:
 
 
 @router.post("")
-def acquire(lease: LeaseDep, _: OperatorDep, lease_id: LeaseIdHeader = None) -> LeaseGranted:
-    """Take the lease, or renew it with its X-Lease-Id; 409 while another operator holds it."""
-    granted_id, expires_in_s = lease.acquire(lease_id)
+def acquire(
+    lease: LeaseDep,
+    _: OperatorDep,
+    lease_id: LeaseIdHeader = None,
+    request: LeaseRequest | None = None,
+) -> LeaseGranted:
+    """Take the lease, or renew it with its X-Lease-Id; 409 while another operator holds it,
+    unless the body is `{"take_over": true}`."""
+    take_over = request is not None and request.take_over
+    granted_id, expires_in_s = lease.acquire(lease_id, take_over)
     return LeaseGranted(lease_id=granted_id, expires_in_s=expires_in_s)
 
 
