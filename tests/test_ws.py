@@ -82,3 +82,43 @@ def test_a_client_behind_for_too_long_is_told_to_go_and_counts_its_loss():
     now[0] = 11.0
     client.offer(frame, 5)
     assert asyncio.run(client.next_frame()) is None
+
+
+def test_samples_carry_the_stored_run_id_and_tick_so_a_script_lines_the_stream_up(client):
+    """`run_id` / `run_tick` beside `t`: null outside runs, the stored run's id and the
+    index of its stored sample inside (the stream and the stored signals agree there)."""
+    auth = {"Authorization": "Bearer test-operator-token"}
+    run = {
+        "controller": {"type": "pd", "kp": 2.9, "kd": 1.4},
+        "reference": {"type": "step", "amplitude_deg": 20.0},
+        "duration_s": 0.5,
+    }
+    with client.websocket_connect("/ws/live") as websocket:
+        before, _ = sample_frames(websocket, 3)
+        response = client.post("/api/runs", json=run, headers=auth)
+        assert response.status_code == 201, response.text
+        run_id = response.json()["id"]
+        frames = []
+        while run_id not in frames_ids(frames) or frames[-1]["run_id"][-1] == run_id:
+            frames.extend(sample_frames(websocket, 1)[0])
+    deadline = time.monotonic() + 15.0
+    while (stored := client.get(f"/api/runs/{run_id}").json())["status"] == "running":
+        assert time.monotonic() < deadline, "the run was not stored"
+        time.sleep(0.05)
+    signals = client.get(f"/api/runs/{run_id}/signals").json()
+    for frame in before + frames:
+        assert len(frame["run_id"]) == len(frame["run_tick"]) == len(frame["t"])
+    assert all(i is None for frame in before for i in frame["run_id"] + frame["run_tick"])
+    ids = [i for frame in frames for i in frame["run_id"]]
+    ticks = [k for frame in frames for k in frame["run_tick"]]
+    angles = [a for frame in frames for a in frame["angle"]]
+    inside = [(k, a) for i, k, a in zip(ids, ticks, angles, strict=True) if i == run_id]
+    assert set(ids) <= {None, run_id} and ids[-1] is None  # the stream went on after the run
+    assert all(k is None for i, k in zip(ids, ticks, strict=True) if i is None)
+    assert [k for k, _ in inside] == list(range(len(signals["t"])))  # every stored sample
+    np.testing.assert_allclose([a for _, a in inside], signals["angle"], rtol=1e-6, atol=1e-9)
+    assert stored["status"] == "completed"
+
+
+def frames_ids(frames):
+    return {i for frame in frames for i in frame["run_id"]}

@@ -1,5 +1,6 @@
 """The live fan-out: one task reads the worker's ring in batches every `frame_interval_s`,
-encodes each frame once, and offers it to every client's bounded queue.
+encodes each frame once (its samples tagged with their stored run and tick in it), and
+offers it to every client's bounded queue.
 
 A client whose queue is full loses its oldest frames (counted in the next frame's `lost`);
 one that stays behind for `max_behind_s` is told to go. Nobody waits for a slow client:
@@ -16,6 +17,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from starlette.concurrency import run_in_threadpool
 
 from backend.worker import SIGNALS, HardwareWorker
@@ -28,6 +30,9 @@ STATUS_INTERVAL_S = 0.5
 QUEUE_FRAMES = 50
 """Frames a client may be behind (50 × 20 ms = 1 s) before it loses the oldest."""
 MAX_BEHIND_S = 10.0
+RUN_WAIT_S = 1.0
+"""How long a samples frame waits for its run to be known (stored) before it goes untagged."""
+KNOWN_RUNS = 64
 
 
 class LiveClient:
@@ -77,6 +82,11 @@ class LiveClient:
 
 
 class LiveFanout:
+    """Samples frames carry, beside `t`, `run_id` (the stored run, null outside runs) and
+    `run_tick` (the tick's index within the run, null outside): `stored_runs()` gives the
+    stored id of each tracked worker run ({worker run id: stored run id}). A frame whose run
+    is not yet known waits for it (at most `RUN_WAIT_S`), so a run's first ticks are tagged."""
+
     def __init__(
         self,
         worker: HardwareWorker,
@@ -85,9 +95,16 @@ class LiveFanout:
         status_interval_s: float = STATUS_INTERVAL_S,
         queue_frames: int = QUEUE_FRAMES,
         max_behind_s: float = MAX_BEHIND_S,
+        stored_runs: Callable[[], dict[int, int]] = dict,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.worker = worker
         self.status = status
+        self.stored_runs = stored_runs
+        self._clock = clock
+        self._runs: dict[int, tuple[int, int]] = {}
+        """Worker run id -> (stored run id, first tick), for the runs seen."""
+        self._waiting_since: float | None = None
         self.frame_interval_s = frame_interval_s
         self.status_interval_s = status_interval_s
         self.queue_frames = queue_frames
@@ -132,15 +149,52 @@ class LiveFanout:
         worker = getattr(self, "_next_worker", None)
         if worker is not None:  # switched in one step: worker and index together
             self.worker, self._index, self._next_worker = worker, worker.write_index, None
+            self._runs = {}  # a new worker numbers its runs afresh
         batch = self.worker.read_samples(self._index)
-        self._index = batch.next_index
         if not len(batch.data):
             return "", 0
+        run_id, run_tick = self._run_columns(batch.data)
+        if run_id is None:  # a run's start not yet known: this frame waits for it
+            return "", 0
+        self._index = batch.next_index
         body = {name: batch.data[:, FIELD[name]].tolist() for name in SIGNALS}
         frame = {"type": "samples", "index": batch.first_index, "lost": 0, **body}
+        frame["run_id"], frame["run_tick"] = run_id, run_tick
         if batch.lost:
             log.warning("live fan-out fell %d samples behind the ring", batch.lost)
         return json.dumps(frame), len(batch.data)
+
+    def _run_columns(self, data: Any) -> tuple[list | None, list | None]:
+        """The `run_id` and `run_tick` columns of `data`; (None, None) while a run in it is
+        not known yet (not for longer than `RUN_WAIT_S`: then its ticks are null)."""
+        worker_ids = data[:, FIELD["run_id"]]
+        run_id: list[int | None] = [None] * len(data)
+        run_tick: list[int | None] = [None] * len(data)
+        for worker_id in np.unique(worker_ids[worker_ids > 0]).astype(int).tolist():
+            known = self._runs.get(worker_id) or self._look_up(worker_id)
+            if known is None:
+                now = self._clock()
+                if self._waiting_since is None:
+                    self._waiting_since = now
+                if now - self._waiting_since < RUN_WAIT_S:
+                    return None, None
+                continue
+            rows = np.flatnonzero(worker_ids == worker_id)
+            ticks = (data[rows, FIELD["tick"]] - known[1]).astype(int).tolist()
+            for row, tick in zip(rows.tolist(), ticks, strict=True):
+                run_id[row], run_tick[row] = known[0], tick
+        self._waiting_since = None
+        return run_id, run_tick
+
+    def _look_up(self, worker_id: int) -> tuple[int, int] | None:
+        stored = self.stored_runs().get(worker_id)
+        record = self.worker.run(worker_id)
+        if stored is None or record is None:
+            return None
+        if len(self._runs) >= KNOWN_RUNS:
+            self._runs.pop(next(iter(self._runs)))
+        self._runs[worker_id] = (stored, record.first_tick)
+        return self._runs[worker_id]
 
     def _broadcast(self, frame: str, samples: int) -> None:
         for client in list(self.clients):

@@ -110,7 +110,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.identifications = Identifications(lab, app.state.jobs)
         try:
             await run_in_threadpool(lab.start)
-            app.state.fanout = LiveFanout(worker, lab.status)
+            app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10
+                worker,
+                lab.status,
+                stored_runs=lambda: {r.worker_run_id: r.run_id for r in lab.persister.pending()},
+            )
             fanout_task = asyncio.create_task(app.state.fanout.run(), name="live-fanout")
             log.info(
                 "flexlab on %s hardware, database %s",
