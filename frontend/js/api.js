@@ -1,10 +1,17 @@
 // REST client of the flexlab backend (backend/app/API.md). Reads need no token; a mutating
 // request carries the operator token, asked for once and kept in sessionStorage for the
-// browser session. Control requests also carry the control lease, taken on first use.
+// browser session. Control requests also carry the page's control lease: one lease per
+// page (never shared with another tab), taken on first use, renewed by a heartbeat well
+// inside its TTL, released when the page is left. A page's control requests go out one at
+// a time, in the order they were made (a gain typed before Start reaches the server first).
 
 const TOKEN_KEY = "flexlab.operatorToken";
-const LEASE_KEY = "flexlab.leaseId";
 const tokenListeners = new Set();
+const leaseListeners = new Set();
+/** This page's lease id (null: none held); module state, so a duplicated tab never shares it. */
+let leaseId = null;
+let heartbeat = null;
+let controlQueue = Promise.resolve();
 
 export class ApiError extends Error {
   constructor(status, message) {
@@ -66,7 +73,6 @@ async function send(method, path, body) {
   const headers = { Accept: "application/json" };
   const token = operatorToken();
   if (token && method !== "GET") headers.Authorization = `Bearer ${token}`;
-  const leaseId = sessionStorage.getItem(LEASE_KEY);
   if (leaseId && method !== "GET") headers["X-Lease-Id"] = leaseId;
   if (body !== undefined) headers["Content-Type"] = "application/json";
   return fetch(path, {
@@ -92,43 +98,95 @@ export async function api(method, path, body) {
   return payload;
 }
 
-/** Takes the control lease, or renews ours; resolves to whether the id changed. */
-async function takeLease() {
-  const previous = sessionStorage.getItem(LEASE_KEY);
+/** Calls `listener(held)` now and whenever this page takes or loses its lease (`held`:
+ *  false, or "taken over" when another page took it). */
+export function onLeaseChange(listener) {
+  leaseListeners.add(listener);
+  listener(leaseId !== null);
+}
+
+function setLease(id, ttlSeconds, lost = false) {
+  leaseId = id;
+  clearInterval(heartbeat);
+  heartbeat = id === null ? null : setInterval(renewLease, (ttlSeconds * 1000) / 3);
+  for (const listener of leaseListeners) listener(id !== null ? true : lost || false);
+}
+
+function takenOver(error) {
+  return error.status === 409 && error.message.includes("taken over");
+}
+
+/** Takes the control lease (from another holder too if `takeOver`), or renews ours;
+ *  resolves to whether the id changed. */
+async function takeLease(takeOver = false) {
+  const previous = leaseId;
   let lease;
   try {
-    lease = await api("POST", "/api/lease");
+    lease = await api("POST", "/api/lease", takeOver ? { take_over: true } : undefined);
   } catch (error) {
+    if (takenOver(error)) setLease(null, 0, "taken over");
     if (error.status === 409) {
       throw new ApiError(409, `another operator holds the control lease (${error.message})`);
     }
     throw error;
   }
-  sessionStorage.setItem(LEASE_KEY, lease.lease_id);
+  setLease(lease.lease_id, lease.expires_in_s);
   return lease.lease_id !== previous;
 }
 
-/** A control request (controller, gains, runs, E-stop reset): sent under our control
- *  lease. A 409 is retried once if it came from a lapsed lease that we could take anew. */
-export async function control(method, path, body) {
-  if (!sessionStorage.getItem(LEASE_KEY)) await takeLease();
-  try {
-    return await api(method, path, body);
-  } catch (error) {
-    if (error.status !== 409 || !(await takeLease())) throw error;
-    return api(method, path, body);
+/** The heartbeat: renews the page's lease (never takes one: it runs beside the queue). */
+async function renewLease() {
+  if (leaseId === null) return;
+  const renewing = leaseId;
+  const response = await send("POST", "/api/lease").catch(() => null);
+  if (response?.status === 409 && leaseId === renewing) {
+    const detail = errorMessage(409, await response.json().catch(() => null));
+    setLease(null, 0, detail.includes("taken over") ? "taken over" : false);
   }
 }
 
+/** Runs `task` after every control task queued before it (whatever their outcome). */
+function enqueue(task) {
+  const result = controlQueue.then(task, task);
+  controlQueue = result.catch(() => {});
+  return result;
+}
+
+/** A control request (controller, gains, runs, E-stop reset): queued behind this page's
+ *  earlier ones, sent under its control lease. A 409 is retried once if it came from a
+ *  lapsed lease that we could take anew; a lease taken over by another page is not. */
+export function control(method, path, body) {
+  return enqueue(async () => {
+    if (leaseId === null) await takeLease();
+    try {
+      return await api(method, path, body);
+    } catch (error) {
+      if (takenOver(error)) {
+        setLease(null, 0, "taken over");
+        throw error;
+      }
+      if (error.status !== 409 || !(await takeLease())) throw error;
+      return api(method, path, body);
+    }
+  });
+}
+
+/** Takes the control lease from whoever holds it (their next request gets 409 `taken
+ *  over`); queued like a control request. */
+export function takeOverLease() {
+  return enqueue(() => takeLease(true));
+}
+
 /** Gives the control lease back, if we hold one; the next control request takes it anew.
- *  Sent with keepalive, so that it also goes out while the page is being left. */
+ *  A `keepalive` fetch (unlike `navigator.sendBeacon` it sends the token and lease headers),
+ *  so that it also goes out while the page is being closed. */
 function releaseLease() {
-  const leaseId = sessionStorage.getItem(LEASE_KEY);
-  if (!leaseId) return;
-  sessionStorage.removeItem(LEASE_KEY);
+  if (leaseId === null) return;
+  const released = leaseId;
+  setLease(null, 0);
   fetch("/api/lease", {
     method: "DELETE",
-    headers: { Authorization: `Bearer ${operatorToken()}`, "X-Lease-Id": leaseId },
+    headers: { Authorization: `Bearer ${operatorToken()}`, "X-Lease-Id": released },
     keepalive: true,
   });
 }
