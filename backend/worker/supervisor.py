@@ -381,6 +381,7 @@ class HardwareWorker:
         if refusal is not None:
             with self._changed:
                 self._state["worker_death"] = {**old["worker_death"], "restarts_stopped": refusal}
+                self._state["restarts"] = old.get("restarts", 0)  # a failed one is none
                 self._changed.notify_all()
             log.error("hardware worker not restarted: %s", refusal)
             return False
