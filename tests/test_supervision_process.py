@@ -49,7 +49,8 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
         wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
         before = next_samples_frame(websocket)
         worker = app.state.lab.worker
-        wait_for(lambda: worker.spare_ready, what="the spare worker process")
+        # Started SPARE_DELAY_S (30 s) after the worker was ready, then its imports.
+        wait_for(lambda: worker.spare_ready, timeout_s=90.0, what="the spare worker process")
         killed_pid = worker.pid
         killed = time.monotonic()
         os.kill(killed_pid, signal.SIGKILL)

@@ -54,7 +54,9 @@ log = logging.getLogger(__name__)
 STATUS_TIMING_WINDOW_S = 10.0
 RESTART_TIMEOUT_S = 30.0
 """How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
-SPARE_DELAY_S = 5.0
+SPARE_DELAY_S = 30.0
+"""A spare's imports (~2 s of CPU) wait this long after a worker is ready: they never
+compete with a start-up or a plant switch's (a loaded 2-core machine felt them)."""
 MAX_DEATHS = 3
 DEATH_WINDOW_S = 60.0
 
