@@ -43,48 +43,53 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
     with (
         served_app(tmp_path, hardware=hardware) as (base_url, app),
         httpx.Client(base_url=base_url, timeout=30.0) as client,
-        connect(base_url.replace("http", "ws") + "/ws/live") as websocket,
     ):
-        run_id, _ = start_long_run(client)
-        wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
-        before = next_samples_frame(websocket)
         worker = app.state.lab.worker
         # Started SPARE_DELAY_S (30 s) after the worker was ready, then its imports.
         wait_for(lambda: worker.spare_ready, timeout_s=90.0, what="the spare worker process")
-        killed_pid = worker.pid
-        killed = time.monotonic()
-        os.kill(killed_pid, signal.SIGKILL)
-        run = wait_for(
-            lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r,
-            what="the run to be stored",
-        )
-        status = wait_for(
-            lambda: (
-                (s := client.get("/api/status").json())["worker_alive"]
-                and s["worker_restarts"] == 1
-                and s
-            ),
-            timeout_s=10.0,
-            what="a new worker",
-            every_s=0.005,
-        )
-        restarted_ms = (time.monotonic() - killed) * 1e3
-        refused = client.post("/api/runs", json=SHORT_RUN, headers=AUTH)
-        resumed = wait_for(
-            lambda: (f := next_samples_frame(websocket))["index"] > status["samples_written"] and f,
-            what="samples of the new worker",
-        )
-        reset = client.post("/api/estop/reset", headers=AUTH)
-        after = client.post("/api/runs", json=SHORT_RUN, headers=AUTH)
-        assert after.status_code == 201, after.text
-        completed = wait_for(
-            lambda: (
-                (r := client.get(f"/api/runs/{after.json()['id']}").json())["status"] != "running"
-                and r
-            ),
-            what="the run after the restart",
-        )
-        pid = app.state.lab.worker.pid
+        with connect(base_url.replace("http", "ws") + "/ws/live") as websocket:
+            run_id, _ = start_long_run(client)
+            wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
+            before = next_samples_frame(websocket)
+            killed_pid = worker.pid
+            killed = time.monotonic()
+            os.kill(killed_pid, signal.SIGKILL)
+            run = wait_for(
+                lambda: (
+                    (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r
+                ),
+                what="the run to be stored",
+            )
+            status = wait_for(
+                lambda: (
+                    (s := client.get("/api/status").json())["worker_alive"]
+                    and s["worker_restarts"] == 1
+                    and s
+                ),
+                timeout_s=10.0,
+                what="a new worker",
+                every_s=0.005,
+            )
+            restarted_ms = (time.monotonic() - killed) * 1e3
+            refused = client.post("/api/runs", json=SHORT_RUN, headers=AUTH)
+            resumed = wait_for(
+                lambda: (
+                    (f := next_samples_frame(websocket))["index"] > status["samples_written"] and f
+                ),
+                what="samples of the new worker",
+            )
+            reset = client.post("/api/estop/reset", headers=AUTH)
+            after = client.post("/api/runs", json=SHORT_RUN, headers=AUTH)
+            assert after.status_code == 201, after.text
+            completed = wait_for(
+                lambda: (
+                    (r := client.get(f"/api/runs/{after.json()['id']}").json())["status"]
+                    != "running"
+                    and r
+                ),
+                what="the run after the restart",
+            )
+            pid = app.state.lab.worker.pid
     assert run["status"] == "aborted" and "worker died" in run["reason"]
     assert status["estop"] and status["estop_reason"].startswith("worker restarted after")
     assert "SIGKILL" in status["estop_reason"] and pid != killed_pid
