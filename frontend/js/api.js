@@ -109,7 +109,7 @@ function setLease(id, ttlSeconds, lost = false) {
   leaseId = id;
   clearInterval(heartbeat);
   heartbeat = id === null ? null : setInterval(renewLease, (ttlSeconds * 1000) / 3);
-  for (const listener of leaseListeners) listener(id !== null ? true : lost || false);
+  for (const listener of leaseListeners) listener(id !== null || lost);
 }
 
 function takenOver(error) {
