@@ -12,9 +12,11 @@ import time
 
 import pytest
 from test_faults_process import FIGURES, figures, held_outputs, wait_for  # noqa: F401 (fixture)
+from test_worker_core import Loop
 
 from backend.simulation.reference import Reference
-from backend.worker import HardwareWorker, ResetEStop, SelectController, WorkerConfig
+from backend.worker import Enable, HardwareWorker, ResetEStop, SelectController, WorkerConfig
+from backend.worker.ring import FIELD, FLAG_ESTOP
 from backend.worker.supervisor import RestartPolicy
 
 
@@ -127,3 +129,23 @@ def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why
     }
     assert death.startswith("4 worker deaths within 60 s")
     assert not status["alive"] and status["worker_restarts"] == 3
+
+
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_a_loop_configured_with_a_start_estop_reason_starts_latched(backend):
+    """The core the restarted worker runs (`WorkerConfig.start_estop_reason`), tick by tick."""
+    loop = Loop(backend, start_estop_reason="worker restarted after a test")
+    try:
+        loop.send(SelectController("pd", {"kp": 2.9, "kd": 1.4}), Enable())
+        samples = loop.run(5)
+        loop.send(ResetEStop(), Enable())
+        after = loop.run(5)
+    finally:
+        loop.close()
+    estop = loop.events[0]
+    assert estop == {"event": "estop", "tick": 0, "reason": "worker restarted after a test"}
+    assert (samples[:, FIELD["flags"]].astype(int) & FLAG_ESTOP).all()
+    assert (samples[:, FIELD["effort"]] == 0.0).all()
+    rejected = [e for e in loop.events if e["event"] == "rejected"]
+    assert len(rejected) == 1 and "E-stop latched (worker restarted" in rejected[0]["reason"]
+    assert not (after[-1:, FIELD["flags"]].astype(int) & FLAG_ESTOP).any()
