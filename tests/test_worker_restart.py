@@ -108,10 +108,11 @@ def test_a_killed_worker_is_restarted_latched_and_a_run_works_after_a_reset(back
     assert restart_ms < 5000.0  # the issue's bar
 
 
-def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why():
+@pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
+def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why(backend):
     """Without a spare: each restart spawns (the cold path, timed for the figures)."""
     now = [100.0]  # frozen: the four deaths fall within the 60 s window
-    worker, _ = worker_for("sim", RestartPolicy(clock=lambda: now[0]))
+    worker, _ = worker_for(backend, RestartPolicy(clock=lambda: now[0]))
     worker.start()
     try:
         cold_ms = [kill_and_wait_for_restart(worker, n)[0] for n in (1, 2, 3)]
@@ -124,7 +125,7 @@ def test_four_deaths_within_the_window_stop_the_restarts_and_the_status_says_why
         status = worker.status()
     finally:
         worker.stop()
-    FIGURES["worker SIGKILL (sim): new worker's first sample (no spare, spawned)"] = {
+    FIGURES[f"worker SIGKILL ({backend}): new worker's first sample (no spare, spawned)"] = {
         "restart_ms": [round(ms, 1) for ms in cold_ms]
     }
     assert death.startswith("4 worker deaths within 60 s")
