@@ -103,7 +103,7 @@ class Lab:
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
-            "worker_restarts": state.get("worker_restarts", 0),  # part "super" (issue 10)
+            "worker_restarts": state["worker_restarts"],  # part "super" (issue 10)
             "homing": state["homing"],
             "holding": state["holding"],
             "recovery": state["recovery"],

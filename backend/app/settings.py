@@ -66,7 +66,10 @@ class Settings(BaseSettings):
     """The longest hold at a run's normal end (the run's controller until the arm is still)."""
     home_timeout_s: float = Field(default=15.0, gt=0.0, le=120.0)
     """How long `POST /api/home` may take before a 504 (part runs, issue 10)."""
-    lease_ttl_s: float = Field(default=60.0, gt=0.0)
+    lease_ttl_s: float = Field(default=15.0, gt=0.0)
+    """The control lease expires this long after its last use (the page renews it)."""
+    worker_spare: bool = True
+    """Keep a spare worker process ready, so a restart after a worker death is quick."""
 
     @field_validator("calibration")
     @classmethod
@@ -148,6 +151,7 @@ class Settings(BaseSettings):
             watchdog_s=self.watchdog_ms / 1000.0,
             oscillation_watchdog=self.oscillation_watchdog,
             run_hold_s=self.run_hold_s,
+            spare_worker=self.worker_spare,
         )
 
 

@@ -177,6 +177,9 @@ class LoopCore:
         lsb = 2.0 / 2**ADC_BITS
         self._base_limit_v = ranges[2] * (1.0 - SATURATED_CODES * lsb)
         self._second_limit_v = ranges[3] * (1.0 - SATURATED_CODES * lsb)
+        # A restarted worker (the supervisor's, after a death) starts latched.
+        if config.start_estop_reason is not None:
+            self.trip(config.start_estop_reason)
 
     @property
     def controller_name(self) -> str | None:

@@ -13,7 +13,9 @@
 A supervisor thread (every `poll_s`, and at once when the process ends) drains the
 worker's events, assembles runs from the ring, and checks that the process lives. If it
 died, the backend opens the DAQ's safe path itself (open zeroes the outputs, close zeroes
-them again), aborts the active run with the data that arrived, and reports it in `status()`.
+them again), aborts the active run with the data that arrived, reports it in `status()`,
+and starts a new worker on the same ring with the E-stop latched (`worker restarted after
+<cause>`), unless more than `MAX_DEATHS` deaths came within `DEATH_WINDOW_S`.
 """
 
 from __future__ import annotations
@@ -24,9 +26,12 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import queue
+import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from backend.control.homing import HOME_TIMEOUT_S
@@ -52,6 +57,42 @@ log = logging.getLogger(__name__)
 STATUS_TIMING_WINDOW_S = 10.0
 HOME_REPORT_MARGIN_S = 5.0
 """How long past a Home's timeout `home` waits for the worker's report."""
+RESTART_TIMEOUT_S = 30.0
+"""How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
+SPARE_DELAY_S = 30.0
+"""A spare's imports (~2 s of CPU) wait this long after a worker is ready: they never
+compete with a start-up or a plant switch's (a loaded 2-core machine felt them)."""
+MAX_DEATHS = 3
+DEATH_WINDOW_S = 60.0
+
+
+class RestartPolicy:
+    """Restart after a worker death unless it is the (`max_deaths` + 1)-th within `window_s`
+    seconds of `clock`."""
+
+    def __init__(
+        self,
+        max_deaths: int = MAX_DEATHS,
+        window_s: float = DEATH_WINDOW_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.max_deaths = max_deaths
+        self.window_s = window_s
+        self._clock = clock
+        self._deaths: deque[float] = deque()
+
+    def refusal(self) -> str | None:
+        """Record a death now; None if a restart may follow, else why not."""
+        now = self._clock()
+        self._deaths.append(now)
+        while now - self._deaths[0] > self.window_s:
+            self._deaths.popleft()
+        if len(self._deaths) <= self.max_deaths:
+            return None
+        return (
+            f"{len(self._deaths)} worker deaths within {self.window_s:g} s (more than"
+            f" {self.max_deaths}): not restarted again; restart flexlab"
+        )
 
 
 class WorkerStartupError(RuntimeError):
@@ -63,7 +104,10 @@ class HardwareWorker:
 
     `safe_daq` builds the (unopened) DAQ the backend opens to zero the outputs when the
     worker died; by default the configured backend. It is built at `start`, so the death
-    path only opens and closes it.
+    path only opens and closes it. After a death a new worker process is started on the
+    same ring, E-stop latched, as `restart_policy` allows (default: `RestartPolicy()`);
+    with `WorkerConfig.spare_worker` a spare process, started `spare_delay_s` after a
+    worker is ready (not to compete with a start-up), becomes it at once.
     """
 
     def __init__(
@@ -72,11 +116,14 @@ class HardwareWorker:
         safe_daq: Callable[[], Daq] | None = None,
         start_method: str = "spawn",
         poll_s: float = 0.02,
+        restart_policy: RestartPolicy | None = None,
+        spare_delay_s: float = SPARE_DELAY_S,
     ) -> None:
         self.config = config
         self._safe_daq = safe_daq or (lambda: create_daq(config.backend, config.daq))
         self._context = multiprocessing.get_context(start_method)
         self._poll_s = poll_s
+        self._restart_policy = restart_policy or RestartPolicy()
         self._preparer = config.command_preparer()
         self._recorder = RunRecorder(config.period_s)
         self._run_ids = itertools.count(1)
@@ -84,6 +131,9 @@ class HardwareWorker:
         self._changed = threading.Condition(self._lock)
         self._ring: SampleRing | None = None
         self._process = None
+        self._spare: tuple[Any, Any, Any, Any] | None = None
+        self._spare_due: float | None = None
+        self._spare_delay_s = spare_delay_s
         self._thread: threading.Thread | None = None
         self._stopping = False
         self._read_index = 0
@@ -97,51 +147,112 @@ class HardwareWorker:
             raise RuntimeError("the hardware worker is already started")
         self._safe = self._safe_daq()  # built now (touches nothing): the death path only opens
         self._ring = SampleRing.create(self.config.ring_capacity)
-        self._commands = self._context.Queue()
-        self._events = self._context.Queue()
-        self._process = self._context.Process(
-            target=worker_main,
-            args=(self.config, self._ring.name, self._commands, self._events, os.getpid()),
-            name="flexlab-hardware-worker",
-            daemon=True,
-        )
-        self._state = {"estop_reason": None, "controller": None, "gains": {}, "reference": None}
-        self._process.start()
+        try:
+            self._spawn(self.config, timeout_s, {})
+        except WorkerStartupError:
+            self._cleanup()
+            raise
+        self._thread = threading.Thread(target=self._supervise, name="worker-supervisor")
+        self._thread.daemon = True
+        self._thread.start()
+
+    def _spawn(self, config: WorkerConfig, timeout_s: float, kept: dict[str, Any]) -> None:
+        """Start a worker process on the ring with new queues and wait for its "ready";
+        the state starts afresh but for `kept`. WorkerStartupError if it does not start (the
+        process is killed, its queues are left for `_cleanup` / `_close_queues`)."""
+        spare, self._spare = self._spare, None
+        from_spare = spare is not None and spare[0].is_alive()
+        if from_spare:  # imported already (or importing): it starts at once
+            process, commands, events, _ = spare
+            commands.put(config)
+        else:
+            if spare is not None:
+                _close(spare[1:3])
+            commands, events = self._context.Queue(), self._context.Queue()
+            process = self._context.Process(
+                target=worker_main,
+                args=(config, self._ring.name, commands, events, os.getpid()),
+                name="flexlab-hardware-worker",
+                daemon=True,
+            )
+        with self._lock:
+            self._commands, self._events, self._process = commands, events, process
+            self._state = {
+                "estop_reason": config.start_estop_reason,
+                "controller": None,
+                "gains": {},
+                "reference": None,
+                **kept,
+            }
+        if not from_spare:
+            process.start()
         deadline = time.monotonic() + timeout_s
-        while "ready" not in self._state:
+        while "ready" not in self._state and not self._stopping:
             remaining = deadline - time.monotonic()
             try:
-                event = self._events.get(timeout=max(min(remaining, 0.1), 0.0))
+                event = events.get(timeout=max(min(remaining, 0.1), 0.0))
             except queue.Empty:
                 event = None
             if event is not None:
                 self._handle(event)
-            if "startup_error" in self._state or (not self._process.is_alive() and event is None):
-                error = self._state.get("startup_error", "the worker process exited at start-up")
-                self._cleanup()
-                raise WorkerStartupError(error)
+            if "startup_error" in self._state or (not process.is_alive() and event is None):
+                process.kill()
+                raise WorkerStartupError(
+                    self._state.get("startup_error", "the worker process exited at start-up")
+                )
             if remaining <= 0.0:
-                self._process.kill()
-                self._cleanup()
+                process.kill()
                 raise WorkerStartupError(f"the worker did not start within {timeout_s:g} s")
-        self._thread = threading.Thread(target=self._supervise, name="worker-supervisor")
-        self._thread.daemon = True
-        self._thread.start()
+        if config.spare_worker:
+            self._spare_due = time.monotonic() + self._spare_delay_s
+
+    def _start_spare(self) -> tuple[Any, Any, Any, Any]:
+        """A spare worker process (its queues, and the event it sets once imported): it
+        waits for the config of a restart, so a restart does not wait for a spawn and its
+        imports."""
+        commands, events = self._context.Queue(), self._context.Queue()
+        ready = self._context.Event()
+        process = self._context.Process(
+            target=spare_main,
+            args=(
+                self._ring.name,
+                commands,
+                events,
+                os.getpid(),
+                self.config.parent_check_s,
+                ready,
+            ),
+            name="flexlab-hardware-worker-spare",
+            daemon=True,
+        )
+        process.start()
+        return process, commands, events, ready
+
+    @property
+    def spare_ready(self) -> bool:
+        """Whether a spare worker process is imported and waiting (`spare_worker`)."""
+        spare = self._spare
+        return spare is not None and spare[3].is_set() and spare[0].is_alive()
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Ask the worker to stop (outputs zeroed, active run aborted), wait, clean up."""
         if self._process is None:
             return
         self._stopping = True
+        if self._thread is not None:  # it ends at its next poll (or mid-restart)
+            self._thread.join(timeout_s)
         self._commands.put(SHUTDOWN)
         self._process.join(timeout_s)
         if self._process.is_alive():
             self._process.kill()
             self._process.join(timeout_s)
-        if self._thread is not None:
-            self._thread.join(timeout_s)
         self._drain()
         self._cleanup()
+        spare, self._spare = self._spare, None
+        if spare is not None:  # it holds nothing (no DAQ, no ring): killed, not waited for
+            spare[0].kill()
+            spare[0].join(timeout_s)
+            _close(spare[1:3])
 
     def __enter__(self) -> HardwareWorker:
         self.start()
@@ -235,10 +346,11 @@ class HardwareWorker:
 
     def status(self) -> dict[str, Any]:
         """Backend, liveness, E-stop, enabled, controller and gains, reference, active run,
-        timing of the last `STATUS_TIMING_WINDOW_S`, notices, and a worker death if any."""
+        timing of the last `STATUS_TIMING_WINDOW_S`, notices, the last worker death if any
+        (`restarts_stopped` says why no new worker was started) and the restarts so far."""
         if self._ring is None:
             raise RuntimeError("the hardware worker is not started")
-        alive = self._process.is_alive()
+        alive = self._process.is_alive() and "ready" in self._state  # a restart: not yet
         recent = self._ring.latest(round(STATUS_TIMING_WINDOW_S / self.config.period_s))
         flags = int(recent.data[-1, FIELD["flags"]]) if len(recent.data) else 0
         newest = int(recent.data[-1, FIELD["tick"]]) if len(recent.data) else -1
@@ -266,20 +378,56 @@ class HardwareWorker:
             "homing": state.get("homing", False),
             "holding": state.get("holding", False),
             "recovery": state.get("recovery"),
+            "worker_restarts": state.get("restarts", 0),
         }
 
     # -- supervision ---------------------------------------------------------------------
 
     def _supervise(self) -> None:
-        """Drain every `poll_s`; the process's sentinel wakes it at once when it dies."""
-        sentinel = self._process.sentinel
+        """Drain every `poll_s`; the process's sentinel wakes it at once when it dies. After a
+        death: zero, abort the run, and restart the worker while the policy allows it."""
         while not self._stopping:
             if not self._process.is_alive():
-                if not self._stopping:
-                    self._worker_died()  # zeroes first, then drains
-                return
+                if self._stopping:
+                    return
+                reason = self._worker_died()  # zeroes first, then drains
+                if not self._restart(reason):
+                    return
+                continue
             self._drain()
-            multiprocessing.connection.wait([sentinel], self._poll_s)
+            if self._spare_due is not None and time.monotonic() >= self._spare_due:
+                self._spare, self._spare_due = self._start_spare(), None
+            multiprocessing.connection.wait([self._process.sentinel], self._poll_s)
+
+    def _restart(self, death: str) -> bool:
+        """A new worker on the same ring (the live stream reads on), E-stop latched with
+        `worker restarted after <death>`, the live controller selected again; False when the
+        policy refuses or the new worker does not start (the status says why)."""
+        refusal = self._restart_policy.refusal()
+        with self._lock:
+            old = dict(self._state)
+        if refusal is None:
+            self._close_queues()
+            config = replace(self.config, start_estop_reason=f"worker restarted after {death}")
+            kept = {"worker_death": old["worker_death"], "restarts": old.get("restarts", 0) + 1}
+            try:
+                self._spawn(config, RESTART_TIMEOUT_S, kept)
+            except WorkerStartupError as exc:
+                refusal = f"the restart failed: {exc}"
+        if refusal is not None:
+            with self._changed:
+                self._state["worker_death"] = {**old["worker_death"], "restarts_stopped": refusal}
+                self._state["restarts"] = old.get("restarts", 0)  # a failed one is none
+                self._changed.notify_all()
+            log.error("hardware worker not restarted: %s", refusal)
+            return False
+        log.warning("hardware worker restarted (pid %s), E-stop latched", self.pid)
+        if old["controller"] is not None:
+            try:
+                self.command(SelectController(old["controller"], old["gains"]))
+            except (RuntimeError, ValueError) as exc:  # dead again: the next loop sees it
+                log.error("the live controller was not selected again: %s", exc)
+        return True
 
     def _drain(self) -> None:
         """Events, then every new sample, into the recorder and the state."""
@@ -340,8 +488,9 @@ class HardwareWorker:
             self._recorder.feed_event(event)
             self._changed.notify_all()
 
-    def _worker_died(self) -> None:
-        """Zero the outputs through the DAQ ourselves; abort the run; report."""
+    def _worker_died(self) -> str:
+        """Zero the outputs through the DAQ ourselves; abort the run; report; the death's
+        reason."""
         code = self._process.exitcode
         try:
             with self._safe:
@@ -350,10 +499,14 @@ class HardwareWorker:
         except DaqError as exc:
             zeroed, error = False, str(exc)
         self._drain()
-        reason = f"hardware worker died (exit code {code})"
+        cause = f"exit code {code}"
+        if code is not None and code < 0:
+            cause += f", {signal.Signals(-code).name}"
+        reason = f"hardware worker died ({cause})"
         with self._changed:
             self._recorder.abort_active(reason)
             self._state["worker_death"] = {
+                "reason": reason,
                 "exit_code": code,
                 "outputs_zeroed_by_backend": zeroed,
                 "zeroing_error": error,
@@ -362,18 +515,50 @@ class HardwareWorker:
         log.error(
             "%s; outputs %s", reason, "zeroed by the backend" if zeroed else f"NOT zeroed: {error}"
         )
+        return reason
 
     def _cleanup(self) -> None:
-        for q in (self._commands, self._events):
-            q.close()
-            q.cancel_join_thread()
-        # Dropped, so their semaphores are unlinked now, not left to exit handlers that a
-        # signal-terminated server (uvicorn re-raises SIGTERM) never runs.
-        self._commands = self._events = None
+        self._close_queues()
         if self._ring is not None:
             self._ring.close()
         self._process = None
         self._ring = None
+
+    def _close_queues(self) -> None:
+        _close((self._commands, self._events))
+        # Dropped, so their semaphores are unlinked now, not left to exit handlers that a
+        # signal-terminated server (uvicorn re-raises SIGTERM) never runs.
+        self._commands = self._events = None
+
+
+def _close(queues: tuple[Any, ...]) -> None:
+    for q in queues:
+        q.close()
+        q.cancel_join_thread()
+
+
+def spare_main(
+    ring_name: str,
+    commands: Any,
+    events: Any,
+    parent_pid: int,
+    parent_check_s: float,
+    ready: Any,
+) -> None:
+    """Entry point of a spare worker process (imported: `ready` is set): its first message
+    is the WorkerConfig to run the worker with (`worker_main`); the backend's death ends it
+    (it never opened the DAQ)."""
+    ready.set()
+    while os.getppid() == parent_pid:
+        try:
+            message = commands.get(timeout=parent_check_s)
+        except queue.Empty:
+            continue
+        except KeyboardInterrupt:  # the terminal's Ctrl-C: the backend stops it
+            continue
+        if isinstance(message, WorkerConfig):
+            worker_main(message, ring_name, commands, events, parent_pid)
+        return
 
 
 def outputs_enabled(
