@@ -7,9 +7,10 @@ const LEASE_KEY = "flexlab.leaseId";
 const tokenListeners = new Set();
 
 export class ApiError extends Error {
-  constructor(status, message) {
+  constructor(status, message, body = null) {
     super(message);
     this.status = status;
+    this.body = body; // the error body: a 409 "predicted unstable" carries its `analysis`
   }
 }
 
@@ -88,7 +89,7 @@ export async function api(method, path, body) {
     response = await send(method, path, body);
   }
   const payload = response.status === 204 ? null : await response.json().catch(() => null);
-  if (!response.ok) throw new ApiError(response.status, errorMessage(response.status, payload));
+  if (!response.ok) throw new ApiError(response.status, errorMessage(response.status, payload), payload);
   return payload;
 }
 

@@ -58,6 +58,21 @@ export class GainSliders {
     this.show(values, { force: true });
   }
 
+  /** The values the number boxes show, by gain name. */
+  values() {
+    return Object.fromEntries(
+      [...this.rows].map(([name, { number }]) => [name, Number(number.value)]),
+    );
+  }
+
+  /** Disables (or enables) every slider and box: in recovery no gain may change. */
+  setDisabled(disabled) {
+    for (const { slider, number } of this.rows.values()) {
+      slider.disabled = disabled;
+      number.disabled = disabled;
+    }
+  }
+
   /** Shows live gain values; a gain whose inputs have focus is left as the operator has it. */
   show(values, { force = false } = {}) {
     for (const [name, { slider, number, range }] of this.rows) {

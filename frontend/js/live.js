@@ -1,10 +1,13 @@
-// Live page: the four signals of the stream in a scrolling window, controller and gains
-// applied live, runs started and stopped, loop health and connection state.
+// Live page: the four signals of the stream in a scrolling window (paused: zoom and a
+// cursor), controller and gains applied live with their pre-flight verdict, presets, runs
+// started and stopped, Home, loop health and connection state.
 
-import { control, get } from "./api.js";
+import { control, get, post } from "./api.js";
 import { GainSliders } from "./gain-sliders.js";
 import { mountHeader, showEstop } from "./header.js";
 import { connectLive } from "./live-socket.js";
+import { analysisText, preflight, sendConfirmingForce } from "./preflight.js";
+import { formatNumber } from "./run-format.js";
 import { SampleWindow } from "./sample-window.js";
 import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 
@@ -12,44 +15,69 @@ const LONGEST_WINDOW_S = 60;
 const SAMPLE_RATE_HZ = 1 / 0.003;
 const TRACE_COLOR = "#1f6feb";
 const PX_PER_SLICE = 2;
+const PREFLIGHT_DEBOUNCE_MS = 250;
 
 const byId = (id) => document.getElementById(id);
-const message = byId("message");
 
-function report(error) {
+// -- messages ----------------------------------------------------------------------------
+// A message says what the page did or why it could not; one about a state (a run started,
+// the E-stop) goes when that state does.
+
+const message = byId("message");
+let messageTopic = null;
+
+function report(error, topic = null) {
   message.className = "message";
   message.textContent = error?.message ?? String(error);
+  messageTopic = topic;
 }
 
-function inform(text) {
+function inform(text, topic = null) {
   message.className = "message ok";
   message.textContent = text;
+  messageTopic = topic;
 }
 
-mountHeader(report);
+function clearMessage(topics) {
+  if (topics.includes(messageTopic)) {
+    message.textContent = "";
+    messageTopic = null;
+  }
+}
+
+/** Reports an error; one caused by the E-stop goes when the E-stop is reset. */
+const reportRefusal = (error) => report(error, /e-stop/i.test(error?.message) ? "estop" : null);
+
+mountHeader(reportRefusal);
 
 // -- plots -------------------------------------------------------------------------------
+// Live: a static plot of each slice's envelope (cheap to redraw at every frame). Paused:
+// every sample of the window, zoomable, with a cursor reading all four rows.
 
 const samples = new SampleWindow(Math.ceil(LONGEST_WINDOW_S * SAMPLE_RATE_HZ * 1.2));
 const plot = byId("live-plot");
 const layout = signalLayout({ xTitle: "t [s] on the loop clock" });
 const LIVE_PLOT_CONFIG = { ...PLOT_CONFIG, staticPlot: true };
+const PAUSED_PLOT_CONFIG = { ...PLOT_CONFIG, scrollZoom: true };
 const windowInput = byId("window-seconds");
+const pauseButton = byId("plot-pause");
 let windowSeconds = Number(windowInput.value);
 let drawnRevision = -1;
 let drawnWindow = windowSeconds;
 let redraws = 0;
+let paused = false;
 
 windowInput.addEventListener("change", () => {
   const seconds = Number(windowInput.value);
   if (seconds >= 1 && seconds <= LONGEST_WINDOW_S) windowSeconds = seconds;
   else windowInput.value = windowSeconds;
+  if (paused) drawPaused();
 });
 
 Plotly.newPlot(plot, [], layout, LIVE_PLOT_CONFIG);
 
 function draw() {
-  if (samples.revision !== drawnRevision || windowSeconds !== drawnWindow) {
+  if (!paused && (samples.revision !== drawnRevision || windowSeconds !== drawnWindow)) {
     const widthPx = plot.clientWidth - layout.margin.l - layout.margin.r;
     const shownSamples = samples.envelope(windowSeconds, Math.max(1, widthPx / PX_PER_SLICE));
     layout.xaxis.autorange = false;
@@ -70,8 +98,45 @@ function draw() {
 }
 requestAnimationFrame(draw);
 
+/** The window as it is now, every sample (copied: the stream goes on filling the store). */
+function drawPaused() {
+  const { start, end, range } = samples.lastSeconds(windowSeconds);
+  const t = samples.t.slice(start, end);
+  const traces = signalTraces((channel) => ({ x: t, y: samples.values[channel].slice(start, end) }), {
+    color: TRACE_COLOR,
+  });
+  const pausedLayout = signalLayout({ xTitle: "t [s] on the loop clock (paused)" });
+  Object.assign(pausedLayout, { hovermode: "x unified", hoversubplots: "axis", dragmode: "zoom" });
+  Object.assign(pausedLayout.xaxis, {
+    range,
+    autorange: false,
+    showspikes: true,
+    spikemode: "across",
+    spikesnap: "cursor",
+    spikethickness: 1,
+  });
+  Plotly.react(plot, traces, pausedLayout, PAUSED_PLOT_CONFIG);
+  plot.dataset.paused = "true";
+}
+
+pauseButton.addEventListener("click", () => {
+  paused = !paused;
+  pauseButton.textContent = paused ? "Resume" : "Pause";
+  pauseButton.setAttribute("aria-pressed", String(paused));
+  byId("plot-mode").textContent = paused
+    ? "paused: drag to zoom, double-click to zoom out, hover to read the values"
+    : "live";
+  if (paused) {
+    drawPaused();
+  } else {
+    plot.dataset.paused = "false";
+    Plotly.react(plot, [], layout, LIVE_PLOT_CONFIG);
+    drawnRevision = -1;
+  }
+});
+
 setInterval(() => {
-  byId("health-redraws").textContent = `${redraws} /s`;
+  byId("health-redraws").textContent = paused ? "paused" : `${redraws} /s`;
   redraws = 0;
 }, 1000);
 
@@ -98,6 +163,7 @@ function formatMs(value) {
 let liveStatus = null;
 
 function onStatus(status) {
+  const previous = liveStatus;
   liveStatus = status;
   showEstop(status.estop, status.estop_reason);
   byId("health-backend").textContent = status.backend;
@@ -108,8 +174,13 @@ function onStatus(status) {
     : `dead${status.worker_death ? `: ${status.worker_death.reason ?? ""}` : ""}`;
   byId("health-lateness").textContent = formatMs(status.timing?.lateness_p99_ms);
   byId("health-overruns").textContent = status.timing?.overruns ?? "–";
+  if (previous && status.estop !== previous.estop) {
+    // A latched E-stop ends what "run N started" said; a reset ends the E-stop's errors.
+    clearMessage(status.estop ? ["run"] : ["estop", "run"]);
+  }
   showController(status.controller);
   showRun(status.active_run);
+  showLoopState(status);
 }
 
 connectLive({
@@ -120,7 +191,7 @@ connectLive({
   },
 });
 
-// -- controller and gains ----------------------------------------------------------------
+// -- controller, gains, pre-flight ---------------------------------------------------------
 
 const typeSelect = byId("controller-type");
 const sliders = new GainSliders(byId("gains"), changeGain);
@@ -133,21 +204,39 @@ let gainRequest = null;
 function changeGain(name, value) {
   pendingGains[name] = value;
   gainRequest ??= sendPendingGains();
+  schedulePreflight();
 }
 
 async function sendPendingGains() {
   while (Object.keys(pendingGains).length > 0) {
     const body = { ...pendingGains };
     for (const name of Object.keys(body)) delete pendingGains[name];
+    const what = Object.entries(body)
+      .map(([name, value]) => `${name} ${formatNumber(value)}`)
+      .join(", ");
     try {
-      const applied = await control("PATCH", "/api/controller/gains", body);
-      inform(`${applied.type} gains applied`);
+      const applied = await sendConfirmingForce(what, (force) =>
+        control("PATCH", "/api/controller/gains", force ? { ...body, force } : body),
+      );
+      if (applied) {
+        inform(`${applied.type} gains applied`);
+        sliders.show(applied.gains, { force: true });
+      } else {
+        inform(`${what} not applied`);
+        sliders.show(liveStatus?.controller?.gains, { force: true });
+      }
     } catch (error) {
-      report(error);
+      reportRefusal(error);
       sliders.show(liveStatus?.controller?.gains, { force: true });
     }
   }
   gainRequest = null;
+  schedulePreflight();
+}
+
+/** Resolves once every gain typed or moved so far has been answered by the server. */
+async function gainsSent() {
+  while (gainRequest !== null) await gainRequest;
 }
 
 function showController(controller) {
@@ -156,19 +245,139 @@ function showController(controller) {
     shownType = controller.type;
     typeSelect.value = controller.type;
     sliders.build(gainRanges[controller.type], controller.gains);
+    schedulePreflight();
   } else if (gainRequest === null) {
     sliders.show(controller.gains);
   }
+  showLqrGain(controller);
 }
 
-typeSelect.addEventListener("change", async () => {
+async function selectController(spec, what) {
+  const selected = await sendConfirmingForce(what, (force) =>
+    control("PUT", "/api/controller", force ? { ...spec, force } : spec),
+  );
+  if (selected === null) {
+    inform(`${what} not applied`);
+    typeSelect.value = shownType;
+    return;
+  }
+  inform(`${what} applied`);
+  shownType = null; // rebuilt with the gains selected
+  showController(selected);
+}
+
+typeSelect.addEventListener("change", () => {
+  selectController({ type: typeSelect.value }, `controller ${typeSelect.value}`).catch((error) => {
+    reportRefusal(error);
+    typeSelect.value = shownType;
+  });
+});
+
+// The verdict of the gains as shown, beside them: sent a moment after they stop changing,
+// only the newest answer shown.
+const verdictBox = byId("preflight");
+let preflightTimer = null;
+let preflightSequence = 0;
+
+function schedulePreflight() {
+  clearTimeout(preflightTimer);
+  preflightTimer = setTimeout(runPreflight, PREFLIGHT_DEBOUNCE_MS);
+}
+
+async function runPreflight() {
+  if (shownType === null) return;
+  const sequence = ++preflightSequence;
+  let result;
   try {
-    const selected = await control("PUT", "/api/controller", { type: typeSelect.value });
-    inform(`controller ${selected.type} selected`);
-    showController(selected);
+    result = await preflight(sliders.values());
+  } catch (error) {
+    result = { verdict: "not analysable", detail: error.message, analysis: null };
+  }
+  if (sequence !== preflightSequence) return;
+  verdictBox.className = `verdict ${result.verdict === "stable" ? "ok" : result.verdict === "predicted unstable" ? "bad" : "warn"}`;
+  verdictBox.dataset.verdict = result.verdict;
+  const analysis = analysisText(result.analysis);
+  verdictBox.textContent =
+    result.verdict === "stable"
+      ? `pre-flight: stable · ${analysis}`
+      : `pre-flight: ${result.detail || result.verdict}${analysis ? ` · ${analysis}` : ""}`;
+}
+
+// The LQR's state feedback: the K applied, or the one it designed on the plant's model.
+const kBox = byId("lqr-k");
+let shownK = null;
+
+function showLqrGain(controller) {
+  kBox.hidden = controller.type !== "lqr";
+  if (controller.type !== "lqr") {
+    shownK = null;
+    return;
+  }
+  const model = liveStatus?.plant ?? "thesis:0";
+  const key = controller.gains.K ? JSON.stringify(controller.gains.K) : `designed ${model}`;
+  if (key === shownK) return;
+  shownK = key;
+  if (controller.gains.K) {
+    writeK(controller.gains.K, "applied K");
+  } else {
+    kBox.textContent = `K: designed by the live LQR (Eq 4-4) on ${model}`;
+    post("/api/design/lqr", { model })
+      .then((design) => {
+        if (shownK === key) writeK(design.K, `K designed (Eq 4-4) on ${model}`);
+      })
+      .catch(() => {});
+  }
+}
+
+function writeK(K, title) {
+  kBox.textContent = `${title}: [${K.map((k) => formatNumber(k)).join(", ")}]`;
+  kBox.dataset.k = JSON.stringify(K);
+}
+
+// -- presets -----------------------------------------------------------------------------
+
+const presetSelect = byId("preset-select");
+let presets = [];
+
+async function loadPresets(selectName = null) {
+  presets = await get("/api/presets");
+  presetSelect.replaceChildren(
+    ...presets.map((p) => new Option(`${p.name} (${p.controller_type})`, String(p.id))),
+  );
+  if (selectName !== null) {
+    presetSelect.value = String(presets.find((p) => p.name === selectName)?.id ?? "");
+  }
+  byId("preset-apply").disabled = presets.length === 0 || inRecovery();
+}
+
+byId("preset-apply").addEventListener("click", async () => {
+  const preset = presets.find((p) => String(p.id) === presetSelect.value);
+  if (!preset) return;
+  try {
+    await gainsSent();
+    await selectController({ type: preset.controller_type, ...preset.gains }, `preset ${preset.name}`);
+  } catch (error) {
+    reportRefusal(error);
+  }
+});
+
+byId("preset-save").addEventListener("click", async () => {
+  const nameInput = byId("preset-name");
+  const name = nameInput.value.trim();
+  if (!name) {
+    report("preset name: enter a name to save the live gains under");
+    nameInput.focus();
+    return;
+  }
+  try {
+    await gainsSent();
+    const live = await get("/api/controller");
+    await post("/api/presets", { name, controller_type: live.type, gains: live.gains });
+    await loadPresets(name);
+    nameInput.value = "";
+    inform(`preset ${name} saved (${live.type})`);
   } catch (error) {
     report(error);
-    typeSelect.value = shownType;
   }
 });
 
@@ -178,24 +387,114 @@ async function loadControllers() {
   typeSelect.replaceChildren(
     ...controllers.map((c) => new Option(c.type.toUpperCase(), c.type)),
   );
-  showController((await get("/api/status")).controller);
+  const status = await get("/api/status");
+  liveStatus ??= status;
+  showController(status.controller);
 }
 
-// -- runs --------------------------------------------------------------------------------
+// -- runs, Home, the loop's state --------------------------------------------------------
 
 const startButton = byId("run-start");
 const stopButton = byId("run-stop");
+const homeButton = byId("home");
 const referenceType = byId("reference-type");
 const periodInput = byId("reference-period");
+const runState = byId("run-state");
 let activeRunId = null;
+let activeRunLabel = null;
+let homeRequest = false;
+const startAngles = new Map();
+
+const inRecovery = () => Boolean(liveStatus?.recovery);
+
+function angleText(runId) {
+  const angle = startAngles.get(runId);
+  return angle === undefined || angle === null ? "" : `, started at ${formatNumber(angle)}°`;
+}
+
+/** Asks for the stored run until it has its first sample's angle. */
+async function fetchStartAngle(runId) {
+  if (startAngles.get(runId) !== undefined) return;
+  startAngles.set(runId, null);
+  try {
+    const run = await get(`/api/runs/${runId}`);
+    if (run.start_angle_deg === null || run.start_angle_deg === undefined) {
+      startAngles.delete(runId);
+    } else {
+      startAngles.set(runId, run.start_angle_deg);
+    }
+  } catch {
+    startAngles.delete(runId);
+  }
+}
 
 function showRun(activeRun) {
+  const ended = activeRunId !== null && activeRun?.id !== activeRunId ? activeRunId : null;
   activeRunId = activeRun?.id ?? null;
-  startButton.disabled = activeRunId !== null;
-  stopButton.disabled = activeRunId === null;
-  byId("run-state").textContent = activeRun
-    ? `run ${activeRun.id}${activeRun.label ? ` “${activeRun.label}”` : ""} running`
-    : "";
+  activeRunLabel = activeRun?.label ?? null;
+  if (ended !== null) reportEnd(ended);
+  if (activeRunId !== null) {
+    fetchStartAngle(activeRunId);
+    const homing = liveStatus?.homing ? ", homing first" : "";
+    runState.textContent = `run ${activeRunId}${activeRunLabel ? ` “${activeRunLabel}”` : ""} running${homing}${angleText(activeRunId)}`;
+  } else if (ended === null && !runState.dataset.endedRun) {
+    runState.textContent = "";
+  }
+  updateControls();
+}
+
+/** Says how the run that just ended ended, where it started, and forgets "run N started". */
+async function reportEnd(runId) {
+  runState.dataset.endedRun = String(runId);
+  try {
+    const run = await get(`/api/runs/${runId}`);
+    startAngles.set(runId, run.start_angle_deg ?? null);
+    const text = `run ${runId} ${run.status}${run.reason ? `: ${run.reason}` : ""}${angleText(runId)}`;
+    runState.textContent = text;
+    if (messageTopic === "run") {
+      if (run.status === "aborted") report(text, "run-end");
+      else inform(text, "run-end");
+    }
+  } catch (error) {
+    report(error);
+  }
+}
+
+const LOOP_STATES = {
+  homing: "Homing: bringing the arm to 0° (≤ 2 A).",
+  holding: "Holding the run's final reference until the arm is still.",
+};
+
+function showLoopState(status) {
+  const box = byId("loop-state");
+  let text = "";
+  if (status.recovery) {
+    text = `Recovery: ${status.recovery}. Only Home is allowed: it brings the arm back inside the soft limits (≤ 1 A).`;
+  } else if (status.homing) {
+    text = LOOP_STATES.homing;
+  } else if (status.holding) {
+    text = LOOP_STATES.holding;
+  }
+  box.hidden = text === "";
+  box.textContent = text;
+  box.className = `loop-state${status.recovery ? " recovery" : ""}`;
+  box.dataset.state = status.recovery ? "recovery" : status.homing ? "homing" : status.holding ? "holding" : "";
+  updateControls();
+}
+
+/** Which controls act now: in recovery only Home; during a run Stop; else Start and Home. */
+function updateControls() {
+  const recovery = inRecovery();
+  const estop = Boolean(liveStatus?.estop);
+  const running = activeRunId !== null;
+  const homing = homeRequest || Boolean(liveStatus?.homing);
+  startButton.disabled = recovery || estop || running || homing;
+  stopButton.disabled = recovery || !running;
+  homeButton.disabled = (estop && !recovery) || running || homing;
+  typeSelect.disabled = recovery;
+  sliders.setDisabled(recovery);
+  for (const id of ["preset-save", "preset-select"]) byId(id).disabled = recovery;
+  byId("preset-apply").disabled = recovery || presets.length === 0;
 }
 
 referenceType.addEventListener("change", () => {
@@ -203,44 +502,92 @@ referenceType.addEventListener("change", () => {
 });
 periodInput.disabled = referenceType.value === "step";
 
-startButton.addEventListener("click", async () => {
-  const reference = {
-    type: referenceType.value,
-    amplitude_deg: Number(byId("reference-amplitude").value),
-    period_s: referenceType.value === "step" ? null : Number(periodInput.value),
+/** The number typed in `id`, or an Error naming the field (an empty box is not a 0). */
+function numberIn(id, name, check = () => true, rule = "a number") {
+  const input = byId(id);
+  const value = Number(input.value);
+  if (input.value.trim() === "" || !Number.isFinite(value) || !check(value)) {
+    input.focus();
+    throw new Error(`${name}: enter ${rule}${input.value.trim() === "" ? " (the box is empty)" : ""}`);
+  }
+  return value;
+}
+
+function runRequest() {
+  const periodic = referenceType.value !== "step";
+  return {
+    reference: {
+      type: referenceType.value,
+      amplitude_deg: numberIn("reference-amplitude", "amplitude", () => true, "the amplitude in degrees"),
+      period_s: periodic ? numberIn("reference-period", "period", (v) => v > 0, "a period > 0 s") : null,
+    },
+    duration_s: numberIn("run-duration", "duration", (v) => v > 0 && v <= 3600, "a duration in (0, 3600] s"),
+    label: byId("run-label").value.trim() || null,
+    tags: byId("run-tags")
+      .value.split(",")
+      .map((tag) => tag.trim())
+      .filter(Boolean),
+    home_first: byId("home-first").checked,
   };
-  const controller = liveStatus?.controller;
-  const label = byId("run-label").value.trim();
-  if (!controller) {
-    report("no controller selected yet");
+}
+
+startButton.addEventListener("click", async () => {
+  let body;
+  try {
+    body = runRequest();
+  } catch (error) {
+    report(error);
     return;
   }
   try {
-    const run = await control("POST", "/api/runs", {
-      controller: { type: controller.type, ...controller.gains },
-      reference,
-      duration_s: Number(byId("run-duration").value),
-      label: label || null,
-      tags: byId("run-tags")
-        .value.split(",")
-        .map((tag) => tag.trim())
-        .filter(Boolean),
-    });
-    inform(`run ${run.id} started`);
-    showRun({ id: run.id, label: run.label });
+    // The run uses the live controller: the gains typed before Start reach it first.
+    await gainsSent();
+    const run = await sendConfirmingForce("the live controller", (force) =>
+      control("POST", "/api/runs", force ? { ...body, force } : body),
+    );
+    if (run === null) {
+      inform("run not started");
+      return;
+    }
+    delete runState.dataset.endedRun;
+    inform(`run ${run.id} started${body.home_first ? " (homing first)" : ""}`, "run");
+    if (run.start_angle_deg !== undefined && run.start_angle_deg !== null) {
+      startAngles.set(run.id, run.start_angle_deg);
+    }
+    if (activeRunId !== run.id) showRun({ id: run.id, label: run.label });
   } catch (error) {
-    report(error);
+    reportRefusal(error);
   }
 });
 
 stopButton.addEventListener("click", async () => {
   try {
     const run = await control("POST", `/api/runs/${activeRunId}/stop`);
-    inform(`run ${run.id} ${run.status}`);
+    inform(`run ${run.id} ${run.status}`, "run");
     showRun(null);
   } catch (error) {
-    report(error);
+    reportRefusal(error);
+  }
+});
+
+homeButton.addEventListener("click", async () => {
+  homeRequest = true;
+  updateControls();
+  inform("homing: bringing the arm to 0°…", "home");
+  try {
+    const home = await control("POST", "/api/home");
+    inform(
+      `home: ${formatNumber(home.angle_deg)}° at ${formatNumber(home.speed_rad_s)} rad/s after ${formatNumber(home.elapsed_s)} s`,
+      "home",
+    );
+  } catch (error) {
+    report(`home refused: ${error.message}`, /e-stop/i.test(error.message) ? "estop" : "home");
+  } finally {
+    homeRequest = false;
+    updateControls();
   }
 });
 
 loadControllers().catch(report);
+loadPresets().catch(report);
+
