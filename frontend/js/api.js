@@ -87,6 +87,7 @@ export async function api(method, path, body) {
     const token = await askForToken(hadToken ? "The token was refused." : "");
     if (token === null) throw new ApiError(401, "operator token needed");
     response = await send(method, path, body);
+    if (response.status === 401) forgetToken(); // a wrong token leaves the page a viewer
   }
   const payload = response.status === 204 ? null : await response.json().catch(() => null);
   if (!response.ok) throw new ApiError(response.status, errorMessage(response.status, payload), payload);

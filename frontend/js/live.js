@@ -38,17 +38,12 @@ function inform(text, topic = null) {
   messageTopic = topic;
 }
 
-function clearMessage(topics) {
-  if (topics.includes(messageTopic)) {
-    message.textContent = "";
-    messageTopic = null;
-  }
+function clearMessage() {
+  message.textContent = "";
+  messageTopic = null;
 }
 
-/** Reports an error; one caused by the E-stop goes when the E-stop is reset. */
-const reportRefusal = (error) => report(error, /e-stop/i.test(error?.message) ? "estop" : null);
-
-mountHeader(reportRefusal);
+mountHeader(report);
 
 // -- plots -------------------------------------------------------------------------------
 // Live: a static plot of each slice's envelope (cheap to redraw at every frame). Paused:
@@ -165,6 +160,7 @@ let liveStatus = null;
 function onStatus(status) {
   const previous = liveStatus;
   liveStatus = status;
+  document.body.dataset.statusFrames = Number(document.body.dataset.statusFrames ?? 0) + 1;
   showEstop(status.estop, status.estop_reason);
   byId("health-backend").textContent = status.backend;
   byId("health-worker").textContent = status.worker_alive
@@ -175,8 +171,9 @@ function onStatus(status) {
   byId("health-lateness").textContent = formatMs(status.timing?.lateness_p99_ms);
   byId("health-overruns").textContent = status.timing?.overruns ?? "–";
   if (previous && status.estop !== previous.estop) {
-    // A latched E-stop ends what "run N started" said; a reset ends the E-stop's errors.
-    clearMessage(status.estop ? ["run"] : ["estop", "run"]);
+    // A latched E-stop ends what "run N started" said; a reset ends the errors before it.
+    const isError = message.className === "message" && message.textContent !== "";
+    if (messageTopic === "run" || (!status.estop && isError)) clearMessage();
   }
   showController(status.controller);
   showRun(status.active_run);
@@ -226,7 +223,7 @@ async function sendPendingGains() {
         sliders.show(liveStatus?.controller?.gains, { force: true });
       }
     } catch (error) {
-      reportRefusal(error);
+      report(error);
       sliders.show(liveStatus?.controller?.gains, { force: true });
     }
   }
@@ -268,7 +265,7 @@ async function selectController(spec, what) {
 
 typeSelect.addEventListener("change", () => {
   selectController({ type: typeSelect.value }, `controller ${typeSelect.value}`).catch((error) => {
-    reportRefusal(error);
+    report(error);
     typeSelect.value = shownType;
   });
 });
@@ -357,7 +354,7 @@ byId("preset-apply").addEventListener("click", async () => {
     await gainsSent();
     await selectController({ type: preset.controller_type, ...preset.gains }, `preset ${preset.name}`);
   } catch (error) {
-    reportRefusal(error);
+    report(error);
   }
 });
 
@@ -482,15 +479,15 @@ function showLoopState(status) {
   updateControls();
 }
 
-/** Which controls act now: in recovery only Home; during a run Stop; else Start and Home. */
+/** Which controls act now: in recovery only Home; during a run Stop; else Start and Home
+ *  (with the E-stop latched the server says why they are refused). */
 function updateControls() {
   const recovery = inRecovery();
-  const estop = Boolean(liveStatus?.estop);
   const running = activeRunId !== null;
   const homing = homeRequest || Boolean(liveStatus?.homing);
-  startButton.disabled = recovery || estop || running || homing;
+  startButton.disabled = recovery || running || homing;
   stopButton.disabled = recovery || !running;
-  homeButton.disabled = (estop && !recovery) || running || homing;
+  homeButton.disabled = running || homing;
   typeSelect.disabled = recovery;
   sliders.setDisabled(recovery);
   for (const id of ["preset-save", "preset-select"]) byId(id).disabled = recovery;
@@ -556,7 +553,7 @@ startButton.addEventListener("click", async () => {
     }
     if (activeRunId !== run.id) showRun({ id: run.id, label: run.label });
   } catch (error) {
-    reportRefusal(error);
+    report(error);
   }
 });
 
@@ -566,7 +563,7 @@ stopButton.addEventListener("click", async () => {
     inform(`run ${run.id} ${run.status}`, "run");
     showRun(null);
   } catch (error) {
-    reportRefusal(error);
+    report(error);
   }
 });
 
@@ -581,7 +578,7 @@ homeButton.addEventListener("click", async () => {
       "home",
     );
   } catch (error) {
-    report(`home refused: ${error.message}`, /e-stop/i.test(error.message) ? "estop" : "home");
+    report(`home refused: ${error.message}`, "home");
   } finally {
     homeRequest = false;
     updateControls();

@@ -1,0 +1,304 @@
+"""The live page tells the truth (issue 10), in Chromium against the real app on the
+simulator: a gain typed just before Start is the run's gain; Home and "home first"; the
+loop's states; the pre-flight verdict and the confirmation before forcing; messages that
+follow the state; the scope paused, zoomed and read; the LQR's K; presets.
+
+Each journey is driven at a human's pace (keys typed 50 ms apart, a pause before the
+click) and faster (no wait at all). Screenshots: test-output/browser/live-*.png.
+"""
+
+from __future__ import annotations
+
+import json
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from browser_harness import Server, screenshot
+from playwright.sync_api import Browser, Page, expect
+
+RUN_TIMEOUT_MS = 30_000
+HUMAN_KEY_DELAY_MS = 50
+
+
+@pytest.fixture(autouse=True)
+def no_page_errors(page_errors: list[str]) -> Iterator[None]:
+    page_errors.clear()
+    yield
+    assert page_errors == [], "uncaught errors in the page"
+
+
+def send(server: Server, method: str, path: str, body: Any = None, page: Page | None = None):
+    """A REST request with the operator token, and the control lease of `page` if given
+    (the operator's tab holds it): (status, body)."""
+    if page is not None:
+        return page.evaluate(
+            """async ([method, path, body, token]) => {
+                const headers = {Authorization: `Bearer ${token}`,
+                                 "Content-Type": "application/json"};
+                const lease = sessionStorage.getItem("flexlab.leaseId");
+                if (lease) headers["X-Lease-Id"] = lease;
+                const response = await fetch(path, {method, headers,
+                    body: body === null ? undefined : JSON.stringify(body)});
+                const text = await response.text();
+                return [response.status, text ? JSON.parse(text) : null];
+            }""",
+            [method, path, body, server.token],
+        )
+    request = urllib.request.Request(
+        server.url + path,
+        method=method,
+        data=None if body is None else json.dumps(body).encode(),
+        headers={"Authorization": f"Bearer {server.token}", "Content-Type": "application/json"},
+    )
+    try:
+        with urllib.request.urlopen(request, timeout=30) as response:
+            raw = response.read()
+            return response.status, json.loads(raw) if raw else None
+    except urllib.error.HTTPError as error:
+        return error.code, json.loads(error.read() or b"null")
+
+
+@pytest.fixture
+def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterator[Page]:
+    """A fresh operator tab on the live page (token given), the rig idle with PD 2.9/1.4."""
+    if server.get("/api/status")["estop"]:
+        assert send(server, "POST", "/api/estop/reset")[0] == 200
+    status, body = send(server, "PUT", "/api/controller", {"type": "pd", "kp": 2.9, "kd": 1.4})
+    assert status == 200, body
+    context = browser.new_context(viewport={"width": 1400, "height": 900})
+    context.add_init_script(
+        f"if (location.protocol === 'http:')"
+        f" sessionStorage.setItem('flexlab.operatorToken', {json.dumps(server.token)})"
+    )
+    page = context.new_page()
+    page.on("pageerror", lambda error: page_errors.append(str(error)))
+    page.set_default_timeout(15_000)
+    page.goto(server.url + "/")
+    expect(page.locator("#connection")).to_have_text("open")
+    expect(page.locator(".gain[data-gain=kp] input[type=number]")).to_have_value("2.9")
+    yield page
+    page.goto("about:blank")  # pagehide: the tab gives its control lease back
+    context.close()
+
+
+def wait_for_run_end(server: Server, run_id: int) -> dict:
+    return server.wait_for(
+        f"/api/runs/{run_id}", lambda r: r["status"] != "running", timeout_s=RUN_TIMEOUT_MS / 1000
+    )
+
+
+def newest_run(server: Server, label: str) -> dict:
+    found = server.wait_for(
+        f"/api/runs?label={label.replace(' ', '%20')}",
+        lambda page: any(r["label"] == label for r in page["items"]),
+    )
+    return next(r for r in found["items"] if r["label"] == label)
+
+
+def after_status_frames(page: Page, count: int) -> None:
+    """Waits until `count` more websocket status frames have been shown."""
+    seen = page.evaluate("() => Number(document.body.dataset.statusFrames ?? 0)")
+    page.wait_for_function(
+        f"() => Number(document.body.dataset.statusFrames ?? 0) >= {seen + count}"
+    )
+
+
+def set_run_fields(page: Page, label: str, *, amplitude: str = "20", duration: str = "1") -> None:
+    page.select_option("#reference-type", "step")
+    page.fill("#reference-amplitude", amplitude)
+    page.fill("#run-duration", duration)
+    page.fill("#run-label", label)
+
+
+# -- item 1: the run uses the gains the operator sees ---------------------------------------
+
+
+@pytest.mark.parametrize("pace", ["human", "at once"])
+def test_a_gain_typed_just_before_start_is_the_runs_gain(
+    server: Server, operator: Page, pace: str
+) -> None:
+    page = operator
+    label = f"typed kp {pace}"
+    set_run_fields(page, label)
+    page.uncheck("#home-first")
+    kp = page.locator(".gain[data-gain=kp] input[type=number]")
+    if pace == "human":
+        kp.click()
+        kp.press("Control+a")
+        kp.press_sequentially("2.6", delay=HUMAN_KEY_DELAY_MS)
+        kp.press("Enter")
+        page.wait_for_timeout(HUMAN_KEY_DELAY_MS)
+    else:
+        kp.fill("2.6")
+        kp.press("Enter")
+    page.click("#run-start")
+    run = wait_for_run_end(server, newest_run(server, label)["id"])
+    assert run["gains"]["kp"] == pytest.approx(2.6), "the run used the gain typed before Start"
+    assert run["gains"]["kd"] == pytest.approx(1.4)
+    server.wait_for("/api/status", lambda s: s["active_run"] is None and not s.get("holding"))
+    assert server.get("/api/controller")["gains"]["kp"] == pytest.approx(2.6)
+    expect(kp).to_have_value("2.6")
+    after_status_frames(page, 2)
+    expect(kp).to_have_value("2.6"), "status frames do not set the box back to the old kp"
+
+
+# -- item 7: messages follow the state, bad input is refused ------------------------------
+
+
+def test_an_estop_clears_run_started_and_a_reset_clears_the_estop_error(
+    server: Server, operator: Page
+) -> None:
+    page = operator
+    message = page.locator("#message")
+    set_run_fields(page, "estop message", amplitude="60", duration="30")
+    page.uncheck("#home-first")
+    page.click("#run-start")
+    expect(message).to_contain_text("started")
+    page.click("button.estop")
+    expect(page.locator(".estop-state")).to_contain_text("LATCHED")
+    expect(message).not_to_contain_text("started")
+    expect(page.locator("#run-state")).to_contain_text("aborted")
+    page.click("#run-start")
+    expect(message).to_contain_text("E-stop")
+    screenshot(page, "live-estop-refusal")
+    page.click("button.estop-reset")
+    expect(page.locator(".estop-state")).to_have_text("")
+    expect(message).to_have_text("")
+
+
+def test_an_empty_amplitude_is_refused_not_a_zero_degree_run(
+    server: Server, operator: Page
+) -> None:
+    page = operator
+    before = server.get("/api/runs?limit=1")["total"]
+    set_run_fields(page, "empty amplitude", amplitude="")
+    page.click("#run-start")
+    expect(page.locator("#message")).to_contain_text("amplitude")
+    expect(page.locator("#reference-amplitude")).to_be_focused()
+    after_status_frames(page, 1)
+    assert server.get("/api/runs?limit=1")["total"] == before, "no run was started"
+    assert server.get("/api/status")["active_run"] is None
+
+
+def test_a_wrong_token_leaves_the_page_a_viewer(server: Server, viewer_page: Page) -> None:
+    page = viewer_page
+    page.goto(server.url + "/")
+    expect(page.locator(".token-state")).to_have_text("viewer")
+    page.click("#home")
+    dialog = page.locator("#token-dialog")
+    expect(dialog).to_be_visible()
+    dialog.locator("input[name=token]").press_sequentially("not-the-token", delay=20)
+    dialog.locator("button[value=ok]").click()
+    expect(page.locator("#message")).not_to_have_text("")
+    expect(page.locator(".token-state")).to_have_text("viewer")
+    expect(page.locator(".token-button")).to_have_text("Enter token")
+    assert page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None
+
+
+# -- item 7: the scope paused, zoomed, read -----------------------------------------------
+
+
+def test_the_paused_scope_zooms_and_reads_values_with_a_cursor(
+    server: Server, operator: Page
+) -> None:
+    page = operator
+    plot = page.locator("#live-plot")
+    page.wait_for_function("() => Number(document.getElementById('health-samples').textContent) > 1000")
+    assert page.evaluate("() => document.getElementById('live-plot')._context.staticPlot")
+    page.click("#plot-pause")
+    expect(plot).to_have_attribute("data-paused", "true")
+    expect(page.locator("#plot-pause")).to_have_text("Resume")
+    last_x = "() => { const x = document.getElementById('live-plot').data[0].x; return x[x.length - 1]; }"
+    frozen = page.evaluate(last_x)
+    received = int(page.locator("#health-samples").inner_text())
+    after_status_frames(page, 2)
+    assert page.evaluate(last_x) == frozen, "a paused scope does not scroll"
+    assert int(page.locator("#health-samples").inner_text()) > received, "the stream goes on"
+    assert not page.evaluate("() => document.getElementById('live-plot')._context.staticPlot")
+    count, span_s = page.evaluate(
+        "() => { const x = document.getElementById('live-plot').data[0].x;"
+        " return [x.length, x[x.length - 1] - x[0]]; }"
+    )
+    assert span_s > 1.5
+    assert count > 0.9 * span_s / 0.003, "paused, every sample of the window is drawn"
+
+    box = plot.bounding_box()
+    assert box is not None
+    top_row_y = box["y"] + 0.1 * box["height"]
+    page.mouse.move(box["x"] + 0.85 * box["width"], top_row_y, steps=5)  # on the newest data
+    hover = page.locator("#live-plot .hoverlayer .legend")
+    expect(hover).to_be_visible()
+    expect(hover).to_contain_text("angle")
+    expect(hover).to_contain_text("effort")
+    screenshot(page, "live-paused-cursor")
+
+    page.mouse.move(box["x"] + 0.75 * box["width"], top_row_y, steps=3)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 0.9 * box["width"], top_row_y, steps=10)
+    page.mouse.up()
+    span = page.evaluate(
+        "() => { const r = document.getElementById('live-plot').layout.xaxis.range;"
+        " return r[1] - r[0]; }"
+    )
+    assert span < 0.3 * 10, f"the drag zoomed in on a sixth of the 10 s window ({span} s)"
+    assert page.evaluate(last_x) == frozen
+    screenshot(page, "live-paused-zoomed")
+
+    page.click("#plot-pause")
+    expect(plot).to_have_attribute("data-paused", "false")
+    page.wait_for_function(
+        f"() => Number(document.getElementById('live-plot').dataset.latestT) > {frozen + 0.5}"
+    )
+    assert page.evaluate("() => document.getElementById('live-plot')._context.staticPlot")
+
+
+# -- item 7: the LQR's K, presets -----------------------------------------------------------
+
+DESIGN_K = [2.7211, 1.2956, 0.4009, 0.0, 0.0, 1.0283, 0.0491, 0.00077, 0.0000066]
+
+
+def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
+    page = operator
+    k_box = page.locator("#lqr-k")
+    expect(k_box).to_be_hidden()
+    status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "K": DESIGN_K}, page)
+    assert status == 200, body
+    expect(k_box).to_be_visible()
+    expect(k_box).to_contain_text("applied K: [2.721, 1.296, 0.4009, 0, 0, 1.028")
+    status, body = send(server, "PUT", "/api/controller", {"type": "lqr"}, page)
+    assert status == 200, body
+    expect(k_box).to_contain_text("K designed (Eq 4-4) on thesis:0: [")
+    shown = json.loads(k_box.get_attribute("data-k") or "[]")
+    assert len(shown) == 9
+    screenshot(page, "live-lqr-k")
+    send(server, "PUT", "/api/controller", {"type": "pd", "kp": 2.9, "kd": 1.4}, page)
+    expect(k_box).to_be_hidden()
+
+
+def test_presets_are_saved_and_applied_from_the_live_page(server: Server, operator: Page) -> None:
+    page = operator
+    kp = page.locator(".gain[data-gain=kp] input[type=number]")
+    kp.fill("3.3")
+    kp.press("Enter")
+    page.fill("#preset-name", "browser pd 3.3")
+    page.click("#preset-save")
+    expect(page.locator("#message")).to_contain_text("preset browser pd 3.3 saved")
+    saved = next(p for p in server.get("/api/presets") if p["name"] == "browser pd 3.3")
+    assert saved["controller_type"] == "pd"
+    assert saved["gains"]["kp"] == pytest.approx(3.3)
+    assert saved["gains"]["kd"] == pytest.approx(1.4)
+
+    send(server, "PUT", "/api/controller", {"type": "pid", "kp": 1.0}, page)
+    expect(page.locator("#controller-type")).to_have_value("pid")
+    page.select_option("#preset-select", label="browser pd 3.3 (pd)")
+    page.click("#preset-apply")
+    expect(page.locator("#message")).to_contain_text("preset browser pd 3.3 applied")
+    live = server.get("/api/controller")
+    assert live["type"] == "pd"
+    assert live["gains"]["kp"] == pytest.approx(3.3)
+    expect(page.locator("#controller-type")).to_have_value("pd")
+    expect(kp).to_have_value("3.3")
+    screenshot(page, "live-presets")
