@@ -101,7 +101,12 @@ function drawPaused() {
     color: TRACE_COLOR,
   });
   const pausedLayout = signalLayout({ xTitle: "t [s] on the loop clock (paused)" });
-  Object.assign(pausedLayout, { hovermode: "x unified", hoversubplots: "axis", dragmode: "zoom" });
+  Object.assign(pausedLayout, {
+    hovermode: "x unified",
+    hoversubplots: "axis",
+    hoverlabel: { bgcolor: "rgba(255, 255, 255, 0.92)" },
+    dragmode: "zoom",
+  });
   Object.assign(pausedLayout.xaxis, {
     range,
     autorange: false,
@@ -327,7 +332,8 @@ function showLqrGain(controller) {
 }
 
 function writeK(K, title) {
-  kBox.textContent = `${title}: [${K.map((k) => formatNumber(k)).join(", ")}]`;
+  const shown = K.map((k) => formatNumber(Math.abs(k) < 1e-12 ? 0 : k));
+  kBox.textContent = `${title}: [${shown.join(", ")}]`;
   kBox.dataset.k = JSON.stringify(K);
 }
 
