@@ -36,6 +36,9 @@ export async function preflight(body) {
     body: JSON.stringify(body),
   });
   const payload = await response.json().catch(() => null);
+  if (response.status === 401) {
+    return { analysis: null, verdict: "not analysable", detail: "the verdict needs the operator token" };
+  }
   if (!response.ok) {
     const detail = typeof payload?.detail === "string" ? payload.detail : `HTTP ${response.status}`;
     return { analysis: null, verdict: "not analysable", detail };

@@ -264,11 +264,11 @@ def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
     page = operator
     k_box = page.locator("#lqr-k")
     expect(k_box).to_be_hidden()
-    status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "K": DESIGN_K}, page)
+    status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "K": DESIGN_K, "force": True}, page)
     assert status == 200, body
     expect(k_box).to_be_visible()
     expect(k_box).to_contain_text("applied K: [2.721, 1.296, 0.4009, 0, 0, 1.028")
-    status, body = send(server, "PUT", "/api/controller", {"type": "lqr"}, page)
+    status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "force": True}, page)
     assert status == 200, body
     expect(k_box).to_contain_text("K designed (Eq 4-4) on thesis:0: [")
     shown = json.loads(k_box.get_attribute("data-k") or "[]")
