@@ -299,10 +299,10 @@ async function runPreflight() {
   verdictBox.className = `verdict ${result.verdict === "stable" ? "ok" : result.verdict === "predicted unstable" ? "bad" : "warn"}`;
   verdictBox.dataset.verdict = result.verdict;
   const analysis = analysisText(result.analysis);
-  verdictBox.textContent =
-    result.verdict === "stable"
-      ? `pre-flight: stable · ${analysis}`
-      : `pre-flight: ${result.detail || result.verdict}${analysis ? ` · ${analysis}` : ""}`;
+  verdictBox.title = result.detail ?? "";
+  verdictBox.textContent = analysis
+    ? `pre-flight: ${result.verdict} · ${analysis}`
+    : `pre-flight: ${result.detail || result.verdict}`;
 }
 
 // The LQR's state feedback: the K applied, or the one it designed on the plant's model.
@@ -473,7 +473,7 @@ function showLoopState(status) {
   let text = "";
   if (status.recovery) {
     text = `Recovery: ${status.recovery}. Only Home is allowed: it brings the arm back inside the soft limits (≤ 1 A).`;
-  } else if (status.homing) {
+  } else if (status.homing || homeRequest) {
     text = LOOP_STATES.homing;
   } else if (status.holding) {
     text = LOOP_STATES.holding;
@@ -481,7 +481,13 @@ function showLoopState(status) {
   box.hidden = text === "";
   box.textContent = text;
   box.className = `loop-state${status.recovery ? " recovery" : ""}`;
-  box.dataset.state = status.recovery ? "recovery" : status.homing ? "homing" : status.holding ? "holding" : "";
+  box.dataset.state = status.recovery
+    ? "recovery"
+    : status.homing || homeRequest
+      ? "homing"
+      : status.holding
+        ? "holding"
+        : "";
   updateControls();
 }
 
@@ -575,7 +581,7 @@ stopButton.addEventListener("click", async () => {
 
 homeButton.addEventListener("click", async () => {
   homeRequest = true;
-  updateControls();
+  if (liveStatus) showLoopState(liveStatus);
   inform("homing: bringing the arm to 0°…", "home");
   try {
     const home = await control("POST", "/api/home");
@@ -587,7 +593,7 @@ homeButton.addEventListener("click", async () => {
     report(`home refused: ${error.message}`, "home");
   } finally {
     homeRequest = false;
-    updateControls();
+    if (liveStatus) showLoopState(liveStatus);
   }
 });
 

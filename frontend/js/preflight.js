@@ -53,7 +53,8 @@ export function isPredictedUnstable(error) {
 /** Shows the refusal with its analysis; resolves to whether the operator forces it. */
 function confirmForce(what, error) {
   const dialog = document.getElementById("force-dialog");
-  dialog.querySelector(".force-what").textContent = `${what}: ${error.message}`;
+  const refusal = error.message.replace(/\s*Send "force".*$/s, "");
+  dialog.querySelector(".force-what").textContent = `${what}: ${refusal}`;
   dialog.querySelector(".force-analysis").textContent = analysisText(error.body?.analysis);
   return new Promise((resolve) => {
     dialog.addEventListener("close", () => resolve(dialog.returnValue === "force"), {

@@ -80,7 +80,12 @@ def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterat
     expect(page.locator("#connection")).to_have_text("open")
     expect(page.locator(".gain[data-gain=kp] input[type=number]")).to_have_value("2.9")
     yield page
-    page.goto("about:blank")  # pagehide: the tab gives its control lease back
+    released = page.evaluate(  # gives the lease back for the next test's tab
+        """() => fetch("/api/lease", {method: "DELETE", headers: {
+            Authorization: `Bearer ${sessionStorage.getItem("flexlab.operatorToken")}`,
+            "X-Lease-Id": sessionStorage.getItem("flexlab.leaseId") ?? ""}}).then((r) => r.status)"""
+    )
+    assert released == 204, "the lease is free for the next test"
     context.close()
 
 
@@ -302,3 +307,112 @@ def test_presets_are_saved_and_applied_from_the_live_page(server: Server, operat
     expect(page.locator("#controller-type")).to_have_value("pd")
     expect(kp).to_have_value("3.3")
     screenshot(page, "live-presets")
+
+
+# -- items 2 and 3: Home, home first, the start angle, the loop's states --------------------
+
+
+def leave_the_arm_at(page: Page, server: Server, amplitude_deg: float) -> None:
+    """A short run without homing that leaves the arm near `amplitude_deg`."""
+    label = f"leave the arm at {amplitude_deg:g}"
+    set_run_fields(page, label, amplitude=f"{amplitude_deg:g}", duration="1.5")
+    page.uncheck("#home-first")
+    page.click("#run-start")
+    run = wait_for_run_end(server, newest_run(server, label)["id"])
+    assert run["status"] == "completed", run
+    server.wait_for("/api/status", lambda s: s["active_run"] is None and not s.get("holding"))
+
+
+def shown_degrees(text: str, after: str) -> float:
+    """The number of degrees written after `after` in `text`."""
+    return float(text.split(after, 1)[1].split("°", 1)[0])
+
+
+def test_home_brings_the_arm_to_zero_and_says_so(server: Server, operator: Page) -> None:
+    page = operator
+    leave_the_arm_at(page, server, 40)
+    page.click("#home")
+    expect(page.locator("#home")).to_be_disabled()
+    expect(page.locator("#loop-state")).to_have_attribute("data-state", "homing")
+    screenshot(page, "live-homing")
+    message = page.locator("#message")
+    expect(message).to_contain_text("home: ", timeout=RUN_TIMEOUT_MS)
+    assert abs(shown_degrees(message.inner_text(), "home: ")) <= 0.5
+    expect(message).to_contain_text("rad/s after")
+    expect(page.locator("#home")).to_be_enabled()
+    expect(page.locator("#loop-state")).to_be_hidden()
+
+
+def test_home_refused_says_why(server: Server, operator: Page) -> None:
+    page = operator
+    page.click("button.estop")
+    expect(page.locator(".estop-state")).to_contain_text("LATCHED")
+    page.click("#home")
+    expect(page.locator("#message")).to_contain_text("home refused: ")
+    expect(page.locator("#message")).to_contain_text("E-stop")
+    page.click("button.estop-reset")
+    expect(page.locator("#message")).to_have_text("")
+
+
+@pytest.mark.parametrize("pace", ["human", "at once"])
+def test_runs_from_the_page_home_first_and_show_their_start_angle(
+    server: Server, operator: Page, pace: str
+) -> None:
+    page = operator
+    expect(page.locator("#home-first")).to_be_checked()
+    leave_the_arm_at(page, server, 30)
+    page.check("#home-first")
+    label = f"home first {pace}"
+    set_run_fields(page, label, amplitude="20", duration="1")
+    if pace == "human":
+        page.wait_for_timeout(HUMAN_KEY_DELAY_MS)
+    page.click("#run-start")
+    run_state = page.locator("#run-state")
+    expect(run_state).to_contain_text("started at", timeout=RUN_TIMEOUT_MS)
+    run = wait_for_run_end(server, newest_run(server, label)["id"])
+    assert run["home_first"] is True
+    assert abs(run["start_angle_deg"]) <= 0.5, run["start_angle_deg"]
+    expect(run_state).to_contain_text(f"run {run['id']} completed")
+    assert abs(shown_degrees(run_state.inner_text(), "started at ")) <= 0.5
+    screenshot(page, "live-home-first")
+
+
+# -- item 4: the pre-flight verdict, and confirmation before forcing ------------------------
+
+
+def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
+    server: Server, operator: Page
+) -> None:
+    page = operator
+    verdict = page.locator("#preflight")
+    expect(verdict).to_have_attribute("data-verdict", "stable")
+    expect(verdict).to_contain_text("GM")
+
+    page.select_option("#controller-type", "lqr")
+    dialog = page.locator("#force-dialog")
+    expect(dialog).to_be_visible()
+    expect(dialog).to_contain_text("predicted unstable")
+    expect(dialog).to_contain_text("Hz (ζ -")
+    screenshot(page, "live-force-dialog")
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(page.locator("#message")).to_contain_text("not applied")
+    expect(page.locator("#controller-type")).to_have_value("pd")
+    assert server.get("/api/controller")["type"] == "pd"
+
+    page.select_option("#controller-type", "lqr")
+    expect(dialog).to_be_visible()
+    dialog.get_by_role("button", name="Force it").click()
+    expect(page.locator("#message")).to_contain_text("controller lqr applied")
+    assert server.get("/api/controller")["type"] == "lqr"
+    expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
+
+    before = server.get("/api/runs?limit=1")["total"]
+    set_run_fields(page, "unstable run", amplitude="20", duration="1")
+    page.uncheck("#home-first")
+    page.click("#run-start")
+    expect(dialog).to_be_visible()
+    expect(dialog).to_contain_text("the live controller")
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(page.locator("#message")).to_contain_text("run not started")
+    assert server.get("/api/runs?limit=1")["total"] == before
+    screenshot(page, "live-unstable-verdict")
