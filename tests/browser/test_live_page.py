@@ -416,3 +416,32 @@ def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
     expect(page.locator("#message")).to_contain_text("run not started")
     assert server.get("/api/runs?limit=1")["total"] == before
     screenshot(page, "live-unstable-verdict")
+
+
+def test_in_recovery_the_page_says_only_home_is_allowed(server: Server, operator: Page) -> None:
+    page = operator
+    for gain, value in (("kp", "8"), ("kd", "1.4")):
+        entry = page.locator(f".gain[data-gain={gain}] input[type=number]")
+        entry.fill(value)
+        entry.press("Enter")
+    server.wait_for("/api/status", lambda s: s["controller"]["gains"]["kp"] == 8.0)
+    # A stiff step to near the soft limit overshoots it: the trip cuts the current and the
+    # arm coasts on past 180°.
+    set_run_fields(page, "past the soft limit", amplitude="178", duration="5")
+    page.uncheck("#home-first")
+    page.click("#run-start")
+    expect(page.locator(".estop-state")).to_contain_text("LATCHED", timeout=RUN_TIMEOUT_MS)
+    page.click("button.estop-reset")
+    loop_state = page.locator("#loop-state")
+    expect(loop_state).to_have_attribute("data-state", "recovery")
+    expect(loop_state).to_contain_text("Only Home is allowed")
+    for control in ("#run-start", "#run-stop", "#controller-type", "#preset-save", "#preset-apply"):
+        expect(page.locator(control)).to_be_disabled()
+    expect(page.locator(".gain[data-gain=kp] input[type=number]")).to_be_disabled()
+    expect(page.locator("#home")).to_be_enabled()
+    screenshot(page, "live-recovery")
+    page.click("#home")
+    expect(page.locator("#message")).to_contain_text("home: ", timeout=RUN_TIMEOUT_MS)
+    expect(loop_state).to_be_hidden()
+    expect(page.locator("#run-start")).to_be_enabled()
+    assert server.get("/api/status")["recovery"] is None
