@@ -472,7 +472,7 @@ function showLoopState(status) {
   const box = byId("loop-state");
   let text = "";
   if (status.recovery) {
-    text = `Recovery: ${status.recovery}. Only Home is allowed: it brings the arm back inside the soft limits (≤ 1 A).`;
+    text = `Recovery: only Home is allowed (≤ 1 A, back inside the soft limits). ${status.recovery}`;
   } else if (status.homing || homeRequest) {
     text = LOOP_STATES.homing;
   } else if (status.holding) {
