@@ -16,6 +16,8 @@ const SAMPLE_RATE_HZ = 1 / 0.003;
 const TRACE_COLOR = "#1f6feb";
 const PX_PER_SLICE = 2;
 const PREFLIGHT_DEBOUNCE_MS = 250;
+const END_RECORD_RETRY_MS = 250;
+const END_RECORD_TRIES = 40;
 
 const byId = (id) => document.getElementById(id);
 
@@ -412,7 +414,7 @@ const inRecovery = () => Boolean(liveStatus?.recovery);
 
 function angleText(runId) {
   const angle = startAngles.get(runId);
-  return angle === undefined || angle === null ? "" : `, started at ${formatNumber(angle)}°`;
+  return angle === undefined || angle === null ? "" : `, started at ${angle.toFixed(1)}°`;
 }
 
 /** Asks for the stored run until it has its first sample's angle. */
@@ -439,6 +441,7 @@ function showRun(activeRun) {
   if (activeRunId !== null) {
     fetchStartAngle(activeRunId);
     const homing = liveStatus?.homing ? ", homing first" : "";
+    runState.classList.remove("bad");
     runState.textContent = `run ${activeRunId}${activeRunLabel ? ` “${activeRunLabel}”` : ""} running${homing}${angleText(activeRunId)}`;
   } else if (ended === null && !runState.dataset.endedRun) {
     runState.textContent = "";
@@ -446,18 +449,22 @@ function showRun(activeRun) {
   updateControls();
 }
 
-/** Says how the run that just ended ended, where it started, and forgets "run N started". */
+/** Says on the run's line how the run that just ended ended and where it started; the
+ *  "run N started" message goes. */
 async function reportEnd(runId) {
   runState.dataset.endedRun = String(runId);
   try {
-    const run = await get(`/api/runs/${runId}`);
+    let run = await get(`/api/runs/${runId}`);
+    // The stored record may trail the stream by a moment: ask until it has its end.
+    for (let tries = 0; run.status === "running" && tries < END_RECORD_TRIES; tries += 1) {
+      await new Promise((resolve) => setTimeout(resolve, END_RECORD_RETRY_MS));
+      run = await get(`/api/runs/${runId}`);
+    }
     startAngles.set(runId, run.start_angle_deg ?? null);
     const text = `run ${runId} ${run.status}${run.reason ? `: ${run.reason}` : ""}${angleText(runId)}`;
     runState.textContent = text;
-    if (messageTopic === "run") {
-      if (run.status === "aborted") report(text, "run-end");
-      else inform(text, "run-end");
-    }
+    runState.classList.toggle("bad", run.status === "aborted");
+    if (messageTopic === "run") clearMessage(); // the run's line says how it ended
   } catch (error) {
     report(error);
   }

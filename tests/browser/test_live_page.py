@@ -445,3 +445,20 @@ def test_in_recovery_the_page_says_only_home_is_allowed(server: Server, operator
     expect(loop_state).to_be_hidden()
     expect(page.locator("#run-start")).to_be_enabled()
     assert server.get("/api/status")["recovery"] is None
+
+
+def test_the_hold_at_a_runs_end_is_shown(server: Server, operator: Page) -> None:
+    page = operator
+    page.select_option("#reference-type", "sine")
+    page.fill("#reference-amplitude", "60")
+    page.fill("#reference-period", "2")
+    page.fill("#run-duration", "1.2")
+    page.fill("#run-label", "ends moving")
+    page.uncheck("#home-first")
+    page.click("#run-start")
+    loop_state = page.locator("#loop-state")
+    expect(loop_state).to_have_attribute("data-state", "holding", timeout=RUN_TIMEOUT_MS)
+    expect(loop_state).to_contain_text("Holding the run's final reference")
+    screenshot(page, "live-holding")
+    expect(loop_state).to_be_hidden()
+    expect(page.locator("#run-state")).to_contain_text("completed")
