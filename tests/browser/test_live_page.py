@@ -83,7 +83,8 @@ def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterat
     released = page.evaluate(  # gives the lease back for the next test's tab
         """() => fetch("/api/lease", {method: "DELETE", headers: {
             Authorization: `Bearer ${sessionStorage.getItem("flexlab.operatorToken")}`,
-            "X-Lease-Id": sessionStorage.getItem("flexlab.leaseId") ?? ""}}).then((r) => r.status)"""
+            "X-Lease-Id": sessionStorage.getItem("flexlab.leaseId") ?? ""}})
+            .then((response) => response.status)"""
     )
     assert released == 204, "the lease is free for the next test"
     context.close()
@@ -211,12 +212,17 @@ def test_the_paused_scope_zooms_and_reads_values_with_a_cursor(
 ) -> None:
     page = operator
     plot = page.locator("#live-plot")
-    page.wait_for_function("() => Number(document.getElementById('health-samples').textContent) > 1000")
+    page.wait_for_function(
+        "() => Number(document.getElementById('health-samples').textContent) > 1000"
+    )
     assert page.evaluate("() => document.getElementById('live-plot')._context.staticPlot")
     page.click("#plot-pause")
     expect(plot).to_have_attribute("data-paused", "true")
     expect(page.locator("#plot-pause")).to_have_text("Resume")
-    last_x = "() => { const x = document.getElementById('live-plot').data[0].x; return x[x.length - 1]; }"
+    last_x = (
+        "() => { const x = document.getElementById('live-plot').data[0].x;"
+        " return x[x.length - 1]; }"
+    )
     frozen = page.evaluate(last_x)
     received = int(page.locator("#health-samples").inner_text())
     after_status_frames(page, 2)
@@ -269,7 +275,8 @@ def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
     page = operator
     k_box = page.locator("#lqr-k")
     expect(k_box).to_be_hidden()
-    status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "K": DESIGN_K, "force": True}, page)
+    designed = {"type": "lqr", "K": DESIGN_K, "force": True}
+    status, body = send(server, "PUT", "/api/controller", designed, page)
     assert status == 200, body
     expect(k_box).to_be_visible()
     expect(k_box).to_contain_text("applied K: [2.721, 1.296, 0.4009, 0, 0, 1.028")
