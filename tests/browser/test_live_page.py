@@ -63,9 +63,12 @@ def send(server: Server, method: str, path: str, body: Any = None, page: Page | 
 
 @pytest.fixture
 def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterator[Page]:
-    """A fresh operator tab on the live page (token given), the rig idle with PD 2.9/1.4."""
+    """A fresh operator tab on the live page (token given), the rig idle (E-stop reset, out
+    of recovery) with PD 2.9/1.4."""
     if server.get("/api/status")["estop"]:
         assert send(server, "POST", "/api/estop/reset")[0] == 200
+    if server.get("/api/status")["recovery"]:
+        assert send(server, "POST", "/api/home")[0] == 200
     status, body = send(server, "PUT", "/api/controller", {"type": "pd", "kp": 2.9, "kd": 1.4})
     assert status == 200, body
     context = browser.new_context(viewport={"width": 1400, "height": 900})
@@ -441,7 +444,7 @@ def test_in_recovery_the_page_says_only_home_is_allowed(server: Server, operator
     page.click("button.estop-reset")
     loop_state = page.locator("#loop-state")
     expect(loop_state).to_have_attribute("data-state", "recovery")
-    expect(loop_state).to_contain_text("Only Home is allowed")
+    expect(loop_state).to_contain_text("Recovery: only Home is allowed")
     for control in ("#run-start", "#run-stop", "#controller-type", "#preset-save", "#preset-apply"):
         expect(page.locator(control)).to_be_disabled()
     expect(page.locator(".gain[data-gain=kp] input[type=number]")).to_be_disabled()
@@ -469,3 +472,41 @@ def test_the_hold_at_a_runs_end_is_shown(server: Server, operator: Page) -> None
     screenshot(page, "live-holding")
     expect(loop_state).to_be_hidden()
     expect(page.locator("#run-state")).to_contain_text("completed")
+
+
+@pytest.mark.parametrize("pace", ["human", "at once"])
+def test_a_gain_predicted_unstable_is_applied_only_once_confirmed(
+    server: Server, operator: Page, pace: str
+) -> None:
+    page = operator
+    kd = page.locator(".gain[data-gain=kd] input[type=number]")
+    dialog = page.locator("#force-dialog")
+    verdict = page.locator("#preflight")
+    expect(verdict).to_have_attribute("data-verdict", "stable")
+
+    def enter_kd() -> None:
+        if pace == "human":
+            kd.click()
+            kd.press("Control+a")
+            kd.press_sequentially("0.05", delay=HUMAN_KEY_DELAY_MS)
+        else:
+            kd.fill("0.05")
+        kd.press("Enter")
+
+    enter_kd()
+    expect(dialog).to_be_visible()
+    expect(dialog).to_contain_text("kd 0.05: predicted unstable")
+    expect(dialog).to_contain_text("GM 0.77")
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(kd).to_have_value("1.4")
+    expect(page.locator("#message")).to_contain_text("kd 0.05 not applied")
+    assert server.get("/api/controller")["gains"]["kd"] == pytest.approx(1.4)
+    expect(verdict).to_have_attribute("data-verdict", "stable")
+
+    enter_kd()
+    expect(dialog).to_be_visible()
+    dialog.get_by_role("button", name="Force it").click()
+    server.wait_for("/api/status", lambda s: s["controller"]["gains"]["kd"] == 0.05)
+    expect(kd).to_have_value("0.05")
+    expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
+    expect(verdict).to_contain_text("GM 0.77")
