@@ -329,7 +329,9 @@ function showLqrGain(controller) {
       .then((design) => {
         if (shownK === key) writeK(design.K, `K designed (Eq 4-4) on ${model}`);
       })
-      .catch(() => {});
+      .catch((error) => {
+        if (shownK === key) kBox.textContent += ` (its numbers: ${error.message})`;
+      });
   }
 }
 

@@ -31,21 +31,19 @@ def no_page_errors(page_errors: list[str]) -> Iterator[None]:
 
 
 def send(server: Server, method: str, path: str, body: Any = None, page: Page | None = None):
-    """A REST request with the operator token, and the control lease of `page` if given
-    (the operator's tab holds it): (status, body)."""
+    """A REST request with the operator token: (status, body). With `page`, a control
+    request of that tab (its api.js, under its control lease)."""
     if page is not None:
         return page.evaluate(
-            """async ([method, path, body, token]) => {
-                const headers = {Authorization: `Bearer ${token}`,
-                                 "Content-Type": "application/json"};
-                const lease = sessionStorage.getItem("flexlab.leaseId");
-                if (lease) headers["X-Lease-Id"] = lease;
-                const response = await fetch(path, {method, headers,
-                    body: body === null ? undefined : JSON.stringify(body)});
-                const text = await response.text();
-                return [response.status, text ? JSON.parse(text) : null];
+            """async ([method, path, body]) => {
+                const api = await import("/js/api.js");
+                try {
+                    return [200, await api.control(method, path, body ?? undefined)];
+                } catch (error) {
+                    return [error.status, error.message];
+                }
             }""",
-            [method, path, body, server.token],
+            [method, path, body],
         )
     request = urllib.request.Request(
         server.url + path,
@@ -83,13 +81,8 @@ def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterat
     expect(page.locator("#connection")).to_have_text("open")
     expect(page.locator(".gain[data-gain=kp] input[type=number]")).to_have_value("2.9")
     yield page
-    released = page.evaluate(  # gives the lease back for the next test's tab
-        """() => fetch("/api/lease", {method: "DELETE", headers: {
-            Authorization: `Bearer ${sessionStorage.getItem("flexlab.operatorToken")}`,
-            "X-Lease-Id": sessionStorage.getItem("flexlab.leaseId") ?? ""}})
-            .then((response) => response.status)"""
-    )
-    assert released == 204, "the lease is free for the next test"
+    page.goto("about:blank")  # pagehide: the tab gives its control lease back
+    server.wait_for("/api/lease", lambda lease: not lease["held"])
     context.close()
 
 
@@ -285,7 +278,8 @@ def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
     expect(k_box).to_contain_text("applied K: [2.721, 1.296, 0.4009, 0, 0, 1.028")
     status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "force": True}, page)
     assert status == 200, body
-    expect(k_box).to_contain_text("K designed (Eq 4-4) on thesis:0: [")
+    # The page asks the design pool for the K the live LQR designed: slow on a loaded machine.
+    expect(k_box).to_contain_text("K designed (Eq 4-4) on thesis:0: [", timeout=RUN_TIMEOUT_MS)
     shown = json.loads(k_box.get_attribute("data-k") or "[]")
     assert len(shown) == 9
     screenshot(page, "live-lqr-k")
