@@ -591,7 +591,7 @@ stopButton.addEventListener("click", async () => {
 homeButton.addEventListener("click", async () => {
   homeRequest = true;
   if (liveStatus) showLoopState(liveStatus);
-  inform("homing: bringing the arm to 0°…", "home");
+  clearMessage(); // the loop's state says it is homing
   try {
     const home = await control("POST", "/api/home");
     inform(
