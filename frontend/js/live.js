@@ -252,6 +252,8 @@ function showController(controller) {
     schedulePreflight();
   } else if (gainRequest === null) {
     sliders.show(controller.gains);
+    // Gains changed elsewhere (another tab, a script): their verdict too.
+    if (JSON.stringify(sliders.values()) !== analysedGains) schedulePreflight();
   }
   showLqrGain(controller);
 }
@@ -282,6 +284,7 @@ typeSelect.addEventListener("change", () => {
 const verdictBox = byId("preflight");
 let preflightTimer = null;
 let preflightSequence = 0;
+let analysedGains = null;
 
 function schedulePreflight() {
   clearTimeout(preflightTimer);
@@ -291,9 +294,11 @@ function schedulePreflight() {
 async function runPreflight() {
   if (shownType === null) return;
   const sequence = ++preflightSequence;
+  const gains = sliders.values();
+  analysedGains = JSON.stringify(gains);
   let result;
   try {
-    result = await preflight(sliders.values());
+    result = await preflight(gains);
   } catch (error) {
     result = { verdict: "not analysable", detail: error.message, analysis: null };
   }

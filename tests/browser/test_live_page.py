@@ -504,3 +504,13 @@ def test_a_gain_predicted_unstable_is_applied_only_once_confirmed(
     expect(kd).to_have_value("0.05")
     expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
     expect(verdict).to_contain_text("GM 0.77")
+
+
+def test_the_verdict_follows_gains_changed_by_a_script(server: Server, operator: Page) -> None:
+    page = operator
+    verdict = page.locator("#preflight")
+    expect(verdict).to_have_attribute("data-verdict", "stable")
+    status, body = send(server, "PATCH", "/api/controller/gains", {"kd": 0.05, "force": True}, page)
+    assert status == 200, body
+    expect(page.locator(".gain[data-gain=kd] input[type=number]")).to_have_value("0.05")
+    expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
