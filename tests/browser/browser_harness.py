@@ -43,6 +43,21 @@ class Server:
         with urllib.request.urlopen(self.url + path, timeout=5) as response:
             return json.load(response)
 
+    def send(self, method: str, path: str, body: Any = None) -> tuple[int, Any]:
+        """A REST request with the operator token (no lease): (status, JSON body)."""
+        request = urllib.request.Request(
+            self.url + path,
+            method=method,
+            data=None if body is None else json.dumps(body).encode(),
+            headers={"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"},
+        )
+        try:
+            with urllib.request.urlopen(request, timeout=30) as response:
+                raw = response.read()
+                return response.status, json.loads(raw) if raw else None
+        except urllib.error.HTTPError as error:
+            return error.code, json.loads(error.read() or b"null")
+
     def wait_for(self, path: str, check: Callable[[Any], bool], timeout_s: float = 10.0) -> Any:
         """GET `path` until `check(body)` holds; the last body, or AssertionError."""
         deadline = time.monotonic() + timeout_s

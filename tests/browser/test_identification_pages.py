@@ -111,8 +111,11 @@ def test_a_failed_identification_links_to_its_result_page_with_the_reason(
     server: Server, operator_page: Page
 ) -> None:
     page = operator_page
+    assert server.send("POST", "/api/home")[0] == 200  # the ramps below fit from home
     open_as_operator(page, server, "/identification.html")
     page.select_option("#ident-kind", "friction")
+    page.fill("#kind-params input[data-param=peak_a]", "0.7")
+    page.fill("#kind-params input[data-param=rate_a_per_s]", "0.2")
     page.fill("#ident-label", "browser e-stopped")
     page.click("#ident-start")
     expect(page.locator("#ident-status")).to_have_text("running")
@@ -128,7 +131,7 @@ def test_a_failed_identification_links_to_its_result_page_with_the_reason(
     page.wait_for_url(f"**/identification-result.html?id={ident_id}")
     expect(page.locator("#result-status")).to_have_text("failed")
     expect(page.locator("#message")).to_contain_text("failed: experiment aborted")
-    expect(page.locator("#result-plan")).to_contain_text("current ramps ±0.8 A")
+    expect(page.locator("#result-plan")).to_contain_text("current ramps ±0.7 A")
     page.click("button.estop-reset")
     server.wait_for("/api/status", lambda s: s["estop"] is False)
 

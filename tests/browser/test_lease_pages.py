@@ -97,7 +97,13 @@ def test_enter_then_start_50_ms_later_go_out_in_order_under_one_lease(
         server.wait_for("/api/status", lambda s: s["active_run"] is None)
     finally:
         page.close()
-    sent = [entry for entry in log if not entry[1].startswith("GET ")]  # the page reads too
+    # The page reads too, and asks the pre-flight's verdict on the typed gain: both change
+    # nothing, so only the changes are in the order under test.
+    sent = [
+        entry
+        for entry in log
+        if not entry[1].startswith("GET ") and entry[1] != "POST /api/controller/preflight"
+    ]
     control = [(kind, entry) for kind, entry, _ in sent]
     assert outcome == ["fulfilled", "fulfilled"]
     assert control[:6] == [

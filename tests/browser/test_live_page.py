@@ -10,8 +10,6 @@ click) and faster (no wait at all). Screenshots: test-output/browser/live-*.png.
 from __future__ import annotations
 
 import json
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from typing import Any
 
@@ -45,18 +43,7 @@ def send(server: Server, method: str, path: str, body: Any = None, page: Page | 
             }""",
             [method, path, body],
         )
-    request = urllib.request.Request(
-        server.url + path,
-        method=method,
-        data=None if body is None else json.dumps(body).encode(),
-        headers={"Authorization": f"Bearer {server.token}", "Content-Type": "application/json"},
-    )
-    try:
-        with urllib.request.urlopen(request, timeout=30) as response:
-            raw = response.read()
-            return response.status, json.loads(raw) if raw else None
-    except urllib.error.HTTPError as error:
-        return error.code, json.loads(error.read() or b"null")
+    return server.send(method, path, body)
 
 
 @pytest.fixture
