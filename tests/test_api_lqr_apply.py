@@ -35,11 +35,17 @@ def test_a_designed_k_applies_to_the_live_lqr_and_shows_in_the_status(client):
     assert patched.status_code == 200, patched.text
     assert client.get("/api/controller").json()["gains"]["K"] == halved
 
-    # Without K the live LQR designs its own again (Eq 4-5), K no longer in the gains.
+    assert client.get("/api/status").json()["controller"]["K"] == pytest.approx(halved)
+
+    # Without K the live LQR designs its own again, K no longer in the gains: the status
+    # shows the one it runs, Eq 4-5's.
     body = {"type": "lqr", "force": True}
     plain = client.put("/api/controller", json=body, headers=AUTH).json()
     assert "K" not in plain["gains"]
+    running = client.get("/api/status").json()["controller"]["K"]
+    assert running[:3] == pytest.approx([2.72, 1.29, 0.40], abs=0.006)  # Eq 4-5
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
+    assert client.get("/api/status").json()["controller"]["K"] is None
 
 
 @pytest.mark.parametrize(

@@ -92,7 +92,7 @@ class Lab:
             "enabled": state["enabled"],
             "controller": None
             if state["controller"] is None
-            else {"type": state["controller"], "gains": state["gains"]},
+            else {"type": state["controller"], "gains": state["gains"], "K": state["K"]},
             "reference": reference_public(state["reference"]),
             "active_run": None
             if active is None

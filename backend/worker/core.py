@@ -610,6 +610,7 @@ class LoopCore:
             "name": name,
             "gains": dict(gains),
             "term_names": list(names),
+            "K": state_feedback(controller),
         }
         if restored:
             event["restored"] = True
@@ -856,3 +857,14 @@ class LoopCore:
         self._install(controller, name, gains, restored=True)
         if self.enabled:
             controller.reset()
+
+
+def state_feedback(controller: Controller | None) -> list[float] | None:
+    """The K of a state-feedback law (an LQR, or a wrapper around one) as it runs; None for
+    the others."""
+    while controller is not None:
+        K = getattr(controller.gains, "K", None)
+        if K is not None:
+            return [float(k) for k in K]
+        controller = getattr(controller, "inner", None)
+    return None

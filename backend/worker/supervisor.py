@@ -367,6 +367,7 @@ class HardwareWorker:
             "enabled": enabled,
             "controller": state["controller"],
             "gains": state["gains"],
+            "K": state.get("K"),
             "reference": state["reference"],
             "active_run": None if active is None else active.run_id,
             "experiment": _progress(active, recent, self.config.period_s),
@@ -461,6 +462,7 @@ class HardwareWorker:
                 state["estop_reason"] = None
             elif kind == "controller":
                 state["controller"], state["gains"] = event["name"], event["gains"]
+                state["K"] = event.get("K")
                 self._preparer.sync(event["name"], event["gains"])  # a run's end restores
             elif kind == "homing_started":
                 state["homing"] = True

@@ -312,32 +312,14 @@ async function runPreflight() {
     : `pre-flight: ${result.detail || result.verdict}`;
 }
 
-// The LQR's state feedback: the K applied, or the one it designed on the plant's model.
+// The LQR's state feedback as the loop runs it (the status's `controller.K`): the K applied
+// as a gain, or the one the live LQR designed on the worker's model.
 const kBox = byId("lqr-k");
-let shownK = null;
 
 function showLqrGain(controller) {
   kBox.hidden = controller.type !== "lqr";
-  if (controller.type !== "lqr") {
-    shownK = null;
-    return;
-  }
-  const model = liveStatus?.plant ?? "thesis:0";
-  const key = controller.gains.K ? JSON.stringify(controller.gains.K) : `designed ${model}`;
-  if (key === shownK) return;
-  shownK = key;
-  if (controller.gains.K) {
-    writeK(controller.gains.K, "applied K");
-  } else {
-    kBox.textContent = `K: designed by the live LQR (Eq 4-4) on ${model}`;
-    post("/api/design/lqr", { model })
-      .then((design) => {
-        if (shownK === key) writeK(design.K, `K designed (Eq 4-4) on ${model}`);
-      })
-      .catch((error) => {
-        if (shownK === key) kBox.textContent += ` (its numbers: ${error.message})`;
-      });
-  }
+  if (controller.type !== "lqr" || !controller.K) return;
+  writeK(controller.K, controller.gains.K ? "applied K" : "K designed by the live LQR (Eq 4-4)");
 }
 
 function writeK(K, title) {

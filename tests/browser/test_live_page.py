@@ -265,10 +265,10 @@ def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
     expect(k_box).to_contain_text("applied K: [2.721, 1.296, 0.4009, 0, 0, 1.028")
     status, body = send(server, "PUT", "/api/controller", {"type": "lqr", "force": True}, page)
     assert status == 200, body
-    # The page asks the design pool for the K the live LQR designed: slow on a loaded machine.
-    expect(k_box).to_contain_text("K designed (Eq 4-4) on thesis:0: [", timeout=RUN_TIMEOUT_MS)
+    # The K the live LQR designed, as the worker reports it (Eq 4-5 on the 0 g simulator).
+    expect(k_box).to_contain_text("K designed by the live LQR (Eq 4-4): [2.72")
     shown = json.loads(k_box.get_attribute("data-k") or "[]")
-    assert len(shown) == 9
+    assert shown == server.get("/api/status")["controller"]["K"] and len(shown) == 9
     screenshot(page, "live-lqr-k")
     send(server, "PUT", "/api/controller", {"type": "pd", "kp": 2.9, "kd": 1.4}, page)
     expect(k_box).to_be_hidden()
