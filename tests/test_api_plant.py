@@ -87,3 +87,17 @@ def test_an_explicit_sim_model_is_the_plants_linear_part():
     assert build_plant(SimConfig(payload_g=150), SensorCalibration()).model == payload_model(150)
     with pytest.raises(ValueError, match=r"sim\.model"):
         DaqConfig(sim=SimConfig(model="thesis:0"))
+
+
+def test_a_forced_controller_stays_live_across_a_plant_switch(client):
+    """The live controller is kept as the operator forced it, whatever the new plant's
+    pre-flight says; a run with it is then judged (and refused) on the new plant."""
+    forced = {"type": "lqr", "force": True}  # the thesis's LQR: predicted unstable
+    assert client.put("/api/controller", json=forced, headers=AUTH).status_code == 200
+    response = client.put("/api/plant", json={"model": "thesis:150"}, headers=AUTH)
+    assert response.status_code == 200, response.text
+    assert client.get("/api/status").json()["controller"]["type"] == "lqr"
+    refused = client.post("/api/runs", json={"duration_s": 0.2}, headers=AUTH)
+    assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
+    client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
+    client.put("/api/plant", json={"model": "thesis:0"}, headers=AUTH)
