@@ -136,6 +136,18 @@ def test_a_failed_identification_links_to_its_result_page_with_the_reason(
     server.wait_for("/api/status", lambda s: s["estop"] is False)
 
 
+def dismissing_next_dialog(page: Page) -> list[str]:
+    """Dismiss the page's next dialog; the list its message goes into."""
+    asked: list[str] = []
+
+    def dismiss(dialog) -> None:
+        asked.append(dialog.message)
+        dialog.dismiss()
+
+    page.once("dialog", dismiss)
+    return asked
+
+
 def overlap_px(a: dict, b: dict) -> float:
     """Area [px²] two bounding boxes share."""
     dx = min(a["right"], b["right"]) - max(a["left"], b["left"])
@@ -277,13 +289,7 @@ def test_apply_asks_before_it_sends_a_design_its_own_analysis_calls_unstable(
     # Eq 4-4's design with the controller's own estimators on thesis:0: GM 0.29 (issue 10).
     verdict = page.locator("#lqr-verdict")
     expect(verdict).to_contain_text("UNSTABLE on thesis:0: gain margin 0.29")
-    asked: list[str] = []
-
-    def dismiss(dialog) -> None:
-        asked.append(dialog.message)
-        dialog.dismiss()
-
-    page.once("dialog", dismiss)
+    asked = dismissing_next_dialog(page)
     page.click("#lqr-apply")
     page.wait_for_selector("body[data-lqr=refused]")
     assert "UNSTABLE" in asked[0] and "gain margin 0.29" in asked[0]
@@ -362,13 +368,7 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
         expect(page.locator("#lqr-preflight")).to_contain_text(
             "pre-flight on the live plant: predicted unstable: lqr on thesis:380"
         )
-        asked: list[str] = []
-
-        def dismiss(dialog) -> None:
-            asked.append(dialog.message)
-            dialog.dismiss()
-
-        page.once("dialog", dismiss)
+        asked = dismissing_next_dialog(page)
         page.click("#lqr-apply")
         page.wait_for_selector("body[data-lqr=refused]")
         assert asked[0].startswith("The server refused: predicted unstable")
