@@ -228,7 +228,7 @@ def test_controller_put_and_patch_apply_live(client):
     }
     patched = client.patch("/api/controller/gains", json={"ki": 2.5}, headers=AUTH).json()
     assert patched["gains"]["ki"] == 2.5 and patched["gains"]["kp"] == 3.0
-    assert client.get("/api/status").json()["controller"] == patched
+    assert client.get("/api/status").json()["controller"] == patched | {"K": None}  # no LQR
     assert client.get("/api/controller").json() == patched
     bad = client.patch("/api/controller/gains", json={"kb": 1.0}, headers=AUTH)
     assert bad.status_code == 422 and bad.json()["field"] == "kb"
