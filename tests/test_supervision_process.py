@@ -41,12 +41,15 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
     tmp_path, hardware
 ):
     with (
-        served_app(tmp_path, hardware=hardware) as (base_url, app),
+        served_app(tmp_path, hardware=hardware, worker_spare=True, worker_spare_delay_s=0.0) as (
+            base_url,
+            app,
+        ),
         httpx.Client(base_url=base_url, timeout=30.0) as client,
     ):
         worker = app.state.lab.worker
-        # Started SPARE_DELAY_S (30 s) after the worker was ready, then its imports.
-        wait_for(lambda: worker.spare_ready, timeout_s=90.0, what="the spare worker process")
+        # Started at once after the worker was ready (delay 0 here, 30 s by default).
+        wait_for(lambda: worker.spare_ready, timeout_s=60.0, what="the spare worker process")
         with connect(base_url.replace("http", "ws") + "/ws/live") as websocket:
             run_id, _ = start_long_run(client)
             wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")

@@ -42,8 +42,10 @@ def test_the_policy_forgets_deaths_older_than_the_window():
 
 def worker_for(backend, policy=None, spare=False):
     safe_daq, zero = held_outputs(backend)
-    config = WorkerConfig(backend=backend, realtime=False, watchdog_s=10.0, spare_worker=spare)
-    worker = HardwareWorker(config, safe_daq=safe_daq, restart_policy=policy, spare_delay_s=0.0)
+    config = WorkerConfig(
+        backend=backend, realtime=False, watchdog_s=10.0, spare_worker=spare, spare_delay_s=0.0
+    )
+    worker = HardwareWorker(config, safe_daq=safe_daq, restart_policy=policy)
     return worker, zero
 
 

@@ -70,6 +70,8 @@ class Settings(BaseSettings):
     """The control lease expires this long after its last use (the page renews it)."""
     worker_spare: bool = True
     """Keep a spare worker process ready, so a restart after a worker death is quick."""
+    worker_spare_delay_s: float = Field(default=30.0, ge=0.0, lt=3600.0)
+    """How long after a worker is ready the spare starts (its imports then)."""
 
     @field_validator("calibration")
     @classmethod
@@ -152,6 +154,7 @@ class Settings(BaseSettings):
             oscillation_watchdog=self.oscillation_watchdog,
             run_hold_s=self.run_hold_s,
             spare_worker=self.worker_spare,
+            spare_delay_s=self.worker_spare_delay_s,
         )
 
 

@@ -37,7 +37,9 @@ class WorkerConfig:
     - `start_estop_reason`: the loop starts with the E-stop latched for this reason (the
       supervisor's restart after a worker death); None: it starts clear.
     - `spare_worker`: the supervisor keeps a spare worker process imported and waiting,
-      so a restart after a death takes a DAQ open, not a spawn (~2 s, more under load).
+      so a restart after a death takes a DAQ open, not a spawn (~2 s, more under load);
+      it is started `spare_delay_s` after a worker is ready, so its imports (~2 s of CPU)
+      never compete with a start-up or a plant switch's on a loaded 2-core machine.
     """
 
     backend: str = "sim"
@@ -56,6 +58,7 @@ class WorkerConfig:
     parent_check_s: float = 0.05
     start_estop_reason: str | None = None
     spare_worker: bool = False
+    spare_delay_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -86,6 +89,8 @@ class WorkerConfig:
             _check_count("cpu", self.cpu, 0)
         _check_count("ring_capacity", self.ring_capacity, 2)
         _check_positive("parent_check_s", self.parent_check_s)
+        if not (isinstance(self.spare_delay_s, int | float) and 0.0 <= self.spare_delay_s < 3600):
+            raise ValueError(f"spare_delay_s must be in [0, 3600) s, got {self.spare_delay_s!r}")
 
     @property
     def period_ns(self) -> int:

@@ -59,9 +59,6 @@ HOME_REPORT_MARGIN_S = 5.0
 """How long past a Home's timeout `home` waits for the worker's report."""
 RESTART_TIMEOUT_S = 30.0
 """How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
-SPARE_DELAY_S = 30.0
-"""A spare's imports (~2 s of CPU) wait this long after a worker is ready: they never
-compete with a start-up or a plant switch's (a loaded 2-core machine felt them)."""
 MAX_DEATHS = 3
 DEATH_WINDOW_S = 60.0
 
@@ -107,7 +104,7 @@ class HardwareWorker:
     path only opens and closes it. After a death a new worker process is started on the
     same ring, E-stop latched, as `restart_policy` allows (default: `RestartPolicy()`);
     with `WorkerConfig.spare_worker` a spare process, started `spare_delay_s` after a
-    worker is ready (not to compete with a start-up), becomes it at once.
+    worker is ready (WorkerConfig), becomes it at once.
     """
 
     def __init__(
@@ -117,7 +114,6 @@ class HardwareWorker:
         start_method: str = "spawn",
         poll_s: float = 0.02,
         restart_policy: RestartPolicy | None = None,
-        spare_delay_s: float = SPARE_DELAY_S,
     ) -> None:
         self.config = config
         self._safe_daq = safe_daq or (lambda: create_daq(config.backend, config.daq))
@@ -133,7 +129,6 @@ class HardwareWorker:
         self._process = None
         self._spare: tuple[Any, Any, Any, Any] | None = None
         self._spare_due: float | None = None
-        self._spare_delay_s = spare_delay_s
         self._thread: threading.Thread | None = None
         self._stopping = False
         self._read_index = 0
@@ -204,7 +199,7 @@ class HardwareWorker:
                 process.kill()
                 raise WorkerStartupError(f"the worker did not start within {timeout_s:g} s")
         if config.spare_worker:
-            self._spare_due = time.monotonic() + self._spare_delay_s
+            self._spare_due = time.monotonic() + self.config.spare_delay_s
 
     def _start_spare(self) -> tuple[Any, Any, Any, Any]:
         """A spare worker process (its queues, and the event it sets once imported): it
