@@ -103,7 +103,8 @@ export async function api(method, path, body) {
 }
 
 /** Calls `listener(held)` now and whenever this page takes or loses its lease (`held`:
- *  false, or "taken over" when another page took it). */
+ *  false, "taken over" when another page took it, or "held elsewhere" when a control
+ *  request found another page or script holding it). */
 export function onLeaseChange(listener) {
   leaseListeners.add(listener);
   listener(leaseId !== null);
@@ -129,6 +130,7 @@ async function takeLease(takeOver = false) {
     lease = await api("POST", "/api/lease", takeOver ? { take_over: true } : undefined);
   } catch (error) {
     if (takenOver(error)) setLease(null, 0, "taken over");
+    else if (error.status === 409) setLease(null, 0, "held elsewhere");
     if (error.status === 409) {
       throw new ApiError(409, `another operator holds the control lease (${error.message})`);
     }

@@ -6,9 +6,11 @@ import {
   control,
   forgetToken,
   get,
+  onLeaseChange,
   onTokenChange,
   operatorToken,
   post,
+  takeOverLease,
 } from "./api.js";
 
 const ESTOP_POLL_MS = 2000;
@@ -35,6 +37,8 @@ const HEADER_HTML = `
   <span class="spacer"></span>
   <span class="token-state"></span>
   <button type="button" class="token-button"></button>
+  <button type="button" class="take-over" hidden
+    title="Another page or script holds the control lease">Take control</button>
   <button type="button" class="estop-reset" hidden>Reset E-stop</button>
   <button type="button" class="estop" title="Zero the motor current and latch">E-STOP</button>
 `;
@@ -87,6 +91,17 @@ export function mountHeader(report) {
   header.querySelector(".estop").addEventListener(
     "click",
     guarded(() => post("/api/estop", { reason: "E-stop button in the dashboard" })),
+  );
+  const takeOver = header.querySelector(".take-over");
+  onLeaseChange((held) => {
+    takeOver.hidden = held !== "taken over" && held !== "held elsewhere";
+  });
+  takeOver.addEventListener(
+    "click",
+    guarded(async () => {
+      const question = "Another page or script holds the control lease. Take control from it?";
+      if (window.confirm(question)) await takeOverLease();
+    }),
   );
   header.querySelector(".estop-reset").addEventListener(
     "click",

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from browser_harness import OUTPUT, Server
 from conftest import open_page
-from playwright.sync_api import Browser, Page
+from playwright.sync_api import Browser, Page, expect
 
 FETCH_LOG = """
 window.fetchLog = [];
@@ -182,3 +182,28 @@ def test_a_second_tab_can_estop_resets_only_without_a_lease_and_can_take_over(
     assert told[0] == 409 and "taken over" in told[1]
     assert first_states == [False, True, "taken over"]
     assert again[0] == "ok" and not server.get("/api/status")["estop"]
+
+
+def test_the_header_offers_to_take_control_from_another_holder(
+    server: Server, browser: Browser, page_errors: list[str]
+) -> None:
+    """A tab refused for another's lease shows "Take control"; confirmed, it holds the
+    lease, and the page it took it from offers the same to take it back."""
+    first = operator_tab(browser, server, page_errors)
+    second = operator_tab(browser, server, page_errors)
+    try:
+        assert attempt(first, 'control("PUT", "/api/controller", { type: "pd" })')[0] == "ok"
+        take = second.locator("header .take-over")
+        expect(take).to_be_hidden()
+        assert attempt(second, 'control("PUT", "/api/controller", { type: "pd" })')[0] == 409
+        expect(take).to_be_visible()
+        second.once("dialog", lambda dialog: dialog.accept())
+        take.click()
+        expect(take).to_be_hidden()
+        assert attempt(second, 'control("PUT", "/api/controller", { type: "pd" })')[0] == "ok"
+        assert attempt(first, 'control("PUT", "/api/controller", { type: "pd" })')[0] == 409
+        expect(first.locator("header .take-over")).to_be_visible()
+        first.screenshot(path=str(Path(OUTPUT) / "lease-take-control.png"))
+    finally:
+        first.close()
+        second.close()
