@@ -13,17 +13,16 @@ import json
 import os
 import secrets
 import shutil
-import socket
 import subprocess
 import sys
 import sysconfig
-import time
-import urllib.error
 import urllib.request
 from pathlib import Path
 
+from browser.browser_harness import wait_until_healthy  # the browser tests' server start
+from test_access import free_port
+
 ROOT = Path(__file__).resolve().parents[1]
-START_TIMEOUT_S = 60.0
 WHERE_FROM = """import json, backend
 shipped = [str(backend.shipped_dir(name)) for name in ("frontend", "migrations")]
 print(json.dumps([backend.__file__, *shipped]))"""
@@ -86,26 +85,6 @@ def get(url: str) -> tuple[str, bytes]:
     """The content type and body of a 2xx answer (HTTPError otherwise)."""
     with urllib.request.urlopen(url, timeout=5) as response:
         return response.headers["content-type"], response.read()
-
-
-def wait_until_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise AssertionError(f"flexlab serve exited ({process.returncode}):\n{log.read_text()}")
-        try:
-            get(url + "/api/health")
-            return
-        except (urllib.error.URLError, ConnectionError, TimeoutError):
-            pass
-        time.sleep(0.2)
-    raise AssertionError(f"flexlab serve not healthy in {START_TIMEOUT_S:g} s:\n{log.read_text()}")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_the_wheel_serves_the_app_from_a_fresh_virtualenv(tmp_path):
