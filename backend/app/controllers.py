@@ -47,6 +47,12 @@ def default_gains(controller_type: str) -> dict[str, float]:
     }
 
 
+def full_gains(controller_type: str, gains: dict[str, Any], field_prefix: str = "") -> dict:
+    """`gains` checked (`checked_gains`) over the controller's defaults: every gain key."""
+    checked_gains(controller_type, gains, field_prefix)
+    return {**default_gains(controller_type), **gains}
+
+
 def catalogue() -> list[dict[str, Any]]:
     """For each controller: its gains with default, min and max (the dashboard's sliders),
     and its `choices` (gains that are one of a few names, the first the default)."""

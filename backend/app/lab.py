@@ -15,7 +15,7 @@ from sqlalchemy.engine import Engine
 from sqlmodel import Session
 
 from backend.app.auth import ControlLease
-from backend.app.controllers import checked_gains, default_gains
+from backend.app.controllers import checked_gains, full_gains
 from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, Unavailable
 from backend.app.persister import RunPersister, TrackedRun
 from backend.app.plant_models import PlantModel, current_model
@@ -123,8 +123,7 @@ class Lab:
         """Select the controller with its gains (defaults for the missing ones), live.
         `force` False/True: pre-flight it first, refusing a predicted-unstable one unless
         True; None (the app's own selections): no pre-flight."""
-        checked_gains(spec.type, spec.gains, field_prefix)
-        gains = {**default_gains(spec.type), **spec.gains}
+        gains = full_gains(spec.type, spec.gains, field_prefix)
         if force is not None:
             self.check_preflight(spec.type, gains, force)
         with self._command_lock:
@@ -204,9 +203,8 @@ class Lab:
                     controller_type, gains, select = live.type, live.gains, None
                 else:
                     spec = request.controller
-                    checked_gains(spec.type, spec.gains, "controller.")
                     controller_type = spec.type
-                    gains = {**default_gains(spec.type), **spec.gains}
+                    gains = full_gains(spec.type, spec.gains, "controller.")
                     select = SelectController(spec.type, gains)
                 verdict = self.check_preflight(controller_type, gains, request.force)
                 ring_index = self.worker.write_index

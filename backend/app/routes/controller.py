@@ -5,7 +5,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body
 
-from backend.app.controllers import checked_gains, default_gains
+from backend.app.controllers import checked_gains, full_gains
 from backend.app.deps import ControlDep, LabDep, OperatorDep
 from backend.app.errors import Conflict, InvalidInput, NotFound
 from backend.app.schemas import ControllerSelection, ControllerState, PreflightRequest
@@ -55,6 +55,5 @@ def preflight(body: PreflightRequest, lab: LabDep, _: OperatorDep) -> dict[str, 
         full = {**live.gains, **gains}
     else:
         controller_type = body.type
-        checked_gains(controller_type, gains)
-        full = {**default_gains(controller_type), **gains}
+        full = full_gains(controller_type, gains)
     return lab.preflight(controller_type, full).public()

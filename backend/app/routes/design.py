@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, Request, status
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.app.controllers import checked_gains, default_gains
+from backend.app.controllers import full_gains
 from backend.app.deps import OperatorDep, SessionDep
 from backend.app.errors import InvalidInput
 from backend.app.plant_models import DEFAULT_MODEL, resolve
@@ -159,8 +159,7 @@ def margins(
     gains = spec.gains
     no_lpf = "lpf_hz" in gains and gains["lpf_hz"] is None
     checked = {k: v for k, v in gains.items() if not (k == "lpf_hz" and v is None)}
-    checked_gains(spec.type, checked, "controller.")
-    full = {**default_gains(spec.type), **checked}
+    full = full_gains(spec.type, checked, "controller.")
     if no_lpf:
         full["lpf_hz"] = None
     try:
