@@ -50,3 +50,51 @@ def test_downgrade_to_base_removes_every_table(database_url):
     upgrade_to_head(database_url)
     command.downgrade(alembic_config(database_url), "base")
     assert table_names(database_url) == {"alembic_version"}
+
+
+def identification_columns(url: str) -> set[str]:
+    engine = create_db_engine(url)
+    try:
+        return {c["name"] for c in sa.inspect(engine).get_columns("identification")}
+    finally:
+        engine.dispose()
+
+
+def test_0004_adds_the_verdict_and_its_downgrade_fails_the_rejected(database_url):
+    """Issue 11 §3: 0004 adds rejection_reasons and accepted_at to a database holding
+    identifications; its downgrade drops them and makes a rejected row failed, with the
+    reason (the older schema knows no `rejected`)."""
+    config = alembic_config(database_url)
+    command.upgrade(config, "0003")
+    engine = create_db_engine(database_url)
+    row = (
+        "INSERT INTO identification (kind, payload_label, config, status, progress, created_at)"
+        " VALUES ('multisine', '0 g', '{}', :status, 1.0, '2026-12-15 20:00:00+00:00')"
+    )
+    try:
+        with engine.begin() as connection:
+            connection.execute(sa.text(row), {"status": "completed"})
+        assert not {"rejection_reasons", "accepted_at"} & identification_columns(database_url)
+        command.upgrade(config, "0004")
+        assert {"rejection_reasons", "accepted_at"} <= identification_columns(database_url)
+        with engine.begin() as connection:
+            connection.execute(sa.text(row), {"status": "rejected"})
+            connection.execute(
+                sa.text(
+                    "UPDATE identification SET rejection_reasons = :reasons"
+                    " WHERE status = 'rejected'"
+                ),
+                {"reasons": '["base strain G_2: the fit is 12.0 %"]'},
+            )
+        command.downgrade(config, "0003")
+        assert not {"rejection_reasons", "accepted_at"} & identification_columns(database_url)
+        with engine.connect() as connection:
+            rows = connection.execute(
+                sa.text("SELECT status, error FROM identification ORDER BY id")
+            ).all()
+        assert [tuple(r) for r in rows] == [
+            ("completed", None),
+            ("failed", "rejected by the quality gate"),
+        ]
+    finally:
+        engine.dispose()

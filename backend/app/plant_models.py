@@ -16,7 +16,7 @@ from typing import Any
 from sqlmodel import Session
 
 from backend.app.errors import InvalidInput
-from backend.storage.identifications import Identification, completed_by_label
+from backend.storage.identifications import Identification, usable_by_label
 from hardware.params import FRICTION, PAYLOADS, Friction, Mode, PayloadModel, RigidBody
 
 THESIS_PREFIX = "thesis:"
@@ -109,7 +109,7 @@ def assemble(label: str, rows: list[Identification]) -> PlantModel:
 
 
 def identified_models(session: Session) -> list[PlantModel]:
-    return [assemble(label, rows) for label, rows in completed_by_label(session).items()]
+    return [assemble(label, rows) for label, rows in usable_by_label(session).items()]
 
 
 def all_models(session: Session) -> list[PlantModel]:
@@ -124,7 +124,7 @@ def resolve(session: Session, model_id: str, field: str = "model") -> PlantModel
                 return m
     elif model_id.startswith(IDENTIFIED_PREFIX):
         label = model_id[len(IDENTIFIED_PREFIX) :]
-        rows = completed_by_label(session).get(label)
+        rows = usable_by_label(session).get(label)
         if rows:
             return assemble(label, rows)
     known = ", ".join(m.id for m in all_models(session))

@@ -120,7 +120,10 @@ class Goodness:
     """Residual and goodness of fit of one fit to its points.
 
     `residual`: the cost at the optimum, sum |ln(G_model / G)|^2; `fit_percent`:
-    100 (1 - rms of |G_model / G - 1|); rms magnitude error [dB] and phase error [deg].
+    100 (1 - rms of |G_model / G - 1|); `median_fit_percent`: 100 (1 - median of
+    |G_model / G - 1|), the typical point's (a few points off do not pull it down, most
+    points off do; the quality gate's, see `gate`); rms magnitude error [dB] and phase
+    error [deg].
     """
 
     residual: float
@@ -128,6 +131,7 @@ class Goodness:
     rms_magnitude_db: float
     rms_phase_deg: float
     n_points: int
+    median_fit_percent: float
 
     @staticmethod
     def of(model: np.ndarray, data: np.ndarray) -> Goodness:
@@ -139,6 +143,7 @@ class Goodness:
             rms_magnitude_db=float(np.sqrt(np.mean((20.0 * np.log10(np.abs(ratio))) ** 2))),
             rms_phase_deg=float(np.sqrt(np.mean(np.degrees(np.angle(ratio)) ** 2))),
             n_points=len(data),
+            median_fit_percent=float(100.0 * (1.0 - np.median(rel))),
         )
 
     def as_dict(self) -> dict[str, float]:

@@ -33,12 +33,16 @@ class IdentificationStatus(enum.StrEnum):
     """The experiment was stopped before its end."""
     failed = "failed"
     """The experiment was aborted (E-stop, fault) or its analysis failed (`error` says why)."""
+    rejected = "rejected"
+    """The analysis ran but its fit failed the quality gate (`rejection_reasons` say why):
+    no model is made of it unless an operator accepts it (`accepted_at`)."""
 
 
 FINAL_STATUSES = (
     IdentificationStatus.completed,
     IdentificationStatus.cancelled,
     IdentificationStatus.failed,
+    IdentificationStatus.rejected,
 )
 
 
@@ -71,6 +75,12 @@ class Identification(IdentificationBase, table=True):
     parameters: dict[str, Any] | None = Field(default=None, sa_type=JSON)
     residuals: dict[str, Any] | None = Field(default=None, sa_type=JSON)
     goodness: dict[str, Any] | None = Field(default=None, sa_type=JSON)
+    rejection_reasons: list[str] | None = Field(
+        default=None, sa_type=JSON, description="Why the fit failed the quality gate"
+    )
+    accepted_at: datetime | None = Field(
+        default=None, sa_type=UTCDateTime, description="When an operator accepted it, if rejected"
+    )
     created_at: datetime = Field(default_factory=utc_now, sa_type=UTCDateTime)
     ended_at: datetime | None = Field(default=None, sa_type=UTCDateTime)
 
@@ -87,6 +97,8 @@ class IdentificationPublic(IdentificationBase):
     parameters: dict[str, Any] | None
     residuals: dict[str, Any] | None
     goodness: dict[str, Any] | None
+    rejection_reasons: list[str] | None
+    accepted_at: datetime | None
     created_at: datetime
     ended_at: datetime | None
 
@@ -137,11 +149,26 @@ def list_identifications(
     return list(page), total
 
 
-def completed_by_label(session: Session) -> dict[str, list[Identification]]:
-    """Completed identifications grouped by payload label, newest first within each."""
+def usable(row: Identification) -> bool:
+    """A model may be made of it: completed, or rejected and accepted by an operator."""
+    return row.status == IdentificationStatus.completed or (
+        row.status == IdentificationStatus.rejected and row.accepted_at is not None
+    )
+
+
+def usable_by_label(session: Session) -> dict[str, list[Identification]]:
+    """The `usable` identifications grouped by payload label, newest first within each."""
     rows = session.exec(
         select(Identification)
-        .where(col(Identification.status) == IdentificationStatus.completed)
+        .where(
+            sa.or_(
+                col(Identification.status) == IdentificationStatus.completed,
+                sa.and_(
+                    col(Identification.status) == IdentificationStatus.rejected,
+                    col(Identification.accepted_at).is_not(None),
+                ),
+            )
+        )
         .order_by(col(Identification.created_at).desc(), col(Identification.id).desc())
     ).all()
     groups: dict[str, list[Identification]] = {}
