@@ -24,6 +24,7 @@ from backend.app.persister import TrackedRun
 from backend.app.plant_models import PlantModel
 from backend.app.tasks import analyse_identification
 from backend.identification.driver import run_plan
+from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
 from backend.identification.plans import (
     MultisinePlan,
     RampPlan,
@@ -39,7 +40,7 @@ from backend.storage.identifications import (
     list_identifications,
     update_identification,
 )
-from backend.storage.models import Run, RunCreate
+from backend.storage.models import Run, RunCreate, utc_now
 from backend.storage.signals import read_signals
 from backend.worker import SIGNALS
 from hardware.params import FRICTION
@@ -72,6 +73,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "settle_s": 3.0,
         "base_modes": 3,
         "second_modes": 2,
+        "min_fit_percent": None,
     },
     "friction": {"peak_a": 0.8, "rate_a_per_s": 0.02, "rest_s": 2.0, "settle_s": 2.0},
     "multisine": {
@@ -84,11 +86,13 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "peak_a": 4.0,
         "base_modes": 3,
         "second_modes": 2,
+        "min_fit_percent": None,
     },
 }
 """Each kind's parameters with the thesis's values (Sec 2.2.1-2.2.3; multisine: ours).
 Rigid's `kinetic_a` / `viscous_a_per_rad_s` (None: looked up, see `rigid_friction`) are the
-friction the compensated fit takes off."""
+friction the compensated fit takes off. Strain's and multisine's `min_fit_percent` (None:
+the setting `FLEXLAB_IDENTIFICATION_MIN_FIT_PERCENT`) is the quality gate's threshold."""
 COMMON = ("kind", "payload_label", "payload_g", "run_id", "delay_samples")
 
 
@@ -135,10 +139,20 @@ class IdentificationRequest(BaseModel):
     viscous_a_per_rad_s: float | None = Field(
         default=None, ge=0.0, le=10.0, description="Rigid: viscous friction K [A/(rad/s)]"
     )
+    min_fit_percent: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=100.0,
+        description="Strain, multisine: the quality gate's lowest median-point fit per output"
+        " [%]; below it the identification ends `rejected` (unset: the server's setting)",
+    )
 
 
-def configuration(request: IdentificationRequest) -> dict[str, Any]:
-    """The kind's parameters, defaults filled in; InvalidInput for one of another kind."""
+def configuration(
+    request: IdentificationRequest, min_fit_percent: float = DEFAULT_MIN_FIT_PERCENT
+) -> dict[str, Any]:
+    """The kind's parameters, defaults filled in (`min_fit_percent`: the gate threshold's);
+    InvalidInput for one of another kind."""
     kind = request.kind.value
     defaults = DEFAULTS[kind]
     for name in request.model_fields_set:
@@ -150,6 +164,8 @@ def configuration(request: IdentificationRequest) -> dict[str, Any]:
         name: getattr(request, name) if getattr(request, name) is not None else default
         for name, default in defaults.items()
     }
+    if "min_fit_percent" in config and config["min_fit_percent"] is None:
+        config["min_fit_percent"] = min_fit_percent
     config["delay_samples"] = request.delay_samples
     return config
 
@@ -289,16 +305,21 @@ def check_travel(lab: Lab, kind: str, plan: Any) -> None:
 
 
 class Identifications:
-    """Starts identifications and carries each to its result (one thread each)."""
+    """Starts identifications and carries each to its result (one thread each).
 
-    def __init__(self, lab: Lab, jobs: Jobs) -> None:
+    `min_fit_percent`: the quality gate's threshold where a request gives none."""
+
+    def __init__(
+        self, lab: Lab, jobs: Jobs, min_fit_percent: float = DEFAULT_MIN_FIT_PERCENT
+    ) -> None:
         self.lab = lab
         self.jobs = jobs
+        self.min_fit_percent = min_fit_percent
         self._threads: list[threading.Thread] = []
 
     def start(self, request: IdentificationRequest) -> int:
         kind = request.kind.value
-        config = configuration(request)
+        config = configuration(request, self.min_fit_percent)
         plan = build_plan(kind, config)
         if request.run_id is not None:
             return self._start_analysis(request, kind, config, plan)
@@ -377,10 +398,27 @@ class Identifications:
                 raise NotFound(f"no identification {identification_id}")
             run_id, status = row.run_id, row.status
         if status != IdentificationStatus.running or run_id is None:
-            from backend.app.errors import Conflict
-
             raise Conflict(f"identification {identification_id} is {status.value}, not running")
         self.lab.stop_run(run_id)
+
+    def accept(self, identification_id: int) -> None:
+        """An operator accepts a rejected identification: it is stored, and a model is
+        made of it like of a completed one. Conflict unless rejected and not yet accepted."""
+        with Session(self.lab.engine) as session:
+            row = session.get(Identification, identification_id)
+            if row is None:
+                raise NotFound(f"no identification {identification_id}")
+            if row.status != IdentificationStatus.rejected:
+                raise Conflict(
+                    f"identification {identification_id} is {row.status.value}: only a rejected"
+                    " one can be accepted"
+                )
+            if row.accepted_at is not None:
+                raise Conflict(
+                    f"identification {identification_id} was already accepted at"
+                    f" {row.accepted_at.isoformat(timespec='seconds')}"
+                )
+            update_identification(session, identification_id, accepted_at=utc_now())
 
     def wait_idle(self, timeout_s: float = 5.0) -> None:
         """Join the service threads (shutdown)."""
@@ -472,7 +510,9 @@ class Identifications:
                 identification_id, status=IdentificationStatus.failed, error=f"analysis: {exc}"
             )
             return
-        self._update(identification_id, status=IdentificationStatus.completed, **result)
+        reasons = result.pop("rejection_reasons")
+        status = IdentificationStatus.rejected if reasons else IdentificationStatus.completed
+        self._update(identification_id, status=status, rejection_reasons=reasons or None, **result)
 
 
 def _label(payload_label: str | None, payload_g: int | None) -> str:

@@ -116,7 +116,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         app.state.lab = lab
         app.state.jobs = Jobs()
-        app.state.identifications = Identifications(lab, app.state.jobs)
+        app.state.identifications = Identifications(
+            lab, app.state.jobs, settings.identification_min_fit_percent
+        )
         try:
             await run_in_threadpool(lab.start)
             app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10

@@ -1,10 +1,11 @@
 """The models the API offers: the thesis's four payloads and the identified ones.
 
-An identified model is assembled per payload label from its newest completed
-identifications: G_1 from a rigid one (the friction-compensated fit when there is one),
-G_2 / G_3 from a strain or multisine one, the Coulomb currents from a friction one. A part
-no identification gave comes from the thesis model of the same payload (0 g if the
-payload is unknown); every part's `source` says where it came from.
+An identified model is assembled per payload label from its newest usable identifications
+(completed, or rejected by the quality gate and accepted by an operator): G_1 from a rigid
+one (the friction-compensated fit when there is one), G_2 / G_3 from a strain or multisine
+one, the Coulomb currents from a friction one. A part no identification gave comes from
+the thesis model of the same payload (0 g if the payload is unknown); every part's
+`source` says where it came from (the friction's: "identified" or "thesis default").
 Ids: `thesis:<g>` and `identified:<payload label>`.
 """
 
@@ -22,6 +23,8 @@ from hardware.params import FRICTION, PAYLOADS, Friction, Mode, PayloadModel, Ri
 THESIS_PREFIX = "thesis:"
 IDENTIFIED_PREFIX = "identified:"
 DEFAULT_MODEL = "thesis:0"
+FRICTION_IDENTIFIED = "identified"
+FRICTION_THESIS = "thesis default"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +53,9 @@ class PlantModel:
                 "breakaway_a": self.friction.breakaway_a,
                 "kinetic_a": self.friction.kinetic_a,
                 "viscous_a_per_rad_s": self.friction.viscous_a_per_rad_s,
+                "source": FRICTION_IDENTIFIED
+                if "friction" in self.identifications
+                else FRICTION_THESIS,
             },
             "identifications": self.identifications,
         }
@@ -72,7 +78,7 @@ def thesis_models() -> list[PlantModel]:
 
 
 def assemble(label: str, rows: list[Identification]) -> PlantModel:
-    """The identified model of one payload label from its completed identifications
+    """The identified model of one payload label from its usable identifications
     (newest first)."""
     payload_g = next((r.payload_g for r in rows if r.payload_g is not None), None)
     base = PAYLOADS.get(payload_g, PAYLOADS[0])

@@ -9,6 +9,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BeforeValidator, Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
 from backend.storage.database import DEFAULT_DATABASE_URL
 from backend.worker import WorkerConfig
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
@@ -72,6 +73,9 @@ class Settings(BaseSettings):
     """Keep a spare worker process ready, so a restart after a worker death is quick."""
     worker_spare_delay_s: float = Field(default=30.0, ge=0.0, lt=3600.0)
     """How long after a worker is ready the spare starts (its imports then)."""
+    identification_min_fit_percent: float = Field(default=DEFAULT_MIN_FIT_PERCENT, ge=0.0, le=100.0)
+    """The quality gate's lowest median-point fit of a strain or multisine identification's
+    output [%] where the request gives no `min_fit_percent` (issue 11 §3)."""
 
     @field_validator("calibration")
     @classmethod

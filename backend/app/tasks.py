@@ -16,6 +16,7 @@ from backend.control.registry import build_controller
 from backend.design.frequency import analyse_loop
 from backend.design.pd_gains import LINEAR, NONLINEAR, PDSurface, optimise_pd
 from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
+from backend.identification.gate import strain_reasons
 from backend.simulation.runner import COLUMNS, Signals
 from hardware.params import FRICTION, Friction, PayloadModel
 
@@ -60,7 +61,8 @@ def analyse_identification(
     kind: str, config: dict[str, Any], plan: Any, columns: dict[str, np.ndarray]
 ) -> dict[str, Any]:
     """The analysis of one identification run: `frequency_response`, `parameters`,
-    `residuals`, `goodness`, `analysis_s` (the ValueError of the analysis if it fails)."""
+    `residuals`, `goodness`, `rejection_reasons` (the quality gate's, strain and multisine;
+    empty: it passed), `analysis_s` (the ValueError of the analysis if it fails)."""
     start = time.perf_counter()
     s = _signals(columns)
     given = config.get("delay_samples")
@@ -141,6 +143,7 @@ def analyse_identification(
             },
             "residuals": {"base": r.base.goodness.residual, "second": r.second.goodness.residual},
             "goodness": {"base": r.base.goodness.as_dict(), "second": r.second.goodness.as_dict()},
+            "rejection_reasons": strain_reasons(r, config["min_fit_percent"]),
         }
     elif kind == "friction":
         r = identify_friction(s, config["settle_s"])
@@ -156,6 +159,7 @@ def analyse_identification(
         }
     else:
         raise ValueError(f"unknown identification kind {kind!r}")
+    out.setdefault("rejection_reasons", [])
     out["analysis_s"] = time.perf_counter() - start
     return out
 

@@ -7,6 +7,10 @@ the experiment's plan on the simulator (`--simulate`, plant flags as for simulat
 stepped sine from elsewhere is described by `--frequencies-hz` (or --f-min/--f-max/
 --points), `--settle` and `--amplitude`. Without `--delay-samples` the strain analyses
 estimate the rig delay (0 … 3 ticks, reported as `delay_samples`).
+
+A strain or multisine fit goes through the quality gate (`backend.identification.gate`,
+threshold `--min-fit-percent`): the report ends with the verdict, `completed` or
+`rejected` with one reason a line, as the app stores it; a rejected fit exits with status 3.
 """
 
 from __future__ import annotations
@@ -17,7 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from backend.cli.args import finite_float, non_negative_float, non_negative_int, positive_float
+from backend.cli.args import (
+    at_most,
+    finite_float,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+)
 from backend.cli.simulate import add_plant_arguments, plant_options, print_report
 from backend.identification.analysis import (
     RigidIdentification,
@@ -27,6 +37,7 @@ from backend.identification.analysis import (
     identify_strain,
 )
 from backend.identification.driver import run_plan
+from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT, strain_reasons
 from backend.identification.plans import (
     MultisinePlan,
     RampPlan,
@@ -76,8 +87,22 @@ class FrequenciesAction(argparse.Action):
         setattr(namespace, self.dest, merged)
 
 
+EXIT_REJECTED = 3
+"""The exit status of a fit the quality gate rejects (the analysis ran; its model is not
+to be trusted)."""
+
+
 def add_parser(sub: Any) -> argparse.ArgumentParser:
-    p = sub.add_parser("identify", help="identify the model from an experiment (thesis Ch. 2)")
+    p = sub.add_parser(
+        "identify",
+        help="identify the model from an experiment (thesis Ch. 2)",
+        description="Identify the model from an experiment (thesis Ch. 2). A strain or"
+        " multisine fit that fails the quality gate (fit below --min-fit-percent, a mode"
+        " pair that cancels, a mode outside the swept band, over a third of the points"
+        " clipped) prints the verdict `rejected` with its reasons.",
+        epilog=f"exit status: 0 completed, 1 error, 2 bad flags, {EXIT_REJECTED} the fit was"
+        " rejected by the quality gate",
+    )
     p.add_argument("kind", choices=KINDS, help="experiment")
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--csv", metavar="FILE", help="analyse this recorded run")
@@ -128,6 +153,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     g.add_argument("--peak", type=positive_float, default=4.0, help="multisine peak [A]")
     g.add_argument("--base-modes", type=non_negative_int, default=3, help="modes of G_2")
     g.add_argument("--second-modes", type=non_negative_int, default=2, help="modes of G_3")
+    g.add_argument(
+        "--min-fit-percent",
+        type=at_most(non_negative_float, 100.0),
+        default=DEFAULT_MIN_FIT_PERCENT,
+        help="quality gate: the lowest median-point fit of each output [%%] (default"
+        f" {DEFAULT_MIN_FIT_PERCENT:g}); below it the fit is rejected (exit {EXIT_REJECTED})",
+    )
     g = p.add_argument_group("friction")
     g.add_argument("--ramp-peak", type=positive_float, default=0.8, help="ramp peak [A]")
     g.add_argument("--ramp-rate", type=positive_float, default=0.02, help="ramp rate [A/s]")
@@ -218,6 +250,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--save needs --simulate")
     plan = plan_of(args)
     d = args.delay_samples or 0
+    reasons: list[str] = []
     if args.simulate:
         plant = Plant(args.payload, options=plant_options(args), seed=args.seed)
         s = run_plan(plan, plant, delay_samples=d)
@@ -250,9 +283,15 @@ def run(args: argparse.Namespace) -> int:
                 f"with {SCHEDULE_FLAGS[args.kind]}"
             )
         delay = args.delay_samples
-        result = strain_report(
-            identify_strain(s, plan, args.base_modes, args.second_modes, delay_samples=delay)
-        )
+        found = identify_strain(s, plan, args.base_modes, args.second_modes, delay_samples=delay)
+        result = strain_report(found)
+        reasons = strain_reasons(found, args.min_fit_percent)
+    verdict = "rejected" if reasons else "completed"
     data = {"kind": args.kind, "samples": len(s.t), **result}
-    print_report(data if args.json else _flat(data), args.json)
-    return 0
+    if args.json:
+        print_report(data | {"verdict": verdict, "rejection_reasons": reasons}, True)
+    else:
+        print_report(_flat(data) | {"verdict": verdict}, False)
+        for reason in reasons:
+            print(f"  - {reason}")
+    return EXIT_REJECTED if reasons else 0

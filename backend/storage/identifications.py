@@ -149,15 +149,9 @@ def list_identifications(
     return list(page), total
 
 
-def usable(row: Identification) -> bool:
-    """A model may be made of it: completed, or rejected and accepted by an operator."""
-    return row.status == IdentificationStatus.completed or (
-        row.status == IdentificationStatus.rejected and row.accepted_at is not None
-    )
-
-
 def usable_by_label(session: Session) -> dict[str, list[Identification]]:
-    """The `usable` identifications grouped by payload label, newest first within each."""
+    """The identifications a model may be made of (completed, or rejected and accepted by
+    an operator), grouped by payload label, newest first within each."""
     rows = session.exec(
         select(Identification)
         .where(

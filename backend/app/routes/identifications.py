@@ -27,13 +27,14 @@ def service(request: Request) -> Identifications:
 
 def public(row: Identification) -> dict[str, Any]:
     """The identification as the API shows it: progress with elapsed and ETA (null once
-    not running), the results
-    (None until completed) and the thesis's values for the same payload."""
+    not running), the results (None until completed or rejected), the quality gate's
+    `rejection_reasons` and `accepted_at` (null until an operator accepts a rejected one)
+    and the thesis's values for the same payload."""
     duration_s = float(row.config.get("duration_s") or 0.0)
     fraction = float(row.progress)
     running = row.status == IdentificationStatus.running
     results = None
-    if row.status == IdentificationStatus.completed:
+    if row.status in (IdentificationStatus.completed, IdentificationStatus.rejected):
         results = {
             "frequency_response": row.frequency_response,
             "parameters": row.parameters,
@@ -57,6 +58,8 @@ def public(row: Identification) -> dict[str, Any]:
             "eta_s": (1.0 - fraction) * duration_s if running else None,
         },
         "error": row.error,
+        "rejection_reasons": row.rejection_reasons,
+        "accepted_at": row.accepted_at,
         "experiment_s": row.experiment_s,
         "analysis_s": row.analysis_s,
         "created_at": row.created_at,
@@ -126,5 +129,17 @@ def cancel_identification(
 ) -> dict[str, Any]:
     """Stop the running experiment: the zero-current safe state; it ends `cancelled`."""
     service(request).cancel(identification_id)
+    session.expire_all()
+    return public(_get(session, identification_id))
+
+
+@router.post("/{identification_id}/accept")
+def accept_identification(
+    identification_id: RowId, request: Request, session: SessionDep, _: ControlDep
+) -> dict[str, Any]:
+    """An operator accepts a `rejected` identification despite its `rejection_reasons`:
+    `accepted_at` is stored and a model is made of it (`/api/models`) like of a completed
+    one; 409 unless it is rejected and not yet accepted."""
+    service(request).accept(identification_id)
     session.expire_all()
     return public(_get(session, identification_id))
