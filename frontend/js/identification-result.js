@@ -3,9 +3,9 @@
 // confirmation (Figure 2-9) for a rigid one, the fitted modes of G_2 / G_3 (Figures
 // 2-14…2-23) for strain and multisine — and the parameters beside the thesis's.
 
-import { get } from "./api.js";
+import { control, get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
-import { identificationPlan } from "./run-format.js";
+import { identificationPlan, statusBadge } from "./run-format.js";
 import {
   PLOT_CONFIG,
   bodeLayout,
@@ -254,9 +254,8 @@ async function show() {
   const ident = await get(`/api/identifications/${id}`);
   document.title = `flexlab · identification ${ident.id}`;
   byId("result-title").textContent = `identification ${ident.id} · ${ident.kind} · ${ident.payload_label}`;
-  const badge = byId("result-status");
-  badge.textContent = ident.status;
-  badge.className = `badge ${ident.status === "completed" ? "ok" : ident.status === "failed" ? "bad" : "warn"}`;
+  statusBadge(byId("result-status"), ident);
+  showVerdict(ident);
   byId("result-plan").textContent = identificationPlan({ kind: ident.kind, ...ident.config });
   byId("result-times").textContent = `experiment ${fmt(ident.experiment_s, 3)} s · analysis ${fmt(ident.analysis_s, 3)} s`;
   if (ident.run_id) {
@@ -264,7 +263,7 @@ async function show() {
     link.href = `/api/runs/${ident.run_id}/signals?format=csv`;
     link.hidden = false;
   }
-  if (ident.status !== "completed") {
+  if (!ident.results) {
     message.textContent = ident.error
       ? `${ident.status}: ${ident.error}`
       : `not completed yet (${ident.status})`;
@@ -274,6 +273,44 @@ async function show() {
   else if (ident.kind === "friction") showFriction(ident.results);
   else showStrain(ident, ident.results);
   document.body.dataset.ready = "true";
+}
+
+/** A rejected identification: the quality gate's reasons, and either when an operator
+ *  accepted it or the button that does (after a confirm). */
+function showVerdict(ident) {
+  const box = byId("result-verdict");
+  box.hidden = ident.status !== "rejected";
+  if (box.hidden) return;
+  const accepted = ident.accepted_at !== null;
+  box.classList.toggle("accepted", accepted);
+  byId("verdict-title").textContent = accepted
+    ? "Rejected by the quality gate, accepted by an operator: offered as a model"
+    : "Rejected by the quality gate: not offered as a model";
+  byId("verdict-reasons").replaceChildren(
+    ...ident.rejection_reasons.map((reason) => {
+      const item = document.createElement("li");
+      item.textContent = reason;
+      return item;
+    }),
+  );
+  const note = byId("verdict-accepted");
+  note.hidden = !accepted;
+  if (accepted) note.textContent = `accepted by operator at ${new Date(ident.accepted_at).toLocaleString()}`;
+  const button = byId("verdict-accept");
+  button.hidden = accepted;
+  button.onclick = () => {
+    const question =
+      `Accept identification ${ident.id} despite the quality gate?\n\n` +
+      `${ident.rejection_reasons.join("\n")}\n\n` +
+      `Its model (identified:${ident.payload_label}) will be offered on the Payloads and Design pages.`;
+    if (!confirm(question)) return;
+    control("POST", `/api/identifications/${ident.id}/accept`)
+      .then((updated) => {
+        statusBadge(byId("result-status"), updated);
+        showVerdict(updated);
+      })
+      .catch(report);
+  };
 }
 
 show().catch(report);

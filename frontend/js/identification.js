@@ -7,7 +7,7 @@
 import { control, get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
 import { connectLive } from "./live-socket.js";
-import { identificationPlan } from "./run-format.js";
+import { identificationPlan, statusBadge } from "./run-format.js";
 import { SampleWindow } from "./sample-window.js";
 import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 
@@ -132,11 +132,7 @@ function showProgress(ident) {
   byId("ident-plan").textContent = planOf(ident);
   liveRecording = ident.status === "running";
   byId("ident-live").hidden = !liveRecording && samples.length === 0;
-  const badge = byId("ident-status");
-  badge.textContent = ident.status;
-  badge.className = `badge ${
-    { completed: "ok", failed: "bad", cancelled: "warn" }[ident.status] ?? ""
-  }`;
+  statusBadge(byId("ident-status"), ident);
   const progress = byId("ident-progress");
   const { fraction, elapsed_s: elapsed, eta_s: eta } = ident.progress;
   if (ident.status === "analysing") progress.removeAttribute("value");
@@ -146,16 +142,20 @@ function showProgress(ident) {
       ? `${(100 * fraction).toFixed(0)} % · ${seconds(elapsed)} elapsed · ${seconds(eta)} left`
       : ident.status === "analysing"
         ? `experiment done (${seconds(ident.experiment_s)}); analysing in the process pool…`
-        : ident.error
+        : ident.rejection_reasons
+          ? ident.rejection_reasons.join(" ")
+          : ident.error
           ? elapsed === null
             ? ident.error
             : `${ident.error} (after ${seconds(elapsed)}, ${(100 * fraction).toFixed(0)} %)`
           : `experiment ${seconds(ident.experiment_s)}, analysis ${seconds(ident.analysis_s)}`;
   const link = byId("ident-result-link");
   link.href = resultHref(ident);
-  link.hidden = !["completed", "failed", "cancelled"].includes(ident.status);
+  link.hidden = !["completed", "rejected", "failed", "cancelled"].includes(ident.status);
   link.textContent =
-    ident.status === "completed" ? "Open the result →" : `Open the result (${ident.status}: ${ident.error ?? "no reason given"}) →`;
+    ident.status === "completed"
+      ? "Open the result →"
+      : `Open the result (${ident.status}: ${ident.error ?? ident.rejection_reasons?.[0] ?? "no reason given"}) →`;
   byId("ident-cancel").disabled = ident.status !== "running";
   byId("ident-start").disabled = ACTIVE.has(ident.status);
 }
@@ -219,14 +219,14 @@ function idCell(ident) {
 function statusCell(ident) {
   const cell = document.createElement("td");
   const badge = document.createElement("span");
-  badge.className = `badge ${{ completed: "ok", failed: "bad", cancelled: "warn" }[ident.status] ?? ""}`;
-  badge.textContent = ident.status;
+  statusBadge(badge, ident);
   cell.append(badge);
-  if (ident.error) {
+  const why = ident.error ?? ident.rejection_reasons?.join(" ");
+  if (why) {
     const reason = document.createElement("a");
     reason.className = "ident-reason";
     reason.href = resultHref(ident);
-    reason.textContent = ident.error;
+    reason.textContent = why;
     cell.append(" ", reason);
   }
   return cell;

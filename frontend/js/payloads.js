@@ -95,8 +95,14 @@ async function show() {
   );
   fill(
     "table-friction",
-    ["model", "breakaway [A]", "kinetic [A]", "viscous [A/(rad/s)]"],
-    models.map((m) => [m.id, fmt(m.friction.breakaway_a, 3), fmt(m.friction.kinetic_a, 3), fmt(m.friction.viscous_a_per_rad_s, 3)]),
+    ["model", "breakaway [A]", "kinetic [A]", "viscous [A/(rad/s)]", "source"],
+    models.map((m) => [
+      m.id,
+      fmt(m.friction.breakaway_a, 3),
+      fmt(m.friction.kinetic_a, 3),
+      fmt(m.friction.viscous_a_per_rad_s, 3),
+      m.friction.source + (m.identifications.friction ? ` (identification ${m.identifications.friction})` : ""),
+    ]),
   );
   const n2 = Math.max(...models.map((m) => m.base_modes.length));
   const n3 = Math.max(...models.map((m) => m.second_modes.length));

@@ -51,6 +51,15 @@ export function identificationPlan(p) {
   }
 }
 
+/** An identification's status badge: `rejected · accepted` once an operator accepted a
+ *  rejected one (the quality gate, issue 11). */
+export function statusBadge(badge, ident) {
+  const accepted = ident.status === "rejected" && ident.accepted_at;
+  badge.textContent = accepted ? "rejected · accepted" : ident.status;
+  const tone = accepted ? "warn" : { completed: "ok", failed: "bad", rejected: "bad", cancelled: "warn" }[ident.status];
+  badge.className = `badge ${tone ?? ""}`;
+}
+
 export function formatReference(reference) {
   if (!reference?.type) return "–";
   if (reference.type === "identification") {

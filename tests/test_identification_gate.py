@@ -1,0 +1,115 @@
+"""Issue 11 §3: the quality gate of a strain fit, on real fits of the simulator."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from garbage_gears import GARBAGE_DELAY, GARBAGE_PLAN, garbage_run
+
+from backend.identification.analysis import identify_strain
+from backend.identification.driver import run_plan
+from backend.identification.fitting import Mode
+from backend.identification.gate import (
+    DEFAULT_MIN_FIT_PERCENT,
+    check_threshold,
+    modes_reasons,
+    strain_reasons,
+)
+from hardware.params import PAYLOADS
+from hardware.plant import Plant, PlantOptions
+
+
+@pytest.fixture(scope="module")
+def garbage():
+    return identify_strain(garbage_run(), GARBAGE_PLAN, delay_samples=GARBAGE_DELAY)
+
+
+@pytest.fixture(scope="module")
+def good():
+    """The same multisine on the gears with backlash off: every mode of Table 2-2 / 2-3
+    within 0.3 %."""
+    s = run_plan(GARBAGE_PLAN, Plant(0, options=PlantOptions(backlash=False), seed=4))
+    return identify_strain(s, GARBAGE_PLAN, delay_samples=0)
+
+
+def test_the_rigid_gears_multisine_is_rejected_naming_the_cancelling_pair(garbage):
+    """The issue's garbage (base-strain modes 28.2 / 28.4 / 45.9 Hz): the reasons name the
+    pair that cancels with its frequencies and gains, and each output's fit."""
+    assert [round(m.frequency_hz, 1) for m in garbage.base.modes] == [28.2, 28.3, 45.9]
+    assert garbage.base.goodness.fit_percent < -200.0
+    reasons = strain_reasons(garbage)
+    assert reasons == [
+        "base strain G_2: the fit is -2.6 % (median point), below the 90 % threshold.",
+        "base strain G_2: modes 1 and 2 at 28.2 and 28.3 Hz cancel each other (gains +30"
+        " and -29.5 sum to +0.489): two modes fitted to one feature.",
+        "second strain G_3: the fit is 12.0 % (median point), below the 90 % threshold.",
+    ]
+
+
+def test_a_mode_fitted_beyond_the_sweep_is_named():
+    """The same run fitted at delay 0: G_3's second mode lands at 90 Hz, above the 60 Hz
+    the multisine reaches."""
+    result = identify_strain(garbage_run(), GARBAGE_PLAN, delay_samples=0)
+    assert (
+        "second strain G_3: mode 2 at 90.0 Hz lies outside the swept band 0.5–60 Hz."
+        in strain_reasons(result)
+    )
+
+
+def test_a_good_fit_passes_though_friction_bends_its_lowest_lines(good):
+    """The gate's fit is the median point's: the rms fit of this good multisine is below
+    90 % (its lines below 5 Hz, about 0.4 A each, are bent by the 0.22 A Coulomb
+    friction), the median point fits within 5 %."""
+    for fit, table in (
+        (good.base, PAYLOADS[0].base_modes),
+        (good.second, PAYLOADS[0].second_modes),
+    ):
+        got = [m.frequency_hz for m in fit.modes]
+        assert got == pytest.approx([m.frequency_hz for m in table], rel=0.003)
+        assert fit.goodness.fit_percent < DEFAULT_MIN_FIT_PERCENT < 95.0
+        assert fit.goodness.median_fit_percent > 95.0
+    assert strain_reasons(good) == []
+
+
+def test_the_threshold_is_the_caller_s(good):
+    fit = good.base.goodness.median_fit_percent
+    reasons = strain_reasons(good, min_fit_percent=99.0)
+    assert reasons[0] == (
+        f"base strain G_2: the fit is {fit:.1f} % (median point), below the 99 % threshold."
+    )
+    assert len(reasons) == 2 and reasons[1].startswith("second strain G_3: the fit is")
+    for bad in (-1.0, 100.5, float("nan")):
+        with pytest.raises(ValueError, match=r"min_fit_percent must be in 0\.\.100 %"):
+            check_threshold(bad)
+
+
+def test_more_than_a_third_of_the_points_clipped_is_named(good):
+    """A third of the points clipped passes, one more is named."""
+    f = good.response.frequency_hz
+    valid = np.ones(len(f), bool)
+    valid[: len(f) // 3] = False
+    assert modes_reasons("base strain G_2", good.base, f, valid) == []
+    valid[len(f) // 3] = False
+    assert modes_reasons("base strain G_2", good.base, f, valid) == [
+        "base strain G_2: 21 of 60 points clipped at the A/D limit (more than a third)."
+    ]
+
+
+def test_only_close_opposite_pairs_whose_gains_cancel_are_a_cancelling_pair(good):
+    """The thesis's G_3 (8.5 Hz at -0.4975, 21 Hz at +0.2547) has opposite signs, far
+    apart; close modes of one sign, or of opposite signs that do not cancel, pass."""
+    f, valid = good.response.frequency_hz, good.response.valid[1]
+
+    def reasons(*modes: Mode) -> list[str]:
+        fit = dataclasses.replace(good.second, modes=modes)
+        return modes_reasons("G_3", fit, f, valid)
+
+    thesis = PAYLOADS[0].second_modes
+    assert reasons(*(Mode(m.frequency_hz, m.damping, m.gain) for m in thesis)) == []
+    assert reasons(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, 1.0)) == []
+    assert reasons(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, -0.5)) == []
+    assert reasons(Mode(20.0, 0.05, 1.0), Mode(22.0, 0.05, -0.95)) == []
+    assert reasons(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, -0.95)) == [
+        "G_3: modes 1 and 2 at 20.0 and 20.5 Hz cancel each other (gains +1 and -0.95 sum"
+        " to +0.05): two modes fitted to one feature."
+    ]
