@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from garbage_gears import GARBAGE_DELAY, garbage_run
 
 from backend.cli import main
 from backend.identification.driver import run_plan
@@ -110,8 +111,12 @@ def test_a_recording_s_delay_is_found_without_the_flag(tmp_path, capsys, late):
     assert out["delay_samples"] == late and out["delay_estimated"] is True
     assert min(out["delay_residuals"], key=out["delay_residuals"].get) == str(late)
     assert_table_modes(out)
-    given = run_json(capsys, "strain", "--csv", str(path), *short[1:], "--delay-samples", "0")
+    argv = ["identify", "strain", "--csv", str(path), *short[1:], "--delay-samples", "0"]
+    # Issue 11: given a delay the data do not have, the fit fails the quality gate.
+    assert main([*argv, "--json"]) == (3 if late else 0)
+    given = json.loads(capsys.readouterr().out)
     assert given["delay_samples"] == 0 and given["delay_estimated"] is False
+    assert given["verdict"] == ("rejected" if late else "completed")
 
 
 def test_the_json_carries_the_dft_cross_check(capsys):
@@ -179,3 +184,44 @@ def test_bad_frequencies_hz_exit_2_with_one_line(capsys, value, message):
     err = capsys.readouterr().err
     assert message in err and "--frequencies-hz" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_a_rejected_fit_prints_the_verdict_and_exits_3(tmp_path, capsys):
+    """Issue 11 §3: the rigid gears' multisine (tests/garbage_gears.py) analysed from its
+    CSV: the report ends with the verdict `rejected` and the gate's reasons (the app's),
+    and the exit status is 3; `--help` says so."""
+    path = tmp_path / "garbage.csv"
+    write_run(path, garbage_run())
+    argv = ["identify", "multisine", "--csv", str(path), "--delay-samples", str(GARBAGE_DELAY)]
+    assert main(argv) == 3
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-4].split() == ["verdict", "rejected"]
+    assert lines[-3:] == [
+        "  - base strain G_2: the fit is -2.5 % (median point), below the 90 % threshold.",
+        "  - base strain G_2: modes 1 and 2 at 28.1 and 28.4 Hz cancel each other (gains"
+        " +12.7 and -12.2 sum to +0.489): two modes fitted to one feature.",
+        "  - second strain G_3: the fit is 12.0 % (median point), below the 90 % threshold.",
+    ]
+    assert main([*argv, "--json", "--min-fit-percent", "10"]) == 3
+    out = json.loads(capsys.readouterr().out)
+    assert out["verdict"] == "rejected"
+    assert out["rejection_reasons"] == [line[4:].replace("90 %", "10 %") for line in lines[-3:-1]]
+    with pytest.raises(SystemExit):
+        main(["identify", "--help"])
+    assert "3 the fit was rejected by the quality gate" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_good_fit_s_verdict_is_completed(capsys):
+    out = run_json(
+        capsys,
+        "multisine",
+        "--simulate",
+        "--no-backlash",
+        "--f-min",
+        "3",
+        "--components",
+        "40",
+        "--delay-samples",
+        "0",
+    )
+    assert out["verdict"] == "completed" and out["rejection_reasons"] == []

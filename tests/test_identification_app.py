@@ -3,11 +3,13 @@ an identification over REST end to end, import of CSV and MAT runs analysed like
 the models list with an identified model, the design endpoints and jobs. Short plans."""
 
 import io
+import re
 import time
 
 import numpy as np
 import pytest
 import scipy.io
+from garbage_gears import GARBAGE_DELAY, garbage_table
 from test_api import AUTH, make_client, wait_for
 
 from backend.identification.driver import run_plan
@@ -101,6 +103,7 @@ def test_a_rigid_identification_end_to_end_with_progress(client):
     assert identified["rigid"]["source"] == f"identification {identification_id}"
     assert identified["rigid"]["b1"] == pytest.approx(fit["b1"])
     assert identified["base_modes"][0]["source"] == "Eq 2-11"  # not identified: thesis
+    assert identified["friction"]["source"] == "thesis default"  # no friction identification
     # The identified model as the design model:
     lqr = client.post("/api/design/lqr", json={"model": "identified:rest 0 g"}, headers=AUTH)
     assert lqr.status_code == 200 and len(lqr.json()["K"]) == 9
@@ -149,6 +152,8 @@ def test_cancel_ends_in_the_safe_state_and_estop_aborts(client):
         ({"kind": "rigid", "kinetic_a": -0.1}, "kinetic_a"),
         ({"kind": "rigid", "viscous_a_per_rad_s": "much"}, "viscous_a_per_rad_s"),
         ({"kind": "friction", "kinetic_a": 0.2}, "kinetic_a"),
+        ({"kind": "multisine", "min_fit_percent": 101}, "min_fit_percent"),
+        ({"kind": "rigid", "min_fit_percent": 80}, "min_fit_percent"),
     ],
 )
 def test_bad_identification_requests_name_the_field_and_change_nothing(client, body, field):
@@ -256,8 +261,12 @@ def test_rigid_takes_the_identified_friction_and_refuses_a_degenerate_fit(client
     )
     assert bad["status"] == "failed" and bad["results"] is None
     assert bad["error"].startswith("analysis: degenerate") and "fit of G_1" in bad["error"]
-    models = {m["id"] for m in client.get("/api/models").json()}
+    models = {m["id"]: m for m in client.get("/api/models").json()}
     assert "identified:stuck" not in models and "identified:ramped 0 g" in models
+    ramped = models["identified:ramped 0 g"]
+    assert ramped["friction"]["source"] == "identified"  # issue 11 §3: the row's source
+    assert ramped["friction"]["kinetic_a"] == kinetic
+    assert ramped["identifications"]["friction"] == friction["id"]
 
 
 def test_mat_import_and_bad_files_name_the_field(client):
@@ -342,3 +351,63 @@ def test_pd_surface_is_a_job_with_progress(client):
     assert client.get("/api/jobs/nope").status_code == 404
     bad = client.post("/api/design/pd-surface", json={"kp_min": 3, "kp_max": 2}, headers=AUTH)
     assert bad.status_code == 422 and bad.json()["field"] == "kp_max"
+
+
+def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
+    """Issue 11 §3: the rigid gears' multisine (tests/garbage_gears.py) analysed by the app
+    ends `rejected` with the gate's reasons, in its GET and in the list; no model is made
+    of it until an operator accepts it (token), which is stored; accepting is refused for
+    an accepted, a completed or an unknown identification."""
+    run = import_csv(client, garbage_table(), "rigid gears")
+    label = "rigid gears 0 g"
+    body = {"kind": "multisine", "run_id": run["id"], "payload_label": label}
+    result = analyse(client, body | {"delay_samples": GARBAGE_DELAY})
+    assert result["status"] == "rejected", result["error"]
+    assert result["error"] is None and result["accepted_at"] is None
+    assert result["config"]["min_fit_percent"] == 90.0  # the setting's default
+    reasons = result["rejection_reasons"]
+    # The stored run is float32: on so ill-conditioned a fit that moves the modes (the
+    # cancelling pair of the float64 run, tests/test_identification_gate.py, is gone), not
+    # the verdict.
+    fit = r"the fit is (-?\d+\.\d) % \(median point\), below the 90 % threshold\."
+    assert len(reasons) == 2
+    for reason, output in zip(reasons, ("base strain G_2", "second strain G_3"), strict=True):
+        found = re.fullmatch(f"{output}: {fit}", reason)
+        assert found and float(found[1]) < 20.0, reason
+    modes = result["results"]["parameters"]["base_modes"]  # the results stay readable
+    assert min(abs(m["frequency_hz"] / 8.5 - 1.0) for m in modes) > 0.03  # no 8.5 Hz mode
+    listed = client.get("/api/identifications", params={"status": "rejected"}).json()
+    assert [(i["id"], i["rejection_reasons"]) for i in listed["items"]] == [(result["id"], reasons)]
+    model_id = f"identified:{label}"
+    assert model_id not in {m["id"] for m in client.get("/api/models").json()}
+    assert client.get(f"/api/models/{model_id}").status_code == 404
+
+    accept = f"/api/identifications/{result['id']}/accept"
+    assert client.post(accept).status_code == 401
+    assert client.get(f"/api/identifications/{result['id']}").json()["accepted_at"] is None
+    response = client.post(accept, headers=AUTH)
+    assert response.status_code == 200, response.text
+    accepted = response.json()
+    assert accepted["status"] == "rejected" and accepted["accepted_at"] is not None
+    assert accepted["rejection_reasons"] == reasons
+    assert client.get(f"/api/identifications/{result['id']}").json() == accepted
+    model = client.get(f"/api/models/{model_id}").json()
+    assert model["base_modes"][0]["source"] == f"identification {result['id']}"
+    assert model["base_modes"][0]["frequency_hz"] == pytest.approx(modes[0]["frequency_hz"])
+    assert model["friction"]["source"] == "thesis default"
+
+    again = client.post(accept, headers=AUTH)
+    assert again.status_code == 409 and "already accepted" in again.json()["detail"]
+    stricter = analyse(client, body | {"min_fit_percent": 50.0, "delay_samples": GARBAGE_DELAY})
+    assert stricter["status"] == "rejected" and stricter["config"]["min_fit_percent"] == 50.0
+    assert all("below the 50 % threshold" in r for r in stricter["rejection_reasons"])
+    good = import_csv(client, multisine_run(), "backlash off")
+    completed = analyse(
+        client,
+        {"kind": "multisine", "run_id": good["id"], "delay_samples": 0, **MULTISINE},
+    )
+    assert completed["status"] == "completed" and completed["rejection_reasons"] is None
+    refused = client.post(f"/api/identifications/{completed['id']}/accept", headers=AUTH)
+    assert refused.status_code == 409
+    assert "completed: only a rejected one can be accepted" in refused.json()["detail"]
+    assert client.post("/api/identifications/999999/accept", headers=AUTH).status_code == 404
