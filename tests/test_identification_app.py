@@ -367,13 +367,18 @@ def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
     assert result["config"]["min_fit_percent"] == 90.0  # the setting's default
     reasons = result["rejection_reasons"]
     # The stored run is float32: on so ill-conditioned a fit that moves the modes (the
-    # cancelling pair of the float64 run, tests/test_identification_gate.py, is gone), not
-    # the verdict.
+    # cancelling pair of the float64 run, tests/test_identification_gate.py, becomes a
+    # 22.5 Hz mode of almost no gain that a zero cancels), not the verdict.
     fit = r"the fit is (-?\d+\.\d) % \(median point\), below the 90 % threshold\."
-    assert len(reasons) == 2
-    for reason, output in zip(reasons, ("base strain G_2", "second strain G_3"), strict=True):
+    assert len(reasons) == 3
+    for reason, output in zip(reasons[::2], ("base strain G_2", "second strain G_3"), strict=True):
         found = re.fullmatch(f"{output}: {fit}", reason)
         assert found and float(found[1]) < 20.0, reason
+    assert re.fullmatch(
+        r"base strain G_2: mode \d at [\d.]+ Hz \(gain \S+\) is cancelled by a zero at"
+        r" [\d.]+ Hz \([\d.]+ % apart\): a mode the data do not support\.",
+        reasons[1],
+    )
     modes = result["results"]["parameters"]["base_modes"]  # the results stay readable
     assert min(abs(m["frequency_hz"] / 8.5 - 1.0) for m in modes) > 0.03  # no 8.5 Hz mode
     listed = client.get("/api/identifications", params={"status": "rejected"}).json()
@@ -400,7 +405,8 @@ def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
     assert again.status_code == 409 and "already accepted" in again.json()["detail"]
     stricter = analyse(client, body | {"min_fit_percent": 50.0, "delay_samples": GARBAGE_DELAY})
     assert stricter["status"] == "rejected" and stricter["config"]["min_fit_percent"] == 50.0
-    assert all("below the 50 % threshold" in r for r in stricter["rejection_reasons"])
+    fits = [r for r in stricter["rejection_reasons"] if "(median point)" in r]
+    assert len(fits) == 2 and all("below the 50 % threshold" in r for r in fits)
     good = import_csv(client, multisine_run(), "backlash off")
     completed = analyse(
         client,

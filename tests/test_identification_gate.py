@@ -15,6 +15,7 @@ from backend.identification.gate import (
     modes_reasons,
     strain_reasons,
 )
+from backend.simulation.runner import COLUMNS, Signals
 from hardware.params import PAYLOADS
 from hardware.plant import Plant, PlantOptions
 
@@ -44,6 +45,30 @@ def test_the_rigid_gears_multisine_is_rejected_naming_the_cancelling_pair(garbag
         " and -29.5 sum to +0.489): two modes fitted to one feature.",
         "second strain G_3: the fit is 12.0 % (median point), below the 90 % threshold.",
     ]
+
+
+def test_a_mode_cancelled_by_a_zero_is_named():
+    """The same run rounded to float32 (as the app stores runs): the fit moves (the split
+    of a cancelling pair is ill-conditioned) to a 24.3 Hz mode of almost no gain, its pole
+    1.6 % from a zero of G."""
+    table = np.column_stack([getattr(garbage_run(), c) for c in COLUMNS]).astype(np.float32)
+    s = Signals(*table.astype(float).T)
+    reasons = strain_reasons(identify_strain(s, GARBAGE_PLAN, delay_samples=GARBAGE_DELAY))
+    assert reasons[1] == (
+        "base strain G_2: mode 2 at 24.3 Hz (gain -0.0267) is cancelled by a zero at 24.5 Hz"
+        " (1.6 % apart): a mode the data do not support."
+    )
+
+
+def test_no_thesis_model_has_a_mode_cancelled_by_a_zero(good):
+    """Tables 2-1…2-3, every payload: the nearest zero of G_2, G_3 is 14 % of a pole or
+    more away, as on the good fit."""
+    f = good.response.frequency_hz
+    for model in PAYLOADS.values():
+        for table in (model.base_modes, model.second_modes):
+            modes = tuple(Mode(m.frequency_hz, m.damping, m.gain) for m in table)
+            fit = dataclasses.replace(good.base, modes=modes)
+            assert modes_reasons("G", fit, f, np.ones(len(f), bool), 0.0) == []
 
 
 def test_a_mode_fitted_beyond_the_sweep_is_named():
@@ -97,19 +122,20 @@ def test_more_than_a_third_of_the_points_clipped_is_named(good):
 
 def test_only_close_opposite_pairs_whose_gains_cancel_are_a_cancelling_pair(good):
     """The thesis's G_3 (8.5 Hz at -0.4975, 21 Hz at +0.2547) has opposite signs, far
-    apart; close modes of one sign, or of opposite signs that do not cancel, pass."""
+    apart; close modes of one sign, or of opposite signs that do not cancel, are no pair
+    (two modes 2.5 % apart put a zero between them: the pole-zero rule names those)."""
     f, valid = good.response.frequency_hz, good.response.valid[1]
 
-    def reasons(*modes: Mode) -> list[str]:
+    def pairs(*modes: Mode) -> list[str]:
         fit = dataclasses.replace(good.second, modes=modes)
-        return modes_reasons("G_3", fit, f, valid)
+        return [r for r in modes_reasons("G_3", fit, f, valid) if "cancel each other" in r]
 
     thesis = PAYLOADS[0].second_modes
-    assert reasons(*(Mode(m.frequency_hz, m.damping, m.gain) for m in thesis)) == []
-    assert reasons(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, 1.0)) == []
-    assert reasons(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, -0.5)) == []
-    assert reasons(Mode(20.0, 0.05, 1.0), Mode(22.0, 0.05, -0.95)) == []
-    assert reasons(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, -0.95)) == [
+    assert pairs(*(Mode(m.frequency_hz, m.damping, m.gain) for m in thesis)) == []
+    assert pairs(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, 1.0)) == []
+    assert pairs(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, -0.5)) == []
+    assert pairs(Mode(20.0, 0.05, 1.0), Mode(22.0, 0.05, -0.95)) == []
+    assert pairs(Mode(20.0, 0.05, 1.0), Mode(20.5, 0.05, -0.95)) == [
         "G_3: modes 1 and 2 at 20.0 and 20.5 Hz cancel each other (gains +1 and -0.95 sum"
         " to +0.05): two modes fitted to one feature."
     ]

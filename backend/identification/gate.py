@@ -12,12 +12,17 @@ means it passes. Per output (G_2 base strain, G_3 second strain):
   mode within 0.3 %) the seven lines below 5 Hz, about 0.4 A each, are bent by the 0.22 A
   Coulomb friction, which leaves the rms fit at 84 % and the median at 96.6 %; the garbage
   fits of the rigid gears have a median fit of 12 % or less.
-- a cancelling pair: two modes whose frequencies lie within CANCEL_SPACING (5 %) of the
-  higher one, with gains of opposite sign whose sum is under CANCEL_RESIDUE (10 %) of the
-  larger gain. Such a pair is a near pole-zero cancellation: together it adds little to
-  the response (what the data support), each gain alone is meaningless, and two of the
-  model's modes describe one feature (a beam's modes lie a factor 2.5 apart; the thesis's
-  opposite-sign G_3 modes 8.5 / 21 Hz are no pair).
+- a mode pair that cancels, either of two kinds:
+  - two modes whose frequencies lie within CANCEL_SPACING (5 %) of the higher one, with
+    gains of opposite sign whose sum is under CANCEL_RESIDUE (10 %) of the larger gain:
+    together they add little to the response (what the data support), each gain alone is
+    meaningless, two of the model's modes describe one feature (a beam's modes lie a
+    factor 2.5 apart; the thesis's opposite-sign G_3 modes 8.5 / 21 Hz are no pair);
+  - a mode's pole and a zero of the fitted G closer than PZ_DISTANCE (5 % of the pole's
+    magnitude), a near pole-zero cancellation: a mode of almost no gain, a dipole the data
+    do not support (every thesis model and good fit: 14 % or more; the rigid gears'
+    multisine rounded to float32, as the app stores a run: a 24.3 Hz mode of gain -0.027,
+    1.6 %).
 - a mode outside the swept band, below the lowest or above the highest excitation
   frequency: no point constrains it.
 - more than MAX_CLIPPED_FRACTION (a third) of the points clipped at the A/D limit: the
@@ -26,6 +31,7 @@ means it passes. Per output (G_2 base strain, G_3 second strain):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -39,6 +45,8 @@ CANCEL_SPACING = 0.05
 """Two modes this close in frequency (relative to the higher) may cancel."""
 CANCEL_RESIDUE = 0.1
 """A close opposite-sign pair cancels when |A_i + A_j| is below this share of max |A|."""
+PZ_DISTANCE = 0.05
+"""A mode's pole and a zero of G this close (relative to |pole|) cancel."""
 MAX_CLIPPED_FRACTION = 1.0 / 3.0
 """The largest share of an output's points that may be clipped."""
 
@@ -81,6 +89,18 @@ def modes_reasons(
                     f" {b.frequency_hz:.1f} Hz cancel each other (gains {a.gain:+.3g} and"
                     f" {b.gain:+.3g} sum to {total:+.3g}): two modes fitted to one feature."
                 )
+    zeros = fit.sys().zeros()
+    for i, m in enumerate(modes if len(zeros) else ()):
+        w = m.omega
+        pole = complex(-m.damping * w, w * math.sqrt(max(1.0 - m.damping**2, 0.0)))
+        zero = zeros[np.argmin(np.abs(zeros - pole))]
+        distance = abs(zero - pole) / abs(pole)
+        if distance < PZ_DISTANCE:
+            reasons.append(
+                f"{output}: mode {i + 1} at {m.frequency_hz:.1f} Hz (gain {m.gain:+.3g}) is"
+                f" cancelled by a zero at {abs(zero) / (2.0 * math.pi):.1f} Hz"
+                f" ({100.0 * distance:.1f} % apart): a mode the data do not support."
+            )
     low, high = float(np.min(frequency_hz)), float(np.max(frequency_hz))
     for i, m in enumerate(modes):
         if not low <= m.frequency_hz <= high:

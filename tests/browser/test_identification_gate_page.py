@@ -96,7 +96,7 @@ def test_a_rejected_identification_is_shown_and_offered_only_once_accepted(
     page = operator_page
     ident_id = rejected["id"]
     reasons = rejected["rejection_reasons"]
-    assert len(reasons) == 2 and all("below the 90 % threshold" in r for r in reasons)
+    assert len(reasons) == 3 and "is cancelled by a zero" in reasons[1]
 
     open_as_operator(page, server, "/identification.html")
     row = page.locator(f"#ident-table tr[data-ident-id='{ident_id}']")
