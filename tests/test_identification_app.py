@@ -9,9 +9,11 @@ import time
 import numpy as np
 import pytest
 import scipy.io
-from garbage_gears import GARBAGE_DELAY, garbage_table
-from test_api import AUTH, make_client, wait_for
+from fastapi.testclient import TestClient
+from garbage_gears import GARBAGE_DELAY, GarbageGearsSettings, garbage_table
+from test_api import AUTH, TOKEN, make_client, wait_for
 
+from backend.app.main import create_app
 from backend.identification.driver import run_plan
 from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan
 from backend.simulation.runner import COLUMNS
@@ -417,3 +419,26 @@ def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
     assert refused.status_code == 409
     assert "completed: only a rejected one can be accepted" in refused.json()["detail"]
     assert client.post("/api/identifications/999999/accept", headers=AUTH).status_code == 404
+
+
+def test_the_app_s_simulator_on_the_rigid_gears_rejects_its_own_multisine(tmp_path):
+    """The issue's scenario: a multisine experiment run by the app on its simulator (the
+    rigid gears, GARBAGE_GEARS) ends `rejected`, and no model is offered from it."""
+    settings = GarbageGearsSettings(
+        database_url=f"sqlite:///{tmp_path / 'flexlab.db'}",
+        operator_token=TOKEN,
+        data_dir=tmp_path,
+        realtime=False,
+    )
+    body = {"kind": "multisine", "payload_label": "sim rigid gears", "periods": 2}
+    body |= {**MULTISINE, "settle_periods": 1, "delay_samples": GARBAGE_DELAY}
+    with TestClient(create_app(settings)) as client:
+        started = client.post("/api/identifications", json=body, headers=AUTH)
+        assert started.status_code == 202, started.text
+        result, _ = finished(client, started.json()["id"])
+        assert result["status"] == "rejected", result["error"]
+        assert result["experiment_s"] == pytest.approx(3.0, abs=0.01)
+        outputs = [r.split(":")[0] for r in result["rejection_reasons"] if "(median point)" in r]
+        assert outputs == ["base strain G_2", "second strain G_3"]
+        models = {m["id"] for m in client.get("/api/models").json()}
+        assert "identified:sim rigid gears" not in models
