@@ -97,3 +97,13 @@ def wait_until_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
 
 def screenshot(page: Page, name: str) -> None:
     page.screenshot(path=str(OUTPUT / f"{name}.png"))
+
+
+def open_as_operator(page: Page, server: Server, path: str) -> None:
+    """Opens a page of the operator's tab, giving it the token if no test has yet."""
+    page.goto(server.url + path)
+    if page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None:
+        page.evaluate(
+            "(token) => sessionStorage.setItem('flexlab.operatorToken', token)", server.token
+        )
+        page.reload()

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from browser_harness import Server, screenshot
+from browser_harness import Server, open_as_operator, screenshot
 from garbage_gears import GARBAGE_DELAY, garbage_table
 from playwright.sync_api import Page, expect
 
@@ -65,15 +65,6 @@ def rejected(server: Server) -> dict:
     )
     assert ident["status"] == "rejected", ident["error"]
     return ident
-
-
-def open_as_operator(page: Page, server: Server, path: str) -> None:
-    page.goto(server.url + path)
-    if page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None:
-        page.evaluate(
-            "(token) => sessionStorage.setItem('flexlab.operatorToken', token)", server.token
-        )
-        page.reload()
 
 
 def offered(page: Page, server: Server) -> tuple[bool, bool]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from browser_harness import Server, screenshot
+from browser_harness import Server, open_as_operator, screenshot
 from playwright.sync_api import Page, expect
 
 IDENTIFICATION_TIMEOUT_MS = 60_000
@@ -24,16 +24,6 @@ def no_page_errors(page_errors: list[str]) -> Iterator[None]:
     page_errors.clear()
     yield
     assert page_errors == [], "uncaught errors in the page"
-
-
-def open_as_operator(page: Page, server: Server, path: str) -> None:
-    """Opens a page of the operator's tab, giving it the token if no test has yet."""
-    page.goto(server.url + path)
-    if page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None:
-        page.evaluate(
-            "(token) => sessionStorage.setItem('flexlab.operatorToken', token)", server.token
-        )
-        page.reload()
 
 
 def plotted_traces(page: Page, plot_id: str) -> list[dict]:
