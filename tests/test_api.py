@@ -155,8 +155,8 @@ def test_runs_filter_and_paginate(client):
         finished_run(
             client, start_run(client, {**RUN, "duration_s": 0.03, "label": label, "tags": tags})
         )
-    # An LQR with a K predicted stable: the thesis's is predicted unstable (issue 10), as is
-    # the Kalman observer's; the difference observer's chatters and trips the watchdog.
+    # An LQR with a K predicted stable, whatever its observer (the difference and Kalman
+    # observers' thesis LQR is predicted unstable, issue 10).
     stable_lqr = {"type": "lqr", "K": [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}
     lqr = {**RUN, "controller": stable_lqr, "duration_s": 0.03, "label": "filter lqr"}
     finished_run(client, start_run(client, lqr))
@@ -237,7 +237,7 @@ def test_controller_put_and_patch_apply_live(client):
     catalogue = {name: c["gains"] for name, c in entries.items()}
     assert set(catalogue) == {"pd", "pid", "pidp", "lqr", "vssmc"}
     assert catalogue["pd"]["kp"] == {"default": 2.9, "min": 0.0, "max": 20.0}
-    assert entries["lqr"]["choices"] == {"observer": ["difference", "kalman"]}
+    assert entries["lqr"]["choices"] == {"observer": ["model", "difference", "kalman"]}
     assert entries["pd"]["choices"] == {}
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
 

@@ -91,6 +91,6 @@ def test_the_lqr_observer_is_chosen_by_name_and_a_bad_one_changes_nothing(client
     assert client.get("/api/status").json()["controller"]["gains"]["observer"] == "kalman"
     bad = client.patch("/api/controller/gains", json={"observer": "luenberger"}, headers=AUTH)
     assert bad.status_code == 422 and bad.json()["field"] == "observer"
-    assert "difference, kalman" in bad.json()["detail"]
+    assert "model, difference, kalman" in bad.json()["detail"]
     assert client.get("/api/controller").json()["gains"]["observer"] == "kalman"
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)

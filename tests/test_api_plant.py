@@ -92,7 +92,7 @@ def test_an_explicit_sim_model_is_the_plants_linear_part():
 def test_a_forced_controller_stays_live_across_a_plant_switch(client):
     """The live controller is kept as the operator forced it, whatever the new plant's
     pre-flight says; a run with it is then judged (and refused) on the new plant."""
-    forced = {"type": "lqr", "force": True}  # the thesis's LQR: predicted unstable
+    forced = {"type": "lqr", "observer": "difference", "force": True}  # predicted unstable
     assert client.put("/api/controller", json=forced, headers=AUTH).status_code == 200
     response = client.put("/api/plant", json={"model": "thesis:150"}, headers=AUTH)
     assert response.status_code == 200, response.text

@@ -14,6 +14,8 @@ from backend.app.main import create_app
 from backend.app.settings import Settings
 
 STILL = {"reference": {"type": "step", "amplitude_deg": 0.0}, "duration_s": 0.03}
+DIFFERENCE_LQR = {"type": "lqr", "observer": "difference"}
+"""The thesis's LQR with backward differences: predicted unstable on the full 0 g model."""
 """A short run that holds the arm where it is (0 deg): its end hold is over at once."""
 STABLE_LQR_K = [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 """An LQR gain predicted stable on thesis:0 (the thesis's K is not, on the full model)."""
@@ -77,7 +79,7 @@ def test_preflight_verdicts_change_nothing(client):
         assert response.status_code == 200, response.text
         return response.json()
 
-    lqr = verdict({"type": "lqr"})
+    lqr = verdict({"type": "lqr", "observer": "difference"})
     assert lqr["verdict"] == "predicted unstable" and lqr["detail"].startswith("predicted")
     assert lqr["analysis"]["gain_margin"] == pytest.approx(0.29, abs=0.01)
     assert set(lqr["analysis"]) == {"stable", "gain_margin", "phase_margin_deg", "unstable_modes"}
@@ -97,9 +99,9 @@ def test_a_predicted_unstable_controller_is_refused_unless_forced(client):
     client.put("/api/controller", json={"type": "pd", "kp": 2.9, "kd": 1.4}, headers=AUTH)
     before, total = live(client), client.get("/api/runs").json()["total"]
     refused = [
-        client.put("/api/controller", json={"type": "lqr"}, headers=AUTH),
+        client.put("/api/controller", json=DIFFERENCE_LQR, headers=AUTH),
         client.patch("/api/controller/gains", json={"kp": 11.0}, headers=AUTH),
-        client.post("/api/runs", json={**STILL, "controller": {"type": "lqr"}}, headers=AUTH),
+        client.post("/api/runs", json={**STILL, "controller": DIFFERENCE_LQR}, headers=AUTH),
     ]
     for response in refused:
         assert response.status_code == 409, response.text

@@ -29,6 +29,7 @@ def linear_controllers():
         "pidp-no-lpf": PIDP(PIDPGains(e_window_rad=WIDE), current_limit_a=UNLIMITED, lpf_hz=None),
         "pidp-raw": PIDP(PIDPGains(e_window_rad=WIDE), current_limit_a=UNLIMITED, noise_alpha=None),
         "lqr": LQR(current_limit_a=UNLIMITED),
+        "lqr-difference": LQR(current_limit_a=UNLIMITED, observer="difference"),
         "lqr-kalman": LQR(current_limit_a=UNLIMITED, observer="kalman"),
         "dithered-pd": Dithered(PD(PDGains(), current_limit_a=UNLIMITED), DitherGains(0.0, 11.0)),
     }

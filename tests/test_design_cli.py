@@ -41,7 +41,8 @@ def test_design_pd_keys_and_boundary(capsys):
 
 @pytest.mark.parametrize(
     ("controller", "extra", "stable"),
-    [("pd", [], True), ("pidp", [], True), ("pidp", ["--no-lpf"], False), ("lqr", [], False)],
+    [("pd", [], True), ("pidp", [], True), ("pidp", ["--no-lpf"], False), ("lqr", [], True),
+     ("lqr", ["--observer", "difference"], False)],
 )
 def test_analyze_contract(capsys, controller, extra, stable):
     data = run_json(capsys, ["analyze", "--controller", controller, *extra, "--json"])

@@ -55,7 +55,7 @@ def _first_modes_only(model):
     )
 
 
-def test_lqr_is_stable_on_its_design_model_but_not_on_the_full_one():
+def test_lqr_with_differences_is_stable_on_its_design_model_but_not_on_the_full_one():
     """The thesis's LQR omits G_3's 21 Hz mode (Sec 4.1, last paragraph). On the plant it
     was designed for (first modes only) the implemented loop, differences and all, is
     stable with wide margins (gain margin ~16, phase ~54 deg). On the full Eq 2-24 model
@@ -63,9 +63,10 @@ def test_lqr_is_stable_on_its_design_model_but_not_on_the_full_one():
     the K7..K9 derivative gains amplify it and the loop is unstable, a closed-loop pair
     near 18 Hz with negative damping. Recorded here as a fact of the thesis's design."""
     model = payload_model(0)
-    own = analyse_loop(LQR(model), _first_modes_only(model))
+    lqr = LQR(model, observer="difference")
+    own = analyse_loop(lqr, _first_modes_only(model))
     assert own.stable and own.gain_margin > 10.0 and own.phase_margin_deg > 45.0
-    full = analyse_loop(LQR(model), model)
+    full = analyse_loop(lqr, model)
     assert not full.stable
     worst = min(full.mode_damping, key=lambda m: m.damping)
     assert worst.damping < 0.0 and 12.0 < worst.frequency_hz < 22.0

@@ -112,8 +112,9 @@ def test_run_metrics_say_duration_and_completeness():
 # -- pre-flight ------------------------------------------------------------------------------
 
 
-def test_thesis_lqr_is_predicted_unstable_with_its_margins():
-    verdict = preflight("lqr", default_gains("lqr"), MODEL, "thesis:0")
+def test_thesis_lqr_with_differences_is_predicted_unstable_with_its_margins():
+    gains = {**default_gains("lqr"), "observer": "difference"}
+    verdict = preflight("lqr", gains, MODEL, "thesis:0")
     assert verdict.verdict == UNSTABLE and verdict.refused
     assert verdict.detail.startswith("predicted unstable")
     analysis = verdict.analysis

@@ -31,7 +31,8 @@ def write_figures():
 @pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])
 def test_the_thesis_lqr_chatters_and_trips_the_oscillation_watchdog(backend):
     loop = Loop(backend)
-    samples = loop.run(1000, at={0: [SelectController("lqr"), StartRun(1, STEP, duration_s=3.0)]})
+    lqr = SelectController("lqr", {"observer": "difference"})
+    samples = loop.run(1000, at={0: [lqr, StartRun(1, STEP, duration_s=3.0)]})
     record = loop.recorder.runs[1]
     assert record.status == "aborted" and record.reason.startswith("oscillation: effort at the 5 A")
     assert loop.core.estopped and loop.core.estop_reason == record.reason
@@ -45,7 +46,8 @@ def test_the_thesis_lqr_chatters_and_trips_the_oscillation_watchdog(backend):
 
 def test_the_watchdog_can_be_switched_off():
     loop = Loop(oscillation_watchdog=False)
-    loop.run(400, at={0: [SelectController("lqr"), StartRun(1, STEP, duration_s=1.0)]})
+    lqr = SelectController("lqr", {"observer": "difference"})
+    loop.run(400, at={0: [lqr, StartRun(1, STEP, duration_s=1.0)]})
     assert loop.recorder.runs[1].status == "completed" and not loop.core.estopped
     loop.close()
 

@@ -48,7 +48,8 @@ def add_gain_arguments(p: argparse.ArgumentParser, controllers: tuple[str, ...])
         "--observer",
         choices=OBSERVERS,
         default=None,
-        help="lqr: how the unmeasured states are estimated (default difference, as the thesis)",
+        help="lqr: how the unmeasured states are built (default model: propagated by the design"
+        " model from the applied current, corrected by the measured outputs, Sec 4.1)",
     )
     p.add_argument(
         "--prefilter",

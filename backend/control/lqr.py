@@ -10,11 +10,27 @@ The sign of X6 is the thesis's: Eq 4-3 prints B(9) = +5601928 = 1419 x 3947.8 =
 the thesis's X6 is the low-passed second strain with its sign flipped, and Eq 4-5's
 K6 = +1.03 means u = -K X = +1.03 f + ... on the filtered measurement.
 
-In the controller (`LQR`), X1 and X2 are measured; X4 is the noise-filtered base strain;
-f, f' are the low-pass filter's own states and f'' follows from its equation; X3, X5 and
-X9 are backward differences of X2, X4 and X8 (the thesis differences X2 and X6, Sec 4.1;
-f' needs no estimate here because it is a filter state). With `observer="kalman"` a
-steady-state Kalman filter on the nine-state model replaces all of these estimates.
+How the controller (`LQR`) builds X each step, by `observer`:
+
+- "model" (the default): the construction of the rig, Sec 4.1. "The initial state X(1) is
+  set as (shaft_position - reference_input), and initial states of all other 8 elements
+  are set as zero": initial states belong to a model run in the computer (a difference
+  has none), and "X(8) and X(9) are available as they are states of the ... filter which
+  is implemented in the computer" holds only for the fourth-order system of Eq 4-3 (G_3's
+  first mode x the low-pass) propagated there: a second-order low-pass of the measurement
+  has no third-derivative state. So each step propagates X with the discretised design
+  model from the previous X and the APPLIED current (after the clamp), X_pred = Ad X + Bd u,
+  and the four measured outputs of C in Eq 4-3 (theta - r, omega, the noise-filtered base
+  strain, X6 = -f) replace their states: X = X_pred + C^T (y - C X_pred). X3, X5, X7, X8, X9
+  are the model's. A model of the first modes only, it keeps G_3's 21 Hz mode out of the
+  derivative gains (Figure 4-3: the 22 Hz stays visible) and its loop on the full model
+  of Eq 2-24 is stable (gain margin 1.66, tests/test_lqr_observer.py).
+- "difference": X1, X2 measured; X4 the noise-filtered base strain; f, f' the low-pass
+  filter's own states and f'' from its equation; X3, X5 and X9 backward differences of
+  X2, X4 and X8 (the text's "approximate derivatives of X(2) and X(6)"). The 21 Hz mode
+  reaches K7..K9 through the derivatives: unstable on the full model (gain margin 0.29).
+- "kalman": a steady-state Kalman filter on the nine-state model: the same prediction,
+  corrected with the gain M of `KalmanNoise` instead of C^T.
 """
 
 from __future__ import annotations
@@ -76,10 +92,11 @@ THESIS_R.flags.writeable = False
 """Eq 4-4."""
 
 MEASURED = (0, 1, 3, 5)
-"""States measured by the Kalman observer: C of Eq 4-3 (theta, omega, base, X6)."""
+"""The measured states, C of Eq 4-3 (theta, omega, base, X6): the model and Kalman
+observers' measurement."""
 
-Observer = Literal["difference", "kalman"]
-OBSERVERS: tuple[Observer, ...] = ("difference", "kalman")
+Observer = Literal["model", "difference", "kalman"]
+OBSERVERS: tuple[Observer, ...] = ("model", "difference", "kalman")
 
 
 def state_model(
@@ -192,20 +209,22 @@ class LQR(Controller):
         lpf_hz: float = LPF_HZ,
         lpf_damping: float = LPF_DAMPING,
         noise_alpha: float | None = NOISE_ALPHA,
-        observer: Observer = "difference",
+        observer: Observer = "model",
         kalman: KalmanNoise = KalmanNoise(),
     ) -> None:
         if observer not in OBSERVERS:
-            raise ValueError(f"observer must be difference or kalman, got {observer!r}")
+            raise ValueError(f"observer must be one of {', '.join(OBSERVERS)}, got {observer!r}")
         self.design = design_lqr(model, Q, R, dt, lpf_hz, lpf_damping)
         self.observer = observer
         self._noise = [NoiseFilter(noise_alpha, dt) for _ in range(2)] if noise_alpha else []
         self._lpf = LowPass2(lpf_hz, lpf_damping, dt)
         self._differences = [BackwardDifference(dt) for _ in range(3)]
         self._x = np.zeros(N_STATES)
-        if observer == "kalman":
-            self._kalman_gain = _kalman_gain(self.design, kalman)
+        if observer != "difference":
             self._C = np.eye(N_STATES)[list(MEASURED)]
+            self._update_gain = (
+                _kalman_gain(self.design, kalman) if observer == "kalman" else self._C.T.copy()
+            )
             self._y = np.zeros(len(MEASURED))
             self._innovation = np.zeros(len(MEASURED))
             self._predicted = np.zeros(N_STATES)
@@ -250,12 +269,14 @@ class LQR(Controller):
         np.multiply(self._K, x, out=self.terms)
         self.terms *= -1.0
         u = self.saturate(float(self.terms.sum()))
-        if self.observer == "kalman":
+        if self.observer != "difference":
             self._predict(sample[REFERENCE], u)
         return u
 
     def _estimate(self, sample: np.ndarray, base: float, x6: float) -> None:
-        """Kalman measurement update of the absolute state; X1 then made theta - r.
+        """Measurement update of the absolute state, x = x_pred + M (y - C x_pred); X1 then
+        made theta - r. The first step after a reset starts from the measured states, the
+        others zero (Sec 4.1).
 
         Works in preallocated buffers: the loop's hot path allocates nothing.
         """
@@ -271,7 +292,7 @@ class LQR(Controller):
         np.dot(self._C, predicted, out=innovation)
         np.subtract(y, innovation, out=innovation)
         x = self._x
-        np.dot(self._kalman_gain, innovation, out=x)
+        np.dot(self._update_gain, innovation, out=x)
         x += predicted
         x[0] -= sample[REFERENCE]
 
@@ -287,8 +308,8 @@ class LQR(Controller):
         identity = control.ss([], [], [], [[1.0]], dt)
         base, second = (f.ss() for f in self._noise) if self._noise else (identity, identity)
         filtered = self._lpf.ss() * second  # outputs f, f', f''
-        if self.observer == "kalman":
-            return self._kalman_system(base, filtered[0, 0])
+        if self.observer != "difference":
+            return self._observer_system(base, filtered[0, 0])
         K = self._K
         paths = [
             (channel(SPEED), append_difference(identity, 0), [-K[1], -K[2]]),
@@ -297,10 +318,12 @@ class LQR(Controller):
         ]
         return channel_system(dt, K[0] * error_row(), paths)  # -K1 (theta - r)
 
-    def _kalman_system(self, base: control.StateSpace, f: control.StateSpace) -> control.StateSpace:
+    def _observer_system(
+        self, base: control.StateSpace, f: control.StateSpace
+    ) -> control.StateSpace:
         """Observer + feedback as one system of the measurement (r, theta, omega, base_f,
         X6), in series with the strain filters."""
-        d, M, K = self.design, self._kalman_gain, self._K.reshape(1, -1)
+        d, M, K = self.design, self._update_gain, self._K.reshape(1, -1)
         closed = d.Ad - d.Bd @ K
         update = np.eye(N_STATES) - M @ self._C
         e1 = np.eye(N_STATES)[:, :1]  # X1 = theta - r

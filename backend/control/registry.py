@@ -4,8 +4,9 @@ Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp); kb, ks, lpf_hz (pidp; lp
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
 none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
-observer (lqr: "difference", the thesis's backward differences, or "kalman", the
-steady-state Kalman observer);
+observer (lqr: "model", the default, the states propagated by the design model from the
+applied current and corrected by the measured outputs as on the rig (Sec 4.1);
+"difference", backward differences; or "kalman", the steady-state Kalman observer);
 prefilter (any: the sample channels - angle, speed, base_strain, second_strain - that
 pass the Eq 3-2 noise pre-filter before the controller sees them).
 Missing keys take the thesis values.
@@ -118,7 +119,7 @@ def build_controller(
         if lpf_hz is None:
             raise ValueError("gain lpf_hz: lqr needs the low-pass filter (its states X6..X9)")
         K = values.pop("K", None)
-        observer = values.pop("observer", "difference")
+        observer = values.pop("observer", OBSERVERS[0])
         controller = LQR(model, lpf_hz=lpf_hz, observer=observer, **limits)
         if K is not None:
             controller.set_gains(LQRGains(check_vector_gain(name, "K", K)))
