@@ -41,8 +41,13 @@ def test_design_pd_keys_and_boundary(capsys):
 
 @pytest.mark.parametrize(
     ("controller", "extra", "stable"),
-    [("pd", [], True), ("pidp", [], True), ("pidp", ["--no-lpf"], False), ("lqr", [], True),
-     ("lqr", ["--observer", "difference"], False)],
+    [
+        ("pd", [], True),
+        ("pidp", [], True),
+        ("pidp", ["--no-lpf"], False),
+        ("lqr", [], True),
+        ("lqr", ["--observer", "difference"], False),
+    ],
 )
 def test_analyze_contract(capsys, controller, extra, stable):
     data = run_json(capsys, ["analyze", "--controller", controller, *extra, "--json"])

@@ -121,9 +121,9 @@ def test_the_model_observers_closed_loop_on_the_full_identified_models():
     second gauge's 8.5 Hz mode damped from 0.086 to 0.35, the 21 Hz mode left nearly as it
     is (0.082 -> 0.11, Figure 4-3's visible 22 Hz). With the 0 g design on the heavier
     payloads it is unstable (a 12 Hz pair, damping -0.05..-0.10); designed on their own
-    models 380 g is stable (gain margin 1.38) and 75/150 g are just unstable (largest
-    |z| 1.007/1.005, gain margin 0.90/0.93). The differences' loop on 0 g: gain margin
-    0.29. Figures to test-output/lqr-closed-loop.json."""
+    models 380 g is stable (gain margin 1.38) and 75/150 g are just unstable (a 12.5 Hz
+    pair, damping -0.029/-0.021, largest |z| 1.007/1.005, gain margin 0.90/0.93). The
+    differences' loop on 0 g: gain margin 0.29. Figures to test-output/lqr-closed-loop.json."""
     figures = {}
     for payload in PAYLOADS:
         model = payload_model(payload)

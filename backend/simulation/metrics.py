@@ -20,6 +20,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy import signal
 
 SETTLING_BAND = 0.02
 STRAIN_SETTLING_FRACTION = 0.05
@@ -121,3 +122,13 @@ def step_metrics(
         second_strain_settling_time_s=_settle_time(strain_outside, ends),
         step_deg=np.degrees(step),
     )
+
+
+def band_rms(x: np.ndarray, dt: float, low_hz: float, high_hz: float) -> float:
+    """RMS of the part of `x` (sampled every dt, mean removed) between low_hz and high_hz,
+    from its periodogram (Parseval): how strong one mode is in a record (Figure 4-3)."""
+    if len(x) < 2:
+        raise ValueError(f"band RMS needs at least two samples, got {len(x)}")
+    f, power = signal.periodogram(np.asarray(x, dtype=float), fs=1.0 / dt, detrend="constant")
+    band = (f >= low_hz) & (f <= high_hz)
+    return float(np.sqrt(np.sum(power[band]) * (f[1] - f[0])))
