@@ -20,11 +20,9 @@ def test_a_designed_k_applies_to_the_live_lqr_and_shows_in_the_status(client):
     design = client.post("/api/design/lqr", json={"model": "thesis:0", "R": 2.0}, headers=AUTH)
     assert design.status_code == 200, design.text
     K = design.json()["K"]
-    # On the full 0 g model this K is predicted unstable (issue 10): applied with force.
-    refused = client.put("/api/controller", json={"type": "lqr", "K": K}, headers=AUTH)
-    assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
-    body = {"type": "lqr", "K": K, "force": True}
-    applied = client.put("/api/controller", json=body, headers=AUTH)
+    # With the default model observer this K is predicted stable on the full 0 g model
+    # (with differences it is not, issue 10): applied without force.
+    applied = client.put("/api/controller", json={"type": "lqr", "K": K}, headers=AUTH)
     assert applied.status_code == 200, applied.text
     assert applied.json()["gains"]["K"] == K
     status = client.get("/api/status").json()
@@ -93,4 +91,22 @@ def test_the_lqr_observer_is_chosen_by_name_and_a_bad_one_changes_nothing(client
     assert bad.status_code == 422 and bad.json()["field"] == "observer"
     assert "model, difference, kalman" in bad.json()["detail"]
     assert client.get("/api/controller").json()["gains"]["observer"] == "kalman"
+    client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
+
+
+def test_the_default_observer_is_the_model_and_the_thesis_lqr_applies_without_force(client):
+    """Issue 11: `model` is offered first (the default); the thesis's LQR with it is
+    predicted stable on the full 0 g model (gain margin 1.66) and applies without force,
+    while with backward differences it is refused (gain margin 0.29)."""
+    lqr = next(c for c in client.get("/api/controllers").json() if c["type"] == "lqr")
+    assert lqr["choices"]["observer"] == ["model", "difference", "kalman"]
+    verdict = client.post("/api/controller/preflight", json={"type": "lqr"}, headers=AUTH).json()
+    assert verdict["verdict"] == "stable"
+    assert verdict["analysis"]["gain_margin"] == pytest.approx(1.66, abs=0.05)
+    applied = client.put("/api/controller", json={"type": "lqr"}, headers=AUTH)
+    assert applied.status_code == 200, applied.text
+    differences = {"type": "lqr", "observer": "difference"}
+    refused = client.put("/api/controller", json=differences, headers=AUTH)
+    assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
+    assert "observer" not in client.get("/api/controller").json()["gains"]
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
