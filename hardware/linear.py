@@ -10,6 +10,20 @@ block diagonal, in physical coordinates, so that the nonlinear parts can act on 
             s_i'' = -w_i^2 s_i - 2 z_i w_i s_i' + A_i w_i^2 u_d   (Eq 2-10)
 
 C has rows (angle, speed, base strain, second strain).
+
+Why each gauge keeps its own modes (issue 11), though the beam has one first mode that both
+gauges see (the 8.5 Hz mode is here twice at 0 g). Tables 2-2 and 2-3 were fitted per gauge
+and disagree beyond what one mode can carry: first mode 8.5 vs 8.0 Hz at 75 g, 8.0 vs 7.5 Hz
+at 380 g; second-mode damping 0.026 vs 0.201 at 75 g, 0.023 vs 0.207 at 150 g. The best
+shared realisation (one frequency and damping per mode pair, the gains of each gauge by
+least squares, the base's 46 Hz mode its own; 0.5-50 Hz, the identification's fit %
+against each table's own G_2 / G_3) fits 92.7 / 91.7 % (base / second) at 0 g, and
+77.5 / 74.6, 80.0 / 76.8 and 87.6 / 86.7 % at 75, 150 and 380 g: below the 90 % an
+identification must reach. It would change the analyses little at 0 g (LQR model observer
+gain margin 1.66 -> 1.78; differences 0.294 -> 0.292, still a growing 18 Hz pair; PIDP
+1.32 both), so it buys nothing for them and loses the tables. The one artefact of separate
+modes: under an LQR (K4 = K5 = 0) the base gauge's copy of the first mode keeps its
+open-loop damping (0.062), seen on the base strain only.
 """
 
 from __future__ import annotations
