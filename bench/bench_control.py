@@ -48,7 +48,8 @@ def run() -> dict:
     figures: dict = {}
     for key, (name, gains) in CASES.items():
         figures[f"step_us_{key}"] = _step_us(build_controller(name, gains), samples)
-    figures["step_us_lqr_kalman"] = _step_us(LQR(observer="kalman"), samples)
+    for observer in ("difference", "kalman"):
+        figures[f"step_us_lqr_{observer}"] = _step_us(LQR(observer=observer), samples)
     figures["step_us_max"] = max(v for k, v in figures.items() if k.startswith("step_us_"))
     for label, options in (("linear", LINEAR), ("nonlinear", NONLINEAR)):
         seconds, best = _surface(options)
