@@ -11,7 +11,8 @@ const POLL_MS = 300;
 const byId = (id) => document.getElementById(id);
 const message = byId("message");
 let catalogue = [];
-let designedK = null;
+let designedSpec = null;
+/** The designed LQR as Apply sends it: {type, K, observer}. */
 let designedVerdict = null;
 
 function report(error) {
@@ -205,6 +206,17 @@ function showGainFields(type, values = {}) {
     label.append(input);
     return label;
   });
+  // Gains that are one of a few names (the LQR's observer), the first the default.
+  for (const [name, names] of Object.entries(entry.choices ?? {})) {
+    const label = document.createElement("label");
+    label.className = "field";
+    label.textContent = name;
+    const select = document.createElement("select");
+    select.dataset.gain = name;
+    fillChoices(select, names, values[name]);
+    label.append(select);
+    fields.push(label);
+  }
   byId("margins-gains").replaceChildren(...fields);
   marginsK = Array.isArray(values.K) ? values.K : null;
   // Without the low-pass only where the controller has one it can do without.
@@ -214,10 +226,19 @@ function showGainFields(type, values = {}) {
 
 let marginsK = null;
 
+/** `select` offers `names` (the first the default) and shows `value` (else the default). */
+function fillChoices(select, names, value) {
+  select.replaceChildren(...names.map((n, i) => new Option(i === 0 ? `${n} (default)` : n, n)));
+  select.value = names.includes(value) ? value : names[0];
+}
+
 function marginsController() {
   const controller = { type: byId("margins-type").value };
   for (const input of byId("margins-gains").querySelectorAll("input[data-gain]")) {
     controller[input.dataset.gain] = Number(input.value);
+  }
+  for (const select of byId("margins-gains").querySelectorAll("select[data-gain]")) {
+    controller[select.dataset.gain] = select.value;
   }
   if (marginsK && controller.type === "lqr") controller.K = marginsK;
   return controller;
@@ -372,20 +393,21 @@ async function designLqr(event) {
     dt: Number(byId("lqr-dt").value),
   };
   const design = await post("/api/design/lqr", body);
-  designedK = design.K;
+  designedSpec = null;
   designedVerdict = null;
   byId("lqr-k").textContent = `[${design.K.map((k) => k.toPrecision(5)).join(", ")}]`;
   const radius = Math.max(...design.closed_loop_poles.map(([re, im]) => Math.hypot(re, im)));
   byId("lqr-poles").textContent = `on ${design.model}: largest closed-loop pole |z| = ${radius.toFixed(4)}`;
   byId("lqr-apply").disabled = false;
-  [designedVerdict] = await Promise.all([lqrVerdict(design.model, design.K), preflightVerdict(design.K)]);
+  designedSpec = { type: "lqr", K: design.K, observer: byId("lqr-observer").value };
+  [designedVerdict] = await Promise.all([lqrVerdict(design.model, designedSpec), preflightVerdict(designedSpec)]);
   document.body.dataset.lqr = "designed";
 }
 
-/** The design's own analysis: the loop of the LQR controller (its estimators and the
+/** The design's own analysis: the loop of the LQR controller (its observer and the
  *  low-pass included) on the design's model, as POST /api/analysis/margins finds it. */
-async function lqrVerdict(model, K) {
-  const r = await post("/api/analysis/margins", { model, controller: { type: "lqr", K } });
+async function lqrVerdict(model, controller) {
+  const r = await post("/api/analysis/margins", { model, controller });
   const verdict = byId("lqr-verdict");
   verdict.className = `badge ${r.stable ? "ok" : "bad"}`;
   verdict.textContent = `${r.stable ? "stable" : "UNSTABLE"} on ${model}: ${describeAnalysis(r)}`;
@@ -395,8 +417,8 @@ async function lqrVerdict(model, K) {
 
 /** The server's pre-flight of the design on the plant the loop runs (POST
  *  /api/controller/preflight, which changes nothing): what Apply will be told. */
-async function preflightVerdict(K) {
-  const { verdict, detail } = await post("/api/controller/preflight", { type: "lqr", K });
+async function preflightVerdict(controller) {
+  const { verdict, detail } = await post("/api/controller/preflight", controller);
   const badge = byId("lqr-preflight");
   badge.className = `badge ${{ stable: "ok", "predicted unstable": "bad" }[verdict] ?? "warn"}`;
   badge.textContent = `pre-flight on the live plant: ${verdict === "stable" ? verdict : detail}`;
@@ -420,8 +442,8 @@ function describeAnalysis(a) {
  *  design's own analysis asks before sending, and the server's pre-flight 409 `predicted
  *  unstable` (its analysis shown) asks before sending again with `"force": true`. */
 async function applyLqr() {
-  if (!designedK) return;
-  const spec = { type: "lqr", K: designedK };
+  if (!designedSpec) return;
+  const spec = designedSpec;
   let force = false;
   if (designedVerdict && !designedVerdict.stable) {
     force = confirm(
@@ -464,6 +486,7 @@ async function start() {
   catalogue = await get("/api/controllers");
   byId("margins-type").replaceChildren(...catalogue.map((c) => new Option(c.type.toUpperCase(), c.type)));
   byId("margins-type").value = "pidp";
+  fillChoices(byId("lqr-observer"), catalogue.find((c) => c.type === "lqr").choices.observer);
   showGainFields("pidp");
   // Q of Eq 4-4 and the state names from the backend, for a viewer too.
   const defaults = await get("/api/design/lqr/defaults");

@@ -271,10 +271,12 @@ def restore_controller(page: Page, controller: dict) -> None:
     )
 
 
-def design_lqr(page: Page, server: Server, r: str) -> None:
+def design_lqr(page: Page, server: Server, r: str, observer: str | None = None) -> None:
     open_as_operator(page, server, "/design.html")
     page.wait_for_selector("body[data-ready=true]")
     page.fill("#lqr-r", r)
+    if observer is not None:
+        page.select_option("#lqr-observer", observer)
     page.click("#lqr-design")
     # The design and its analysis run in the process pool: its first use starts it.
     page.wait_for_selector("body[data-lqr=designed]", timeout=POOL_TIMEOUT_MS)
@@ -285,8 +287,8 @@ def test_apply_asks_before_it_sends_a_design_its_own_analysis_calls_unstable(
 ) -> None:
     page = operator_page
     before = server.get("/api/controller")
-    design_lqr(page, server, "1")
-    # Eq 4-4's design with the controller's own estimators on thesis:0: GM 0.29 (issue 10).
+    design_lqr(page, server, "1", "difference")
+    # Eq 4-4's design with backward differences on thesis:0: GM 0.29 (issue 10).
     verdict = page.locator("#lqr-verdict")
     expect(verdict).to_contain_text("UNSTABLE on thesis:0: gain margin 0.29")
     asked = dismissing_next_dialog(page)
@@ -303,12 +305,13 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
 ) -> None:
     page = operator_page
     before = server.get("/api/controller")
-    design_lqr(page, server, "2")
+    design_lqr(page, server, "2", "difference")
     expect(page.locator("#lqr-verdict")).to_contain_text("UNSTABLE")
     page.once("dialog", lambda dialog: dialog.accept())
     with page.expect_request("**/api/controller") as sent:
         page.click("#lqr-apply")
     assert sent.value.post_data_json["force"] is True
+    assert sent.value.post_data_json["observer"] == "difference"
     page.wait_for_selector("body[data-lqr=applied]")
     expect(page.locator("#message")).to_contain_text("live controller: LQR")
     status = server.get("/api/status")
@@ -316,6 +319,33 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
     shown = page.inner_text("#lqr-k")
     assert f"{status['controller']['gains']['K'][0]:.4g}"[:4] in shown
     screenshot(page, "design-lqr-applied")
+    restore_controller(page, before)
+
+
+def test_the_design_page_offers_the_model_observer_first_and_its_design_applies_unforced(
+    server: Server, operator_page: Page
+) -> None:
+    """Issue 11: the LQR's observer choice lists model (the default), difference, kalman;
+    Eq 4-4's design with the model observer is stable on the full thesis:0 model (gain
+    margin 1.66) and is applied without force, its observer sent with K."""
+    page = operator_page
+    before = server.get("/api/controller")
+    design_lqr(page, server, "1")
+    options = page.locator("#lqr-observer option").all_inner_texts()
+    assert options == ["model (default)", "difference", "kalman"]
+    page.select_option("#margins-type", "lqr")  # the margins form offers it too
+    margins = page.locator("#margins-gains select[data-gain=observer] option")
+    assert margins.all_inner_texts() == options
+    expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0: gain margin 1.66")
+    expect(page.locator("#lqr-preflight")).to_contain_text("pre-flight on the live plant: stable")
+    with page.expect_request("**/api/controller") as sent:
+        page.click("#lqr-apply")
+    body = sent.value.post_data_json
+    assert body["observer"] == "model" and "force" not in body and len(body["K"]) == 9
+    page.wait_for_selector("body[data-lqr=applied]")
+    assert server.get("/api/controller")["gains"]["observer"] == "model"
+    page.locator("#lqr-form").scroll_into_view_if_needed()
+    screenshot(page, "design-lqr-model-observer")
     restore_controller(page, before)
 
 
@@ -363,7 +393,7 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
     before = server.get("/api/controller")
     simulate_plant(page, server, "thesis:380")
     try:
-        design_lqr(page, server, "10")
+        design_lqr(page, server, "10", "difference")
         expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0")
         expect(page.locator("#lqr-preflight")).to_contain_text(
             "pre-flight on the live plant: predicted unstable: lqr on thesis:380"
