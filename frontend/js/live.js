@@ -200,7 +200,9 @@ connectLive({
 const typeSelect = byId("controller-type");
 const sliders = new GainSliders(byId("gains"), changeGain);
 let gainRanges = {};
+let gainChoices = {};
 let shownType = null;
+const choicesBox = byId("choices");
 const pendingGains = {};
 let gainRequest = null;
 
@@ -216,7 +218,7 @@ async function sendPendingGains() {
     const body = { ...pendingGains };
     for (const name of Object.keys(body)) delete pendingGains[name];
     const what = Object.entries(body)
-      .map(([name, value]) => `${name} ${formatNumber(value)}`)
+      .map(([name, value]) => `${name} ${typeof value === "string" ? value : formatNumber(value)}`)
       .join(", ");
     try {
       const applied = await sendConfirmingForce(what, (force) =>
@@ -225,13 +227,16 @@ async function sendPendingGains() {
       if (applied) {
         inform(`${applied.type} gains applied`);
         sliders.show(applied.gains, { force: true });
+        showChoices(applied.gains);
       } else {
         inform(`${what} not applied`);
         sliders.show(liveStatus?.controller?.gains, { force: true });
+        showChoices(liveStatus?.controller?.gains);
       }
     } catch (error) {
       report(error);
       sliders.show(liveStatus?.controller?.gains, { force: true });
+      showChoices(liveStatus?.controller?.gains);
     }
   }
   gainRequest = null;
@@ -249,13 +254,48 @@ function showController(controller) {
     shownType = controller.type;
     typeSelect.value = controller.type;
     sliders.build(gainRanges[controller.type], controller.gains);
+    buildChoices(gainChoices[controller.type] ?? {}, controller.gains);
     schedulePreflight();
   } else if (gainRequest === null) {
     sliders.show(controller.gains);
+    showChoices(controller.gains);
     // Gains changed elsewhere (another tab, a script): their verdict too.
-    if (JSON.stringify(sliders.values()) !== analysedGains) schedulePreflight();
+    if (JSON.stringify(shownGains()) !== analysedGains) schedulePreflight();
   }
   showLqrGain(controller);
+}
+
+/** The gains that are one of a few names (the LQR's observer): a select each, the first
+ *  name the default; a change is sent like a slider's. */
+function buildChoices(choices, gains) {
+  const fields = Object.entries(choices).map(([name, names]) => {
+    const label = document.createElement("label");
+    label.className = "field";
+    label.textContent = name;
+    const select = document.createElement("select");
+    select.dataset.gain = name;
+    select.replaceChildren(...names.map((n, i) => new Option(i === 0 ? `${n} (default)` : n, n)));
+    select.addEventListener("change", () => changeGain(name, select.value));
+    label.append(select);
+    return label;
+  });
+  choicesBox.replaceChildren(...fields);
+  showChoices(gains);
+}
+
+function showChoices(gains) {
+  for (const select of choicesBox.querySelectorAll("select[data-gain]")) {
+    select.value = gains?.[select.dataset.gain] ?? select.options[0].value;
+  }
+}
+
+/** The gains as shown: the sliders' values and the choices'. */
+function shownGains() {
+  const values = sliders.values();
+  for (const select of choicesBox.querySelectorAll("select[data-gain]")) {
+    values[select.dataset.gain] = select.value;
+  }
+  return values;
 }
 
 async function selectController(spec, what) {
@@ -294,7 +334,7 @@ function schedulePreflight() {
 async function runPreflight() {
   if (shownType === null) return;
   const sequence = ++preflightSequence;
-  const gains = sliders.values();
+  const gains = shownGains();
   analysedGains = JSON.stringify(gains);
   let result;
   try {
@@ -378,6 +418,7 @@ byId("preset-save").addEventListener("click", async () => {
 async function loadControllers() {
   const controllers = await get("/api/controllers");
   gainRanges = Object.fromEntries(controllers.map((c) => [c.type, c.gains]));
+  gainChoices = Object.fromEntries(controllers.map((c) => [c.type, c.choices ?? {}]));
   typeSelect.replaceChildren(
     ...controllers.map((c) => new Option(c.type.toUpperCase(), c.type)),
   );
@@ -498,6 +539,7 @@ function updateControls() {
   homeButton.disabled = running || homing;
   typeSelect.disabled = recovery;
   sliders.setDisabled(recovery);
+  for (const select of choicesBox.querySelectorAll("select")) select.disabled = recovery;
   for (const id of ["preset-save", "preset-select"]) byId(id).disabled = recovery;
   byId("preset-apply").disabled = recovery || presets.length === 0;
 }

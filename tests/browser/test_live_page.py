@@ -379,22 +379,36 @@ def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
     expect(verdict).to_have_attribute("data-verdict", "stable")
     expect(verdict).to_contain_text("GM")
 
+    # The thesis's LQR with its default observer (model, issue 11) is stable on thesis:0;
+    # the observer is chosen beside the gains, and backward differences are not.
     page.select_option("#controller-type", "lqr")
+    expect(page.locator("#message")).to_contain_text("controller lqr applied")
+    observer = page.locator("#choices select[data-gain=observer]")
+    options = observer.locator("option").all_inner_texts()
+    assert options == ["model (default)", "difference", "kalman"]
+    expect(observer).to_have_value("model")
+    expect(verdict).to_have_attribute("data-verdict", "stable")
+    expect(verdict).to_contain_text("GM 1.66")
+    screenshot(page, "live-lqr-observer")
+
+    observer.select_option("difference")
     dialog = page.locator("#force-dialog")
     expect(dialog).to_be_visible()
-    expect(dialog).to_contain_text("predicted unstable")
+    expect(dialog).to_contain_text("observer difference: predicted unstable")
     expect(dialog).to_contain_text("Hz (ζ -")
     screenshot(page, "live-force-dialog")
     dialog.get_by_role("button", name="Cancel").click()
-    expect(page.locator("#message")).to_contain_text("not applied")
-    expect(page.locator("#controller-type")).to_have_value("pd")
-    assert server.get("/api/controller")["type"] == "pd"
+    expect(page.locator("#message")).to_contain_text("observer difference not applied")
+    expect(observer).to_have_value("model")
+    assert "observer" not in server.get("/api/controller")["gains"]
 
-    page.select_option("#controller-type", "lqr")
+    observer.select_option("difference")
     expect(dialog).to_be_visible()
     dialog.get_by_role("button", name="Force it").click()
-    expect(page.locator("#message")).to_contain_text("controller lqr applied")
-    assert server.get("/api/controller")["type"] == "lqr"
+    server.wait_for(
+        "/api/status", lambda s: s["controller"]["gains"].get("observer") == "difference"
+    )
+    expect(observer).to_have_value("difference")
     expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
 
     before = server.get("/api/runs?limit=1")["total"]
