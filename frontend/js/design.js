@@ -4,6 +4,7 @@
 // is applied to the live controller in one click.
 
 import { control, get, post } from "./api.js";
+import { choiceField, fillChoices } from "./gain-sliders.js";
 import { followEstop, mountHeader } from "./header.js";
 import { PLOT_CONFIG, unwrapDeg } from "./freq.js";
 
@@ -11,8 +12,8 @@ const POLL_MS = 300;
 const byId = (id) => document.getElementById(id);
 const message = byId("message");
 let catalogue = [];
-let designedSpec = null;
 /** The designed LQR as Apply sends it: {type, K, observer}. */
+let designedSpec = null;
 let designedVerdict = null;
 
 function report(error) {
@@ -208,14 +209,7 @@ function showGainFields(type, values = {}) {
   });
   // Gains that are one of a few names (the LQR's observer), the first the default.
   for (const [name, names] of Object.entries(entry.choices ?? {})) {
-    const label = document.createElement("label");
-    label.className = "field";
-    label.textContent = name;
-    const select = document.createElement("select");
-    select.dataset.gain = name;
-    fillChoices(select, names, values[name]);
-    label.append(select);
-    fields.push(label);
+    fields.push(choiceField(name, names, values[name]));
   }
   byId("margins-gains").replaceChildren(...fields);
   marginsK = Array.isArray(values.K) ? values.K : null;
@@ -225,12 +219,6 @@ function showGainFields(type, values = {}) {
 }
 
 let marginsK = null;
-
-/** `select` offers `names` (the first the default) and shows `value` (else the default). */
-function fillChoices(select, names, value) {
-  select.replaceChildren(...names.map((n, i) => new Option(i === 0 ? `${n} (default)` : n, n)));
-  select.value = names.includes(value) ? value : names[0];
-}
 
 function marginsController() {
   const controller = { type: byId("margins-type").value };

@@ -5,6 +5,25 @@
 
 const SLIDER_STEPS = 500;
 
+/** A labelled select for a gain that is one of a few `names` (GET /api/controllers'
+ *  `choices`, the first the default), showing `value` (missing: the default). */
+export function choiceField(name, names, value) {
+  const label = document.createElement("label");
+  label.className = "field";
+  label.textContent = name;
+  const select = document.createElement("select");
+  select.dataset.gain = name;
+  fillChoices(select, names, value);
+  label.append(select);
+  return label;
+}
+
+/** `select` offers `names` (the first marked the default) and shows `value` or the default. */
+export function fillChoices(select, names, value) {
+  select.replaceChildren(...names.map((n, i) => new Option(i === 0 ? `${n} (default)` : n, n)));
+  select.value = names.includes(value) ? value : names[0];
+}
+
 function roundForDisplay(value) {
   return Number.parseFloat(Number(value).toPrecision(4));
 }

@@ -3,7 +3,7 @@
 // started and stopped, Home, loop health and connection state.
 
 import { control, get, post } from "./api.js";
-import { GainSliders } from "./gain-sliders.js";
+import { GainSliders, choiceField } from "./gain-sliders.js";
 import { mountHeader, showEstop } from "./header.js";
 import { connectLive } from "./live-socket.js";
 import { analysisText, preflight, sendConfirmingForce } from "./preflight.js";
@@ -269,18 +269,12 @@ function showController(controller) {
  *  name the default; a change is sent like a slider's. */
 function buildChoices(choices, gains) {
   const fields = Object.entries(choices).map(([name, names]) => {
-    const label = document.createElement("label");
-    label.className = "field";
-    label.textContent = name;
-    const select = document.createElement("select");
-    select.dataset.gain = name;
-    select.replaceChildren(...names.map((n, i) => new Option(i === 0 ? `${n} (default)` : n, n)));
+    const field = choiceField(name, names, gains?.[name]);
+    const select = field.querySelector("select");
     select.addEventListener("change", () => changeGain(name, select.value));
-    label.append(select);
-    return label;
+    return field;
   });
   choicesBox.replaceChildren(...fields);
-  showChoices(gains);
 }
 
 function showChoices(gains) {
