@@ -7,7 +7,7 @@ import pytest
 
 from backend.control.base import new_sample
 from backend.control.pd import PD, PDGains
-from backend.simulation.metrics import step_metrics
+from backend.simulation.metrics import band_rms, step_metrics
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, simulate, simulate_batch
 from hardware.params import FRICTION
@@ -160,3 +160,15 @@ def test_square_and_sine_references():
 def test_duration_must_be_positive():
     with pytest.raises(ValueError, match="duration"):
         simulate(Plant(0), PD(PDGains()), STEP, -1.0)
+
+
+def test_band_rms_is_the_rms_of_the_components_in_the_band():
+    """Two sines, 0.3 V at 8 Hz and 0.1 V at 22 Hz, over 4.5 s: each band gives its own
+    sine's RMS (amplitude / sqrt 2) to 1e-6 V, a band between them nothing."""
+    t = np.arange(0.0, 4.5, 0.003)
+    x = 0.3 * np.sin(2 * np.pi * 8 * t) + 0.1 * np.sin(2 * np.pi * 22 * t) + 1.0
+    assert band_rms(x, 0.003, 6.0, 11.0) == pytest.approx(0.3 / np.sqrt(2), abs=1e-6)
+    assert band_rms(x, 0.003, 20.0, 24.0) == pytest.approx(0.1 / np.sqrt(2), abs=1e-6)
+    assert band_rms(x, 0.003, 13.0, 17.0) < 1e-6
+    with pytest.raises(ValueError, match="at least two samples"):
+        band_rms(x[:1], 0.003, 6.0, 11.0)
