@@ -46,7 +46,7 @@ def test_the_model_observer_is_the_default_and_first():
 def test_every_observer_closes_a_stable_loop_that_tracks_alike_on_the_design_model():
     """All three: stable on the design model, the 60 deg step within 2 % from 5 s on, and
     the angle responses within 0.005 rad of the difference observer's throughout
-    (measured 0.001 rad, kalman and model)."""
+    (measured 0.0010 kalman, 0.0014 model)."""
     runs = {name: step_response(name) for name in OBSERVERS}
     for name, (controller, result) in runs.items():
         assert controller.observer == name
