@@ -9,7 +9,8 @@ Flexible-Link Manipulator" (`shared/seed/000_c3ce96c58b1bb44b.txt`), Chapter 2:
   Eq 2-11 … 2-14, Table 2-2 (three modes).
 - second strain G_3, same form: Eq 2-15 … 2-18, Table 2-3 (two modes).
 - Coulomb + viscous friction: Eq 2-19 and the text after it.
-- backlash: Eq 2-20 … 2-23 and the text after them.
+- backlash: Eq 2-20 … 2-23 and the text after them; the gear film (`GearFilm`) is not in
+  the thesis but follows from its Sec 2.2.2 and Figure 2-31 (see the class).
 
 Units are SI except where a name says otherwise; efforts are motor current in A.
 """
@@ -95,8 +96,38 @@ class Backlash:
         return math.radians(self.gap_deg)
 
 
+@dataclass(frozen=True)
+class GearFilm:
+    """The lubricant film that holds a loaded gear flank (assumption A6 of `hardware.plant`).
+
+    Not printed in the thesis; chosen from two of its observations (the evidence is in
+    `hardware.plant`'s derivation). The flank tears when the tensile impulse of the contact
+    torque exceeds c * d_break = 10 N m s/rad * 0.15 deg = 0.026 N m s; c alone only sets
+    how far the flank opens before (at most d_break).
+
+    - Algorithm II (Sec 2.2.2) saw every mode, 7.5 … 46 Hz, under a zero-mean 4 A sine: the
+      film holds a 4 A half-wave, 2 k_t 4 A / (2 pi f) = 0.080 N m s / f, from 3 Hz up; and
+      c is far above the motor's reduced inertia at 46 Hz, J_M J_A / (J_M + J_A) 2 pi 46 Hz
+      = 0.78 N m s/rad, so the held motor follows the arm.
+    - Figure 2-31: the flank still tears after a PD step's effort reverses, and the gears
+      hit again (with 0.2 deg they no longer do).
+    """
+
+    viscous_nm_s_per_rad: float = 10.0
+    break_deg: float = 0.15
+
+    @property
+    def break_rad(self) -> float:
+        return math.radians(self.break_deg)
+
+
+GEAR_MODELS = ("lubricated", "rigid")
+"""Gear models of the simulator (`hardware.plant`): the film of A6 on A3/A4 (the default),
+or the thesis's Eq 2-20 … 2-23 alone (A3/A4)."""
+
 FRICTION = Friction()
 BACKLASH = Backlash()
+GEAR_FILM = GearFilm()
 
 
 def _mode(hz: float, gain: float, damping: float, source: str) -> Mode:

@@ -25,7 +25,8 @@ A3. Backlash separates the motor (inertia J_M, reflected to the arm side) from t
     own equation J_M alpha = k_t u - T_c, keeps its sign: T_c = k_t u - J_M alpha. When it
     changes sign the gears separate. Disengaged, the motor moves freely,
     J_M theta_M'' = k_t u (Eq 2-20), and the arm receives no drive, u_t = 0, only friction
-    (Eq 2-21). k_t = 0.0625 N m/A follows from Eq 2-6 (see `params.Backlash`).
+    (Eq 2-21). k_t = 0.0625 N m/A follows from Eq 2-6 (see `params.Backlash`). With the
+    default gear model a film holds a loaded flank beyond this rule (A6).
 
 A4. Engagement is a plastic impact with the common velocity of Eq 2-22,
     omega_MA = (J_M omega_M + J_A omega_A) / (J_M + J_A). The arm's speed state jumps by
@@ -38,6 +39,41 @@ A5. Sensors: the pot measures the arm angle theta_A; the tachometer sits on the 
     shaft (Sec 2.1) and measures omega_M, which equals the arm speed while engaged. The
     strain signals are the outputs of G_2 and G_3. Each channel passes a calibration to
     volts, seeded Gaussian noise, then the 12-bit +-10 V A/D (4.88 mV).
+
+A6. A lubricant film holds a loaded flank ("lubricated", the default gear model). Once a
+    flank has been hit (A4), the film between the teeth resists their separation
+    viscously: pulled apart by the contact torque T_c = k_t u - J_M alpha of A3, the flank
+    opens at T_c / c (c = 10 N m s/rad, far above the motor's reduced inertia at 46 Hz,
+    0.78 N m s/rad, so the motor is taken to follow the arm: u_t = u), pushed it closes
+    again, and the film tears when the opening reaches d_break = 0.15 deg - when the
+    tensile impulse of T_c exceeds c d_break = 0.026 N m s. Then the motor is free (A3)
+    until it hits a flank again (A4), where a new film forms. At reset no film holds (the
+    thesis's "gears start from being unengaged"). `params.GearFilm` holds c and d_break.
+    Why: under A3/A4 alone ("rigid", gear_model="rigid" switches back to it) the free
+    motor cannot follow a zero-mean 4 A sine above ~6 Hz across the 3 deg gap (free
+    excursion k_t 4 A / (J_M w^2) is below the gap) and settles, after a plastic impact, on
+    an orbit that grazes a flank: the beam gets almost no drive (contact fraction 0.005
+    at 22 Hz, base-strain fundamental 1 % of the linear model's), and Algorithm II on the
+    default simulator misses every mode (0 g: frequency errors to 42 %, damping to
+    350 %), while the thesis's rig showed all modes to 46 Hz and its sine-identified G_2
+    matched a PD step (Figure 2-15). Weighed, each with (a) 22/46 Hz transmission,
+    (b) Algorithm II's mode errors at 0 g, (c) Figure 2-31's reversal kick: motor-side
+    viscous + Coulomb friction (all of G_1's viscous term and 0.1 A on the motor) and a
+    compliant damped mesh (dead-zone spring) act only at or beside the motor and leave
+    it floating, (a) ~0-30 %, (b) fails; a constant anti-backlash preload (bias spring,
+    0.5-1 A) transmits one half-wave, (a) 26 %, (b) fails; a viscous coupling across the
+    whole gap (c = 3) or a rate-independent preload that holds 4.5 A pass (a) and (b)
+    (errors <= 2 % / 14 %) but no PD step opens the gap any more, (c) absent; a 1 A
+    preload lets the reversal through but clips and delays the sine, (b) fails. The film
+    is the one that does both, because it discriminates by impulse: a 4 A half-wave at f
+    pulls with 2 k_t 4 A / (2 pi f) = 0.080 N m s / f, held from 3 Hz up (Algorithm II at
+    0 g, 380 g and the multisine find every mode within 0.3 % in frequency and 3.5 % in
+    damping), while a PD step's effort reversal keeps pulling for longer (Figure 2-31:
+    the flank tears and the gears hit, kick > 3x the backlash-off run). Below 3 Hz the
+    sine tears the film each half-wave and the gears rattle as under A3/A4. A stronger
+    film (0.2 deg) never lets the PD reversal of Figure 2-31 through; a weaker one
+    (0.1 deg) rattles up to 4.5 Hz, and at 380 g the rattle's impacts then saturate the
+    A/D at every point below the 7.5 Hz mode of G_3, which Algorithm II no longer finds.
 
 Inside a tick the commanded current is held (zero-order hold). The linear states advance
 by the exact ZOH matrices of the sub-step period; with friction and backlash both off a
@@ -59,10 +95,13 @@ from hardware.linear import ALPHA, OMEGA, RIGID_STATES, THETA, linear_plant, zoh
 from hardware.params import (
     BACKLASH,
     FRICTION,
+    GEAR_FILM,
+    GEAR_MODELS,
     MOTOR_CURRENT_LIMIT_A,
     SAMPLE_PERIOD_S,
     Backlash,
     Friction,
+    GearFilm,
     PayloadModel,
     payload_model,
 )
@@ -84,12 +123,16 @@ from hardware.sensors import SensorCalibration, adc_code, code_volts
     P_SUBSTEPS,
     P_SUBSTEP_S,
     P_DT,
-) = range(14)
-N_PARAMS = 14
+    P_FILM,
+    P_FILM_VISCOUS,
+    P_FILM_BREAK,
+) = range(17)
+N_PARAMS = 17
 
-# Columns of the mechanical state.
-M_THETA_M, M_OMEGA_M, M_CONTACT, M_STUCK, M_CURRENT = range(5)
-N_MECH = 5
+# Columns of the mechanical state. M_FILM: -1 no film holds the flank (rigid mechanism, or
+# not yet engaged), else the film's stretch d >= 0 [rad] (A6).
+M_THETA_M, M_OMEGA_M, M_CONTACT, M_STUCK, M_CURRENT, M_FILM = range(6)
+N_MECH = 6
 
 # Rows of the output block: true values, analogue volts, A/D volts, measured SI.
 O_TRUE, O_ANALOG, O_VOLTS, O_MEASURED = range(4)
@@ -112,6 +155,10 @@ class PlantOptions:
     substeps: int = 12
     friction_params: Friction = FRICTION
     backlash_params: Backlash = BACKLASH
+    gear_model: str = "lubricated"
+    """"lubricated": a loaded flank is held by the lubricant film (A6); "rigid": the thesis's
+    Eq 2-20 … 2-23 alone (A3/A4), under which zero-mean sines above ~6 Hz leave the gears apart."""
+    film_params: GearFilm = GEAR_FILM
     initial_contact: int = -1
     """Flank the motor rests on at reset: -1 (thesis: theta_M = theta_A - 3 deg) or +1."""
     noise_std_v: tuple[float, float, float, float] = (0.002, 0.005, 0.01, 0.01)
@@ -137,6 +184,13 @@ class PlantOptions:
             raise ValueError(f"backlash gap and inertias must be positive: {b}")
         if b.torque_constant_nm_per_a <= 0.0:
             raise ValueError(f"torque constant must be positive: {b}")
+        if self.gear_model not in GEAR_MODELS:
+            raise ValueError(
+                f"gear_model must be one of {', '.join(GEAR_MODELS)}, got {self.gear_model!r}"
+            )
+        g = self.film_params
+        if not (0.0 < g.viscous_nm_s_per_rad < float("inf") and 0.0 < g.break_deg < b.gap_deg):
+            raise ValueError(f"film needs viscous > 0 and 0 < break_deg < gap_deg: {g}")
 
 
 @numba.njit(cache=True)
@@ -168,8 +222,8 @@ def _phase(xi, m, p, Ad, Bd, cols, counts, bstrain, u, h, sub, tmp):
     event = False
     contact = m[M_CONTACT]
     stuck = m[M_STUCK] != 0.0
-    # A3: is the loaded flank still loaded?
-    if backlash and contact != 0.0:
+    # A3: is the loaded flank still loaded? (A held film lets go only at its break, A6.)
+    if backlash and contact != 0.0 and m[M_FILM] < 0.0:
         alpha = 0.0 if stuck else xi[ALPHA]
         if (kt * u - jm * alpha) * contact < 0.0:
             contact = 0.0
@@ -177,6 +231,7 @@ def _phase(xi, m, p, Ad, Bd, cols, counts, bstrain, u, h, sub, tmp):
             m[M_OMEGA_M] = 0.0 if stuck else xi[OMEGA]
             event = True
     u_t = u if (not backlash or contact != 0.0) else 0.0
+    w_start = xi[OMEGA]
     # A2: friction at the drive input; stiction locks the rigid states.
     if friction and stuck and abs(u_t) > p[P_BREAKAWAY]:
         stuck = False
@@ -202,6 +257,22 @@ def _phase(xi, m, p, Ad, Bd, cols, counts, bstrain, u, h, sub, tmp):
     else:
         _advance(xi, Ad[2 * sub], Bd[2 * sub], u_t, cols, counts, tmp)
     if not backlash:
+        return event
+    if contact != 0.0 and m[M_FILM] >= 0.0:
+        # A6: the film stretches by the impulse of the contact torque pulling the flank
+        # apart, k_t u h - J_M (omega_end - omega_start), over its viscous coefficient.
+        d_start = m[M_FILM]
+        d = d_start - contact * (kt * u * h - jm * (xi[OMEGA] - w_start)) / p[P_FILM_VISCOUS]
+        d = max(d, 0.0)
+        m[M_OMEGA_M] = xi[OMEGA] - contact * (d - d_start) / h
+        if d >= p[P_FILM_BREAK]:
+            d = p[P_FILM_BREAK]
+            m[M_CONTACT] = 0.0
+            m[M_FILM] = -1.0
+            event = True
+        else:
+            m[M_FILM] = d
+        m[M_THETA_M] = xi[THETA] + contact * (p[P_HALF_GAP] - d)
         return event
     if contact != 0.0:
         m[M_THETA_M] = xi[THETA] + contact * p[P_HALF_GAP]
@@ -230,6 +301,8 @@ def _phase(xi, m, p, Ad, Bd, cols, counts, bstrain, u, h, sub, tmp):
         m[M_OMEGA_M] = w_common
     m[M_CONTACT] = side
     m[M_THETA_M] = xi[THETA] + side * half
+    if p[P_FILM] != 0.0:
+        m[M_FILM] = 0.0
     return True
 
 
@@ -401,6 +474,9 @@ class BatchPlant:
                 o.substeps,
                 h,
                 dt,
+                o.gear_model == "lubricated",
+                o.film_params.viscous_nm_s_per_rad,
+                o.film_params.break_rad,
             ]
             self._cal[i, 0] = o.calibration.gains
             self._cal[i, 1] = o.calibration.offsets
@@ -433,6 +509,7 @@ class BatchPlant:
         self.mech[:, M_OMEGA_M] = 0.0
         self.mech[:, M_CONTACT] = contact
         self.mech[:, M_STUCK] = self._par[:, P_FRICTION]
+        self.mech[:, M_FILM] = -1.0
         self._u[:] = 0.0
         self._run(integrate=False)
 
@@ -476,6 +553,11 @@ class BatchPlant:
     def engaged_flank(self) -> np.ndarray:
         """-1 / +1: flank in contact, 0: motor free in the gap."""
         return self.mech[:, M_CONTACT]
+
+    @property
+    def film_holds(self) -> np.ndarray:
+        """True where the lubricant film holds the motor on its flank (A6)."""
+        return self.mech[:, M_FILM] >= 0.0
 
     @property
     def stuck(self) -> np.ndarray:

@@ -13,7 +13,7 @@ from backend.storage.database import DEFAULT_DATABASE_URL
 from backend.worker import WorkerConfig
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
 from hardware.daq.config import ChannelMap, MotorOutput
-from hardware.params import PAYLOADS
+from hardware.params import GEAR_MODELS, PAYLOADS
 from hardware.sensors import SensorCalibration
 
 
@@ -57,6 +57,8 @@ class Settings(BaseSettings):
     """Required on `das1600` (at least the four gains); the simulated rigs default it."""
     sim_payload_g: int = 0
     sim_seed: int = 0
+    sim_gear_model: str = GEAR_MODELS[0]
+    """The simulator's gear model (`PlantOptions.gear_model`): lubricated (default) or rigid."""
     realtime: bool = True
     watchdog_ms: float = Field(default=30.0, gt=0.0)
     """The worker's stall watchdog: no completed tick for this long trips the safe state."""
@@ -116,6 +118,13 @@ class Settings(BaseSettings):
             raise ValueError(f"must be one of {', '.join(map(str, PAYLOADS))} g")
         return value
 
+    @field_validator("sim_gear_model")
+    @classmethod
+    def _known_gear_model(cls, value: str) -> str:
+        if value not in GEAR_MODELS:
+            raise ValueError(f"must be one of {', '.join(GEAR_MODELS)}")
+        return value
+
     @field_validator("das1600_base_address")
     @classmethod
     def _valid_base_address(cls, value: int) -> int:
@@ -142,7 +151,9 @@ class Settings(BaseSettings):
                 channels=ChannelMap(**self.das1600_channels),
                 dac_range_v=self.das1600_dac_range_v,
             ),
-            sim=SimConfig(payload_g=self.sim_payload_g, seed=self.sim_seed),
+            sim=SimConfig(
+                payload_g=self.sim_payload_g, seed=self.sim_seed, gear_model=self.sim_gear_model
+            ),
         )
 
     def worker_config(self) -> WorkerConfig:

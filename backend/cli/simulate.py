@@ -18,7 +18,7 @@ from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, SimulationResult, simulate
-from hardware.params import PAYLOADS, payload_model
+from hardware.params import GEAR_MODELS, PAYLOADS, payload_model
 from hardware.plant import Plant, PlantOptions
 
 
@@ -29,6 +29,13 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-friction", action="store_true", help="switch Coulomb friction off")
     p.add_argument("--no-backlash", action="store_true", help="switch gear backlash off")
+    p.add_argument(
+        "--gear-model",
+        choices=GEAR_MODELS,
+        default=GEAR_MODELS[0],
+        help="backlash mechanism: lubricated (a film holds a loaded flank, the default) or"
+        " rigid (the thesis's Eq 2-20...2-23 alone)",
+    )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     p.add_argument("--seed", type=non_negative_int, default=0, help="sensor noise seed")
 
@@ -65,7 +72,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 def plant_options(args: argparse.Namespace) -> PlantOptions:
     return PlantOptions(
-        friction=not args.no_friction, backlash=not args.no_backlash, noise=not args.no_noise
+        friction=not args.no_friction,
+        backlash=not args.no_backlash,
+        noise=not args.no_noise,
+        gear_model=args.gear_model,
     )
 
 
@@ -114,6 +124,7 @@ def report(args: argparse.Namespace, controller: Controller, result: SimulationR
         "duration_s": args.duration,
         "friction": not args.no_friction,
         "backlash": not args.no_backlash,
+        "gear_model": args.gear_model,
         "noise": not args.no_noise,
         "seed": args.seed,
         **result.metrics.as_dict(),

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from hardware.params import MOTOR_CURRENT_LIMIT_A, PayloadModel
+from hardware.params import GEAR_MODELS, MOTOR_CURRENT_LIMIT_A, PayloadModel
 from hardware.sensors import CHANNELS, SensorCalibration
 
 if TYPE_CHECKING:
@@ -161,7 +161,8 @@ class Das1600Config:
 class SimConfig:
     """The simulated plant behind `sim` and `das1600-emulated`.
 
-    `plant_options` defaults to the plant's own defaults with the DAQ's sensor calibration.
+    `plant_options` defaults to the plant's own defaults with the DAQ's sensor calibration
+    and `gear_model` (`hardware.daq.sim.sim_plant_options`); given, it is used as it is.
     `model` (e.g. an identified one) replaces the thesis model of `payload_g` as the
     plant's linear part; `payload_g` then still names the payload.
     """
@@ -170,8 +171,14 @@ class SimConfig:
     seed: int = 0
     plant_options: PlantOptions | None = None
     model: PayloadModel | None = None
+    gear_model: str = GEAR_MODELS[0]
+    """The plant's gear model (`PlantOptions.gear_model`) when `plant_options` is not given."""
 
     def __post_init__(self) -> None:
+        if self.gear_model not in GEAR_MODELS:
+            raise ValueError(
+                f"sim.gear_model must be one of {', '.join(GEAR_MODELS)}, got {self.gear_model!r}"
+            )
         if self.model is not None and not isinstance(self.model, PayloadModel):
             raise ValueError(f"sim.model must be a PayloadModel, got {self.model!r}")
 

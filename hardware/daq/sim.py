@@ -6,8 +6,6 @@ DAS-1600 driver's stuck busy poll would."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from hardware.daq.base import Daq
@@ -19,9 +17,15 @@ from hardware.plant import Plant, PlantOptions
 from hardware.sensors import SensorCalibration
 
 
+def sim_plant_options(sim: SimConfig, calibration: SensorCalibration) -> PlantOptions:
+    """`sim.plant_options`, or by default the plant's defaults with `sim.gear_model` and
+    sensors of the DAQ's calibration."""
+    return sim.plant_options or PlantOptions(calibration=calibration, gear_model=sim.gear_model)
+
+
 def build_plant(sim: SimConfig, calibration: SensorCalibration) -> Plant:
-    """The plant `sim` describes; by default its sensors have the DAQ's calibration."""
-    options = sim.plant_options or dataclasses.replace(PlantOptions(), calibration=calibration)
+    """The plant `sim` describes (options: `sim_plant_options`)."""
+    options = sim_plant_options(sim, calibration)
     model = sim.model if sim.model is not None else sim.payload_g
     return Plant(model, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
 

@@ -11,8 +11,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from backend.app.deps import ControlDep, LabDep, SessionDep
 from backend.app.errors import Conflict
 from backend.app.plant_models import resolve
+from hardware.daq.sim import sim_plant_options
 from hardware.params import PAYLOADS
-from hardware.plant import PlantOptions
 
 router = APIRouter(prefix="/api/plant", tags=["plant"])
 
@@ -46,7 +46,7 @@ def put_plant(
     config = lab.worker.config
     sim = config.daq.sim
     payload_g = plant.payload_g if plant.payload_g in PAYLOADS else lab.payload_g
-    options = sim.plant_options or PlantOptions(calibration=config.daq.calibration)
+    options = sim_plant_options(sim, config.daq.calibration)
     options = dataclasses.replace(options, friction_params=plant.friction)
     new_sim = dataclasses.replace(
         sim, payload_g=payload_g or 0, model=plant.model, plant_options=options
