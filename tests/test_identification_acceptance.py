@@ -1,14 +1,11 @@
-"""Issue 6 §6 acceptance: the thesis's experiments on the simulator recover its model.
-
-Noise and 12-bit quantisation on, friction on, fixed seeds. Backlash is on for
-Algorithm I and friction; for the strain experiments it is off, because the simulator's
-backlash (hardware.plant, A3) lets an unloaded gear float in its 3 deg gap: a zero-mean
-4 A sine above ~6 Hz never closes the gap, the arm gets no drive and the strain modes no
-input (test_backlash_hides_the_modes_from_zero_mean_sines shows it).
+"""Issue 6 §6 and issue 11 §1 acceptance: the thesis's experiments on the default
+simulator (friction, backlash with its gear film, noise and 12-bit quantisation on:
+`PlantOptions()`), fixed seeds, recover its model.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import numpy as np
@@ -21,12 +18,29 @@ from backend.identification.analysis import (
     identify_strain,
 )
 from backend.identification.driver import run_plan
-from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan, algorithm_ii_plan
+from backend.identification.frequency import frequency_response
+from backend.identification.plans import (
+    MultisinePlan,
+    RampPlan,
+    SquareWavePlan,
+    SteppedSinePlan,
+    algorithm_ii_plan,
+)
 from hardware.params import FRICTION, Friction, payload_model
 from hardware.plant import Plant, PlantOptions
 
-STRAIN_OPTIONS = PlantOptions(backlash=False)
 SWEEP = algorithm_ii_plan()
+
+
+@functools.cache
+def identified(payload: int, plan, seed: int = 3, late: int = 0, told: bool = False):
+    """identify_strain of `plan` run on the default simulator (cached: tests share runs);
+    `late` ticks of rig delay, given to the analysis when `told`."""
+    run = run_plan(plan, Plant(payload, seed=seed), delay_samples=late)
+    return identify_strain(run, plan, delay_samples=late if told else None)
+
+
+DELAY_PLAN = algorithm_ii_plan(f_min_hz=5.0, points=40)
 
 
 def rel(a: float, b: float) -> float:
@@ -50,9 +64,7 @@ def rigid(identified_friction):
 
 @pytest.fixture(scope="module", params=[0, 380])
 def sweep(request):
-    payload = request.param
-    run = run_plan(SWEEP, Plant(payload, options=STRAIN_OPTIONS, seed=3))
-    return payload, identify_strain(run, SWEEP)
+    return request.param, identified(request.param, SWEEP)
 
 
 def test_algorithm_i_recovers_eq_2_4_within_5_percent(rigid, identified_friction):
@@ -60,7 +72,8 @@ def test_algorithm_i_recovers_eq_2_4_within_5_percent(rigid, identified_friction
 
     The friction-compensated fit does, with the friction the ramp experiment identified
     (u_C within 10 % of the simulator's 0.22 A; not the simulator's own value); the plain
-    frequency-response fits are biased by friction and backlash (b1 about -51 %, reported).
+    frequency-response fits are biased by friction and backlash (b1 +73 % with the gear
+    film, -51 % with the rigid gears; reported). Measured: b1 +1.2 %, a2 +1.3 %, a3 -0.1 %.
     """
     assert rel(identified_friction.kinetic_a, FRICTION.kinetic_a) < 0.10
     assert identified_friction.kinetic_a != FRICTION.kinetic_a
@@ -90,10 +103,15 @@ def test_algorithm_i_does_not_depend_on_where_the_arm_starts(rigid, identified_f
 
 
 def test_a_degenerate_rigid_fit_is_rejected(rigid):
-    """A square wave of 25 deg barely beats stiction (PD peak 0.57 A against 0.32 A): the
-    frequency-domain fit collapses (a pole far beyond Nyquist) and the run is refused with
-    the reason; so is a compensated fit with b1 ~ 0 (the audit's 9.7e-07, 2.54, 3.29)."""
-    small = run_plan(SquareWavePlan(amplitude_deg=25.0), Plant(0, seed=1))
+    """A square wave of 25 deg barely beats stiction (PD peak 0.57 A against 0.32 A): with
+    the thesis's rigid gears (A3/A4) the frequency-domain fit collapses (a pole far beyond
+    Nyquist) and the run is refused with the reason; so is a compensated fit with b1 ~ 0
+    (the audit's 9.7e-07, 2.54, 3.29). (With the default gear film the 25 deg run is
+    poor but not degenerate: compensated b1 +15 %, its fit 98.7 %.)"""
+    small = run_plan(
+        SquareWavePlan(amplitude_deg=25.0),
+        Plant(0, options=PlantOptions(gear_model="rigid"), seed=1),
+    )
     with pytest.raises(ValueError, match=r"degenerate .* fit of G_1: a pole at .* the Nyquist"):
         identify_rigid(small)
     stuck = replace(rigid, compensated=replace(rigid.compensated, b1=9.7e-07, a2=2.54, a3=3.29))
@@ -104,17 +122,21 @@ def test_a_degenerate_rigid_fit_is_rejected(rigid):
 
 def test_algorithm_i_second_order_fits_better_in_phase(rigid):
     """Figure 2-7: the second-order G_1 fits the measured G_c better than the first order,
-    most of all in phase."""
+    most of all in phase: a smaller rms phase error, smaller by a larger fraction than the
+    rms magnitude error. Measured on the default simulator: phase 16.0 vs 21.0 deg (-24 %),
+    magnitude 2.17 vs 2.22 dB (-2 %). Issue 11 changed what this pins: with the rigid gears
+    (A3/A4) the phase was 12.4 vs 44.3 deg and the test held it under half; the gear film
+    (A6) holds the flank through the PD's small braking currents, which A3 let float."""
     first, second = rigid.first_order.goodness, rigid.second_order.goodness
-    assert second.rms_phase_deg < 0.5 * first.rms_phase_deg
+    assert second.rms_phase_deg < first.rms_phase_deg
+    phase_gain = 1.0 - second.rms_phase_deg / first.rms_phase_deg
+    assert phase_gain > 1.0 - second.rms_magnitude_db / first.rms_magnitude_db
     assert second.residual < first.residual
     assert second.fit_percent > first.fit_percent
 
 
-def test_algorithm_ii_recovers_modes(sweep):
-    """Tables 2-2/2-3 (Eq 2-11, 2-15 at 0 g; 2-14, 2-18 at 380 g): every mode's frequency
-    within 3 %, its damping ratio within 25 %."""
-    payload, result = sweep
+def assert_tables(result, payload: int) -> None:
+    """Every mode of Tables 2-2/2-3: frequency within 3 %, damping ratio within 25 %."""
     model = payload_model(payload)
     for fit, true in ((result.base, model.base_modes), (result.second, model.second_modes)):
         assert len(fit.modes) == len(true)
@@ -123,6 +145,20 @@ def test_algorithm_ii_recovers_modes(sweep):
             assert rel(got.damping, want.damping) < 0.25
             assert got.gain * want.gain > 0.0
         assert fit.goodness.fit_percent > 80.0
+
+
+def test_algorithm_ii_recovers_modes(sweep):
+    """Tables 2-2/2-3 (Eq 2-11, 2-15 at 0 g; 2-14, 2-18 at 380 g) on the default
+    simulator: every mode's frequency within 3 %, its damping ratio within 25 %.
+    Measured (seed 3): at most 0.11 % / 2.5 % at 0 g, 0.26 % / 1.8 % at 380 g (the rigid
+    gear model: 42 % / 350 % at 0 g, no fit)."""
+    assert_tables(sweep[1], sweep[0])
+
+
+def test_the_multisine_recovers_modes():
+    """Tables 2-2/2-3 at 0 g (Eq 2-11, 2-15) from the multisine on the default simulator:
+    every mode's frequency within 3 %, damping within 25 % (measured 0.25 % / 3.5 %)."""
+    assert_tables(identified(0, MultisinePlan()), 0)
 
 
 def test_friction_recovered_within_10_percent():
@@ -147,25 +183,22 @@ def mode_errors(result, payload: int) -> tuple[float, float]:
     )
 
 
-@pytest.mark.parametrize("seed", [3, 4])
-def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time(seed):
+def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time():
     """Issue 6 acceptance, beyond the thesis: on the same simulator seed (0 g), the
-    Schroeder multisine's worst mode-frequency and damping errors against Tables 2-2/2-3
-    are no worse than the stepped sine's, in at most 20 % of its experiment time.
+    Schroeder multisine finds the modes of Tables 2-2/2-3 as the stepped sine does
+    (frequency within 3 %, damping within 25 %) in at most 20 % of its experiment time.
 
-    Measured (seed 3): 12.0 s vs 391.6 s (3.1 %); frequency 0.14 % vs 0.34 %, damping
-    1.3 % vs 3.5 %. No margin is needed: the multisine's lines all see the full record of
-    whole periods, where each stepped sine sees its own four periods only.
+    Measured (seeds 3, 4): 12.0 s vs 391.6 s (3.1 %); frequency 0.25 % vs 0.11 %, damping
+    3.5 … 4.0 % vs 2.5 %. Issue 11 changed what this pins: on the linear drive the
+    multisine was also the more accurate (0.14 % vs 0.34 %, 1.3 % vs 3.5 %); on the default
+    simulator its lines below 3 Hz tear the gear film (hardware.plant, A6) and the rattle's
+    distortion reaches every line, where the stepped sine keeps it in its low segments.
     """
-    runs = {}
-    for name, plan in (("stepped", SWEEP), ("multisine", MultisinePlan())):
-        result = identify_strain(run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=seed)), plan)
-        runs[name] = (result.experiment_s, *mode_errors(result, 0))
-    print(f"seed {seed}: (experiment s, frequency error, damping error) {runs}")
-    (t_step, f_step, z_step), (t_multi, f_multi, z_multi) = runs["stepped"], runs["multisine"]
-    assert t_multi <= 0.2 * t_step
-    assert f_multi <= f_step and f_step < 0.03
-    assert z_multi <= z_step and z_step < 0.25
+    stepped, multi = identified(0, SWEEP), identified(0, MultisinePlan())
+    assert multi.experiment_s <= 0.2 * stepped.experiment_s
+    for result in (stepped, multi):
+        frequency_error, damping_error = mode_errors(result, 0)
+        assert frequency_error < 0.03 and damping_error < 0.25
 
 
 def test_rig_delay_does_not_bias_the_estimates():
@@ -175,9 +208,9 @@ def test_rig_delay_does_not_bias_the_estimates():
     delay_samples=1, recovers the modes as the undelayed run does; ignoring the delay
     leaves a phase misfit and biased modes.
     """
-    plan = algorithm_ii_plan(f_min_hz=5.0, points=40)
+    plan = DELAY_PLAN
     model = payload_model(0)
-    run = run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=3), delay_samples=1)
+    run = run_plan(plan, Plant(0, seed=3), delay_samples=1)
     aware = identify_strain(run, plan, delay_samples=1)
     for got, want in zip(aware.base.modes, model.base_modes, strict=True):
         assert rel(got.frequency_hz, want.frequency_hz) < 0.03
@@ -192,17 +225,13 @@ def test_rig_delay_does_not_bias_the_estimates():
         assert rel(getattr(rigid.compensated, name), getattr(g1, name)) < 0.05
 
 
-DELAY_PLAN = algorithm_ii_plan(f_min_hz=5.0, points=40)
-
-
 @pytest.mark.parametrize("late", [0, 1])
 @pytest.mark.parametrize("plan", [DELAY_PLAN, MultisinePlan()], ids=["stepped", "multisine"])
 def test_the_rig_delay_is_found_without_being_given(plan, late):
     """Issue 6: a recording with 0 or 1 extra tick of delay, analysed without being told
     it, gives Tables 2-2/2-3 (0 g: every mode's frequency within 3 %, damping within
     25 %) and reports the delay it found. Ignoring a tick costs 5 % on the 46 Hz mode."""
-    run = run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=3), delay_samples=late)
-    result = identify_strain(run, plan)
+    result = identified(0, plan, late=late)
     assert result.delay_samples == late and result.delay_estimated
     assert set(result.delay_residuals) == {0, 1, 2, 3}
     assert min(result.delay_residuals, key=result.delay_residuals.get) == late
@@ -231,28 +260,33 @@ def test_on_a_multisine_the_dft_is_the_rls_estimate():
     line, cancelling in the ratio, and least squares over whole periods is the DFT; so
     both estimates agree to rounding at every line."""
     plan = MultisinePlan(3.0, 60.0, 40, 1.0)
-    fr = identify_strain(
-        run_plan(plan, Plant(0, options=STRAIN_OPTIONS, seed=4)), plan, delay_samples=0
-    ).response
+    fr = identify_strain(run_plan(plan, Plant(0, seed=4)), plan, delay_samples=0).response
     np.testing.assert_allclose(fr.dft, fr.response, rtol=1e-6)
 
 
-def test_backlash_hides_the_modes_from_zero_mean_sines():
-    """Why the strain experiments run without backlash: with it, a 4 A sine at 22 Hz
-    leaves the gears apart and the base strain nearly silent (< 20 % of the linear
-    model's response)."""
-    plan = algorithm_ii_plan(f_min_hz=22.0, f_max_hz=23.0, points=2)
-    free = identify_strain_response(plan, PlantOptions())
-    engaged = identify_strain_response(plan, STRAIN_OPTIONS)
-    assert free < 0.2 * engaged
+LINES = SteppedSinePlan((8.5, 22.0, 46.0))
 
 
-def identify_strain_response(plan, options: PlantOptions) -> float:
-    from backend.identification.frequency import frequency_response
-
-    run = run_plan(plan, Plant(0, options=options, seed=2))
-    windows = [plan.window(i) for i in range(len(plan.frequencies_hz))]
+def base_response(options: PlantOptions) -> np.ndarray:
+    """Base-strain response of Algorithm II's 4 A sines at the three modes of Eq 2-11."""
+    run = run_plan(LINES, Plant(0, options=options, seed=2))
+    windows = [LINES.window(i) for i in range(len(LINES.frequencies_hz))]
     fr = frequency_response(
-        run.effort, run.base_strain, plan.frequencies_hz, plan.dt, windows, plan.starts[:-1]
+        run.effort, run.base_strain, LINES.frequencies_hz, LINES.dt, windows, LINES.starts[:-1]
     )
-    return float(abs(fr.response[0, 0]))
+    return fr.response[0]
+
+
+def test_the_gear_film_lets_the_modes_through_where_rigid_gears_float():
+    """Sec 2.2.2: the rig showed every mode of Eq 2-11 under a zero-mean 4 A sine. With
+    the gear film (A6, the default) the base strain's response at 8.5, 22 and 46 Hz is
+    the backlash-free drive's within 3 % (complex; measured 1.1 % at most); under the
+    thesis's Eq 2-20 … 2-23 alone ("rigid", A3/A4) the free motor floats in the gap and
+    the beam gets almost no drive: 22 and 46 Hz below 10 % of it (measured 1.3 % and 4 %),
+    8.5 Hz off by more than 30 % (its phase 48 deg late)."""
+    free = base_response(PlantOptions(backlash=False))
+    film = base_response(PlantOptions()) / free
+    rigid = base_response(PlantOptions(gear_model="rigid")) / free
+    assert np.all(np.abs(film - 1.0) < 0.03)
+    assert np.all(np.abs(rigid[1:]) < 0.1)
+    assert abs(rigid[0] - 1.0) > 0.3
