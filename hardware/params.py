@@ -98,23 +98,28 @@ class Backlash:
 
 @dataclass(frozen=True)
 class GearFilm:
-    """The lubricant film that holds a loaded gear flank (assumption A6 of `hardware.plant`).
+    """The lubricant film that holds a hard-pushed gear flank (A6 of `hardware.plant`).
 
-    Not printed in the thesis; chosen from two of its observations (the evidence is in
-    `hardware.plant`'s derivation). The flank tears when the tensile impulse of the contact
-    torque exceeds c * d_break = 10 N m s/rad * 0.15 deg = 0.026 N m s; c alone only sets
-    how far the flank opens before (at most d_break).
+    Not printed in the thesis; chosen from its observations (the evidence is in
+    `hardware.plant`'s derivation):
 
-    - Algorithm II (Sec 2.2.2) saw every mode, 7.5 … 46 Hz, under a zero-mean 4 A sine: the
-      film holds a 4 A half-wave, 2 k_t 4 A / (2 pi f) = 0.080 N m s / f, from 3 Hz up; and
-      c is far above the motor's reduced inertia at 46 Hz, J_M J_A / (J_M + J_A) 2 pi 46 Hz
-      = 0.78 N m s/rad, so the held motor follows the arm.
-    - Figure 2-31: the flank still tears after a PD step's effort reverses, and the gears
-      hit again (with 0.2 deg they no longer do).
+    - Algorithm II (Sec 2.2.2) saw every mode, 7.5 … 46 Hz, under a zero-mean 4 A sine:
+      the film holds a 4 A half-wave, a tensile impulse 2 k_t 4 A / (2 pi f) = 0.080 N m s
+      / f, from 3 Hz up (c d_break = 10 N m s/rad * 0.15 deg = 0.026 N m s), and outlives
+      the gap between the pushes of a 3 Hz sine ((0.5 + 0.08) / 3 Hz = 0.19 s < lapse_s);
+      c is far above the motor's reduced inertia at 46 Hz, J_M J_A / (J_M + J_A) 2 pi
+      46 Hz = 0.78 N m s/rad, so the held motor follows the arm.
+    - Figure 2-31 and Sec 3.1: a PD step's effort decays below form_a well before it
+      reverses, and the currents near rest (below the 0.32 A breakaway plus the 0.35 A
+      dither) stay below form_a, so the gears hit, float and rattle there as in the thesis.
     """
 
     viscous_nm_s_per_rad: float = 10.0
     break_deg: float = 0.15
+    form_a: float = 1.0
+    """A flank pushed with at least this drive current's torque gets a film [A]."""
+    lapse_s: float = 0.2
+    """A film lapses this long after its flank last carried the forming torque [s]."""
 
     @property
     def break_rad(self) -> float:

@@ -26,7 +26,7 @@ A3. Backlash separates the motor (inertia J_M, reflected to the arm side) from t
     changes sign the gears separate. Disengaged, the motor moves freely,
     J_M theta_M'' = k_t u (Eq 2-20), and the arm receives no drive, u_t = 0, only friction
     (Eq 2-21). k_t = 0.0625 N m/A follows from Eq 2-6 (see `params.Backlash`). With the
-    default gear model a film holds a loaded flank beyond this rule (A6).
+    default gear model a film holds a hard-pushed flank beyond this rule (A6).
 
 A4. Engagement is a plastic impact with the common velocity of Eq 2-22,
     omega_MA = (J_M omega_M + J_A omega_A) / (J_M + J_A). The arm's speed state jumps by
@@ -40,40 +40,44 @@ A5. Sensors: the pot measures the arm angle theta_A; the tachometer sits on the 
     strain signals are the outputs of G_2 and G_3. Each channel passes a calibration to
     volts, seeded Gaussian noise, then the 12-bit +-10 V A/D (4.88 mV).
 
-A6. A lubricant film holds a loaded flank ("lubricated", the default gear model). Once a
-    flank has been hit (A4), the film between the teeth resists their separation
-    viscously: pulled apart by the contact torque T_c = k_t u - J_M alpha of A3, the flank
-    opens at T_c / c (c = 10 N m s/rad, far above the motor's reduced inertia at 46 Hz,
-    0.78 N m s/rad, so the motor is taken to follow the arm: u_t = u), pushed it closes
-    again, and the film tears when the opening reaches d_break = 0.15 deg - when the
-    tensile impulse of T_c exceeds c d_break = 0.026 N m s. Then the motor is free (A3)
-    until it hits a flank again (A4), where a new film forms. At reset no film holds (the
-    thesis's "gears start from being unengaged"). `params.GearFilm` holds c and d_break.
-    Why: under A3/A4 alone ("rigid", gear_model="rigid" switches back to it) the free
-    motor cannot follow a zero-mean 4 A sine above ~6 Hz across the 3 deg gap (free
-    excursion k_t 4 A / (J_M w^2) is below the gap) and settles, after a plastic impact, on
-    an orbit that grazes a flank: the beam gets almost no drive (contact fraction 0.005
-    at 22 Hz, base-strain fundamental 1 % of the linear model's), and Algorithm II on the
-    default simulator misses every mode (0 g: frequency errors to 42 %, damping to
-    350 %), while the thesis's rig showed all modes to 46 Hz and its sine-identified G_2
-    matched a PD step (Figure 2-15). Weighed, each with (a) 22/46 Hz transmission,
-    (b) Algorithm II's mode errors at 0 g, (c) Figure 2-31's reversal kick: motor-side
-    viscous + Coulomb friction (all of G_1's viscous term and 0.1 A on the motor) and a
-    compliant damped mesh (dead-zone spring) act only at or beside the motor and leave
-    it floating, (a) ~0-30 %, (b) fails; a constant anti-backlash preload (bias spring,
-    0.5-1 A) transmits one half-wave, (a) 26 %, (b) fails; a viscous coupling across the
-    whole gap (c = 3) or a rate-independent preload that holds 4.5 A pass (a) and (b)
-    (errors <= 2 % / 14 %) but no PD step opens the gap any more, (c) absent; a 1 A
-    preload lets the reversal through but clips and delays the sine, (b) fails. The film
-    is the one that does both, because it discriminates by impulse: a 4 A half-wave at f
-    pulls with 2 k_t 4 A / (2 pi f) = 0.080 N m s / f, held from 3 Hz up (Algorithm II at
-    0 g, 380 g and the multisine find every mode within 0.3 % in frequency and 3.5 % in
-    damping), while a PD step's effort reversal keeps pulling for longer (Figure 2-31:
-    the flank tears and the gears hit, kick > 3x the backlash-off run). Below 3 Hz the
-    sine tears the film each half-wave and the gears rattle as under A3/A4. A stronger
-    film (0.2 deg) never lets the PD reversal of Figure 2-31 through; a weaker one
-    (0.1 deg) rattles up to 4.5 Hz, and at 380 g the rattle's impacts then saturate the
-    A/D at every point below the 7.5 Hz mode of G_3, which Algorithm II no longer finds.
+A6. A lubricant film holds a loaded flank ("lubricated", the default gear model). A flank
+    pushed with the forming torque (contact torque T_c = k_t u - J_M alpha of A3 of at
+    least k_t 1 A) gets a film that resists the teeth's separation viscously: pulled apart
+    by T_c, the flank opens at T_c / c (c = 10 N m s/rad, far above the motor's reduced
+    inertia at 46 Hz, 0.78 N m s/rad, so the held motor follows the arm: u_t = u), pushed
+    it closes again. The film tears when the opening reaches d_break = 0.15 deg (a tensile
+    impulse c d_break = 0.026 N m s), and lapses 0.2 s after the flank last carried the
+    forming torque; then A3/A4 hold as written (the motor free where the film left it).
+    No film at reset. `params.GearFilm` holds the four numbers; gear_model="rigid"
+    switches A6 off (A3/A4 exactly as before it, bit for bit).
+    Why: under A3/A4 alone the free motor cannot follow a zero-mean 4 A sine above ~6 Hz
+    across the 3 deg gap (its free excursion k_t 4 A / (J_M w^2) is below the gap) and
+    settles, after a plastic impact, on an orbit that grazes a flank: the beam gets almost
+    no drive (contact fraction 0.005 at 22 Hz, base-strain fundamental 1 % of the
+    backlash-free drive's), and Algorithm II on the default simulator misses every mode
+    (0 g: frequency errors to 42 %, damping to 350 %), while the rig showed every mode to
+    46 Hz and its sine-identified G_2 matched a PD step (Figure 2-15). Weighed on a
+    scratch two-body model of each (noise off), with (a)
+    the 22/46 Hz transmission, (b) Algorithm II's mode errors at 0 g, (c) Figure 2-31's
+    kick after the PD's effort reverses: motor-side viscous + Coulomb friction (all of
+    G_1's viscous term and 0.1 A on the motor) and a compliant damped mesh (dead-zone
+    spring) act at the motor or at contact only and leave it floating: (a) 0 and <= 34 %,
+    (b) errors to 97 % and 104 %; a constant anti-backlash bias (0.5 or 1 A) transmits one
+    half-wave: (a) 26 %, (b) to 51 %; a viscous coupling across the whole gap (3 N m s/rad)
+    or a rate-independent preload holding 4.5 A pass (a) and (b) (<= 2 % / 14 %) but then
+    no PD step opens the gap: (c) absent; a 1 A preload lets the reversal through but
+    clips and delays the sine, (b) to 16 % / 78 %. Only a holding that depends on how long
+    and how hard the flank was loaded tells the sine from the PD's reversal: the sine's
+    half-waves are short (held from 3 Hz up) and each pushes the flank with up to 4 A,
+    while a PD step's effort decays below 1 A well before it reverses, and near rest the
+    PD's currents and Sec 3.1's 0.35 A dither never form a film. So every validation of
+    the rigid gears holds unchanged - Figure 2-31's kicks (reversal 127x the backlash-off
+    run, rigid 179x), Algorithm I and Figure 2-7 (identical fits), Sec 3.1's dither
+    (1.47 -> 0.15 deg) and PD IAE gain (31 %) - and Algorithm II at 0 g and 380 g and the
+    multisine at 0 g find every mode within 0.25 % in frequency and 3.5 % in damping.
+    d_break: at 0.2 deg the film outlives the PD reversal of Figure 2-31 (no kick); at
+    0.1 deg sines below 4.5 Hz rattle, and at 380 g the rattle's impacts saturate the A/D
+    at every point below the 7.5 Hz mode of G_3, which Algorithm II then no longer finds.
 
 Inside a tick the commanded current is held (zero-order hold). The linear states advance
 by the exact ZOH matrices of the sub-step period; with friction and backlash both off a
@@ -126,13 +130,16 @@ from hardware.sensors import SensorCalibration, adc_code, code_volts
     P_FILM,
     P_FILM_VISCOUS,
     P_FILM_BREAK,
-) = range(17)
-N_PARAMS = 17
+    P_FILM_FORM,
+    P_FILM_LAPSE,
+) = range(19)
+N_PARAMS = 19
 
-# Columns of the mechanical state. M_FILM: -1 no film holds the flank (rigid mechanism, or
-# not yet engaged), else the film's stretch d >= 0 [rad] (A6).
-M_THETA_M, M_OMEGA_M, M_CONTACT, M_STUCK, M_CURRENT, M_FILM = range(6)
-N_MECH = 6
+# Columns of the mechanical state. M_FILM: -1 no film holds the flank (rigid gears, or
+# none formed), else the flank's opening d >= 0 [rad]; M_FILM_AGE: time since the held
+# flank last carried the forming torque [s] (A6).
+M_THETA_M, M_OMEGA_M, M_CONTACT, M_STUCK, M_CURRENT, M_FILM, M_FILM_AGE = range(7)
+N_MECH = 7
 
 # Rows of the output block: true values, analogue volts, A/D volts, measured SI.
 O_TRUE, O_ANALOG, O_VOLTS, O_MEASURED = range(4)
@@ -189,8 +196,15 @@ class PlantOptions:
                 f"gear_model must be one of {', '.join(GEAR_MODELS)}, got {self.gear_model!r}"
             )
         g = self.film_params
-        if not (0.0 < g.viscous_nm_s_per_rad < float("inf") and 0.0 < g.break_deg < b.gap_deg):
-            raise ValueError(f"film needs viscous > 0 and 0 < break_deg < gap_deg: {g}")
+        if not (
+            0.0 < g.viscous_nm_s_per_rad < float("inf")
+            and 0.0 < g.break_deg < b.gap_deg
+            and 0.0 < g.form_a < float("inf")
+            and 0.0 < g.lapse_s < float("inf")
+        ):
+            raise ValueError(
+                f"film needs viscous, form_a and lapse_s > 0 and 0 < break_deg < gap_deg: {g}"
+            )
 
 
 @numba.njit(cache=True)
@@ -258,27 +272,37 @@ def _phase(xi, m, p, Ad, Bd, cols, counts, bstrain, u, h, sub, tmp):
         _advance(xi, Ad[2 * sub], Bd[2 * sub], u_t, cols, counts, tmp)
     if not backlash:
         return event
-    if contact != 0.0 and m[M_FILM] >= 0.0:
-        # A6: the film stretches by the impulse of the contact torque pulling the flank
-        # apart, k_t u h - J_M (omega_end - omega_start), over its viscous coefficient.
+    if contact != 0.0:
+        alpha = 0.0 if m[M_STUCK] != 0.0 else xi[ALPHA]
+        push = (kt * u - jm * alpha) * contact
+        if m[M_FILM] < 0.0:
+            m[M_THETA_M] = xi[THETA] + contact * p[P_HALF_GAP]
+            m[M_OMEGA_M] = xi[OMEGA]
+            if p[P_FILM] != 0.0 and push >= p[P_FILM_FORM]:
+                # A6: a flank pushed with the forming torque gets a film.
+                m[M_FILM] = 0.0
+                m[M_FILM_AGE] = 0.0
+                event = True
+            return event or push < 0.0
+        # A6: the film opens by the impulse of the contact torque pulling the flank apart,
+        # k_t u h - J_M (omega_end - omega_start), over its viscous coefficient; it tears
+        # at d_break, and lapses once the flank has not carried the forming torque for
+        # the lapse time.
         d_start = m[M_FILM]
         d = d_start - contact * (kt * u * h - jm * (xi[OMEGA] - w_start)) / p[P_FILM_VISCOUS]
         d = max(d, 0.0)
         m[M_OMEGA_M] = xi[OMEGA] - contact * (d - d_start) / h
-        if d >= p[P_FILM_BREAK]:
-            d = p[P_FILM_BREAK]
-            m[M_CONTACT] = 0.0
+        m[M_FILM_AGE] = 0.0 if push >= p[P_FILM_FORM] else m[M_FILM_AGE] + h
+        if d >= p[P_FILM_BREAK] or m[M_FILM_AGE] > p[P_FILM_LAPSE]:
+            d = min(d, p[P_FILM_BREAK])
             m[M_FILM] = -1.0
+            if d > 0.0:
+                m[M_CONTACT] = 0.0  # the motor is free where the film leaves it (A3)
             event = True
         else:
             m[M_FILM] = d
         m[M_THETA_M] = xi[THETA] + contact * (p[P_HALF_GAP] - d)
         return event
-    if contact != 0.0:
-        m[M_THETA_M] = xi[THETA] + contact * p[P_HALF_GAP]
-        m[M_OMEGA_M] = xi[OMEGA]
-        alpha = 0.0 if m[M_STUCK] != 0.0 else xi[ALPHA]
-        return event or (kt * u - jm * alpha) * contact < 0.0
     # A3/A4: the free motor, and the impact when it reaches a flank.
     acc = kt * u / jm
     m[M_THETA_M] += m[M_OMEGA_M] * h + 0.5 * acc * h * h
@@ -301,8 +325,6 @@ def _phase(xi, m, p, Ad, Bd, cols, counts, bstrain, u, h, sub, tmp):
         m[M_OMEGA_M] = w_common
     m[M_CONTACT] = side
     m[M_THETA_M] = xi[THETA] + side * half
-    if p[P_FILM] != 0.0:
-        m[M_FILM] = 0.0
     return True
 
 
@@ -477,6 +499,8 @@ class BatchPlant:
                 o.gear_model == "lubricated",
                 o.film_params.viscous_nm_s_per_rad,
                 o.film_params.break_rad,
+                o.film_params.form_a * b.torque_constant_nm_per_a,
+                o.film_params.lapse_s,
             ]
             self._cal[i, 0] = o.calibration.gains
             self._cal[i, 1] = o.calibration.offsets
@@ -510,6 +534,7 @@ class BatchPlant:
         self.mech[:, M_CONTACT] = contact
         self.mech[:, M_STUCK] = self._par[:, P_FRICTION]
         self.mech[:, M_FILM] = -1.0
+        self.mech[:, M_FILM_AGE] = 0.0
         self._u[:] = 0.0
         self._run(integrate=False)
 

@@ -8,6 +8,7 @@ from backend.app.auth import ControlLease, load_or_create_token
 from backend.app.errors import Conflict
 from backend.app.settings import Settings
 from backend.cli import main
+from hardware.daq.sim import build_plant
 
 
 def test_settings_from_the_environment(monkeypatch):
@@ -27,6 +28,18 @@ def test_settings_from_the_environment(monkeypatch):
     assert config.daq.calibration.angle_v_per_rad == 3.0 and settings.operator_token is None
 
 
+@pytest.mark.parametrize("value", ["rigid", "lubricated", None])
+def test_the_gear_model_setting_reaches_the_simulated_plant(monkeypatch, value):
+    """FLEXLAB_SIM_GEAR_MODEL (issue 11): the app simulator's gear model, lubricated
+    (the gear film, hardware.plant A6) unless set."""
+    if value is not None:
+        monkeypatch.setenv("FLEXLAB_SIM_GEAR_MODEL", value)
+    daq = Settings().daq_config()
+    plant = build_plant(daq.sim, daq.calibration)
+    assert plant.options[0].gear_model == (value or "lubricated")
+    assert plant.options[0].calibration == daq.calibration
+
+
 @pytest.mark.parametrize(
     ("name", "value"),
     [
@@ -35,6 +48,7 @@ def test_settings_from_the_environment(monkeypatch):
         ("FLEXLAB_DAS1600_BASE_ADDRESS", "0x305"),
         ("FLEXLAB_CALIBRATION", '{"angle_v_per_rad": 0}'),
         ("FLEXLAB_SIM_PAYLOAD_G", "100"),
+        ("FLEXLAB_SIM_GEAR_MODEL", "compliant"),
     ],
 )
 def test_bad_settings_name_the_variable(monkeypatch, capsys, name, value):

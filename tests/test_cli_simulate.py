@@ -39,6 +39,19 @@ def test_switches_reach_the_plant(capsys):
     assert linear["friction"] is False and full["friction"] is True
 
 
+def test_the_gear_model_reaches_the_plant(capsys):
+    """--gear-model (issue 11): the PD 2.9/1.4 step of Figure 2-31 on the lubricated gears
+    (the default) and on the thesis's rigid ones; the film holds the flank through the
+    braking, so the runs differ, and the report names the model."""
+    base = ["simulate", "--duration", "3", "--json", "--no-noise"]
+    runs = {}
+    for model in ("rigid", None):
+        main(base + (["--gear-model", model] if model else []))
+        runs[model] = json.loads(capsys.readouterr().out)
+    assert runs["rigid"]["gear_model"] == "rigid" and runs[None]["gear_model"] == "lubricated"
+    assert runs["rigid"]["second_strain_peak_v"] != runs[None]["second_strain_peak_v"]
+
+
 def test_csv_has_the_contract_columns(tmp_path, capsys):
     path = tmp_path / "run.csv"
     assert main(["simulate", "--duration", "1", "--csv", str(path), "--seed", "4"]) == 0
@@ -62,6 +75,7 @@ def test_csv_has_the_contract_columns(tmp_path, capsys):
         (["--duration", "3600.001"], "--duration"),
         (["--seed", "-3"], "--seed"),
         (["--controller", "magic"], "--controller"),
+        (["--gear-model", "compliant"], "--gear-model"),
     ],
 )
 def test_invalid_values_exit_non_zero_with_one_line_naming_the_flag(argv, flag, capsys):

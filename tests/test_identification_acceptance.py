@@ -72,8 +72,7 @@ def test_algorithm_i_recovers_eq_2_4_within_5_percent(rigid, identified_friction
 
     The friction-compensated fit does, with the friction the ramp experiment identified
     (u_C within 10 % of the simulator's 0.22 A; not the simulator's own value); the plain
-    frequency-response fits are biased by friction and backlash (b1 +73 % with the gear
-    film, -51 % with the rigid gears; reported). Measured: b1 +1.2 %, a2 +1.3 %, a3 -0.1 %.
+    frequency-response fits are biased by friction and backlash (b1 about -51 %, reported).
     """
     assert rel(identified_friction.kinetic_a, FRICTION.kinetic_a) < 0.10
     assert identified_friction.kinetic_a != FRICTION.kinetic_a
@@ -103,15 +102,10 @@ def test_algorithm_i_does_not_depend_on_where_the_arm_starts(rigid, identified_f
 
 
 def test_a_degenerate_rigid_fit_is_rejected(rigid):
-    """A square wave of 25 deg barely beats stiction (PD peak 0.57 A against 0.32 A): with
-    the thesis's rigid gears (A3/A4) the frequency-domain fit collapses (a pole far beyond
-    Nyquist) and the run is refused with the reason; so is a compensated fit with b1 ~ 0
-    (the audit's 9.7e-07, 2.54, 3.29). (With the default gear film the 25 deg run is
-    poor but not degenerate: compensated b1 +15 %, its fit 98.7 %.)"""
-    small = run_plan(
-        SquareWavePlan(amplitude_deg=25.0),
-        Plant(0, options=PlantOptions(gear_model="rigid"), seed=1),
-    )
+    """A square wave of 25 deg barely beats stiction (PD peak 0.57 A against 0.32 A): the
+    frequency-domain fit collapses (a pole far beyond Nyquist) and the run is refused with
+    the reason; so is a compensated fit with b1 ~ 0 (the audit's 9.7e-07, 2.54, 3.29)."""
+    small = run_plan(SquareWavePlan(amplitude_deg=25.0), Plant(0, seed=1))
     with pytest.raises(ValueError, match=r"degenerate .* fit of G_1: a pole at .* the Nyquist"):
         identify_rigid(small)
     stuck = replace(rigid, compensated=replace(rigid.compensated, b1=9.7e-07, a2=2.54, a3=3.29))
@@ -122,15 +116,9 @@ def test_a_degenerate_rigid_fit_is_rejected(rigid):
 
 def test_algorithm_i_second_order_fits_better_in_phase(rigid):
     """Figure 2-7: the second-order G_1 fits the measured G_c better than the first order,
-    most of all in phase: a smaller rms phase error, smaller by a larger fraction than the
-    rms magnitude error. Measured on the default simulator: phase 16.0 vs 21.0 deg (-24 %),
-    magnitude 2.17 vs 2.22 dB (-2 %). Issue 11 changed what this pins: with the rigid gears
-    (A3/A4) the phase was 12.4 vs 44.3 deg and the test held it under half; the gear film
-    (A6) holds the flank through the PD's small braking currents, which A3 let float."""
+    most of all in phase."""
     first, second = rigid.first_order.goodness, rigid.second_order.goodness
-    assert second.rms_phase_deg < first.rms_phase_deg
-    phase_gain = 1.0 - second.rms_phase_deg / first.rms_phase_deg
-    assert phase_gain > 1.0 - second.rms_magnitude_db / first.rms_magnitude_db
+    assert second.rms_phase_deg < 0.5 * first.rms_phase_deg
     assert second.residual < first.residual
     assert second.fit_percent > first.fit_percent
 

@@ -8,8 +8,16 @@ import pytest
 from scipy.signal import find_peaks
 
 from hardware.linear import linear_plant
-from hardware.params import BACKLASH, FRICTION, PAYLOADS, payload_model
-from hardware.plant import BatchPlant, Plant, PlantOptions
+from hardware.params import (
+    BACKLASH,
+    FRICTION,
+    GEAR_FILM,
+    GEAR_MODELS,
+    PAYLOADS,
+    GearFilm,
+    payload_model,
+)
+from hardware.plant import M_FILM, BatchPlant, Plant, PlantOptions
 from hardware.sensors import ADC_LSB_V, SensorCalibration, adc_code, code_volts
 
 LINEAR = PlantOptions(friction=False, backlash=False, noise=False, quantisation=False)
@@ -157,12 +165,16 @@ def test_a_moving_arm_coasting_to_rest_sticks_and_stays():
     assert np.ptp(y[-500:, 0]) == 0.0
 
 
-def test_engagement_conserves_momentum():
-    """Eq 2-22: J_M w_M + J_A w_A before the impact = (J_M + J_A) w_MA after it.
+@pytest.mark.parametrize("gear_model", GEAR_MODELS)
+def test_engagement_conserves_momentum(gear_model):
+    """Eq 2-22: J_M w_M + J_A w_A before the impact = (J_M + J_A) w_MA after it, with
+    either gear model (the film of A6 forms at the impact, it does not change it).
 
     A short period (1 us) keeps the linear dynamics after the impact negligible.
     """
-    options = PlantOptions(friction=False, noise=False, quantisation=False, substeps=1)
+    options = PlantOptions(
+        friction=False, noise=False, quantisation=False, substeps=1, gear_model=gear_model
+    )
     plant = Plant(0, dt=1e-6, options=options)
     half = BACKLASH.gap_rad / 2
     plant.x[0, 1] = 0.2  # arm speed
@@ -178,8 +190,10 @@ def test_engagement_conserves_momentum():
     assert np.abs(plant.x[0, 3:]).max() > 0.0
 
 
-def test_disengaged_motor_crosses_the_gap_before_the_arm_moves():
-    options = PlantOptions(friction=False, noise=False, quantisation=False)
+@pytest.mark.parametrize("gear_model", GEAR_MODELS)
+def test_disengaged_motor_crosses_the_gap_before_the_arm_moves(gear_model):
+    """A3 at reset (no film holds yet, A6: the thesis's "gears start from being unengaged")."""
+    options = PlantOptions(friction=False, noise=False, quantisation=False, gear_model=gear_model)
     plant = Plant(0, options=options)
     y = run_open_loop(plant, np.full(40, 2.0))
     flank = []
@@ -258,6 +272,10 @@ def test_batch_equals_the_same_runs_one_at_a_time():
         ({"substeps": 0}, "substeps"),
         ({"initial_contact": 0}, "initial_contact"),
         ({"noise_std_v": (1.0, 1.0, 1.0)}, "noise_std_v"),
+        ({"gear_model": "compliant"}, "gear_model must be one of lubricated, rigid"),
+        ({"film_params": GearFilm(break_deg=3.0)}, "film"),
+        ({"film_params": GearFilm(viscous_nm_s_per_rad=0.0)}, "film"),
+        ({"film_params": GearFilm(lapse_s=-1.0)}, "film"),
     ],
 )
 def test_bad_options_are_refused_by_name(kwargs, field):
@@ -281,7 +299,7 @@ def test_sub_steps_place_the_backlash_impact_inside_the_tick():
     3.9e-5 rad, 8.9). Asserted: at least half that ratio (room for the second-order terms
     of the lag), and the sub-stepped error under 1e-4 rad."""
     u, duration_s, dt = 2.0, 0.3, 0.003
-    options = PlantOptions(friction=False, noise=False, quantisation=False)
+    options = PlantOptions(friction=False, noise=False, quantisation=False, gear_model="rigid")
     jm, kt = BACKLASH.motor_inertia_kg_m2, BACKLASH.torque_constant_nm_per_a
     t_impact = np.sqrt(2 * BACKLASH.gap_rad * jm / (kt * u))
 
@@ -301,3 +319,89 @@ def test_sub_steps_place_the_backlash_impact_inside_the_tick():
     assert 0.04 < t_impact % dt / dt < 0.96  # the impact is well inside a tick
     assert coarse / fine > 0.5 * lag(1) / lag(12)
     assert fine < 1e-4
+
+
+QUIET_FRICTION = PlantOptions(noise=False, quantisation=False, initial_contact=1)
+
+
+def held_on_the_positive_flank(gear_model: str, film: GearFilm = GEAR_FILM) -> Plant:
+    """An arm at rest (stuck) with the motor on the +1 flank, held by a film (lubricated),
+    as right after a push with the forming torque."""
+    options = dataclasses.replace(QUIET_FRICTION, gear_model=gear_model, film_params=film)
+    plant = Plant(0, options=options)
+    if gear_model == "lubricated":
+        plant.mech[0, M_FILM] = 0.0
+    return plant
+
+
+def pull_until_the_film_goes(plant: Plant, u: float, check_at: int, rate: float) -> int:
+    """Ticks of `u` until no film holds; at tick `check_at` the flank's opening is
+    rate * t and the motor still on it."""
+    half = BACKLASH.gap_rad / 2
+    k = 0
+    while plant.film_holds[0]:
+        plant.step(u)
+        k += 1
+        if k == check_at:
+            opening = half - (plant.motor_angle_rad[0] - plant.x[0, 0])
+            assert opening == pytest.approx(rate * k * plant.dt, rel=1e-9)
+            assert plant.engaged_flank[0] == 1.0
+    return k
+
+
+TENSION_A = -0.3
+"""Below the 0.32 A breakaway: the arm stays stuck (alpha = 0), T_c = k_t u exactly."""
+OPENING_RATE = BACKLASH.torque_constant_nm_per_a * abs(TENSION_A) / GEAR_FILM.viscous_nm_s_per_rad
+
+
+def test_a_film_opens_under_tension_and_tears_at_its_break():
+    """A6: a stuck arm pulled by -0.3 A from its held flank (the lapse set long, 10 s): the
+    flank opens at k_t |u| / c and the film tears when the opening reaches d_break, at
+    t = c d_break / (k_t |u|) = 0.026 / 0.01875 = 1.396 s (to one tick); then the motor is
+    free in the gap (A3) and the arm got the held drive, still stuck below breakaway."""
+    plant = held_on_the_positive_flank("lubricated", replace_film(lapse_s=10.0))
+    ticks = pull_until_the_film_goes(plant, TENSION_A, 300, OPENING_RATE)
+    assert abs(ticks * plant.dt - GEAR_FILM.break_rad / OPENING_RATE) <= plant.dt
+    assert plant.engaged_flank[0] == 0.0
+    assert plant.stuck[0] and plant.x[0, 0] == 0.0
+
+
+def test_a_film_lapses_when_its_flank_is_no_longer_pushed():
+    """A6: with the default film the same pull outlasts the 0.2 s lapse first: the film
+    goes after 0.2 s (to one tick), the motor free where the film left it (opened by
+    k_t |u| / c * 0.2 s = 0.0215 deg; 2 % for the free motion in the rest of that tick)."""
+    plant = held_on_the_positive_flank("lubricated")
+    ticks = pull_until_the_film_goes(plant, TENSION_A, 30, OPENING_RATE)
+    assert abs(ticks * plant.dt - GEAR_FILM.lapse_s) <= plant.dt
+    assert plant.engaged_flank[0] == 0.0
+    opening = BACKLASH.gap_rad / 2 - (plant.motor_angle_rad[0] - plant.x[0, 0])
+    assert opening == pytest.approx(OPENING_RATE * GEAR_FILM.lapse_s, rel=0.02)
+
+
+def test_rigid_gears_separate_at_once_under_the_same_tension():
+    """A3 ("rigid"): the contact torque changes sign, so the gears separate in the first
+    tick of the same -0.3 A; no film forms."""
+    plant = held_on_the_positive_flank("rigid")
+    plant.step(TENSION_A)
+    assert plant.engaged_flank[0] == 0.0 and not plant.film_holds[0]
+
+
+@pytest.mark.parametrize(
+    ("gear_model", "push_a"), [("lubricated", 2.0), ("lubricated", 0.9), ("rigid", 2.0)]
+)
+def test_a_film_forms_where_a_flank_is_pushed_with_the_forming_torque(gear_model, push_a):
+    """A6: no film at reset; after the free motor's impact on the far flank (A4) a push of
+    2 A forms one with the lubricated gears, 0.9 A (below form_a, 1 A) does not, and the
+    rigid gears never get one. Pushing keeps the flank closed."""
+    options = PlantOptions(friction=False, noise=False, quantisation=False, gear_model=gear_model)
+    plant = Plant(0, options=options)
+    assert not plant.film_holds[0]
+    run_open_loop(plant, np.full(80, push_a))
+    assert plant.engaged_flank[0] == 1.0
+    formed = gear_model == "lubricated" and push_a >= GEAR_FILM.form_a
+    assert plant.film_holds[0] == formed
+    assert plant.motor_angle_rad[0] - plant.x[0, 0] == pytest.approx(BACKLASH.gap_rad / 2)
+
+
+def replace_film(**changes) -> GearFilm:
+    return dataclasses.replace(GEAR_FILM, **changes)

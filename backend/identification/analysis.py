@@ -223,13 +223,6 @@ def check_rigid(r: RigidIdentification, dt: float) -> None:
         )
 
 
-MOTOR_FREE_RAD_S2 = 20.0
-"""A tachometer acceleration the engaged drive never reaches (k_t 5 A / (J_M + J_A) =
-10 rad/s^2) and a free motor does (k_t 1 A / J_M = 21 rad/s^2), 8 sigma of its noise."""
-GAP_CROSSING_S = 0.5
-"""How long after a reference edge the gears may still cross their gap."""
-
-
 def _segment_fit(
     s: Signals,
     dt: float,
@@ -239,14 +232,8 @@ def _segment_fit(
 ) -> SegmentFit:
     skip = round(0.1 / dt)
     edges = np.r_[0, np.flatnonzero(np.diff(s.reference) != 0.0) + 1]
-    # The tachometer rides on the motor: its speed jumps while the motor crosses the gear
-    # gap and at the impact. The drive is engaged `skip` after the edge or after the last
-    # jump within GAP_CROSSING_S of it (a film-held flank lets go late, hardware.plant A6).
-    jumps = np.abs(np.diff(s.speed)) > MOTOR_FREE_RAD_S2 * dt
     segments = []
     for a in edges:
-        late = np.flatnonzero(jumps[a : a + round(GAP_CROSSING_S / dt)])
-        a = max(a, a + late[-1] - skip // 2) if len(late) else a
         direction = np.sign(s.effort[a])
         flips = np.flatnonzero(np.sign(s.effort[a:]) != direction)
         end = a + (flips[0] if len(flips) else len(s.t) - a)
