@@ -106,17 +106,21 @@ class GearFilm:
     - Algorithm II (Sec 2.2.2) saw every mode, 7.5 … 46 Hz, under a zero-mean 4 A sine:
       the film holds a 4 A half-wave, a tensile impulse 2 k_t 4 A / (2 pi f) = 0.080 N m s
       / f, from 3 Hz up (c d_break = 10 N m s/rad * 0.15 deg = 0.026 N m s), and outlives
-      the gap between the pushes of a 3 Hz sine ((0.5 + 0.08) / 3 Hz = 0.19 s < lapse_s);
+      the gaps between a 3.1 Hz sine's pushes above form_a ((0.5 + asin(1.5 / 4) / pi) /
+      3.1 Hz = 0.2 s = lapse_s);
       c is far above the motor's reduced inertia at 46 Hz, J_M J_A / (J_M + J_A) 2 pi
       46 Hz = 0.78 N m s/rad, so the held motor follows the arm.
     - Figure 2-31 and Sec 3.1: a PD step's effort decays below form_a well before it
-      reverses, and the currents near rest (below the 0.32 A breakaway plus the 0.35 A
-      dither) stay below form_a, so the gears hit, float and rattle there as in the thesis.
+      reverses, and the currents near rest (the 0.32 A breakaway plus the 0.35 A dither,
+      the conditional I's stick-slip) stay below it, so the gears hit, float and rattle
+      there as with the rigid gears. (1 A already changes the conditional I's limit cycle,
+      mean error 1.31 -> 1.46 deg; 2 A lets the multisine's weaker pushes lapse, its fit
+      70.7 %, 46 Hz 2 % off.)
     """
 
     viscous_nm_s_per_rad: float = 10.0
     break_deg: float = 0.15
-    form_a: float = 1.0
+    form_a: float = 1.5
     """A flank pushed with at least this drive current's torque gets a film [A]."""
     lapse_s: float = 0.2
     """A film lapses this long after its flank last carried the forming torque [s]."""

@@ -42,7 +42,7 @@ A5. Sensors: the pot measures the arm angle theta_A; the tachometer sits on the 
 
 A6. A lubricant film holds a loaded flank ("lubricated", the default gear model). A flank
     pushed with the forming torque (contact torque T_c = k_t u - J_M alpha of A3 of at
-    least k_t 1 A) gets a film that resists the teeth's separation viscously: pulled apart
+    least k_t 1.5 A) gets a film that resists the teeth's separation viscously: pulled apart
     by T_c, the flank opens at T_c / c (c = 10 N m s/rad, far above the motor's reduced
     inertia at 46 Hz, 0.78 N m s/rad, so the held motor follows the arm: u_t = u), pushed
     it closes again. The film tears when the opening reaches d_break = 0.15 deg (a tensile
@@ -69,12 +69,13 @@ A6. A lubricant film holds a loaded flank ("lubricated", the default gear model)
     clips and delays the sine, (b) to 16 % / 78 %. Only a holding that depends on how long
     and how hard the flank was loaded tells the sine from the PD's reversal: the sine's
     half-waves are short (held from 3 Hz up) and each pushes the flank with up to 4 A,
-    while a PD step's effort decays below 1 A well before it reverses, and near rest the
-    PD's currents and Sec 3.1's 0.35 A dither never form a film. So every validation of
-    the rigid gears holds unchanged - Figure 2-31's kicks (reversal 127x the backlash-off
-    run, rigid 179x), Algorithm I and Figure 2-7 (identical fits), Sec 3.1's dither
-    (1.47 -> 0.15 deg) and PD IAE gain (31 %) - and Algorithm II at 0 g and 380 g and the
-    multisine at 0 g find every mode within 0.25 % in frequency and 3.5 % in damping.
+    while a PD step's effort decays below 1.5 A well before it reverses, and near rest the
+    PD's and the conditional I's currents and Sec 3.1's 0.35 A dither never form a film.
+    So the validations of the rigid gears hold - Figure 2-31's kicks (setpoint 4.6x,
+    reversal 126x the backlash-off run; rigid 4.6x, 179x), Algorithm I and Figure 2-7
+    (identical fits), Sec 3.1's dither (1.47 -> 0.15 deg), PD IAE gain (31 %) and
+    conditional I (1.29 deg; rigid 1.31) - and Algorithm II at 0 g and 380 g and the
+    multisine at 0 g find every mode within 0.6 % in frequency and 12 % in damping.
     d_break: at 0.2 deg the film outlives the PD reversal of Figure 2-31 (no kick); at
     0.1 deg sines below 4.5 Hz rattle, and at 380 g the rattle's impacts saturate the A/D
     at every point below the 7.5 Hz mode of G_3, which Algorithm II then no longer finds.

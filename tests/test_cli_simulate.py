@@ -41,15 +41,17 @@ def test_switches_reach_the_plant(capsys):
 
 def test_the_gear_model_reaches_the_plant(capsys):
     """--gear-model (issue 11): the PD 2.9/1.4 step of Figure 2-31 on the lubricated gears
-    (the default) and on the thesis's rigid ones; the film holds the flank through the
-    braking, so the runs differ, and the report names the model."""
+    (the default) and on the thesis's rigid ones: the film formed under the 5 A start
+    delays the gears' swap after the effort reverses, so the runs differ; the report
+    names the model."""
     base = ["simulate", "--duration", "3", "--json", "--no-noise"]
     runs = {}
     for model in ("rigid", None):
         main(base + (["--gear-model", model] if model else []))
         runs[model] = json.loads(capsys.readouterr().out)
     assert runs["rigid"]["gear_model"] == "rigid" and runs[None]["gear_model"] == "lubricated"
-    assert runs["rigid"]["second_strain_peak_v"] != runs[None]["second_strain_peak_v"]
+    metrics = [{k: v for k, v in run.items() if k != "gear_model"} for run in runs.values()]
+    assert metrics[0] != metrics[1]
 
 
 def test_csv_has_the_contract_columns(tmp_path, capsys):

@@ -10,7 +10,7 @@ from backend.control.pd import PD, PDGains
 from backend.simulation.metrics import step_metrics
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, simulate, simulate_batch
-from hardware.params import FRICTION
+from hardware.params import FRICTION, GEAR_MODELS
 from hardware.plant import BatchPlant, Plant, PlantOptions
 
 STEP = Reference("step", 100.0)
@@ -63,14 +63,17 @@ def run_pd(options, duration_s=4.0, step_deg=100.0):
     return strain, effort, flank
 
 
-def test_backlash_rings_the_beam_at_the_setpoint_change_and_at_effort_reversal():
-    """Sec 2.2.3.2: gear hitting at the setpoint change and when the effort reverses.
+@pytest.mark.parametrize("gear_model", GEAR_MODELS)
+def test_backlash_rings_the_beam_at_the_setpoint_change_and_at_effort_reversal(gear_model):
+    """Sec 2.2.3.2, Figure 2-31: gear hitting at the setpoint change and when the effort
+    reverses, with either gear model (hardware.plant A6: the PD's effort has decayed below
+    the film's forming current long before it reverses).
 
     An impact is an impulse into the strain-mode velocities: the second strain gets a kink
-    (a large second difference) within a tick of each engagement; without backlash the
-    same moments of the run are smooth.
+    (a large second difference) within a tick of each engagement, more than 3x the same
+    moment's without backlash (measured: lubricated 4.6x and 127x, rigid 4.6x and 179x).
     """
-    strain_on, effort, flank = run_pd(PlantOptions(**QUIET))
+    strain_on, effort, flank = run_pd(PlantOptions(gear_model=gear_model, **QUIET))
     strain_off, _, _ = run_pd(PlantOptions(backlash=False, **QUIET))
     impacts = np.flatnonzero((flank[1:] != 0) & (flank[:-1] == 0)) + 1
     reversal = np.flatnonzero(np.sign(effort[1:]) != np.sign(effort[:-1]))[0] + 1
