@@ -8,12 +8,12 @@ from backend.identification.analysis import identify_friction, identify_rigid, i
 from backend.identification.driver import run_plan
 from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan, algorithm_ii_plan
 from hardware.params import payload_model
-from hardware.plant import Plant, PlantOptions
+from hardware.plant import Plant
 
 
 def _strain(name: str, plan, figures: dict) -> None:
     t0 = time.perf_counter()
-    run = run_plan(plan, Plant(0, options=PlantOptions(backlash=False), seed=3))
+    run = run_plan(plan, Plant(0, seed=3))  # the default simulator (issue 11)
     t1 = time.perf_counter()
     result = identify_strain(run, plan)
     t2 = time.perf_counter()

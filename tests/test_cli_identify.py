@@ -41,12 +41,18 @@ def test_rigid_from_a_saved_run_matches_the_simulated_one(tmp_path, capsys):
 
 
 def test_strain_reports_the_fitted_modes(capsys):
-    out = run_json(
-        capsys, "strain", "--simulate", "--no-backlash", "--f-min", "5", "--points", "40"
-    )
+    """On the default simulator (backlash with the gear film on, issue 11) the modes of
+    Eq 2-11/2-15 within 3 %; `--gear-model rigid` reaches the plant, whose floating gears
+    hide them (base modes found at 7.8, 41, 48 Hz)."""
+    short = ["strain", "--simulate", "--f-min", "5", "--points", "40"]
+    out = run_json(capsys, *short)
     for key, hz in (("base", [8.5, 22.0, 46.0]), ("second", [8.5, 21.0])):
         assert [m["frequency_hz"] for m in out[key]["modes"]] == pytest.approx(hz, rel=0.03)
     assert out["experiment_s"] > 0.0
+    rigid = run_json(capsys, *short, "--gear-model", "rigid")
+    assert [m["frequency_hz"] for m in rigid["base"]["modes"]] != pytest.approx(
+        [8.5, 22.0, 46.0], rel=0.03
+    )
 
 
 def test_friction_reports_breakaway_and_kinetic_current(capsys):
