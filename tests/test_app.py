@@ -8,6 +8,7 @@ from backend.app.auth import ControlLease, load_or_create_token
 from backend.app.errors import Conflict
 from backend.app.settings import Settings
 from backend.cli import main
+from hardware.daq import SimConfig
 from hardware.daq.sim import build_plant
 
 
@@ -38,6 +39,11 @@ def test_the_gear_model_setting_reaches_the_simulated_plant(monkeypatch, value):
     plant = build_plant(daq.sim, daq.calibration)
     assert plant.options[0].gear_model == (value or "lubricated")
     assert plant.options[0].calibration == daq.calibration
+
+
+def test_a_bad_sim_gear_model_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"sim\.gear_model must be one of lubricated, rigid"):
+        SimConfig(gear_model="compliant")
 
 
 @pytest.mark.parametrize(
