@@ -76,9 +76,10 @@ A6. A lubricant film holds a loaded flank ("lubricated", the default gear model)
     (identical fits), Sec 3.1's dither (1.47 -> 0.15 deg), PD IAE gain (31 %) and
     conditional I (1.29 deg; rigid 1.31) - and Algorithm II at 0 g and 380 g and the
     multisine at 0 g find every mode within 0.6 % in frequency and 12 % in damping.
-    d_break: at 0.2 deg the film outlives the PD reversal of Figure 2-31 (no kick); at
-    0.1 deg sines below 4.5 Hz rattle, and at 380 g the rattle's impacts saturate the A/D
-    at every point below the 7.5 Hz mode of G_3, which Algorithm II then no longer finds.
+    d_break: at 0.1 deg sines below 4.5 Hz rattle, and at 380 g the rattle's impacts
+    saturate the A/D at every point below the 7.5 Hz mode of G_3, which Algorithm II then
+    no longer finds; 0.2 or 0.3 deg change none of the numbers above, so the smallest
+    value with margin is kept (a strong pull still tears the film soon: 5 A in 83 ms).
 
 Inside a tick the commanded current is held (zero-order hold). The linear states advance
 by the exact ZOH matrices of the sub-step period; with friction and backlash both off a
