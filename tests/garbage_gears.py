@@ -19,9 +19,8 @@ from backend.simulation.runner import COLUMNS, Signals
 from hardware.daq import DaqConfig
 from hardware.plant import Plant, PlantOptions
 
-GARBAGE_GEARS = PlantOptions()
-"""The rigid gears. The lead sets gear_model="rigid" here at the merge of branch backlash,
-whose new default gear model lets the modes through."""
+GARBAGE_GEARS = PlantOptions(gear_model="rigid")
+"""The rigid gears (the default "lubricated" gear model lets the modes through)."""
 GARBAGE_PLAN = MultisinePlan()
 """The app's and the CLI's default multisine (0.5-60 Hz, 60 lines, 4 + 2 periods of 2 s)."""
 GARBAGE_SEED = 4

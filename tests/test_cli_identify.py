@@ -15,8 +15,8 @@ from backend.simulation.runner import COLUMNS
 from hardware.plant import Plant, PlantOptions
 
 
-def run_json(capsys, *argv: str) -> dict:
-    assert main(["identify", *argv, "--json"]) == 0
+def run_json(capsys, *argv: str, code: int = 0) -> dict:
+    assert main(["identify", *argv, "--json"]) == code
     return json.loads(capsys.readouterr().out)
 
 
@@ -44,13 +44,14 @@ def test_rigid_from_a_saved_run_matches_the_simulated_one(tmp_path, capsys):
 def test_strain_reports_the_fitted_modes(capsys):
     """On the default simulator (backlash with the gear film on, issue 11) the modes of
     Eq 2-11/2-15 within 3 %; `--gear-model rigid` reaches the plant, whose floating gears
-    hide them (base modes found at 7.8, 41, 48 Hz)."""
+    hide them (base modes found at 7.8, 41, 48 Hz): the gate rejects that fit, exit 3."""
     short = ["strain", "--simulate", "--f-min", "5", "--points", "40"]
     out = run_json(capsys, *short)
     for key, hz in (("base", [8.5, 22.0, 46.0]), ("second", [8.5, 21.0])):
         assert [m["frequency_hz"] for m in out[key]["modes"]] == pytest.approx(hz, rel=0.03)
     assert out["experiment_s"] > 0.0
-    rigid = run_json(capsys, *short, "--gear-model", "rigid")
+    rigid = run_json(capsys, *short, "--gear-model", "rigid", code=3)
+    assert rigid["verdict"] == "rejected"
     assert [m["frequency_hz"] for m in rigid["base"]["modes"]] != pytest.approx(
         [8.5, 22.0, 46.0], rel=0.03
     )
