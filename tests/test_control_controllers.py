@@ -10,7 +10,7 @@ import pytest
 
 from backend.control.base import REFERENCE, SPEED, NoLinearForm, new_sample
 from backend.control.dither import Dithered, DitherGains
-from backend.control.lqr import LQR
+from backend.control.lqr import LQR, OBSERVERS
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
@@ -31,6 +31,14 @@ def linear_controllers():
         "lqr": LQR(current_limit_a=UNLIMITED),
         "lqr-difference": LQR(current_limit_a=UNLIMITED, observer="difference"),
         "lqr-kalman": LQR(current_limit_a=UNLIMITED, observer="kalman"),
+        **{
+            f"lqr-{observer}-integral": build_controller(
+                "lqr",
+                {"observer": observer, "ki": 1.5, "e_window_rad": WIDE},
+                current_limit_a=UNLIMITED,
+            )
+            for observer in OBSERVERS
+        },
         "dithered-pd": Dithered(PD(PDGains(), current_limit_a=UNLIMITED), DitherGains(0.0, 11.0)),
     }
 

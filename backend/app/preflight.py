@@ -13,15 +13,14 @@ import cmath
 import copy
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from backend.control.base import Controller, NoLinearForm
-from backend.control.lqr import LQRGains
-from backend.control.registry import build_controller
+from backend.control.registry import DITHER_KEYS, LQR_TUNING, build_controller
 from backend.design.frequency import analyse_loop, closed_loop_poles, frequency_grid
 from hardware.params import PayloadModel
 
@@ -116,14 +115,18 @@ def _built(
     controller_type: str, gains: dict[str, Any], design_model: PayloadModel, dt: float | None
 ) -> Controller:
     """The controller as the worker builds it. An LQR without dither is its cached design
-    (per filter, observer, model) with the requested K: a new K costs no new design."""
+    (per filter, observer, model) with the requested K, ki and window: a new K or integral
+    costs no new design."""
     timing = {} if dt is None else {"dt": dt}
     if controller_type != "lqr" or gains.get("dither_a"):
         return build_controller(controller_type, gains, model=design_model, **timing)
-    structure = {k: v for k, v in gains.items() if k not in ("K", "dither_a", "dither_hz")}
+    tuned = {k: gains[k] for k in LQR_TUNING if k in gains}
+    structure = {k: v for k, v in gains.items() if k not in (*LQR_TUNING, *DITHER_KEYS)}
     built = copy.copy(_lqr_design(json.dumps(structure, sort_keys=True), design_model, dt))
-    if "K" in gains:
-        built.set_gains(LQRGains(tuple(gains["K"])))
+    if tuned:
+        if "K" in tuned:
+            tuned["K"] = tuple(tuned["K"])
+        built.set_gains(replace(built.gains, **tuned))
     return built
 
 

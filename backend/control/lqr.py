@@ -31,6 +31,15 @@ How the controller (`LQR`) builds X each step, by `observer`:
   reaches K7..K9 through the derivatives: unstable on the full model (gain margin 0.29).
 - "kalman": a steady-state Kalman filter on the nine-state model: the same prediction,
   corrected with the gain M of `KalmanNoise` instead of C^T.
+
+Integral action (optional, `LQRGains.ki` > 0): u = -K X + I, I the conditional integral of
+Sec 3.1 (`backend.control.integral`, as PID's: ki (r - theta) integrated only while
+|r - theta| < e_window_rad, stopped while saturated). Eq 4-5's K has none, so Coulomb
+friction holds the arm wherever the rest effort falls under the breakaway (the model
+observer's 1.08 A/rad: a +-17 deg dead band); the rig's LQR tracked (Figure 4-2). The
+observers propagate X from the applied current, I included. ki = 0 (the default) is Eq
+4-5's LQR exactly. RECOMMENDED_KI and the default window are chosen on the default
+simulator (tests/test_lqr_integral.py).
 """
 
 from __future__ import annotations
@@ -45,6 +54,7 @@ from backend.control.base import (
     ANGLE,
     BASE_STRAIN,
     REFERENCE,
+    SAMPLE_FIELDS,
     SECOND_STRAIN,
     SPEED,
     Controller,
@@ -58,6 +68,7 @@ from backend.control.filters import (
     NoiseFilter,
     append_difference,
 )
+from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
 from backend.control.lti import channel, channel_system, error_row
 from hardware.linear import zoh
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
@@ -162,15 +173,23 @@ def design_lqr(
     return LQRDesign(K[0], A, B, Ad, Bd, Q, R, dt, lpf_hz, lpf_damping, poles)
 
 
+RECOMMENDED_KI = 1.5
+"""ki [A/(rad s)] that makes the LQR reach the set point on the default simulator."""
+
+
 @dataclass(frozen=True)
 class LQRGains:
-    """The nine state-feedback gains, u = -K X (Eq 4-5 for the thesis's design)."""
+    """The nine state-feedback gains, u = -K X + I (Eq 4-5 for the thesis's design), and
+    the conditional integral I of ki [A/(rad s)] inside e_window_rad [rad] (ki 0: none)."""
 
     K: tuple[float, ...]
+    ki: float = 0.0
+    e_window_rad: float = 0.35
 
     def __post_init__(self) -> None:
         if len(self.K) != N_STATES or not all(np.isfinite(self.K)):
             raise ValueError(f"gain K must be {N_STATES} finite numbers, got {self.K!r}")
+        check_window(self.e_window_rad)
 
 
 @dataclass(frozen=True)
@@ -194,10 +213,10 @@ def _kalman_gain(design: LQRDesign, noise: KalmanNoise) -> np.ndarray:
 
 
 class LQR(Controller):
-    """u = -K X with K designed at construction from (model, Q, R, dt), Sec 4.1."""
+    """u = -K X + I with K designed at construction from (model, Q, R, dt), Sec 4.1."""
 
     name = "lqr"
-    term_names = tuple(f"x{i + 1}" for i in range(N_STATES))
+    term_names = (*(f"x{i + 1}" for i in range(N_STATES)), "i")
 
     def __init__(
         self,
@@ -230,7 +249,9 @@ class LQR(Controller):
             self._predicted = np.zeros(N_STATES)
             self._input_step = np.zeros(N_STATES)
             self._Bd = np.ascontiguousarray(self.design.Bd[:, 0])
+        self._integral = ConditionalIntegral(dt)
         super().__init__(LQRGains(tuple(self.design.K)), dt, current_limit_a)
+        self._state_terms = self.terms[:N_STATES]
 
     def set_gains(self, gains: LQRGains) -> None:
         super().set_gains(gains)
@@ -242,6 +263,7 @@ class LQR(Controller):
             f.reset()
         self._x[:] = 0.0
         self._primed = False
+        self._integral.reset()
 
     def _strains(self, sample: np.ndarray) -> tuple[float, float]:
         base, second = sample[BASE_STRAIN], sample[SECOND_STRAIN]
@@ -266,9 +288,15 @@ class LQR(Controller):
             x[8] = d_acc.step(x[7])
         else:
             self._estimate(sample, base, x6)
-        np.multiply(self._K, x, out=self.terms)
-        self.terms *= -1.0
-        u = self.saturate(float(self.terms.sum()))
+        state_terms = self._state_terms
+        np.multiply(self._K, x, out=state_terms)
+        state_terms *= -1.0
+        feedback = float(state_terms.sum())
+        g = self._gains
+        e = sample[REFERENCE] - sample[ANGLE]
+        i = self._integral.update(e, g.ki, g.e_window_rad, False, feedback, self.current_limit_a)
+        self.terms[N_STATES] = i
+        u = self.saturate(feedback + i if i else feedback)
         if self.observer != "difference":
             self._predict(sample[REFERENCE], u)
         return u
@@ -315,14 +343,21 @@ class LQR(Controller):
             (channel(SPEED), append_difference(identity, 0), [-K[1], -K[2]]),
             (channel(BASE_STRAIN), append_difference(base, 0), [-K[3], -K[4]]),
             (channel(SECOND_STRAIN), append_difference(filtered, 2), list(K[5:9])),
+            *self._integrator_paths(),
         ]
         return channel_system(dt, K[0] * error_row(), paths)  # -K1 (theta - r)
+
+    def _integrator_paths(self) -> list:
+        """The conditional integral as running inside its window (PID's convention)."""
+        g = self._gains
+        return integrator_paths(g.ki, g.e_window_rad, self.dt)
 
     def _observer_system(
         self, base: control.StateSpace, f: control.StateSpace
     ) -> control.StateSpace:
         """Observer + feedback as one system of the measurement (r, theta, omega, base_f,
-        X6), in series with the strain filters."""
+        X6, and the integral I when it runs), in series with the strain filters and the
+        integrator; I enters the effort and, through it, the observer's prediction."""
         d, M, K = self.design, self._update_gain, self._K.reshape(1, -1)
         closed = d.Ad - d.Bd @ K
         update = np.eye(N_STATES) - M @ self._C
@@ -331,7 +366,13 @@ class LQR(Controller):
         B = np.hstack([d.Bd @ K @ e1, closed @ M])
         C = -K @ update
         D = np.hstack([K @ e1, -K @ M])
-        core = control.ss(A, B, C, D, self.dt)
         identity = control.ss([], [], [], np.eye(3), self.dt)
         pre = control.append(identity, base, -f)
-        return core * pre
+        paths = self._integrator_paths()
+        if paths:
+            B, D = np.hstack([B, d.Bd]), np.hstack([D, [[1.0]]])
+            n = len(SAMPLE_FIELDS)
+            integral = channel_system(self.dt, np.zeros(n), paths)
+            split = control.ss([], [], [], np.vstack([np.eye(n), np.eye(n)]), self.dt)
+            pre = control.append(pre, integral) * split
+        return control.ss(A, B, C, D, self.dt) * pre

@@ -1,9 +1,9 @@
 """PID with conditional integral (Sec 3.1) and PIDP, PID plus strain feedback (Sec 3.2).
 
-Conditional I: the integrator runs only while |r - theta| < e_window_rad, where the P
-effort alone may be too small to break the Coulomb friction (0.32 A / 2.9 = 0.11 rad);
-outside the window it is frozen, or reset if `reset_outside`. Anti-windup: the integrator
-also stops while the effort is saturated in the direction the error would push it.
+Conditional I (`backend.control.integral`): the integrator runs only while |r - theta| <
+e_window_rad, where the P effort alone may be too small to break the Coulomb friction
+(0.32 A / 2.9 = 0.11 rad); outside the window it is frozen, or reset if `reset_outside`;
+it stops while the effort is saturated in the direction the error would push it.
 
 PIDP (Figure 3-19): with positive kb, ks and base_f, second_lpf the noise-filtered (Eq 3-2)
 base strain and the noise-filtered, low-passed second strain,
@@ -35,7 +35,8 @@ from backend.control.base import (
     Controller,
 )
 from backend.control.filters import LPF_DAMPING, LPF_HZ, NOISE_ALPHA, LowPass2, NoiseFilter
-from backend.control.lti import Path, channel, channel_system, error_row, rigid_row
+from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
+from backend.control.lti import channel, channel_system, rigid_row
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 
 
@@ -50,8 +51,7 @@ class PIDGains:
     reset_outside: bool = False
 
     def __post_init__(self) -> None:
-        if not self.e_window_rad >= 0.0:
-            raise ValueError(f"gain e_window_rad must be >= 0, got {self.e_window_rad!r}")
+        check_window(self.e_window_rad)
 
 
 @dataclass(frozen=True)
@@ -74,11 +74,16 @@ class PID(Controller):
         dt: float = SAMPLE_PERIOD_S,
         current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
     ) -> None:
+        self._integral = ConditionalIntegral(dt)
         super().__init__(PIDGains() if gains is None else gains, dt, current_limit_a)
+
+    @property
+    def integral(self) -> float:
+        return self._integral.value
 
     def reset(self) -> None:
         super().reset()
-        self.integral = 0.0
+        self._integral.reset()
 
     def _rigid(self, g: PIDGains, sample: np.ndarray, extra: float) -> float:
         """P + I + D (gains `g`, the step's one set) plus the `extra` effort, unsaturated;
@@ -86,35 +91,24 @@ class PID(Controller):
         e = sample[REFERENCE] - sample[ANGLE]
         p = g.kp * e
         d = -g.kd * sample[SPEED]
-        if -g.e_window_rad < e < g.e_window_rad:
-            candidate = self.integral + g.ki * e * self.dt
-            u = p + d + extra + candidate
-            if -self.current_limit_a <= u <= self.current_limit_a or u * e < 0.0:
-                self.integral = candidate
-        elif g.reset_outside:
-            self.integral = 0.0
+        i = self._integral.update(
+            e, g.ki, g.e_window_rad, g.reset_outside, p + d + extra, self.current_limit_a
+        )
         terms = self.terms
         terms[0] = p
-        terms[1] = self.integral
+        terms[1] = i
         terms[2] = d
-        return p + self.integral + d + extra
+        return p + i + d + extra
 
     def _step(self, sample: np.ndarray) -> float:
         return self.saturate(self._rigid(self._gains, sample, 0.0))
 
-    def _paths(self) -> list[Path]:
-        """The integrator (as active inside its window) as a path from the error."""
-        g = self._gains
-        if g.ki == 0.0 or g.e_window_rad == 0.0:
-            return []
-        k = g.ki * self.dt  # I(k) = I(k-1) + ki dt e(k), e = r - theta
-        integrator = control.ss([[1.0]], [[k]], [[1.0]], [[k]], self.dt)
-        return [(error_row(), integrator, [1.0])]
-
     def linear_system(self) -> control.StateSpace:
         """PID with the integrator running, as inside its window."""
         g = self._gains
-        return channel_system(self.dt, rigid_row(g.kp, g.kd), self._paths())
+        return channel_system(
+            self.dt, rigid_row(g.kp, g.kd), integrator_paths(g.ki, g.e_window_rad, self.dt)
+        )
 
 
 class PIDP(PID):
@@ -178,7 +172,7 @@ class PIDP(PID):
         if self._lpf is not None:
             second = self._lpf.ss()[0, 0] * second
         paths = [
-            *self._paths(),
+            *integrator_paths(g.ki, g.e_window_rad, self.dt),
             (channel(BASE_STRAIN), base, [-g.kb]),
             (channel(SECOND_STRAIN), second, [-g.ks]),
         ]

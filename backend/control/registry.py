@@ -1,6 +1,7 @@
 """Build any controller from its name and a flat dict of gain values (CLI, API, sliders).
 
-Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp); kb, ks, lpf_hz (pidp; lpf_hz None
+Keys: kp, kd (pd and up); ki, e_window_rad (pid, pidp, lqr: the conditional integral of
+Sec 3.1; lqr's ki defaults to 0, Eq 4-5's LQR exactly); kb, ks, lpf_hz (pidp; lpf_hz None
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
 none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
@@ -22,7 +23,7 @@ from typing import Any
 from backend.control.base import Controller
 from backend.control.dither import Dithered, DitherGains
 from backend.control.filters import LPF_HZ
-from backend.control.lqr import LQR, N_STATES, OBSERVERS, LQRGains
+from backend.control.lqr import LQR, N_STATES, OBSERVERS
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
@@ -33,13 +34,15 @@ CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
 DITHER_KEYS = ("dither_a", "dither_hz")
 VECTOR_GAINS = {"lqr": {"K": N_STATES}}
 """Gains that are a list of numbers (not sliders): their length, per controller."""
+LQR_TUNING = ("K", "ki", "e_window_rad")
+"""The LQR's gains that are not its design: set on a designed LQR without a new one."""
 CHOICE_GAINS = {"lqr": {"observer": OBSERVERS}}
 """Gains that are one of a few names (not sliders): the names, per controller."""
 _KEYS = {
     "pd": ("kp", "kd"),
     "pid": ("kp", "kd", "ki", "e_window_rad"),
     "pidp": ("kp", "kd", "ki", "e_window_rad", "kb", "ks", "lpf_hz"),
-    "lqr": ("lpf_hz",),
+    "lqr": ("lpf_hz", "ki", "e_window_rad"),
     "vssmc": ("boundary_layer",),
 }
 
@@ -122,7 +125,9 @@ def build_controller(
         observer = values.pop("observer", OBSERVERS[0])
         controller = LQR(model, lpf_hz=lpf_hz, observer=observer, **limits)
         if K is not None:
-            controller.set_gains(LQRGains(check_vector_gain(name, "K", K)))
+            values["K"] = check_vector_gain(name, "K", K)
+        if values:
+            controller.set_gains(replace(controller.gains, **values))
     else:
         controller = VSSMC(replace(VSSMCGains(), **values), **limits)
     if dither:
