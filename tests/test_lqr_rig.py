@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from test_worker_core import Loop, col
 
-from backend.simulation.metrics import band_rms
+from backend.simulation.metrics import band_rms, step_metrics
 from backend.simulation.reference import Reference
 from backend.worker import SelectController, StartRun
 from hardware.daq import DaqConfig, SimConfig
@@ -46,10 +46,10 @@ def loop_on(options):
     return Loop(daq_config=DaqConfig(sim=SimConfig(plant_options=options)))
 
 
-def step_run(options, controller, step_deg):
+def step_run(options, controller, step_deg, controllers=CONTROLLERS):
     """One run through the loop core: its figures, and whether the watchdog stayed quiet."""
     loop = loop_on(options)
-    name, gains = CONTROLLERS[controller]
+    name, gains = controllers[controller]
     start = [SelectController(name, gains), StartRun(1, Reference("step", step_deg), DURATION_S)]
     samples = loop.run(round(DURATION_S / DT) + 2, at={0: start})
     record = loop.recorder.runs[1]
@@ -61,6 +61,9 @@ def step_run(options, controller, step_deg):
         "completed": record.status == "completed" and not loop.core.estopped,
         "final_error_deg": step_deg - float(np.degrees(col(run, "angle")[-1])),
         "overshoot_pct": 100.0 * (float(np.degrees(col(run, "angle").max())) / step_deg - 1.0),
+        "settling_time_s": step_metrics(
+            DT, *(col(run, c) for c in ("reference", "angle", "effort", "base_strain")), second
+        )[0].settling_time_s,
         "rms_8hz_v": band_rms(late, DT, 6.0, 11.0),
         "rms_22hz_v": band_rms(second, DT, 20.0, 24.0),
         "rms_22hz_from_0_5_s_v": band_rms(late, DT, 20.0, 24.0),

@@ -38,8 +38,15 @@ Sec 3.1 (`backend.control.integral`, as PID's: ki (r - theta) integrated only wh
 friction holds the arm wherever the rest effort falls under the breakaway (the model
 observer's 1.08 A/rad: a +-17 deg dead band); the rig's LQR tracked (Figure 4-2). The
 observers propagate X from the applied current, I included. ki = 0 (the default) is Eq
-4-5's LQR exactly. RECOMMENDED_KI and the default window are chosen on the default
-simulator (tests/test_lqr_integral.py).
+4-5's LQR exactly. The recommended integral, chosen on the default simulator
+(tests/test_lqr_integral.py): window 0.4 rad (the default window), covering the model
+observer's dead band (0.32 A / 1.08 A/rad = 0.30 rad) as PID's 0.11 rad covers its own
+(0.32 A / 2.9 A/rad); a window of 0.3 rad starts the integral too late on the approach (a
+100 deg step hunts 3 deg short). RECOMMENDED_KI 2.4 A/(rad s), the largest (in 0.1 steps)
+whose loop on the full 0 g model keeps PIDP's phase margin with the thesis's gains (14.0
+deg; 15.3 deg, 2.5 gives 13.97); above about 4 the loop is unstable. With stiction above the
+kinetic friction the integral ends in stick-slip hunting once it has wound up long enough
+(a 100 deg step at rest +1.2 deg from 3 to 10 s, -3.7 deg at 12 s).
 """
 
 from __future__ import annotations
@@ -173,8 +180,9 @@ def design_lqr(
     return LQRDesign(K[0], A, B, Ad, Bd, Q, R, dt, lpf_hz, lpf_damping, poles)
 
 
-RECOMMENDED_KI = 1.5
-"""ki [A/(rad s)] that makes the LQR reach the set point on the default simulator."""
+RECOMMENDED_KI = 2.4
+"""ki [A/(rad s)] with which the LQR reaches the set point on the default simulator (see
+the module's docstring)."""
 
 
 @dataclass(frozen=True)
@@ -184,7 +192,7 @@ class LQRGains:
 
     K: tuple[float, ...]
     ki: float = 0.0
-    e_window_rad: float = 0.35
+    e_window_rad: float = 0.4
 
     def __post_init__(self) -> None:
         if len(self.K) != N_STATES or not all(np.isfinite(self.K)):
