@@ -6,12 +6,9 @@ oscillation watchdog on) end within 2 deg, where Eq 4-5's K alone stops 7.8 and 
 short (tests/test_lqr_rig.py). Figures to test-output/lqr-integral-figures.json.
 """
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
-from test_lqr_rig import STEPS_DEG, step_run
+from test_lqr_rig import STEPS_DEG, step_run, write_figures
 
 from backend.app.preflight import STABLE, UNSTABLE, preflight
 from backend.control.base import ANGLE, REFERENCE, new_sample
@@ -102,9 +99,7 @@ def runs():
     model = payload_model(0)
     for c, (name, gains) in RUNS.items():
         results[f"{c} gain margin"] = analyse_loop(build_controller(name, gains), model).gain_margin
-    out = Path("test-output")
-    out.mkdir(exist_ok=True)
-    (out / "lqr-integral-figures.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_figures("lqr-integral-figures.json", results)
     return results
 
 

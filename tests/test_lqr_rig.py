@@ -74,6 +74,13 @@ def step_run(options, controller, step_deg, controllers=CONTROLLERS):
     return figures
 
 
+def write_figures(name, figures):
+    """The measured figures as JSON in test-output/."""
+    out = Path("test-output")
+    out.mkdir(exist_ok=True)
+    (out / name).write_text(json.dumps(figures, indent=2) + "\n")
+
+
 def noise_floor_22hz(options):
     """20-24 Hz RMS of the second strain of the arm at rest, not driven, over a run's span."""
     loop = loop_on(options)
@@ -96,9 +103,7 @@ def runs():
         for plant, options in PLANTS.items()
     }
     FIGURES.update(results)
-    out = Path("test-output")
-    out.mkdir(exist_ok=True)
-    (out / "lqr-rig-figures.json").write_text(json.dumps(FIGURES, indent=2) + "\n")
+    write_figures("lqr-rig-figures.json", FIGURES)
     return results
 
 
