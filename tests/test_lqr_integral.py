@@ -109,7 +109,7 @@ def test_with_the_recommended_integral_the_lqr_reaches_the_setpoint(runs, step):
     noise), 5 s steps at 0 g: |final error| <= 2 deg, the watchdog never trips, 6-11 Hz RMS
     of the second strain from 0.5 s below PIDP's, 20-24 Hz over the run still there.
     Measured [deg, mV] at 60/100 deg, ki 0 -> 2.4: final 7.82 -> -0.43 / 3.76 -> 1.24;
-    8 Hz 6.7 -> 5.3 / 9.7 -> 7.2 (PIDP 15.2 / 34.2); 22 Hz 72 / 95 both."""
+    8 Hz 6.7 -> 5.3 / 9.7 -> 7.2 (PIDP 28.1 / 32.4); 22 Hz 72 / 95 both."""
     plain, chosen, pidp = (runs[f"{c} {step:g}"] for c in RUNS)
     assert plain["final_error_deg"] > 2.0  # without the integral it stops short
     assert chosen["completed"] and pidp["completed"]
