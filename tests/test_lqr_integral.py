@@ -8,6 +8,7 @@ short (tests/test_lqr_rig.py). Figures to test-output/lqr-integral-figures.json.
 
 import numpy as np
 import pytest
+from test_lqr_observer import traced_steps
 from test_lqr_rig import STEPS_DEG, step_run, write_figures
 
 from backend.app.preflight import STABLE, UNSTABLE, preflight
@@ -68,6 +69,18 @@ def test_the_integral_runs_inside_its_window_and_stops_while_saturated():
     for _ in range(200):
         assert saturating.step(_error_sample(0.5)) == 0.01
     assert saturating.terms[9] == 0.0  # -K X alone saturates: no wind-up
+
+
+def test_the_integrals_step_allocates_nothing_that_stays():
+    """The loop's hot path with the integral running (inside its window): as without it,
+    3000 steps keep no more than 300 steps' tracer bytes, peak under 2 KiB."""
+    controller = build_controller("lqr", RUNS["lqr+i"][1])
+    sample = _error_sample(0.05)
+    controller.step(sample)
+    short_net, _ = traced_steps(controller, sample, 300)
+    long_net, long_peak = traced_steps(controller, sample, 3000)
+    assert controller.terms[9] > 0.0
+    assert abs(long_net - short_net) <= 64 and long_peak < 2048
 
 
 def test_the_pre_flight_judges_the_loop_with_the_integral_running():
