@@ -114,18 +114,18 @@ def test_the_default_observer_is_the_model_and_the_thesis_lqr_applies_without_fo
 
 def test_the_lqrs_integral_is_a_slider_patched_live_and_judged_by_the_pre_flight(client):
     """The catalogue offers lqr's ki (default 0: Eq 4-5's LQR) and e_window_rad (default
-    0.4 rad, the recommended window) with PID's ranges; a PATCH of ki keeps the running K
+    0.5 rad, the recommended window) with PID's ranges; a PATCH of ki keeps the running K
     and reaches the live controller; ki 5 is predicted unstable and refused (409)."""
     entries = {c["type"]: c["gains"] for c in client.get("/api/controllers").json()}
     assert entries["lqr"]["ki"] == {"default": 0.0, "min": 0.0, "max": 20.0}
-    assert entries["lqr"]["e_window_rad"] == {"default": 0.4, "min": 0.0, "max": 1.0}
+    assert entries["lqr"]["e_window_rad"] == {"default": 0.5, "min": 0.0, "max": 1.0}
     client.put("/api/controller", json={"type": "lqr"}, headers=AUTH)
     K = client.get("/api/status").json()["controller"]["K"]
-    patched = client.patch("/api/controller/gains", json={"ki": 2.4}, headers=AUTH)
+    patched = client.patch("/api/controller/gains", json={"ki": 2.0}, headers=AUTH)
     assert patched.status_code == 200, patched.text
-    assert patched.json()["gains"]["ki"] == 2.4
+    assert patched.json()["gains"]["ki"] == 2.0
     assert client.get("/api/status").json()["controller"]["K"] == K
     refused = client.patch("/api/controller/gains", json={"ki": 5.0}, headers=AUTH)
     assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
-    assert client.get("/api/controller").json()["gains"]["ki"] == 2.4
+    assert client.get("/api/controller").json()["gains"]["ki"] == 2.0
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)

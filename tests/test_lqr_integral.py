@@ -85,9 +85,9 @@ def test_the_integrals_step_allocates_nothing_that_stays():
 
 def test_the_pre_flight_judges_the_loop_with_the_integral_running():
     """The full 0 g model G_L, ZOH 3 ms (as tests/test_lqr_observer.py): Eq 4-5's K gain
-    margin 1.66, phase margin 47.2 deg; with the recommended ki 2.4 the gain margin is
-    unchanged (the integral acts below the crossover) and the phase margin 15.3 +- 0.5 deg,
-    no less than PIDP's with the thesis's gains (14.0); ki 5 is predicted unstable and
+    margin 1.66, phase margin 47.2 deg; with the recommended ki 2.0 the gain margin is
+    unchanged (the integral acts below the crossover) and the phase margin 21.0 +- 0.5 deg,
+    more than PIDP's with the thesis's gains (14.0); ki 5 is predicted unstable and
     refused."""
     model = payload_model(0)
     plain = analyse_loop(build_controller("lqr"), model)
@@ -95,7 +95,7 @@ def test_the_pre_flight_judges_the_loop_with_the_integral_running():
     pidp = analyse_loop(build_controller("pidp"), model)
     assert plain.phase_margin_deg == pytest.approx(47.2, abs=0.5)
     assert chosen.stable and chosen.gain_margin == pytest.approx(plain.gain_margin, rel=1e-3)
-    assert chosen.phase_margin_deg == pytest.approx(15.3, abs=0.5)
+    assert chosen.phase_margin_deg == pytest.approx(21.0, abs=0.5)
     assert chosen.phase_margin_deg >= pidp.phase_margin_deg
     ok = preflight("lqr", RUNS["lqr+i"][1], model, "thesis:0")
     assert ok.verdict == STABLE
@@ -121,11 +121,25 @@ def test_with_the_recommended_integral_the_lqr_reaches_the_setpoint(runs, step):
     """Issue 11 §2's acceptance on the default simulator (lubricated gear, friction Eq 2-19,
     noise), 5 s steps at 0 g: |final error| <= 2 deg, the watchdog never trips, 6-11 Hz RMS
     of the second strain from 0.5 s below PIDP's, 20-24 Hz over the run still there.
-    Measured [deg, mV] at 60/100 deg, ki 0 -> 2.4: final 7.82 -> -0.43 / 3.76 -> 1.24;
-    8 Hz 6.7 -> 5.3 / 9.7 -> 7.2 (PIDP 28.1 / 32.4); 22 Hz 72 / 95 both."""
+    Measured [deg, mV] at 60/100 deg, ki 0 -> 2.0: final 7.82 -> -0.71 / 3.76 -> 0.26
+    (held to 20 s); 8 Hz 6.7 -> 5.5 / 9.7 -> 7.4 (PIDP 28.1 / 32.4); 22 Hz 72 / 95 both."""
     plain, chosen, pidp = (runs[f"{c} {step:g}"] for c in RUNS)
     assert plain["final_error_deg"] > 2.0  # without the integral it stops short
     assert chosen["completed"] and pidp["completed"]
     assert abs(chosen["final_error_deg"]) <= 2.0
     assert chosen["rms_8hz_v"] < pidp["rms_8hz_v"]
     assert chosen["rms_22hz_v"] > 0.9 * plain["rms_22hz_v"]
+
+
+def test_the_recommended_window_holds_the_setpoint_where_a_narrower_one_hunts():
+    """Why 0.5 rad: held 12 s, the 60 and 100 deg steps stay within 2 deg (measured -0.71,
+    +0.26: the integral never breaks the arm loose again), while with 0.4 rad (and ki 2.4,
+    PIDP's phase margin) the 100 deg step, at +1.2 deg from 3 to 10 s, breaks loose and
+    stops 3.7 deg over: stick-slip (stiction 0.32 A above the kinetic 0.22 A)."""
+    options = PlantOptions()
+    held = {"chosen": RUNS["lqr+i"], "narrow": ("lqr", {"ki": 2.4, "e_window_rad": 0.4})}
+    for step in STEPS_DEG:
+        chosen = step_run(options, "chosen", step, held, duration_s=12.0)
+        assert chosen["completed"] and abs(chosen["final_error_deg"]) <= 2.0, step
+    narrow = step_run(options, "narrow", 100.0, held, duration_s=12.0)
+    assert narrow["final_error_deg"] < -2.0

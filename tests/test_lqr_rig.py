@@ -46,12 +46,12 @@ def loop_on(options):
     return Loop(daq_config=DaqConfig(sim=SimConfig(plant_options=options)))
 
 
-def step_run(options, controller, step_deg, controllers=CONTROLLERS):
+def step_run(options, controller, step_deg, controllers=CONTROLLERS, duration_s=DURATION_S):
     """One run through the loop core: its figures, and whether the watchdog stayed quiet."""
     loop = loop_on(options)
     name, gains = controllers[controller]
-    start = [SelectController(name, gains), StartRun(1, Reference("step", step_deg), DURATION_S)]
-    samples = loop.run(round(DURATION_S / DT) + 2, at={0: start})
+    start = [SelectController(name, gains), StartRun(1, Reference("step", step_deg), duration_s)]
+    samples = loop.run(round(duration_s / DT) + 2, at={0: start})
     record = loop.recorder.runs[1]
     run = samples[record.first_tick : record.last_tick + 1]
     t = col(run, "t") - col(run, "t")[0]
@@ -67,8 +67,8 @@ def step_run(options, controller, step_deg, controllers=CONTROLLERS):
         "rms_8hz_v": band_rms(late, DT, 6.0, 11.0),
         "rms_22hz_v": band_rms(second, DT, 20.0, 24.0),
         "rms_22hz_from_0_5_s_v": band_rms(late, DT, 20.0, 24.0),
-        "rest_effort_a": float(np.max(np.abs(col(run, "effort")[t >= DURATION_S - 1.0]))),
-        "rest_speed_rad_s": float(np.max(np.abs(col(run, "speed")[t >= DURATION_S - 1.0]))),
+        "rest_effort_a": float(np.max(np.abs(col(run, "effort")[t >= duration_s - 1.0]))),
+        "rest_speed_rad_s": float(np.max(np.abs(col(run, "speed")[t >= duration_s - 1.0]))),
     }
     loop.close()
     return figures

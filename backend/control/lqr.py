@@ -38,15 +38,17 @@ Sec 3.1 (`backend.control.integral`, as PID's: ki (r - theta) integrated only wh
 friction holds the arm wherever the rest effort falls under the breakaway (the model
 observer's 1.08 A/rad: a +-17 deg dead band); the rig's LQR tracked (Figure 4-2). The
 observers propagate X from the applied current, I included. ki = 0 (the default) is Eq
-4-5's LQR exactly. The recommended integral, chosen on the default simulator
-(tests/test_lqr_integral.py): window 0.4 rad (the default window), covering the model
-observer's dead band (0.32 A / 1.08 A/rad = 0.30 rad) as PID's 0.11 rad covers its own
-(0.32 A / 2.9 A/rad); a window of 0.3 rad starts the integral too late on the approach (a
-100 deg step hunts 3 deg short). RECOMMENDED_KI 2.4 A/(rad s), the largest (in 0.1 steps)
-whose loop on the full 0 g model keeps PIDP's phase margin with the thesis's gains (14.0
-deg; 15.3 deg, 2.5 gives 13.97); above about 4 the loop is unstable. With stiction above the
-kinetic friction the integral ends in stick-slip hunting once it has wound up long enough
-(a 100 deg step at rest +1.2 deg from 3 to 10 s, -3.7 deg at 12 s).
+4-5's LQR exactly. The recommended integral, chosen on the default simulator (a sweep of
+30...120 deg steps at 0 g held 15 s through the loop core; tests/test_lqr_integral.py pins
+the 60 and 100 deg ones): ki 2.0
+A/(rad s) with the default window 0.5 rad. The window must exceed the model observer's
+dead band (0.32 A / 1.08 A/rad = 0.30 rad, where Eq 4-5's K stops), as PID's 0.11 rad
+spans its own (0.32 A / 2.9 A/rad), and start the integral early on the approach: with 0.4
+rad (ki 2.4) a 100 deg step breaks loose again after 10 s and stops 3.7 deg over. The phase margin
+on the full 0 g model falls with ki (47.2 deg without, 21.0 at 2.0, PIDP's 14.0 at 2.5;
+unstable from about 4). Stiction above the kinetic friction makes any integral end in
+stick-slip: held, it breaks the arm loose and the arm jumps past, about 3 deg for this
+loop's soft rest stiffness (a 45 deg step stops 2.7 deg over, a 30 deg one 3.4 deg short).
 """
 
 from __future__ import annotations
@@ -180,7 +182,7 @@ def design_lqr(
     return LQRDesign(K[0], A, B, Ad, Bd, Q, R, dt, lpf_hz, lpf_damping, poles)
 
 
-RECOMMENDED_KI = 2.4
+RECOMMENDED_KI = 2.0
 """ki [A/(rad s)] with which the LQR reaches the set point on the default simulator (see
 the module's docstring)."""
 
@@ -192,7 +194,7 @@ class LQRGains:
 
     K: tuple[float, ...]
     ki: float = 0.0
-    e_window_rad: float = 0.4
+    e_window_rad: float = 0.5
 
     def __post_init__(self) -> None:
         if len(self.K) != N_STATES or not all(np.isfinite(self.K)):

@@ -277,22 +277,22 @@ def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
 def test_the_lqrs_integral_has_sliders_and_its_gain_reaches_the_live_lqr(
     server: Server, operator: Page
 ) -> None:
-    """Issue 11 §2: lqr's ki (0, Eq 4-5's LQR) and e_window_rad (0.4 rad) are sliders like
-    PID's; the recommended ki 2.4 typed in reaches the live LQR, its K kept, and the
-    pre-flight judges the loop with the integrator (stable, GM 1.66, PM 15.3 deg)."""
+    """Issue 11 §2: lqr's ki (0, Eq 4-5's LQR) and e_window_rad (0.5 rad) are sliders like
+    PID's; the recommended ki 2.0 typed in reaches the live LQR, its K kept, and the
+    pre-flight judges the loop with the integrator (stable, GM 1.66, PM 21.0 deg)."""
     page = operator
     page.select_option("#controller-type", "lqr")
     expect(page.locator("#message")).to_contain_text("controller lqr applied")
     ki = page.locator(".gain[data-gain=ki] input[type=number]")
     expect(ki).to_have_value("0")
-    expect(page.locator(".gain[data-gain=e_window_rad] input[type=number]")).to_have_value("0.4")
+    expect(page.locator(".gain[data-gain=e_window_rad] input[type=number]")).to_have_value("0.5")
     K = server.get("/api/status")["controller"]["K"]
-    ki.fill("2.4")
+    ki.fill("2")
     ki.press("Enter")
-    server.wait_for("/api/status", lambda s: s["controller"]["gains"].get("ki") == 2.4)
+    server.wait_for("/api/status", lambda s: s["controller"]["gains"].get("ki") == 2.0)
     assert server.get("/api/status")["controller"]["K"] == K
     verdict = page.locator("#preflight")
-    expect(verdict).to_contain_text("PM 15.3°")  # 47.2° without the integral
+    expect(verdict).to_contain_text("PM 21.0°")  # 47.2° without the integral
     expect(verdict).to_have_attribute("data-verdict", "stable")
     expect(verdict).to_contain_text("GM 1.66")
     screenshot(page, "live-lqr-integral")
