@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from test_worker_core import Loop, col
 
-from backend.simulation.metrics import band_rms
+from backend.simulation.metrics import band_rms, step_metrics
 from backend.simulation.reference import Reference
 from backend.worker import SelectController, StartRun
 from hardware.daq import DaqConfig, SimConfig
@@ -46,12 +46,12 @@ def loop_on(options):
     return Loop(daq_config=DaqConfig(sim=SimConfig(plant_options=options)))
 
 
-def step_run(options, controller, step_deg):
+def step_run(options, controller, step_deg, controllers=CONTROLLERS, duration_s=DURATION_S):
     """One run through the loop core: its figures, and whether the watchdog stayed quiet."""
     loop = loop_on(options)
-    name, gains = CONTROLLERS[controller]
-    start = [SelectController(name, gains), StartRun(1, Reference("step", step_deg), DURATION_S)]
-    samples = loop.run(round(DURATION_S / DT) + 2, at={0: start})
+    name, gains = controllers[controller]
+    start = [SelectController(name, gains), StartRun(1, Reference("step", step_deg), duration_s)]
+    samples = loop.run(round(duration_s / DT) + 2, at={0: start})
     record = loop.recorder.runs[1]
     run = samples[record.first_tick : record.last_tick + 1]
     t = col(run, "t") - col(run, "t")[0]
@@ -61,14 +61,24 @@ def step_run(options, controller, step_deg):
         "completed": record.status == "completed" and not loop.core.estopped,
         "final_error_deg": step_deg - float(np.degrees(col(run, "angle")[-1])),
         "overshoot_pct": 100.0 * (float(np.degrees(col(run, "angle").max())) / step_deg - 1.0),
+        "settling_time_s": step_metrics(
+            DT, *(col(run, c) for c in ("reference", "angle", "effort", "base_strain")), second
+        )[0].settling_time_s,
         "rms_8hz_v": band_rms(late, DT, 6.0, 11.0),
         "rms_22hz_v": band_rms(second, DT, 20.0, 24.0),
         "rms_22hz_from_0_5_s_v": band_rms(late, DT, 20.0, 24.0),
-        "rest_effort_a": float(np.max(np.abs(col(run, "effort")[t >= DURATION_S - 1.0]))),
-        "rest_speed_rad_s": float(np.max(np.abs(col(run, "speed")[t >= DURATION_S - 1.0]))),
+        "rest_effort_a": float(np.max(np.abs(col(run, "effort")[t >= duration_s - 1.0]))),
+        "rest_speed_rad_s": float(np.max(np.abs(col(run, "speed")[t >= duration_s - 1.0]))),
     }
     loop.close()
     return figures
+
+
+def write_figures(name, figures):
+    """The measured figures as JSON in test-output/."""
+    out = Path("test-output")
+    out.mkdir(exist_ok=True)
+    (out / name).write_text(json.dumps(figures, indent=2) + "\n")
 
 
 def noise_floor_22hz(options):
@@ -93,9 +103,7 @@ def runs():
         for plant, options in PLANTS.items()
     }
     FIGURES.update(results)
-    out = Path("test-output")
-    out.mkdir(exist_ok=True)
-    (out / "lqr-rig-figures.json").write_text(json.dumps(FIGURES, indent=2) + "\n")
+    write_figures("lqr-rig-figures.json", FIGURES)
     return results
 
 
