@@ -1,4 +1,5 @@
-"""Controller step cost (µs, budget 20 each) and the 50 x 50 PD gain surface (10 s runs)."""
+"""Controller step cost (µs, budget 20 each), the pre-flight's cost (ms, budget 50 fresh)
+and the 50 x 50 PD gain surface (10 s runs)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,12 @@ import time
 
 import numpy as np
 
+from backend.app.controllers import default_gains
+from backend.app.preflight import preflight
 from backend.control.lqr import LQR
-from backend.control.registry import build_controller
+from backend.control.registry import CONTROLLERS, build_controller
 from backend.design.pd_gains import LINEAR, NONLINEAR, optimise_pd
+from hardware.params import payload_model
 
 STEPS = 20_000
 CASES = {
@@ -42,6 +46,23 @@ def _surface(options) -> tuple[float, object]:
     return time.perf_counter() - start, surface.best
 
 
+def _preflight_ms(name: str) -> tuple[float, float, float]:
+    """The pre-flight of fresh gains (fastest of five; the gate, then with margins) and of
+    the same gains again (from the cache), in ms."""
+    model = payload_model(0)
+    costs: dict[bool, list[float]] = {False: [], True: []}
+    for margins in (False, True):
+        for n in range(5):
+            gains = {**default_gains(name), "dither_hz": 11.0 + n + 0.1 * margins}
+            start = time.perf_counter()
+            preflight(name, gains, model, "thesis:0", margins=margins)
+            costs[margins].append(time.perf_counter() - start)
+    start = time.perf_counter()
+    preflight(name, gains, model, "thesis:0", margins=True)
+    cached = time.perf_counter() - start
+    return min(costs[False]) * 1e3, min(costs[True]) * 1e3, cached * 1e3
+
+
 def run() -> dict:
     rng = np.random.default_rng(0)
     samples = list(rng.normal(scale=[1.0, 1.0, 2.0, 0.5, 0.5], size=(STEPS, 5)))
@@ -51,6 +72,11 @@ def run() -> dict:
     for observer in ("difference", "kalman"):
         figures[f"step_us_lqr_{observer}"] = _step_us(LQR(observer=observer), samples)
     figures["step_us_max"] = max(v for k, v in figures.items() if k.startswith("step_us_"))
+    for name in CONTROLLERS:
+        gate, full, cached = _preflight_ms(name)
+        figures[f"preflight_gate_ms_{name}"] = gate
+        figures[f"preflight_margins_ms_{name}"] = full
+        figures[f"preflight_cached_ms_{name}"] = cached
     for label, options in (("linear", LINEAR), ("nonlinear", NONLINEAR)):
         seconds, best = _surface(options)
         figures[f"pd_surface_50x50_{label}_s"] = seconds

@@ -2,7 +2,6 @@
 actual travel, and the pre-flight verdicts and their cost."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ from backend.app.controllers import default_gains
 from backend.app.identify import planned_travel_rad
 from backend.app.persister import run_metrics
 from backend.app.plant_models import current_model, thesis_models
-from backend.app.preflight import NOT_ANALYSABLE, STABLE, UNSTABLE, preflight
+from backend.app.preflight import NOT_ANALYSABLE, STABLE, UNSTABLE, _preflight, preflight
 from backend.identification.plans import RampPlan, SquareWavePlan
 from backend.simulation.metrics import step_metrics
 from backend.storage.identifications import (
@@ -134,32 +133,16 @@ def test_thesis_pd_is_stable_and_vssmc_not_analysable():
 
 
 @pytest.mark.parametrize("controller_type", ["pd", "pid", "pidp", "lqr", "vssmc"])
-def test_preflight_costs_at_most_50_ms(controller_type):
-    """The gate of PUT / PATCH / a run's start on fresh gains (nothing cached): the fastest
-    of five under 50 ms (the fastest: the machine is shared); the verdict with margins (the
-    page's) is printed; a repeated check comes from the cache."""
-
-    def cost(margins):
-        costs = []
-        for n in range(5):
-            # another dither frequency (dither off): new gains, the same loop
-            gains = {**default_gains(controller_type), "dither_hz": 11.0 + n + time.time() % 1}
-            start = time.perf_counter()
-            verdict = preflight(controller_type, gains, MODEL, "thesis:0", margins=margins)
-            costs.append(time.perf_counter() - start)
-        return costs, gains, verdict
-
-    gate, gains, verdict = cost(margins=False)
-    full, _, _ = cost(margins=True)
-    print(
-        f"pre-flight {controller_type} ({verdict.verdict}): gate min {min(gate) * 1e3:.1f} ms"
-        f" max {max(gate) * 1e3:.1f}; with margins min {min(full) * 1e3:.1f} ms"
-        f" max {max(full) * 1e3:.1f}"
-    )
-    assert min(gate) < 0.050
-    start = time.perf_counter()
-    preflight(controller_type, gains, MODEL, "thesis:0", margins=False)
-    assert time.perf_counter() - start < 0.002
+def test_a_repeated_preflight_comes_from_the_cache(controller_type):
+    """The gate of PUT / PATCH / a run's start analyses fresh gains once; the same gains
+    again are a cache hit returning the same verdict (its cost, fresh and cached, is
+    measured by `make bench`: bench_control's preflight_* figures)."""
+    gains = {**default_gains(controller_type), "dither_hz": 11.5}
+    first = preflight(controller_type, gains, MODEL, "thesis:0", margins=False)
+    hits = _preflight.cache_info().hits
+    again = preflight(controller_type, dict(gains), MODEL, "thesis:0", margins=False)
+    assert again is first
+    assert _preflight.cache_info().hits == hits + 1
 
 
 def test_the_gate_and_the_full_verdict_agree():

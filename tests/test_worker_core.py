@@ -11,6 +11,7 @@ import pytest
 
 from backend.control.base import Controller
 from backend.control.pd import PD, PDGains
+from backend.control.registry import CONTROLLERS, build_controller
 from backend.simulation.reference import Reference
 from backend.simulation.runner import simulate
 from backend.worker import (
@@ -30,7 +31,14 @@ from backend.worker import (
     run_loop,
 )
 from backend.worker.commands import CommandPreparer, ControllerChange, PreparedRun, retune
-from backend.worker.ring import FIELD, FLAG_DAQ_FAULT, FLAG_ENABLED, FLAG_ESTOP, FLAG_OVERRUN
+from backend.worker.ring import (
+    FIELD,
+    FLAG_DAQ_FAULT,
+    FLAG_ENABLED,
+    FLAG_ESTOP,
+    FLAG_OVERRUN,
+    TERM_SLOTS,
+)
 from backend.worker.supervisor import outputs_enabled
 from hardware.daq import DaqConfig, SimConfig, create_daq
 from hardware.plant import Plant, PlantOptions
@@ -492,3 +500,11 @@ def test_the_run_end_shows_in_the_status_before_the_next_tick_is_published():
     assert outputs_enabled(on, 101, run_active=False, after_run=(100, False)) is True  # Enable
     assert outputs_enabled(on, 100, run_active=True, after_run=(90, False)) is True  # next run
     assert outputs_enabled(off, 5, run_active=False, after_run=None) is False
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_every_controller_s_terms_fit_the_ring_with_dither_on(name):
+    """The ring records each term of the loop's controller: none may be cut off, the
+    dither's included (an LQR with its integral and dither has 11)."""
+    controller = build_controller(name, {"dither_a": 0.35})
+    assert len(controller.term_names) <= TERM_SLOTS, controller.term_names

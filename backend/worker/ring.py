@@ -14,7 +14,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-TERM_SLOTS = 10
+TERM_SLOTS = 12
 SAMPLE_FIELDS = (
     "tick",
     "t",
