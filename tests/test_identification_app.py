@@ -442,3 +442,21 @@ def test_the_app_s_simulator_on_the_rigid_gears_rejects_its_own_multisine(tmp_pa
         assert outputs == ["base strain G_2", "second strain G_3"]
         models = {m["id"] for m in client.get("/api/models").json()}
         assert "identified:sim rigid gears" not in models
+
+
+def test_the_app_s_default_simulator_identifies_its_multisine_and_offers_the_model(client):
+    """The issue's scenario the other way round: the same multisine experiment on the
+    app's default simulator (lubricated gears, friction, noise) completes, passes the gate
+    and is offered under /api/models, each mode of Eq 2-11 / 2-15 within 3 %."""
+    body = {"kind": "multisine", "payload_label": "sim default gears", "periods": 2}
+    body |= {**MULTISINE, "settle_periods": 1}
+    started = client.post("/api/identifications", json=body, headers=AUTH)
+    assert started.status_code == 202, started.text
+    result, _ = finished(client, started.json()["id"])
+    assert result["status"] == "completed", (result["error"], result["rejection_reasons"])
+    assert not result["rejection_reasons"]
+    for output, hz in (("base", [8.5, 22.0, 46.0]), ("second", [8.5, 21.0])):
+        modes = result["results"]["parameters"][f"{output}_modes"]
+        assert [m["frequency_hz"] for m in modes] == pytest.approx(hz, rel=0.03), output
+    models = {m["id"] for m in client.get("/api/models").json()}
+    assert "identified:sim default gears" in models
