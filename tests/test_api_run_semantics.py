@@ -9,9 +9,11 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 from test_api import AUTH, TOKEN, finished_run, make_client, start_run, wait_for
+from test_worker_homing import START_READING_DEG
 
 from backend.app.main import create_app
 from backend.app.settings import Settings
+from backend.control.homing import HOME_SPEED_RAD_S
 
 STILL = {"reference": {"type": "step", "amplitude_deg": 0.0}, "duration_s": 0.03}
 DIFFERENCE_LQR = {"type": "lqr", "observer": "difference"}
@@ -141,7 +143,7 @@ def test_home_brings_the_arm_to_zero_and_is_refused_with_the_estop(client):
     assert response.status_code == 200, response.text
     home = response.json()
     assert set(home) == {"angle_deg", "speed_rad_s", "elapsed_s"}
-    assert abs(home["angle_deg"]) <= 0.5 and abs(home["speed_rad_s"]) <= 0.05
+    assert abs(home["angle_deg"]) <= 0.5 and abs(home["speed_rad_s"]) <= HOME_SPEED_RAD_S
     assert 0.0 < home["elapsed_s"] < 15.0
     print(f"homing from 30 deg: {home['elapsed_s']:.2f} s, at {home['angle_deg']:.2f} deg")
 
@@ -170,7 +172,7 @@ def test_scripted_gain_sweep_with_home_first_starts_every_run_at_zero(client):
         homing_s.append(time.monotonic() - started)
         run = finished_run(client, run_id)
         assert run["gains"]["kp"] == kp and run["home_first"] is True
-        assert abs(run["start_angle_deg"]) <= 0.5, run["start_angle_deg"]
+        assert abs(run["start_angle_deg"]) <= START_READING_DEG, run["start_angle_deg"]
         assert run["metrics"]["step_deg"] == pytest.approx(100.0, abs=0.6)
         assert run["metrics"]["complete"] is True
         assert run["metrics"]["duration_s"] >= 3.0 - 0.003  # loop time: more if ticks were late

@@ -10,11 +10,20 @@ import numpy as np
 import pytest
 from test_worker_core import PD_GAINS, Loop, col
 
+from backend.control.homing import HOME_SPEED_RAD_S
 from backend.simulation.reference import Reference
 from backend.worker import Enable, EStop, Home, ResetEStop, SelectController, StartRun
 from backend.worker.commands import PreparedRun
+from hardware.plant import PlantOptions
+from hardware.sensors import ADC_LSB_V, SensorCalibration
 
 FIGURES: dict[str, float] = {}
+START_READING_DEG = 0.5 + math.degrees(
+    (ADC_LSB_V + 3.0 * PlantOptions().noise_std_v[0]) / SensorCalibration().angle_v_per_rad
+)
+"""Where a homed run's recorded start may read: homing leaves the arm at rest with its mean
+reading over 0.1 s within 0.5 deg; the run's first sample is one more reading, off by up
+to one A/D step of the pot (0.14 deg) and three sigma of its noise (0.17 deg)."""
 
 
 def place(loop: Loop, angle_deg: float) -> None:
@@ -53,7 +62,9 @@ def test_home_brings_the_arm_to_0_gently_and_leaves_it_there(start_deg):
     place(loop, start_deg)
     samples = run_until(loop, {"homed", "home_failed"}, 5000, at={0: [Home()]})
     homed = event(loop, "homed")
-    assert abs(homed["angle_deg"]) <= 0.5 and abs(homed["speed_rad_s"]) <= 0.05
+    # At rest: at 0.05 rad/s homing ended on an arm crawling through 0 (0.03-0.044 rad/s
+    # over 12 seeds), which then coasted up to 0.56 deg past.
+    assert abs(homed["angle_deg"]) <= 0.5 and abs(homed["speed_rad_s"]) <= 0.015
     assert homed["elapsed_s"] < 8.0  # well within the 15 s timeout
     FIGURES[f"home_from_{start_deg:g}_deg_s"] = homed["elapsed_s"]
     assert np.max(np.abs(col(samples, "effort"))) <= 2.0 + 1e-12
@@ -61,7 +72,10 @@ def test_home_brings_the_arm_to_0_gently_and_leaves_it_there(start_deg):
     assert not loop.core.homing and not loop.core.enabled  # the state it found: disabled
     after = loop.run(333)
     assert np.all(col(after, "effort") == 0.0)
-    assert np.max(np.abs(np.degrees(col(after, "angle")))) <= 0.5  # friction keeps it there
+    # Friction keeps it there, at rest: the mean reading stays home (single readings of an
+    # arm resting near 0.5 deg flicker across it by A/D steps and noise).
+    assert abs(np.degrees(np.mean(col(after, "angle")))) <= 0.5
+    assert np.max(np.abs(col(after, "speed"))) <= HOME_SPEED_RAD_S
     loop.close()
 
 

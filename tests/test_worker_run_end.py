@@ -11,6 +11,7 @@ from test_worker_core import PD_GAINS, STEP, Loop, col
 
 from backend.simulation.reference import Reference
 from backend.worker import EStop, SelectController, StartRun, StopRun, UpdateGains
+from hardware.daq import DaqConfig, SimConfig
 
 FIGURES: dict[str, float] = {}
 ISSUE_RUN = StartRun(1, Reference("step", 100.0), duration_s=1.0)
@@ -30,8 +31,9 @@ def ended(loop, kind):
 
 
 def test_without_the_hold_the_issues_run_coasts_past_the_soft_limit():
-    """The scenario as it was (run_hold_s 0: the current cut at once)."""
-    loop = Loop(run_hold_s=0.0)
+    """The scenario as it was (run_hold_s 0: the current cut at once), on the thesis's rigid
+    gears it was found on (with the gear film of issue 11 it coasts to 178 deg)."""
+    loop = Loop(run_hold_s=0.0, daq_config=DaqConfig(sim=SimConfig(gear_model="rigid")))
     samples = loop.run(1000, at={0: [SelectController("pd", {"kp": 11.0, "kd": 1.4}), ISSUE_RUN]})
     assert col(samples, "speed")[333] > 2.5
     assert np.degrees(col(samples, "angle")).max() > 180.0

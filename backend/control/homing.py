@@ -18,11 +18,14 @@ HOMING_CURRENT_A = 2.0
 """The homing current limit; in recovery `RECOVERY_CURRENT_A`."""
 RECOVERY_CURRENT_A = 1.0
 HOME_ANGLE_RAD = math.radians(0.5)
-HOME_SPEED_RAD_S = 0.05
+HOME_SPEED_RAD_S = 0.015
+"""At rest: three A/D steps of the simulated tachometer. (At 0.05 rad/s homing ended on an
+arm still crawling through 0 at ~2 deg/s, which then coasted up to 0.56 deg past.)"""
 HOME_TIMEOUT_S = 15.0
 """A homing not home by then has failed."""
 HOME_SETTLE_S = 0.1
-"""Home = within both tolerances for this long (not one noisy sample passing through 0)."""
+"""Home = at rest (HOME_SPEED_RAD_S) this long, the mean angle reading over it within
+HOME_ANGLE_RAD (not one noisy sample passing through 0)."""
 
 
 def homing_controller(dt: float, current_limit_a: float = HOMING_CURRENT_A) -> PID:

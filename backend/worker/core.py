@@ -155,6 +155,7 @@ class LoopCore:
         self._home_run: PreparedRun | None = None
         self._run_after_home: PreparedRun | None = None
         self._home_tick0 = self._home_last_tick = self._home_settled = 0
+        self._home_angle_sum = self._home_angle = 0.0
         self._home_settle_ticks = max(1, round(HOME_SETTLE_S / ticks))
         self._home_limit_a = 0.0
         self._enabled_before_home = False
@@ -408,15 +409,22 @@ class LoopCore:
         ):
             effort = 0.0
         speed = self._measured[SPEED - ANGLE]
-        if -HOME_ANGLE_RAD <= angle <= HOME_ANGLE_RAD and (
-            -HOME_SPEED_RAD_S <= speed <= HOME_SPEED_RAD_S
-        ):
+        # Home: at rest for HOME_SETTLE_S with the mean reading within the tolerance (one
+        # reading of an arm resting at the edge flickers across it by an A/D step).
+        if -HOME_SPEED_RAD_S <= speed <= HOME_SPEED_RAD_S:
             self._home_settled += 1
+            self._home_angle_sum += angle
             if self._home_settled >= self._home_settle_ticks:
-                self._end_home(None)
-                return 0.0
+                mean = self._home_angle_sum / self._home_settled
+                if -HOME_ANGLE_RAD <= mean <= HOME_ANGLE_RAD:
+                    self._home_angle = mean
+                    self._end_home(None)
+                    return 0.0
+                self._home_settled = 0
+                self._home_angle_sum = 0.0
         else:
             self._home_settled = 0
+            self._home_angle_sum = 0.0
         if self.tick >= self._home_last_tick:
             self._end_home(
                 f"not home within {self._home.timeout_s:g} s: at {math.degrees(angle):.2f} deg,"
@@ -684,6 +692,7 @@ class LoopCore:
         self._home_tick0 = self.tick
         self._home_last_tick = self.tick + round(home.timeout_s / self.config.period_s)
         self._home_settled = 0
+        self._home_angle_sum = 0.0
         self.homing = True
         self.emit({"event": "homing_started", "tick": self.tick})
 
@@ -703,7 +712,7 @@ class LoopCore:
             {
                 "event": "homed",
                 "tick": self.tick,
-                "angle_deg": math.degrees(self._measured[0]),
+                "angle_deg": math.degrees(self._home_angle),
                 "speed_rad_s": float(self._measured[SPEED - ANGLE]),
                 "elapsed_s": elapsed_s,
             }

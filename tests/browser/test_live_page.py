@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 from browser_harness import Server, screenshot
 from playwright.sync_api import Browser, Page, expect
+from test_worker_homing import START_READING_DEG
 
 RUN_TIMEOUT_MS = 30_000
 HUMAN_KEY_DELAY_MS = 50
@@ -387,9 +388,9 @@ def test_runs_from_the_page_home_first_and_show_their_start_angle(
     expect(run_state).to_contain_text("started at", timeout=RUN_TIMEOUT_MS)
     run = wait_for_run_end(server, newest_run(server, label)["id"])
     assert run["home_first"] is True
-    assert abs(run["start_angle_deg"]) <= 0.5, run["start_angle_deg"]
+    assert abs(run["start_angle_deg"]) <= START_READING_DEG, run["start_angle_deg"]
     expect(run_state).to_contain_text(f"run {run['id']} completed")
-    assert abs(shown_degrees(run_state.inner_text(), "started at ")) <= 0.5
+    assert abs(shown_degrees(run_state.inner_text(), "started at ")) <= START_READING_DEG
     screenshot(page, "live-home-first")
 
 

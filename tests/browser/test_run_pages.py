@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 from browser_harness import Server, screenshot
 from playwright.sync_api import Page, expect
+from test_worker_homing import START_READING_DEG
 
 
 @pytest.fixture(autouse=True)
@@ -77,7 +78,7 @@ def test_runs_show_their_start_angle_and_the_comparison_marks_one_started_elsewh
     elsewhere = script.run("start where left", 90, 1.0, home_first=False)
     script.send("DELETE", "/api/lease")
     assert homed["start_angle_deg"] == pytest.approx(first_angle_deg(server, homed), abs=0.05)
-    assert abs(homed["start_angle_deg"]) <= 0.5
+    assert abs(homed["start_angle_deg"]) <= START_READING_DEG
     assert elsewhere["start_angle_deg"] > 45
 
     page = viewer_page

@@ -12,6 +12,6 @@ router = APIRouter(prefix="/api/home", tags=["control"])
 @router.post("")
 def home(lab: LabDep, _: ControlDep) -> dict[str, Any]:
     """200 `{angle_deg, speed_rad_s, elapsed_s}` once home (|angle| <= 0.5 deg, |speed| <=
-    0.05 rad/s); 409 when refused (run active, E-stop latched, busy); 504 when not home
+    0.015 rad/s); 409 when refused (run active, E-stop latched, busy); 504 when not home
     within 15 s."""
     return lab.home()
