@@ -50,7 +50,9 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
         worker = app.state.lab.worker
         # Started at once after the worker was ready (delay 0 here, 30 s by default).
         wait_for(lambda: worker.spare_ready, timeout_s=60.0, what="the spare worker process")
-        with connect(base_url.replace("http", "ws") + "/ws/live") as websocket:
+        # Unbounded: frames the test does not read would stop the client reading, so the
+        # server's close frame would only arrive after close_timeout (10 s).
+        with connect(base_url.replace("http", "ws") + "/ws/live", max_queue=None) as websocket:
             run_id, _ = start_long_run(client)
             wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
             before = next_samples_frame(websocket)
