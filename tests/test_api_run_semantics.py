@@ -17,6 +17,9 @@ STILL = {"reference": {"type": "step", "amplitude_deg": 0.0}, "duration_s": 0.03
 """A short run that holds the arm where it is (0 deg): its end hold is over at once."""
 STABLE_LQR_K = [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 """An LQR gain predicted stable on thesis:0 (the thesis's K is not, on the full model)."""
+SWEEP_RUN_S = 1.0
+"""The sweep's runs: the arm is near 100 deg by then and the end hold stills it there, so
+each next homing starts from ~100 deg as in the issue's 3 s runs."""
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +162,7 @@ def test_scripted_gain_sweep_with_home_first_starts_every_run_at_zero(client):
         body = {
             "controller": {"type": "pd", "kp": kp, "kd": 1.4},
             "reference": {"type": "step", "amplitude_deg": 100.0},
-            "duration_s": 3.0,
+            "duration_s": SWEEP_RUN_S,
             "home_first": True,
             "label": f"sweep kp {kp}",
         }
@@ -171,7 +174,7 @@ def test_scripted_gain_sweep_with_home_first_starts_every_run_at_zero(client):
         assert abs(run["start_angle_deg"]) <= 0.5, run["start_angle_deg"]
         assert run["metrics"]["step_deg"] == pytest.approx(100.0, abs=0.6)
         assert run["metrics"]["complete"] is True
-        assert run["metrics"]["duration_s"] >= 3.0 - 0.003  # loop time: more if ticks were late
+        assert run["metrics"]["duration_s"] >= SWEEP_RUN_S - 0.003  # more if ticks were late
     print(
         "sweep: start to first tick (homing from ~100 deg) "
         + ", ".join(f"{s:.2f}" for s in homing_s)
