@@ -64,6 +64,9 @@ def start_run(
         page.fill("#reference-period", str(period_s))
     page.fill("#run-duration", str(duration_s))
     page.fill("#run-label", label)
+    # From where the last run left the arm: the page's default "home first" (~5 s of homing
+    # a run here) is tested on the live page (test_live_page.py).
+    page.uncheck("#home-first")
     page.click("#run-start")
     expect(page.locator("#run-state")).to_contain_text(label)
 
@@ -212,7 +215,7 @@ def test_the_runs_page_filters_deletes_downloads_and_the_comparison_shows_two_ru
         kp_entry.fill(kp)
         kp_entry.press("Enter")
         server.wait_for("/api/status", lambda s, kp=kp: s["controller"]["gains"]["kp"] == float(kp))
-        start_run(page, label, reference="square", amplitude_deg=90, duration_s=3)
+        start_run(page, label, reference="square", amplitude_deg=90, duration_s=1.5, period_s=1.5)
         stored_run(server, label, lambda r: r["status"] == "completed")
     ids = [stored_run(server, label)["id"] for label in labels]
 
