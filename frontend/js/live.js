@@ -224,7 +224,8 @@ async function sendPendingGains() {
       );
       if (applied) {
         inform(`${applied.type} gains applied`);
-        sliders.show(applied.gains, { force: true });
+        // A newer value moved meanwhile stays shown: it is sent next.
+        if (Object.keys(pendingGains).length === 0) sliders.show(applied.gains, { force: true });
       } else {
         inform(`${what} not applied`);
         sliders.show(liveStatus?.controller?.gains, { force: true });

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 import pytest
 from browser_harness import Server, screenshot
-from playwright.sync_api import Page, WebSocketRoute, expect
+from playwright.sync_api import Page, Route, WebSocketRoute, expect
 
 SAMPLE_PERIOD_S = 0.003
 EFFORT_TRACE = 2
@@ -165,6 +165,43 @@ def test_the_operator_token_is_asked_once_and_gains_apply_live(
     status = server.wait_for("/api/status", lambda s: s["controller"]["gains"]["kd"] == 1.1)
     assert status["controller"]["gains"]["kp"] == pytest.approx(kp)
     expect(dialog).to_be_hidden()
+
+
+def until_routed(page: Page, held: list[Route], count: int) -> None:
+    """Lets Playwright deliver routed requests until `count` are held."""
+    for _ in range(1000):
+        if len(held) >= count:
+            return
+        page.wait_for_timeout(10)
+    raise AssertionError(f"{len(held)} of {count} requests routed")
+
+
+def test_a_gain_moved_while_the_last_is_in_flight_stays_shown(
+    server: Server, operator_page: Page
+) -> None:
+    """The answer to an earlier gain request does not set the slider back while a newer
+    value waits to be sent (it did: the flake of the test above, which read the slider
+    just after the answer for an older kp had set it back)."""
+    page = operator_page
+    held: list[Route] = []
+    page.route("**/api/controller/gains", held.append)
+    try:
+        slider = page.locator(".gain[data-gain=kp] input[type=range]")
+        slider.focus()
+        slider.press("ArrowRight")
+        until_routed(page, held, 1)
+        slider.press("ArrowRight")
+        newest = slider.input_value()
+        held[0].continue_()
+        until_routed(page, held, 2)  # the first answered, the newest sent
+        expect(slider).to_have_value(newest)
+        held[1].continue_()
+        server.wait_for(
+            "/api/status", lambda s: s["controller"]["gains"]["kp"] == pytest.approx(float(newest))
+        )
+        expect(slider).to_have_value(newest)
+    finally:
+        page.unroute("**/api/controller/gains")
 
 
 def test_a_run_started_and_stopped_is_stored(server: Server, operator_page: Page) -> None:
