@@ -183,17 +183,24 @@ def test_when_the_backend_dies_the_worker_zeroes_and_exits(tmp_path, backend):
 
 def test_a_stopped_worker_leaves_no_semaphore_behind():
     """Its queues' semaphores are unlinked at stop, not left to exit handlers that a
-    signal-terminated server never runs (the resource tracker's "leaked semaphore")."""
+    signal-terminated server never runs (the resource tracker's "leaked semaphore").
+    Only this worker's are counted: other processes on the machine make and unlink theirs
+    at any time (counting all of /dev/shm failed whenever another test run made one)."""
 
     def semaphores():
         return {p.name for p in Path("/dev/shm").glob("sem.*")}
 
-    before = semaphores()
     with HardwareWorker(config()) as worker:
         wait_for(lambda: worker.write_index > 0, what="samples")
-        assert semaphores() - before  # the command and event queues'
+        ours = {
+            "sem." + lock._semlock.name.lstrip("/")
+            for queue in (worker._commands, worker._events)
+            for lock in (queue._rlock, queue._wlock, queue._sem)
+            if lock is not None
+        }
+        assert ours and ours <= semaphores()  # the command and event queues'
     # The command queue's feeder thread lets go of its two within moments of the stop.
-    wait_for(lambda: not semaphores() - before, timeout_s=5.0, what="the semaphores unlinked")
+    wait_for(lambda: not ours & semaphores(), timeout_s=5.0, what="the semaphores unlinked")
 
 
 def test_a_run_with_its_own_controller_then_home_through_the_worker_process():
