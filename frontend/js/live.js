@@ -226,8 +226,11 @@ async function sendPendingGains() {
       );
       if (applied) {
         inform(`${applied.type} gains applied`);
-        sliders.show(applied.gains, { force: true });
-        showChoices(applied.gains);
+        // A newer value moved meanwhile stays shown: it is sent next.
+        if (Object.keys(pendingGains).length === 0) {
+          sliders.show(applied.gains, { force: true });
+          showChoices(applied.gains);
+        }
       } else {
         inform(`${what} not applied`);
         sliders.show(liveStatus?.controller?.gains, { force: true });

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 import pytest
 from browser_harness import Server, screenshot
-from playwright.sync_api import Page, WebSocketRoute, expect
+from playwright.sync_api import Page, Route, WebSocketRoute, expect
 
 SAMPLE_PERIOD_S = 0.003
 EFFORT_TRACE = 2
@@ -64,6 +64,9 @@ def start_run(
         page.fill("#reference-period", str(period_s))
     page.fill("#run-duration", str(duration_s))
     page.fill("#run-label", label)
+    # From where the last run left the arm: the page's default "home first" (~5 s of homing
+    # a run here) is tested on the live page (test_live_page.py).
+    page.uncheck("#home-first")
     page.click("#run-start")
     expect(page.locator("#run-state")).to_contain_text(label)
 
@@ -164,6 +167,43 @@ def test_the_operator_token_is_asked_once_and_gains_apply_live(
     expect(dialog).to_be_hidden()
 
 
+def until_routed(page: Page, held: list[Route], count: int) -> None:
+    """Lets Playwright deliver routed requests until `count` are held."""
+    for _ in range(1000):
+        if len(held) >= count:
+            return
+        page.wait_for_timeout(10)
+    raise AssertionError(f"{len(held)} of {count} requests routed")
+
+
+def test_a_gain_moved_while_the_last_is_in_flight_stays_shown(
+    server: Server, operator_page: Page
+) -> None:
+    """The answer to an earlier gain request does not set the slider back while a newer
+    value waits to be sent (it did: the flake of the test above, which read the slider
+    just after the answer for an older kp had set it back)."""
+    page = operator_page
+    held: list[Route] = []
+    page.route("**/api/controller/gains", held.append)
+    try:
+        slider = page.locator(".gain[data-gain=kp] input[type=range]")
+        slider.focus()
+        slider.press("ArrowRight")
+        until_routed(page, held, 1)
+        slider.press("ArrowRight")
+        newest = slider.input_value()
+        held[0].continue_()
+        until_routed(page, held, 2)  # the first answered, the newest sent
+        expect(slider).to_have_value(newest)
+        held[1].continue_()
+        server.wait_for(
+            "/api/status", lambda s: s["controller"]["gains"]["kp"] == pytest.approx(float(newest))
+        )
+        expect(slider).to_have_value(newest)
+    finally:
+        page.unroute("**/api/controller/gains")
+
+
 def test_a_run_started_and_stopped_is_stored(server: Server, operator_page: Page) -> None:
     page = operator_page
     open_as_operator(page, server)
@@ -212,7 +252,7 @@ def test_the_runs_page_filters_deletes_downloads_and_the_comparison_shows_two_ru
         kp_entry.fill(kp)
         kp_entry.press("Enter")
         server.wait_for("/api/status", lambda s, kp=kp: s["controller"]["gains"]["kp"] == float(kp))
-        start_run(page, label, reference="square", amplitude_deg=90, duration_s=3)
+        start_run(page, label, reference="square", amplitude_deg=90, duration_s=1.5, period_s=1.5)
         stored_run(server, label, lambda r: r["status"] == "completed")
     ids = [stored_run(server, label)["id"] for label in labels]
 
