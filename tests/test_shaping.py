@@ -48,7 +48,7 @@ def _ringing(shaper: Shaper, omega: float, damping: float) -> float:
 def test_designed_on_the_grid_leaves_no_ringing_where_rounded_times_leave_a_tenth():
     """Issue 12 §2: rounding the textbook ZV's impulse times to the 3 ms grid leaves residual
     vibration; the grid design leaves none. 46 Hz mode of Eq 2-11 (half period 10.9 ms):
-    rounded to 12 ms it rings at over 10 % of the unshaped step (measured 14 %), on the grid
+    rounded to 12 ms it rings at over 10 % of the unshaped step (measured 19 %), on the grid
     design under 1e-6."""
     omega, damping = modes(0)[2]
     wd = omega * math.sqrt(1 - damping**2)

@@ -9,9 +9,9 @@ cancels the residual vibration of a mode (w, zeta) when
 
 The textbook shapers put their impulses at multiples of half the damped period; on a 3 ms
 grid those times must be rounded, and rounding a 46 Hz mode's 10.9 ms half period to 12 ms
-leaves a tenth of its vibration. Here the impulse times are the grid ticks nearest the
-textbook ones (each textbook impulse after the first split between the two ticks around
-its time), and the amplitudes are solved so that the constraints hold exactly there:
+leaves a fifth of its vibration (tests/test_shaping.py). Here the impulses sit on the grid
+ticks around the textbook times (each textbook impulse after the first split between the
+two ticks around its time), and the amplitudes are solved so that the constraints hold exactly there:
 
 - ZV: V = 0 (real and imaginary parts) and sum 1: three impulses, at 0 and the two ticks
   around T/2 (T the damped period).
