@@ -11,7 +11,8 @@ The textbook shapers put their impulses at multiples of half the damped period; 
 grid those times must be rounded, and rounding a 46 Hz mode's 10.9 ms half period to 12 ms
 leaves a fifth of its vibration (tests/test_shaping.py). Here the impulses sit on the grid
 ticks around the textbook times (each textbook impulse after the first split between the
-two ticks around its time), and the amplitudes are solved so that the constraints hold exactly there:
+two ticks around its time), and the amplitudes are solved so that the constraints hold
+exactly there:
 
 - ZV: V = 0 (real and imaginary parts) and sum 1: three impulses, at 0 and the two ticks
   around T/2 (T the damped period).
