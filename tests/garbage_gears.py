@@ -7,16 +7,13 @@ no drive, and Algorithm II fits garbage: base-strain modes at 28.2 / 28.3 Hz wit
 -268 %). Every such test takes its plant from GARBAGE_GEARS.
 """
 
-import dataclasses
 from functools import cache
 
 import numpy as np
 
-from backend.app.settings import Settings
 from backend.identification.driver import run_plan
 from backend.identification.plans import MultisinePlan
 from backend.simulation.runner import COLUMNS, Signals
-from hardware.daq import DaqConfig
 from hardware.plant import Plant, PlantOptions
 
 GARBAGE_GEARS = PlantOptions(gear_model="rigid")
@@ -39,14 +36,3 @@ def garbage_table() -> np.ndarray:
     """`garbage_run` as a table in `COLUMNS` order (a CSV import's)."""
     s = garbage_run()
     return np.column_stack([getattr(s, c) for c in COLUMNS])
-
-
-class GarbageGearsSettings(Settings):
-    """App settings whose simulator runs on GARBAGE_GEARS (with the DAQ's calibration)."""
-
-    def daq_config(self) -> DaqConfig:
-        config = super().daq_config()
-        options = dataclasses.replace(GARBAGE_GEARS, calibration=config.calibration)
-        return dataclasses.replace(
-            config, sim=dataclasses.replace(config.sim, plant_options=options)
-        )

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import scipy.io
 from fastapi.testclient import TestClient
-from garbage_gears import GARBAGE_DELAY, GarbageGearsSettings, garbage_table
+from garbage_gears import GARBAGE_DELAY, garbage_table
 from test_api import AUTH, TOKEN, make_client, wait_for
 
 from backend.app.main import create_app
+from backend.app.settings import Settings
 from backend.identification.driver import run_plan
 from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan
 from backend.simulation.runner import COLUMNS
@@ -423,8 +424,9 @@ def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
 
 def test_the_app_s_simulator_on_the_rigid_gears_rejects_its_own_multisine(tmp_path):
     """The issue's scenario: a multisine experiment run by the app on its simulator (the
-    rigid gears, GARBAGE_GEARS) ends `rejected`, and no model is offered from it."""
-    settings = GarbageGearsSettings(
+    rigid gears, FLEXLAB_SIM_GEAR_MODEL=rigid) ends `rejected`, and no model is offered."""
+    settings = Settings(
+        sim_gear_model="rigid",
         database_url=f"sqlite:///{tmp_path / 'flexlab.db'}",
         operator_token=TOKEN,
         data_dir=tmp_path,

@@ -40,15 +40,15 @@ observer's 1.08 A/rad: a +-17 deg dead band); the rig's LQR tracked (Figure 4-2)
 observers propagate X from the applied current, I included. ki = 0 (the default) is Eq
 4-5's LQR exactly. The recommended integral, chosen on the default simulator (a sweep of
 30...120 deg steps at 0 g held 15 s through the loop core; tests/test_lqr_integral.py pins
-the 60 and 100 deg ones): ki 2.0
-A/(rad s) with the default window 0.5 rad. The window must exceed the model observer's
-dead band (0.32 A / 1.08 A/rad = 0.30 rad, where Eq 4-5's K stops), as PID's 0.11 rad
-spans its own (0.32 A / 2.9 A/rad), and start the integral early on the approach: with 0.4
-rad (ki 2.4) a 100 deg step breaks loose again after 10 s and stops 3.7 deg over. The phase margin
-on the full 0 g model falls with ki (47.2 deg without, 21.0 at 2.0, PIDP's 14.0 at 2.5;
-unstable from about 4). Stiction above the kinetic friction makes any integral end in
-stick-slip: held, it breaks the arm loose and the arm jumps past, about 3 deg for this
-loop's soft rest stiffness (a 45 deg step stops 2.7 deg over, a 30 deg one 3.4 deg short).
+the 60 and 100 deg ones): ki 2.0 A/(rad s) with the default window 0.5 rad. The window
+must exceed the model observer's dead band (0.32 A / 1.08 A/rad = 0.30 rad, where Eq 4-5's
+K stops), as PID's 0.11 rad spans its own (0.32 A / 2.9 A/rad), and start the integral
+early on the approach: with 0.4 rad (ki 2.4) a 100 deg step breaks loose again after 10 s
+and stops 3.7 deg over. The phase margin on the full 0 g model falls with ki (47.2 deg
+without, 21.0 at 2.0, PIDP's 14.0 at 2.5; unstable from about 4). Stiction above the
+kinetic friction makes any integral end in stick-slip: held, it breaks the arm loose and
+the arm jumps past, about 3 deg for this loop's soft rest stiffness (a 45 deg step stops
+2.7 deg over, a 30 deg one 3.4 deg short).
 """
 
 from __future__ import annotations
