@@ -18,6 +18,8 @@ from browser_harness import Server, screenshot
 from playwright.sync_api import Browser, Page, expect
 from test_worker_homing import START_READING_DEG
 
+from backend.control.homing import HOME_TIMEOUT_S
+
 RUN_TIMEOUT_MS = 30_000
 HUMAN_KEY_DELAY_MS = 50
 
@@ -80,10 +82,11 @@ def wait_for_run_end(server: Server, run_id: int) -> dict:
     )
 
 
-def newest_run(server: Server, label: str) -> dict:
+def newest_run(server: Server, label: str, timeout_s: float = 10.0) -> dict:
     found = server.wait_for(
         f"/api/runs?label={label.replace(' ', '%20')}",
         lambda page: any(r["label"] == label for r in page["items"]),
+        timeout_s,
     )
     return next(r for r in found["items"] if r["label"] == label)
 
@@ -385,8 +388,10 @@ def test_runs_from_the_page_home_first_and_show_their_start_angle(
         page.wait_for_timeout(HUMAN_KEY_DELAY_MS)
     page.click("#run-start")
     run_state = page.locator("#run-state")
+    # The run's row exists once homing is over: up to the homing timeout (the state may
+    # still show the previous run's "started at" meanwhile).
+    run = wait_for_run_end(server, newest_run(server, label, HOME_TIMEOUT_S + 5.0)["id"])
     expect(run_state).to_contain_text("started at", timeout=RUN_TIMEOUT_MS)
-    run = wait_for_run_end(server, newest_run(server, label)["id"])
     assert run["home_first"] is True
     assert abs(run["start_angle_deg"]) <= START_READING_DEG, run["start_angle_deg"]
     expect(run_state).to_contain_text(f"run {run['id']} completed")
