@@ -32,7 +32,14 @@ def test_loop_prints_the_run_metrics_and_timing_as_json(capsys, tmp_path):
     header = csv.read_text().splitlines()[0]
     assert header == "t,reference,angle,speed,base_strain,second_strain,effort"
     assert table.shape == (201, 7)
-    np.testing.assert_allclose(table[:, 0], np.arange(201) * 0.003, atol=1e-9)
+    # Tick k runs at slot k * 3 ms; a deadline already past when a tick ends (an overrun,
+    # which a loaded machine can cause) is skipped, never caught up, so t stays on the grid
+    # and jumps a slot only where an overrun was counted.
+    slots = table[:, 0] / 0.003
+    np.testing.assert_allclose(slots, np.round(slots), atol=1e-6)
+    steps = np.diff(np.round(slots))
+    assert table[0, 0] == 0.0 and np.all(steps >= 1)
+    assert np.count_nonzero(steps > 1) <= timing["overruns"]
 
 
 def test_loop_takes_the_daq_settings_of_the_server(monkeypatch, capsys):
