@@ -5,6 +5,8 @@ Sec 3.1; lqr's ki defaults to 0, Eq 4-5's LQR exactly); kb, ks, lpf_hz (pidp; lp
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
 none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
+scheduled: the fast move's currents, times, feedback and friction feed-forward
+(`backend.control.scheduled.ScheduledGains`);
 observer (lqr: "model", the default, the states propagated by the design model from the
 applied current and corrected by the measured outputs as on the rig (Sec 4.1);
 "difference", backward differences; or "kalman", the steady-state Kalman observer);
@@ -17,7 +19,7 @@ A key that does not apply, or a bad value, raises ValueError naming the gain.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any
 
 from backend.control.base import Controller
@@ -27,10 +29,11 @@ from backend.control.lqr import LQR, N_STATES, OBSERVERS
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
+from backend.control.scheduled import Scheduled, ScheduledGains
 from backend.control.vssmc import VSSMC, VSSMCGains
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
 
-CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
+CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc", "scheduled")
 DITHER_KEYS = ("dither_a", "dither_hz")
 VECTOR_GAINS = {"lqr": {"K": N_STATES}}
 """Gains that are a list of numbers (not sliders): their length, per controller."""
@@ -44,6 +47,7 @@ _KEYS = {
     "pidp": ("kp", "kd", "ki", "e_window_rad", "kb", "ks", "lpf_hz"),
     "lqr": ("lpf_hz", "ki", "e_window_rad"),
     "vssmc": ("boundary_layer",),
+    "scheduled": tuple(f.name for f in fields(ScheduledGains)),
 }
 
 
@@ -128,6 +132,8 @@ def build_controller(
             values["K"] = check_vector_gain(name, "K", K)
         if values:
             controller.set_gains(replace(controller.gains, **values))
+    elif name == "scheduled":
+        controller = Scheduled(replace(ScheduledGains(), **values), **limits)
     else:
         controller = VSSMC(replace(VSSMCGains(), **values), **limits)
     if dither:

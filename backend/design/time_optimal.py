@@ -7,9 +7,10 @@ bang-bang with at most two switches. Rest to rest in the positive direction it i
 lagging acceleration state to zero as the speed reaches it. The three end conditions
 (angle = step, speed = 0, acceleration = 0) fix t1, t2 and t_f; each interval is propagated
 exactly (the matrix exponential of the ZOH-augmented system), and the times solved by
-least squares. tests/test_time_optimal.py checks the result independently: a fine-grid
-simulation of the bang-bang input through python-control, and a linear programme that
-finds no |u| <= U input reaching the target sooner on a 1 ms grid.
+Newton's method (compiled: the scheduled controller plans its moves with it in a tick).
+tests/test_time_optimal.py checks the result independently: a fine-grid simulation of
+the bang-bang input through python-control, and a linear programme that finds no
+|u| <= U input reaching the target sooner on a 1 ms grid.
 
 The flexible modes are not in G_R: this is the limit of the rigid body, the bound the
 benchmark's settling times are compared with (issue 12).
@@ -21,9 +22,8 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from hardware.linear import RIGID_STATES, linear_plant
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PayloadModel, payload_model
@@ -56,18 +56,89 @@ def rigid_state_space(model: PayloadModel) -> tuple[np.ndarray, np.ndarray]:
     return lin.A[:RIGID_STATES, :RIGID_STATES], lin.B[:RIGID_STATES, 0]
 
 
-def _propagate(A: np.ndarray, B: np.ndarray, x: np.ndarray, u: float, h: float) -> np.ndarray:
+@numba.njit(cache=True)
+def _zoh(A: np.ndarray, B: np.ndarray, h: float, E: np.ndarray, g: np.ndarray) -> None:
+    """E = exp(A h), g = int_0^h exp(A s) B ds, by the exponential of the augmented 4 x 4
+    matrix [[A h, B h], [0, 0]]: scaling and squaring of a 14-term Taylor series (the
+    matrix is scaled to norm <= 1/2, where the series' error is below 1e-16). Compiled, as
+    the scheduled controller solves a move inside one 3 ms tick (scipy's expm with the
+    least-squares loop took 20-50 ms)."""
     M = np.zeros((4, 4))
-    M[:3, :3], M[:3, 3] = A * h, B * h
-    E = scipy.linalg.expm(M)
-    return E[:3, :3] @ x + E[:3, 3] * u
+    M[:3, :3] = A * h
+    M[:3, 3] = B * h
+    norm = np.abs(M).sum(axis=1).max()
+    squarings = 0
+    while norm > 0.5:
+        norm *= 0.5
+        squarings += 1
+    M *= 0.5**squarings
+    result = np.eye(4)
+    term = np.eye(4)
+    for k in range(1, 15):
+        term = term @ M / k
+        result += term
+    for _ in range(squarings):
+        result = result @ result
+    E[:, :] = result[:3, :3]
+    g[:] = result[:3, 3]
 
 
+@numba.njit(cache=True)
 def _end_state(A: np.ndarray, B: np.ndarray, durations: np.ndarray, u: float) -> np.ndarray:
+    """The rigid state after +u, -u, +u for the three `durations`, from rest."""
     x = np.zeros(3)
-    for h, sign in zip(durations, (1.0, -1.0, 1.0), strict=True):
-        x = _propagate(A, B, x, sign * u, h)
+    E = np.zeros((3, 3))
+    g = np.zeros(3)
+    sign = 1.0
+    for h in durations:
+        _zoh(A, B, abs(h), E, g)
+        x = E @ x + g * (sign * u)
+        sign = -sign
     return x
+
+
+@numba.njit(cache=True)
+def bang_bang_durations(
+    A: np.ndarray, B: np.ndarray, step_rad: float, current_a: float, guess: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """The three durations of the +/-/+ move of `step_rad` > 0 under |u| <= current_a, by
+    damped Newton iterations from `guess` (finite-difference Jacobian), and the largest
+    end-state error left."""
+    target = np.array([step_rad, 0.0, 0.0])
+    z = np.abs(guess.copy())
+    F = _end_state(A, B, z, current_a) - target
+    error = np.abs(F).max()
+    J = np.zeros((3, 3))
+    for _ in range(60):
+        if error <= RESIDUAL_TOL * 1e-3:
+            break
+        for j in range(3):
+            dz = z.copy()
+            d = 1e-7 * max(z[j], 1e-3)
+            dz[j] += d
+            J[:, j] = (_end_state(A, B, dz, current_a) - target - F) / d
+        if not np.all(np.isfinite(J)) or abs(np.linalg.det(J)) < 1e-300:
+            break  # a degenerate start (a step far beyond the model's range): no move
+        delta = np.linalg.solve(J, -F)
+        scale = 1.0
+        while scale > 1e-4:
+            trial = np.abs(z + scale * delta)
+            F_trial = _end_state(A, B, trial, current_a) - target
+            e_trial = np.abs(F_trial).max()
+            if e_trial < error:
+                z, F, error = trial, F_trial, e_trial
+                break
+            scale *= 0.5
+        else:
+            break
+    return z, error
+
+
+def first_guess(model: PayloadModel, step_rad: float, current_a: float) -> np.ndarray:
+    """Durations to start the solver from: accelerate, brake, push, each a share of the time
+    to coast the step at the rigid body's final speed b1 U / a3."""
+    coast = abs(step_rad) / (model.rigid.b1 * current_a / model.rigid.a3)
+    return np.array([0.45, 0.45, 0.1]) * max(coast, 0.1)
 
 
 def time_optimal_move(
@@ -82,19 +153,8 @@ def time_optimal_move(
         raise ValueError(f"current_limit_a must be positive and finite, got {current_limit_a!r}")
     model = model if isinstance(model, PayloadModel) else payload_model(model)
     A, B = rigid_state_space(model)
-    target = np.array([abs(step_rad), 0.0, 0.0])
-    # A first guess from the rigid body's final speed b1 U / a3: accelerate, brake, push.
-    coast = abs(step_rad) / (model.rigid.b1 * current_limit_a / model.rigid.a3)
-    guess = np.array([0.45, 0.45, 0.1]) * max(coast, 0.1)
-    solution = scipy.optimize.least_squares(
-        lambda z: _end_state(A, B, np.abs(z), current_limit_a) - target,
-        guess,
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
-    )
-    durations = np.abs(solution.x)
-    error = float(np.max(np.abs(solution.fun)))
+    guess = first_guess(model, step_rad, current_limit_a)
+    durations, error = bang_bang_durations(A, B, abs(step_rad), current_limit_a, guess)
     if error > RESIDUAL_TOL or np.any(durations <= 0.0):
         raise RuntimeError(f"no bang-bang move found (end-state error {error:.3g})")
     t1, t2, tf = np.cumsum(durations)

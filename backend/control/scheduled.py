@@ -1,0 +1,335 @@
+"""A payload-scheduled fast move: backlash take-up, payload estimate, a shaped near
+time-optimal current, tracking feedback, friction feed-forward and the conditional integral.
+
+Issue 12 asks for one configuration that moves the arm fast at every payload, where G_R's
+gain falls ninefold from 0 to 380 g (Eq 2-4 ... 2-9). Fixed feedback gains cannot be both
+fast at 380 g and stable at 0 g, so this controller schedules its move on a payload it
+estimates from its own signals. A reference step of at least `min_move_deg` starts a move:
+
+1. Take-up: `takeup_current_a` (below the 0.32 A breakaway, so the arm stays) in the move's
+   direction closes the gear gap before any large current flows, so the motor does not hit
+   the arm at full current (the rig's Figure 2-31 kick). It ends when the tachometer has
+   seen the motor move and stop against the flank, or after `takeup_s`.
+2. Estimate: the shaped step of `move_current_a` starts the move in open loop; over the
+   first `estimate_s` the measured speed is compared with each candidate payload's G_R
+   response to the same input (the thesis's four G_R, interpolated linearly in the mass,
+   every 5 g from 0 to 380 g), and the best fit is the payload estimate.
+3. Move: the bang-bang rest-to-rest move of G_R for that payload under `move_current_a`
+   (`backend.design.time_optimal`, solved in the tick) is shaped by a ZVD shaper on the
+   first mode (8 Hz: 7.5-8.5 Hz at every payload, inside ZVD's robust band) and applied as
+   feed-forward, plus the Coulomb and viscous friction of Eq 2-19 at the planned speed,
+   plus PD feedback on the error from the planned rigid trajectory.
+4. Hold: PD on the target with the conditional integral (Sec 3.1), which removes the
+   friction's final error.
+
+The move's current is planned below the 5 A limit (`move_current_a`), leaving the rest for
+friction feed-forward and feedback. A step smaller than `min_move_deg` is regulated by the
+hold law alone. The linear form (`linear_system`) is the hold law: the feedback every
+payload's loop has around its target; the move's feed-forward is open loop and changes no
+pole.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numba
+import numpy as np
+
+from backend.control.base import ANGLE, REFERENCE, SPEED, Controller
+from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
+from backend.control.lti import channel_system, rigid_row
+from backend.design.shaping import design_shaper
+from backend.design.time_optimal import bang_bang_durations, first_guess, rigid_state_space
+from hardware.params import (
+    MOTOR_CURRENT_LIMIT_A,
+    PAYLOADS,
+    SAMPLE_PERIOD_S,
+    PayloadModel,
+    RigidBody,
+)
+
+MASS_STEP_G = 5
+SHAPED_MODE_HZ = 8.0
+SHAPED_MODE_DAMPING = 0.05
+MAX_MOVE_S = 8.0
+"""Longest planned move; a longer one (a huge step at a tiny current) is held instead."""
+MAX_STEP_RAD = 2.0 * math.pi
+HOLD, TAKEUP, ESTIMATE, MOVE = range(4)
+PHASES = ("hold", "takeup", "estimate", "move")
+
+
+@dataclass(frozen=True)
+class ScheduledGains:
+    """The move's currents and times, the feedback and the friction feed-forward."""
+
+    move_current_a: float = 4.0
+    takeup_current_a: float = 0.25
+    takeup_s: float = 0.2
+    estimate_s: float = 0.25
+    kp: float = 6.0
+    kd: float = 4.0
+    ki: float = 2.0
+    e_window_rad: float = 0.05
+    coulomb_a: float = 0.22
+    """Kinetic Coulomb friction fed forward while moving (Eq 2-19: 0.22 A); 0 switches off."""
+    viscous_a_per_rad_s: float = 0.1
+    min_move_deg: float = 5.0
+    hold_deadband_deg: float = 0.5
+    """Outside it the hold law adds hold_friction_a towards the target."""
+    hold_friction_a: float = 0.22
+    """Friction the hold law adds outside its dead band (the 0.22 A kinetic level: the 0.32 A
+    breakaway made the hold hunt at 150 and 380 g)."""
+
+    def __post_init__(self) -> None:
+        check_window(self.e_window_rad)
+        for name in ("move_current_a", "estimate_s", "min_move_deg"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"gain {name} must be positive, got {getattr(self, name)!r}")
+        for name in (
+            "takeup_current_a",
+            "takeup_s",
+            "coulomb_a",
+            "viscous_a_per_rad_s",
+            "hold_friction_a",
+            "hold_deadband_deg",
+        ):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"gain {name} must be >= 0, got {getattr(self, name)!r}")
+
+
+def interpolated_rigid(mass_g: float) -> RigidBody:
+    """G_R of a payload between the thesis's four, each coefficient linear in the mass."""
+    masses = sorted(PAYLOADS)
+    rigid = [PAYLOADS[m].rigid for m in masses]
+    b1, a2, a3 = (
+        np.interp(mass_g, masses, [getattr(r, k) for r in rigid]) for k in ("b1", "a2", "a3")
+    )
+    return RigidBody(float(b1), float(a2), float(a3), f"interpolated at {mass_g:g} g")
+
+
+@numba.njit(cache=True)
+def _shaped_move(t1, t2, tf, current_a, dt, taps, Ad, Bd, raw, ff, ref) -> int:
+    """Fill ff with the bang-bang (+ until t1, - until t2, + until tf), averaged over each
+    tick (ZOH) and shaped by `taps`, and ref with its rigid trajectory (theta, omega, alpha)
+    on the discrete model (Ad, Bd); returns the move's length in ticks. Compiled: it runs in
+    the tick that plans the move (the same loops in Python took about 3 ms)."""
+    n_raw = math.ceil(tf / dt)
+    for k in range(n_raw + 1):
+        a, b = k * dt, (k + 1) * dt
+        plus = max(0.0, min(b, t1) - a) + max(0.0, min(b, tf) - max(a, t2))
+        minus = max(0.0, min(b, t2) - max(a, t1))
+        raw[k] = current_a * (plus - minus) / dt
+    n = n_raw + len(taps)
+    for k in range(n):
+        total = 0.0
+        for i in range(len(taps)):
+            if 0 <= k - i <= n_raw:
+                total += taps[i] * raw[k - i]
+        ff[k] = total
+    x0 = x1 = x2 = 0.0
+    for k in range(n):
+        ref[k, 0], ref[k, 1], ref[k, 2] = x0, x1, x2
+        u = ff[k]
+        y0 = Ad[0, 0] * x0 + Ad[0, 1] * x1 + Ad[0, 2] * x2 + Bd[0] * u
+        y1 = Ad[1, 0] * x0 + Ad[1, 1] * x1 + Ad[1, 2] * x2 + Bd[1] * u
+        y2 = Ad[2, 0] * x0 + Ad[2, 1] * x1 + Ad[2, 2] * x2 + Bd[2] * u
+        x0, x1, x2 = y0, y1, y2
+    return n
+
+
+def _model_of(rigid: RigidBody) -> PayloadModel:
+    return PayloadModel(-1, rigid, (), ())
+
+
+class Scheduled(Controller):
+    """The scheduled fast move; `payload_estimate_g` is the last move's estimate."""
+
+    name = "scheduled"
+    term_names = ("feedforward", "friction", "p", "d", "i", "payload_g", "phase")
+
+    def __init__(
+        self,
+        gains: ScheduledGains = ScheduledGains(),
+        dt: float = SAMPLE_PERIOD_S,
+        current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
+    ) -> None:
+        self._integral = ConditionalIntegral(dt)
+        self.shaper = design_shaper(
+            "zvd", [(2 * math.pi * SHAPED_MODE_HZ, SHAPED_MODE_DAMPING)], dt
+        )
+        self._taps = self.shaper.taps()
+        self._masses = np.arange(0, max(PAYLOADS) + 1, MASS_STEP_G, dtype=float)
+        self._candidates = [_model_of(interpolated_rigid(m)) for m in self._masses]
+        self._zoh = [self._discrete(model, dt) for model in self._candidates]
+        n_max = round(MAX_MOVE_S / dt) + len(self._taps)
+        self._ff = np.zeros(n_max)
+        self._ref = np.zeros((n_max, 3))
+        self._raw = np.zeros(n_max)
+        self._omega = np.zeros(0)
+        self._responses = np.zeros((0, 0))
+        super().__init__(gains, dt, current_limit_a)
+
+    @staticmethod
+    def _discrete(model: PayloadModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        A, B = rigid_state_space(model)
+        sysd = control.c2d(control.ss(A, B[:, None], np.eye(3), np.zeros((3, 1))), dt)
+        return np.asarray(sysd.A), np.asarray(sysd.B)[:, 0]
+
+    def set_gains(self, gains: ScheduledGains) -> None:
+        super().set_gains(gains)
+        n_est = max(1, round(gains.estimate_s / self.dt))
+        if n_est != len(self._omega):
+            # Each candidate's speed under the shaped unit step, over the estimate window.
+            step = np.cumsum(self._taps)
+            u = np.ones(n_est)
+            u[: min(n_est, len(step))] = step[:n_est]
+            responses = np.zeros((len(self._masses), n_est))
+            for j, (Ad, Bd) in enumerate(self._zoh):
+                x = np.zeros(3)
+                for k in range(n_est):
+                    responses[j, k] = x[1]
+                    x = Ad @ x + Bd * u[k]
+            self._responses = responses
+            self._omega = np.zeros(n_est)
+            self._shaped_step = u
+
+    def reset(self) -> None:
+        super().reset()
+        self._integral.reset()
+        self.phase = HOLD
+        self.target = math.nan
+        self.payload_estimate_g = math.nan
+        self._k = 0
+        self._n_move = 0
+        self._direction = 1.0
+        self._start = 0.0
+        self._speed_seen = 0.0
+
+    def _begin_move(self, r: float, theta: float) -> None:
+        self.target = r
+        self._direction = 1.0 if r >= theta else -1.0
+        self._start = theta
+        self._k = 0
+        self._speed_seen = 0.0
+        self.phase = TAKEUP if self._gains.takeup_s > 0.0 else ESTIMATE
+
+    def _plan(self) -> None:
+        """Estimate the payload from the window's speeds, then plan the whole move."""
+        g = self._gains
+        measured = (self._omega - self._omega[0]) * self._direction  # the speed gained
+        costs = ((measured[None, :] - g.move_current_a * self._responses) ** 2).sum(axis=1)
+        j = int(np.argmin(costs))
+        self.payload_estimate_g = float(self._masses[j])
+        model = self._candidates[j]
+        A, B = rigid_state_space(model)
+        step = abs(self.target - self._start)
+        if not (math.isfinite(self.payload_estimate_g) and step <= MAX_STEP_RAD):
+            self._n_move = 0  # a reading no arm gives: the hold law takes over
+            return
+        guess = first_guess(model, step, g.move_current_a)
+        durations, error = bang_bang_durations(A, B, step, g.move_current_a, guess)
+        t1, t2, tf = np.cumsum(durations)
+        if error > 1e-6 or t1 < g.estimate_s or tf > MAX_MOVE_S:
+            self._n_move = 0  # no clean plan: the hold law takes over
+            return
+        self._n_move = _shaped_move(
+            t1,
+            t2,
+            tf,
+            g.move_current_a,
+            self.dt,
+            self._taps,
+            *self._zoh[j],
+            self._raw,
+            self._ff,
+            self._ref,
+        )
+
+    def _hold(self, sample: np.ndarray) -> float:
+        g = self._gains
+        e = self.target - sample[ANGLE]
+        p = g.kp * e
+        d = -g.kd * sample[SPEED]
+        friction = 0.0
+        if abs(e) > math.radians(g.hold_deadband_deg):
+            friction = math.copysign(g.hold_friction_a, e)  # break the arm away towards the target
+        i = self._integral.update(
+            e, g.ki, g.e_window_rad, False, p + d + friction, self.current_limit_a
+        )
+        self.terms[1], self.terms[2], self.terms[3], self.terms[4] = friction, p, d, i
+        return friction + p + d + i
+
+    def _step(self, sample: np.ndarray) -> float:
+        g = self._gains
+        r, theta, omega = sample[REFERENCE], sample[ANGLE], sample[SPEED]
+        self.terms[:5] = 0.0
+        if r != self.target:  # a new reference, or the first sample (target NaN)
+            if abs(r - theta) >= math.radians(g.min_move_deg):
+                self._begin_move(r, theta)
+            else:
+                self.target, self.phase = r, HOLD
+        if self.phase == TAKEUP:
+            u = self._takeup(omega)
+        elif self.phase == ESTIMATE:
+            u = self._estimate(omega)
+        elif self.phase == MOVE:
+            u = self._move(theta, omega)
+        else:
+            u = self._hold(sample)
+        self.terms[5] = self.payload_estimate_g
+        self.terms[6] = self.phase
+        return self.saturate(u)
+
+    def _takeup(self, omega: float) -> float:
+        g = self._gains
+        speed = omega * self._direction
+        self._speed_seen = max(self._speed_seen, speed)
+        self._k += 1
+        elapsed = self._k * self.dt
+        hit_flank = self._speed_seen > 0.2 and speed < 0.5 * self._speed_seen
+        on_flank = elapsed >= 0.03 and self._speed_seen < 0.05
+        if hit_flank or on_flank or elapsed >= g.takeup_s:
+            self.phase, self._k = ESTIMATE, 0
+        return self._direction * g.takeup_current_a
+
+    def _estimate(self, omega: float) -> float:
+        k = self._k
+        self._omega[k] = omega
+        self._k += 1
+        if self._k == len(self._omega):
+            self._plan()
+            self.phase = MOVE if self._n_move > 0 else HOLD
+        g = self._gains
+        friction = self._direction * g.coulomb_a + g.viscous_a_per_rad_s * omega
+        self.terms[0], self.terms[1] = (
+            self._direction * g.move_current_a * self._shaped_step[k],
+            friction,
+        )
+        return self.terms[0] + friction
+
+    def _move(self, theta: float, omega: float) -> float:
+        g = self._gains
+        ref = self._ref[self._k]
+        theta_ref = self._start + self._direction * ref[0]
+        omega_ref = self._direction * ref[1]
+        ff = self._direction * self._ff[self._k]
+        friction = 0.0
+        if abs(omega_ref) > 0.01:
+            friction = math.copysign(g.coulomb_a, omega_ref) + g.viscous_a_per_rad_s * omega_ref
+        p = g.kp * (theta_ref - theta)
+        d = g.kd * (omega_ref - omega)
+        self.terms[0], self.terms[1], self.terms[2], self.terms[3] = ff, friction, p, d
+        self._k += 1
+        if self._k >= self._n_move:
+            self.phase = HOLD
+        return ff + friction + p + d
+
+    def linear_system(self) -> control.StateSpace:
+        """The hold law: PD on the target plus the conditional integral inside its window."""
+        g = self._gains
+        return channel_system(
+            self.dt, rigid_row(g.kp, g.kd), integrator_paths(g.ki, g.e_window_rad, self.dt)
+        )
