@@ -9,7 +9,10 @@ observer (lqr: "model", the default, the states propagated by the design model f
 applied current and corrected by the measured outputs as on the rig (Sec 4.1);
 "difference", backward differences; or "kalman", the steady-state Kalman observer);
 prefilter (any: the sample channels - angle, speed, base_strain, second_strain - that
-pass the Eq 3-2 noise pre-filter before the controller sees them).
+pass the Eq 3-2 noise pre-filter before the controller sees them); shaper (any: None or
+"none", no shaper, or "zv", "zvd", "ei", the input shaper of backend.design.shaping on the
+reference, outermost) and shaper_payload (any, with a shaper: the thesis payload [g] whose
+model's modes are shaped; default the `model` given, else 0 g).
 Missing keys take the thesis values.
 A key that does not apply, or a bad value, raises ValueError naming the gain.
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from functools import lru_cache
 from typing import Any
 
 from backend.control.base import Controller
@@ -27,8 +31,17 @@ from backend.control.lqr import LQR, N_STATES, OBSERVERS
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
+from backend.control.shaped import Shaped
 from backend.control.vssmc import VSSMC, VSSMCGains
-from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
+from backend.design.shaping import KINDS as SHAPER_KINDS
+from backend.design.shaping import Shaper, shaper_for_model
+from hardware.params import (
+    MOTOR_CURRENT_LIMIT_A,
+    PAYLOADS,
+    SAMPLE_PERIOD_S,
+    PayloadModel,
+    payload_model,
+)
 
 CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
 DITHER_KEYS = ("dither_a", "dither_hz")
@@ -38,6 +51,13 @@ LQR_TUNING = ("K", "ki", "e_window_rad")
 """The LQR's gains that are not its design: set on a designed LQR without a new one."""
 CHOICE_GAINS = {"lqr": {"observer": OBSERVERS}}
 """Gains that are one of a few names (not sliders): the names, per controller."""
+NO_SHAPER = "none"
+SHAPER_CHOICES = (NO_SHAPER, *SHAPER_KINDS)
+"""The `shaper` gain's names (None means "none" too)."""
+SHAPER_KEYS = ("shaper", "shaper_payload")
+"""Gains every controller takes: the reference shaper in front of it."""
+COMMON_CHOICE_GAINS = {"shaper": SHAPER_CHOICES}
+"""Choice gains of every controller (beside its own `CHOICE_GAINS`)."""
 _KEYS = {
     "pd": ("kp", "kd"),
     "pid": ("kp", "kd", "ki", "e_window_rad"),
@@ -74,6 +94,53 @@ def check_choice_gain(name: str, key: str, value: Any) -> None:
         raise ValueError(f"gain {key} must be one of {', '.join(names)}, got {value!r}")
 
 
+def choice_gains(name: str) -> dict[str, tuple[str, ...]]:
+    """Every choice gain of a controller with its names (the first the default)."""
+    return {**CHOICE_GAINS.get(name, {}), **COMMON_CHOICE_GAINS}
+
+
+def check_shaper_gain(key: str, value: Any) -> None:
+    """ValueError naming `shaper` or `shaper_payload` when its value is not valid."""
+    if key == "shaper":
+        if value is not None and value not in SHAPER_CHOICES:
+            raise ValueError(
+                f"gain shaper must be one of {', '.join(SHAPER_CHOICES)} (or null), got {value!r}"
+            )
+    elif key == "shaper_payload":
+        if isinstance(value, bool) or value not in PAYLOADS:
+            known = ", ".join(str(p) for p in PAYLOADS)
+            raise ValueError(
+                f"gain shaper_payload must be a thesis payload in g ({known}), got {value!r}"
+            )
+    else:
+        raise ValueError(f"gain {key} is not a shaper gain")
+
+
+@lru_cache(maxsize=64)
+def _designed_shaper(kind: str, model: PayloadModel, dt: float) -> Shaper:
+    return shaper_for_model(kind, model, dt)
+
+
+def _shaped(
+    controller: Controller, values: dict[str, Any], model: PayloadModel | None
+) -> Controller:
+    """`controller` behind the shaper the gains ask for (`values` has only shaper keys)."""
+    for key, value in values.items():
+        check_shaper_gain(key, value)
+    kind = values.get("shaper")
+    if kind is None or kind == NO_SHAPER:
+        return controller
+    if values.get("shaper_payload") is not None:
+        model = payload_model(values["shaper_payload"])
+    elif model is None:
+        model = payload_model(0)
+    try:
+        shaper = _designed_shaper(kind, model, controller.dt)
+    except ValueError as exc:
+        raise ValueError(f"gain shaper: {exc}") from None
+    return Shaped(controller, shaper, kind, model.payload_g)
+
+
 def _checked(name: str, values: dict[str, Any]) -> dict[str, Any]:
     allowed = gain_names(name)
     vector = VECTOR_GAINS.get(name, {})
@@ -104,9 +171,11 @@ def build_controller(
     dt: float = SAMPLE_PERIOD_S,
     current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
 ) -> Controller:
-    """The controller `name` with `gains`; `model` is the LQR's design model (0 g default)."""
+    """The controller `name` with `gains`; `model` is the LQR's design model and the
+    shaper's (0 g default)."""
     values = dict(gains or {})
     prefilter = values.pop("prefilter", None)
+    shaping = {k: values.pop(k) for k in SHAPER_KEYS if k in values}
     values = _checked(name, values)
     dither = {k[len("dither_") :]: values.pop(k) for k in DITHER_KEYS if k in values}
     limits = {"dt": dt, "current_limit_a": current_limit_a}
@@ -139,4 +208,4 @@ def build_controller(
         if not isinstance(prefilter, list | tuple):
             raise ValueError(f"gain prefilter must be a list of channel names, got {prefilter!r}")
         controller = Prefiltered(controller, tuple(prefilter))
-    return controller
+    return _shaped(controller, shaping, model)
