@@ -237,8 +237,9 @@ def test_controller_put_and_patch_apply_live(client):
     catalogue = {name: c["gains"] for name, c in entries.items()}
     assert set(catalogue) == {"pd", "pid", "pidp", "lqr", "vssmc"}
     assert catalogue["pd"]["kp"] == {"default": 2.9, "min": 0.0, "max": 20.0}
-    assert entries["lqr"]["choices"] == {"observer": ["model", "difference", "kalman"]}
-    assert entries["pd"]["choices"] == {}
+    shaper = {"shaper": ["none", "zv", "zvd", "ei"]}  # every controller's (issue 12)
+    assert entries["lqr"]["choices"] == {"observer": ["model", "difference", "kalman"], **shaper}
+    assert entries["pd"]["choices"] == shaper
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
 
 

@@ -12,10 +12,13 @@ from backend.control.filters import LPF_HZ
 from backend.control.registry import (
     CHOICE_GAINS,
     CONTROLLERS,
+    SHAPER_KEYS,
     VECTOR_GAINS,
     build_controller,
     check_choice_gain,
+    check_shaper_gain,
     check_vector_gain,
+    choice_gains,
     gain_names,
 )
 
@@ -55,7 +58,8 @@ def full_gains(controller_type: str, gains: dict[str, Any], field_prefix: str = 
 
 def catalogue() -> list[dict[str, Any]]:
     """For each controller: its gains with default, min and max (the dashboard's sliders),
-    and its `choices` (gains that are one of a few names, the first the default)."""
+    and its `choices` (gains that are one of a few names, the first the default: its own
+    and every controller's reference `shaper`)."""
     return [
         {
             "type": name,
@@ -63,7 +67,7 @@ def catalogue() -> list[dict[str, Any]]:
                 key: {"default": value, "min": GAIN_RANGES[key][0], "max": GAIN_RANGES[key][1]}
                 for key, value in default_gains(name).items()
             },
-            "choices": {key: list(names) for key, names in CHOICE_GAINS.get(name, {}).items()},
+            "choices": {key: list(names) for key, names in choice_gains(name).items()},
         }
         for name in CONTROLLERS
     ]
@@ -82,10 +86,12 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
     choices = CHOICE_GAINS.get(controller_type, {})
     for key, value in gains.items():
         field = f"{field_prefix}{key}"
-        # lqr's K (nine finite numbers) and observer (a name): no range
+        # lqr's K (nine finite numbers) and observer (a name), any's shaper keys: no range
         check = (
             check_vector_gain if key in vector else check_choice_gain if key in choices else None
         )
+        if key in SHAPER_KEYS:
+            check = _check_shaper
         if check is not None:
             try:
                 check(controller_type, key, value)
@@ -96,7 +102,7 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
             raise InvalidInput(
                 field,
                 f"does not apply to {controller_type} (its gains:"
-                f" {', '.join((*allowed, *vector, *choices))})",
+                f" {', '.join((*allowed, *vector, *choices, *SHAPER_KEYS))})",
             )
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InvalidInput(field, f"must be a number, got {value!r}")
@@ -107,3 +113,7 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
         build_controller(controller_type, gains)
     except ValueError as exc:
         raise InvalidInput(f"{field_prefix.rstrip('.') or 'gains'}", str(exc)) from None
+
+
+def _check_shaper(controller_type: str, key: str, value: Any) -> None:
+    check_shaper_gain(key, value)

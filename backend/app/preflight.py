@@ -122,12 +122,22 @@ def _built(
         return build_controller(controller_type, gains, model=design_model, **timing)
     tuned = {k: gains[k] for k in LQR_TUNING if k in gains}
     structure = {k: v for k, v in gains.items() if k not in (*LQR_TUNING, *DITHER_KEYS)}
-    built = copy.copy(_lqr_design(json.dumps(structure, sort_keys=True), design_model, dt))
+    built = _copied(_lqr_design(json.dumps(structure, sort_keys=True), design_model, dt))
     if tuned:
         if "K" in tuned:
             tuned["K"] = tuple(tuned["K"])
         built.set_gains(replace(built.gains, **tuned))
     return built
+
+
+def _copied(controller: Controller) -> Controller:
+    """A copy of the controller and of each layer inside it (a shaper's, pre-filter's
+    `inner`): new gains on the copy leave the cached design's as they are."""
+    top = layer = copy.copy(controller)
+    while getattr(layer, "inner", None) is not None:
+        layer.inner = copy.copy(layer.inner)
+        layer = layer.inner
+    return top
 
 
 @lru_cache(maxsize=16)

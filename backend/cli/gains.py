@@ -9,8 +9,8 @@ import re
 from backend.cli.args import finite_float, non_negative_float, positive_float
 from backend.control.base import SAMPLE_FIELDS, Controller
 from backend.control.lqr import OBSERVERS
-from backend.control.registry import build_controller
-from hardware.params import PayloadModel
+from backend.control.registry import SHAPER_CHOICES, build_controller
+from hardware.params import PAYLOADS, PayloadModel
 
 GAIN_FLAGS = (
     ("kp", finite_float, "P gain [A/rad]"),
@@ -58,6 +58,21 @@ def add_gain_arguments(p: argparse.ArgumentParser, controllers: tuple[str, ...])
         metavar="CHANNELS",
         help="Eq 3-2 noise pre-filter on these channels, e.g. angle,speed",
     )
+    p.add_argument(
+        "--shaper",
+        choices=SHAPER_CHOICES,
+        default=None,
+        help="input shaper on the reference, designed on the 3 ms grid for the modes of"
+        " --shaper-payload's thesis model (default none)",
+    )
+    p.add_argument(
+        "--shaper-payload",
+        dest="shaper_payload",
+        type=int,
+        choices=tuple(PAYLOADS),
+        default=None,
+        help="the thesis payload [g] whose modes the shaper cancels (default --payload)",
+    )
 
 
 def gains_from_args(args: argparse.Namespace) -> dict[str, float | None]:
@@ -67,6 +82,12 @@ def gains_from_args(args: argparse.Namespace) -> dict[str, float | None]:
         gains["prefilter"] = list(args.prefilter)
     if args.observer is not None:
         gains["observer"] = args.observer
+    if args.shaper is not None:
+        gains["shaper"] = args.shaper
+    if args.shaper_payload is not None:
+        if args.shaper in (None, "none"):
+            raise ValueError("--shaper-payload needs --shaper zv, zvd or ei")
+        gains["shaper_payload"] = args.shaper_payload
     if args.no_lpf:
         if "lpf_hz" in gains:
             raise ValueError("--no-lpf and --lpf-hz exclude each other")

@@ -79,7 +79,10 @@ def report(args: argparse.Namespace, controller: Controller, record: RunRecord) 
 def run(args: argparse.Namespace) -> int:
     config = worker_config(args)
     controller = controller_from_args(args, payload_model(args.payload))  # bad gain: its flag
-    select = SelectController(args.controller, gains_from_args(args))
+    gains = gains_from_args(args)
+    if gains.get("shaper", "none") != "none":  # shaped on --payload's modes, as simulate
+        gains.setdefault("shaper_payload", args.payload)
+    select = SelectController(args.controller, gains)
     worker = HardwareWorker(config)
     try:
         worker.start()

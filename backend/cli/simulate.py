@@ -16,6 +16,7 @@ from backend.control.base import Controller
 from backend.control.dither import Dithered
 from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS
+from backend.control.shaped import Shaped
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, SimulationResult, simulate
 from hardware.params import GEAR_MODELS, PAYLOADS, payload_model
@@ -107,7 +108,11 @@ def write_csv(target: str | TextIO, table: np.ndarray) -> None:
 
 
 def gains_of(controller: Controller) -> dict:
-    """The gain set as JSON-ready values, with a wrapper's dither or pre-filter channels."""
+    """The gain set as JSON-ready values, with a wrapper's dither, pre-filter channels or
+    reference shaper (its kind and the payload whose modes it shapes)."""
+    if isinstance(controller, Shaped):
+        shaper = {"shaper": controller.kind, "shaper_payload": controller.payload_g}
+        return {**gains_of(controller.inner), **shaper}
     if isinstance(controller, Dithered):
         return {**gains_of(controller.inner), "dither": vars(controller.gains)}
     if isinstance(controller, Prefiltered):

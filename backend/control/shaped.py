@@ -3,8 +3,14 @@
 `Shaped` passes the reference channel of each sample through the shaper's taps (an FIR
 filter on the sample grid, backend.design.shaping) before `inner` sees it; the measured
 channels go through untouched. The history of references is a preallocated ring: a step
-allocates nothing. After a reset the first step fills the ring with that step's reference,
-so a run that starts at r0 != 0 sees a constant r0, not a ramp from 0.
+allocates nothing.
+
+After a reset the first step fills the ring with that step's measured ANGLE, as if the
+reference had been where the arm is: a controller built (or rebuilt: a shaper switched on)
+while the arm holds at r0 != 0 sees r0 throughout, not a shaped ramp from 0, and a step
+whose first sample already asks for the new angle (a run's step reference, `flexlab
+simulate`) is still shaped from where the arm starts. (Filling with the first reference
+instead would leave such a step unshaped: the ring would hold its final value.)
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import control
 import numba
 import numpy as np
 
-from backend.control.base import REFERENCE, SAMPLE_FIELDS, Controller
+from backend.control.base import ANGLE, REFERENCE, SAMPLE_FIELDS, Controller
 from backend.design.shaping import Shaper
 
 
@@ -74,7 +80,7 @@ class Shaped(Controller):
         history = self._history
         r = sample[REFERENCE]
         if self._fresh:
-            history[:] = r
+            history[:] = sample[ANGLE]
             self._fresh = False
         newest = self._newest + 1
         if newest == history.shape[0]:

@@ -23,7 +23,15 @@ from hardware.params import PayloadModel
 MAX_EXPERIMENT_TICKS = 2_400_000
 """Longest experiment: two hours at 3 ms."""
 
-STRUCTURAL_GAINS = ("lpf_hz", "observer", "dither_a", "dither_hz", "prefilter")
+STRUCTURAL_GAINS = (
+    "lpf_hz",
+    "observer",
+    "dither_a",
+    "dither_hz",
+    "prefilter",
+    "shaper",
+    "shaper_payload",
+)
 """Gains that change a controller's structure: changing one rebuilds the controller."""
 
 
