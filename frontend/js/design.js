@@ -207,9 +207,10 @@ function showGainFields(type, values = {}) {
     label.append(input);
     return label;
   });
-  // Gains that are one of a few names (the LQR's observer), the first the default.
+  // Gains that are one of a few names (the LQR's observer), the first the default. Not the
+  // reference shaper: it is outside the loop, no margin depends on it.
   for (const [name, names] of Object.entries(entry.choices ?? {})) {
-    fields.push(choiceField(name, names, values[name]));
+    if (name !== "shaper") fields.push(choiceField(name, names, values[name]));
   }
   byId("margins-gains").replaceChildren(...fields);
   marginsK = Array.isArray(values.K) ? values.K : null;

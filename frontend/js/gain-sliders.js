@@ -6,21 +6,24 @@
 const SLIDER_STEPS = 500;
 
 /** A labelled select for a gain that is one of a few `names` (GET /api/controllers'
- *  `choices`, the first the default), showing `value` (missing: the default). */
-export function choiceField(name, names, value) {
+ *  `choices`, the first the default), showing `value` (missing: the default); `title` and
+ *  `text` (a name's shown text) default to the names themselves. */
+export function choiceField(name, names, value, { title = name, text = (n) => n } = {}) {
   const label = document.createElement("label");
   label.className = "field";
-  label.textContent = name;
+  label.textContent = title;
   const select = document.createElement("select");
   select.dataset.gain = name;
-  fillChoices(select, names, value);
+  fillChoices(select, names, value, text);
   label.append(select);
   return label;
 }
 
 /** `select` offers `names` (the first marked the default) and shows `value` or the default. */
-export function fillChoices(select, names, value) {
-  select.replaceChildren(...names.map((n, i) => new Option(i === 0 ? `${n} (default)` : n, n)));
+export function fillChoices(select, names, value, text = (n) => n) {
+  select.replaceChildren(
+    ...names.map((n, i) => new Option(i === 0 ? `${text(n)} (default)` : text(n), n)),
+  );
   select.value = names.includes(value) ? value : names[0];
 }
 

@@ -268,11 +268,19 @@ function showController(controller) {
   showLqrGain(controller);
 }
 
-/** The gains that are one of a few names (the LQR's observer): a select each, the first
- *  name the default; a change is sent like a slider's. */
+/** How a choice gain is shown: the reference shaper (every controller's) first, its kinds
+ *  as the literature writes them. */
+const CHOICE_LOOK = {
+  shaper: { title: "Reference shaper", text: (n) => (n === "none" ? n : n.toUpperCase()) },
+};
+
+/** The gains that are one of a few names (the reference shaper, the LQR's observer): a
+ *  select each, the first name the default; a change is sent like a slider's. */
 function buildChoices(choices, gains) {
-  const fields = Object.entries(choices).map(([name, names]) => {
-    const field = choiceField(name, names, gains?.[name]);
+  const entries = Object.entries(choices);
+  entries.sort(([a], [b]) => Number(b in CHOICE_LOOK) - Number(a in CHOICE_LOOK));
+  const fields = entries.map(([name, names]) => {
+    const field = choiceField(name, names, gains?.[name], CHOICE_LOOK[name]);
     const select = field.querySelector("select");
     select.addEventListener("change", () => changeGain(name, select.value));
     return field;

@@ -75,13 +75,22 @@ export function formatStartAngle(run) {
   return angle === null || angle === undefined ? "—" : `${angle.toFixed(1)}°`;
 }
 
-/** The gains in short; the dither's gains only when it is on (dither_a > 0). */
+/** The gains in short; the dither's gains only when it is on (dither_a > 0), the reference
+ *  shaper's only when there is one (shaper "zv", "zvd" or "ei"; names as they are). */
 export function formatGains(gains) {
   const ditherOff = !(gains?.dither_a > 0);
+  const shaperOff = !gains?.shaper || gains.shaper === "none";
   return Object.entries(gains ?? {})
     .filter(([name]) => !(ditherOff && name.startsWith("dither_")))
-    .map(([name, value]) => `${name} ${formatNumber(value)}`)
+    .filter(([name]) => !(shaperOff && name.startsWith("shaper")))
+    .map(([name, value]) => `${name} ${formatGain(value)}`)
     .join(", ");
+}
+
+function formatGain(value) {
+  if (typeof value === "string") return value;
+  if (Array.isArray(value)) return `[${value.map((v) => formatNumber(v)).join(" ")}]`;
+  return formatNumber(value);
 }
 
 export function runTitle(run) {

@@ -546,3 +546,34 @@ def test_the_verdict_follows_gains_changed_by_a_script(server: Server, operator:
     assert status == 200, body
     expect(page.locator(".gain[data-gain=kd] input[type=number]")).to_have_value("0.05")
     expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
+
+
+# -- issue 12 §2: the reference shaper -----------------------------------------------------
+
+
+def test_the_reference_shaper_is_chosen_before_the_gains_and_kept_by_the_run(
+    server: Server, operator: Page
+) -> None:
+    """The "Reference shaper" select (none / ZV / ZVD / EI), first of the controller's
+    choices, applies like the other choice gains; a run started then stores it in its gains,
+    and the runs page shows it there."""
+    page = operator
+    shaper = page.locator("#choices select[data-gain=shaper]")
+    assert shaper.locator("option").all_inner_texts() == ["none (default)", "ZV", "ZVD", "EI"]
+    expect(page.locator("#choices label").first).to_contain_text("Reference shaper")
+    shaper.select_option("zvd")
+    server.wait_for("/api/status", lambda s: s["controller"]["gains"].get("shaper") == "zvd")
+    expect(page.locator("#preflight")).to_have_attribute("data-verdict", "stable")
+    label = "shaped zvd"
+    set_run_fields(page, label, amplitude="20", duration="1")
+    page.uncheck("#home-first")
+    page.click("#run-start")
+    run = wait_for_run_end(server, newest_run(server, label)["id"])
+    assert run["gains"]["shaper"] == "zvd" and run["gains"]["kp"] == pytest.approx(2.9)
+    expect(shaper).to_have_value("zvd")
+    screenshot(page, "live-reference-shaper")
+    server.wait_for("/api/status", lambda s: s["active_run"] is None and not s.get("holding"))
+    page.goto(server.url + "/runs.html")
+    row = page.locator(f"tr[data-run-id='{run['id']}']")
+    expect(row).to_contain_text("shaper zvd")
+    screenshot(page, "runs-reference-shaper")
