@@ -45,7 +45,7 @@ def test_the_shaper_is_a_choice_of_every_controller_live_and_in_runs(client):
     ):
         bad = client.patch("/api/controller/gains", json=body, headers=AUTH)
         assert bad.status_code == 422 and bad.json()["field"] == field, bad.text
-        assert field in bad.json()["detail"] or "must be" in bad.json()["detail"]
+        assert f"gain {field} must be" in bad.json()["detail"]
     assert client.get("/api/controller").json()["gains"]["shaper"] == "ei"
     off = client.patch("/api/controller/gains", json={"shaper": "none"}, headers=AUTH)
     assert off.status_code == 200 and off.json()["gains"]["shaper"] == "none"

@@ -146,6 +146,19 @@ def test_bad_shaper_gains_are_named(gains, message):
         build_controller("pd", gains)
 
 
+def test_the_cli_shaper_flags_name_their_errors(capsys):
+    """--shaper-payload alone, or naming a payload that is not the thesis's, is refused."""
+    base = ["simulate", "--duration", "0.03", "--no-noise", "--json"]
+    assert main([*base, "--shaper-payload", "380"]) != 0
+    assert "--shaper-payload needs --shaper zv, zvd or ei" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*base, "--shaper", "zv", "--shaper-payload", "100"])
+    assert "invalid choice: 100" in capsys.readouterr().err
+    assert main([*base, "--shaper", "ei", "--shaper-payload", "380"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["gains"]["shaper"] == "ei" and report["gains"]["shaper_payload"] == 380
+
+
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
     """`flexlab simulate` at 0 g, PD 2.9/1.4, 100 deg, 3 s, no noise: full nonlinear model,
@@ -175,7 +188,7 @@ def vibration_rms(signals: np.ndarray, start_s: float) -> float:
     return float(np.sqrt(np.mean(vibration[window] ** 2)))
 
 
-def test_simulate_with_the_zvd_shaper_halves_the_second_strain_of_the_move(simulated):
+def test_simulate_with_the_zvd_shaper_cuts_the_second_strain_of_the_move(simulated):
     """Issue 12 §2 on the full 0 g model (Eq 2-24, friction, 3 deg backlash), PD 2.9/1.4,
     100 deg. `--shaper zvd` reports its shaper in the gains and cuts the second strain's
     peak from 6.0 to 3.7 V (< 0.7x) and its vibration from 0.4 s on from 0.181 to 0.162 V

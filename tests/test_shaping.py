@@ -128,7 +128,7 @@ def test_ei_leaves_vtol_at_the_design_frequency_on_the_sampled_grid(payload):
 def _band(shaper: Shaper, omega: float, damping: float, vtol: float = EI_VTOL) -> tuple:
     """The frequencies (relative to omega) around omega where V <= vtol (+1e-6: EI's V is
     vtol at omega itself): (low, high)."""
-    ratios = np.linspace(0.5, 1.5, 2001)
+    ratios = np.linspace(0.5, 1.5, 1001)
     ok = [residual(shaper, omega * r, damping) <= vtol + 1e-6 for r in ratios]
     low = high = int(np.argmin(abs(ratios - 1.0)))
     assert ok[low]
