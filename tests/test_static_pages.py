@@ -10,7 +10,15 @@ from fastapi.testclient import TestClient
 from backend.app.main import FRONTEND_DIR, create_app
 from backend.app.settings import Settings
 
-PAGES = ["runs", "compare", "identification", "payloads", "design", "identification-result"]
+PAGES = [
+    "runs",
+    "compare",
+    "identification",
+    "payloads",
+    "design",
+    "identification-result",
+    "benchmark",
+]
 
 
 @pytest.fixture(scope="module")

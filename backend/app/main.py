@@ -28,6 +28,7 @@ from backend.app.jobs import Jobs
 from backend.app.lab import Lab
 from backend.app.live import LiveFanout
 from backend.app.routes import (
+    benchmark,  # issue 12: POST /api/benchmark
     controller,
     design,
     estop,
@@ -73,6 +74,7 @@ ROUTERS = (
     design,
     jobs,
     home,  # issue 10 (part runs)
+    benchmark,  # issue 12
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
@@ -151,6 +153,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
     install_error_handlers(app)
+    app.state.benchmarks = benchmark.BenchmarkRecord()  # issue 12: the newest benchmark
     for module in ROUTERS:
         app.include_router(module.router)
     add_docs(app)

@@ -274,3 +274,28 @@ def loop_margins(
         ],
         "loop": bode(result.frequency_hz, response),
     }
+
+
+# -- benchmark (issue 12) -------------------------------------------------------------------
+
+
+def benchmark_part(
+    controller: str, payload_g: int, step_deg: float, seeds: int, duration_s: float
+) -> list[dict[str, Any]]:
+    """One benchmark row: `controller` (its registry defaults) on the payload's thesis model
+    for the step, once per noise seed (the step response kept: the page overlays it)."""
+    from backend.simulation.benchmark import benchmark_row
+
+    return [
+        benchmark_row(controller, payload_g, step_deg, seed, duration_s=duration_s, responses=True)
+        for seed in range(seeds)
+    ]
+
+
+def benchmark_combine(
+    parts: list[list[dict[str, Any]]], payloads: list[int], steps_deg: list[float]
+) -> dict[str, Any]:
+    """The rows (means over seeds) against the time-optimal limit, with the responses."""
+    from backend.simulation.benchmark import combine_rows
+
+    return combine_rows([row for part in parts for row in part], payloads, steps_deg)

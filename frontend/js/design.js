@@ -3,12 +3,13 @@
 // second-strain low-pass and their margins (Figures 3-26/3-27), and an LQR design whose K
 // is applied to the live controller in one click.
 
-import { control, get, post } from "./api.js";
+import { get, post } from "./api.js";
 import { choiceField, fillChoices } from "./gain-sliders.js";
 import { followEstop, mountHeader } from "./header.js";
 import { PLOT_CONFIG, unwrapDeg } from "./freq.js";
+import { waitForJob } from "./job-progress.js";
+import { applyController, describeAnalysis, showPreflight } from "./preflight.js";
 
-const POLL_MS = 300;
 const byId = (id) => document.getElementById(id);
 const message = byId("message");
 let catalogue = [];
@@ -48,21 +49,6 @@ function surfaceRequest(form) {
     body[name] = Number(form[name].value);
   }
   return body;
-}
-
-async function waitForJob(id, progress, state) {
-  for (;;) {
-    const job = await get(`/api/jobs/${id}`);
-    progress.value = job.progress.fraction;
-    state.textContent =
-      job.status === "running"
-        ? `${(100 * job.progress.fraction).toFixed(0)} % · ${job.progress.elapsed_s.toFixed(1)} s elapsed · ${
-            job.progress.eta_s === null ? "–" : job.progress.eta_s.toFixed(1)
-          } s left`
-        : job.status;
-    if (job.status !== "running") return job;
-    await new Promise((resolve) => setTimeout(resolve, POLL_MS));
-  }
 }
 
 /** Colour-bar ticks of a log10 scale: 1, 2, 5 × 10^n over [low, high] (values of F). */
@@ -388,7 +374,7 @@ async function designLqr(event) {
   byId("lqr-poles").textContent = `on ${design.model}: largest closed-loop pole |z| = ${radius.toFixed(4)}`;
   byId("lqr-apply").disabled = false;
   designedSpec = { type: "lqr", K: design.K, observer: byId("lqr-observer").value };
-  [designedVerdict] = await Promise.all([lqrVerdict(design.model, designedSpec), preflightVerdict(designedSpec)]);
+  [designedVerdict] = await Promise.all([lqrVerdict(design.model, designedSpec), showPreflight(byId("lqr-preflight"), designedSpec)]);
   document.body.dataset.lqr = "designed";
 }
 
@@ -401,29 +387,6 @@ async function lqrVerdict(model, controller) {
   verdict.textContent = `${r.stable ? "stable" : "UNSTABLE"} on ${model}: ${describeAnalysis(r)}`;
   verdict.hidden = false;
   return r;
-}
-
-/** The server's pre-flight of the design on the plant the loop runs (POST
- *  /api/controller/preflight, which changes nothing): what Apply will be told. */
-async function preflightVerdict(controller) {
-  const { verdict, detail } = await post("/api/controller/preflight", controller);
-  const badge = byId("lqr-preflight");
-  badge.className = `badge ${{ stable: "ok", "predicted unstable": "bad" }[verdict] ?? "warn"}`;
-  badge.textContent = `pre-flight on the live plant: ${verdict === "stable" ? verdict : detail}`;
-  badge.hidden = false;
-}
-
-/** Gain and phase margin and the unstable modes of an analysis (the pre-flight's or the
- *  margins route's), in one line. */
-function describeAnalysis(a) {
-  const parts = [`gain margin ${fmt(a.gain_margin, 3)}`, `phase margin ${fmt(a.phase_margin_deg, 3)}°`];
-  const modes = a.unstable_modes ?? [];
-  if (modes.length) {
-    parts.push(
-      `unstable modes ${modes.map((m) => `${m.frequency_hz.toFixed(1)} Hz (ζ ${m.damping.toFixed(3)})`).join(", ")}`,
-    );
-  }
-  return parts.join(", ");
 }
 
 /** PUT the designed K. Never past a verdict of "unstable" without the operator's yes: the
@@ -440,20 +403,10 @@ async function applyLqr() {
     );
     if (!force) return refuseApply("not applied: the design's own analysis says unstable");
   }
-  let state;
-  try {
-    state = await control("PUT", "/api/controller", force ? { ...spec, force } : spec);
-  } catch (error) {
-    if (error.status !== 409 || !error.message.startsWith("predicted unstable")) throw error;
-    const analysis = error.body?.analysis;
-    const refusal = `${error.message}${analysis ? ` (${describeAnalysis(analysis)})` : ""}`;
-    showApplyState(refusal);
-    if (!confirm(`The server refused: ${refusal}.\nApply it anyway (force)?`)) {
-      return refuseApply(`not applied: ${refusal}`);
-    }
-    state = await control("PUT", "/api/controller", { ...spec, force: true });
-  }
-  showApplyState(force ? "applied (forced)" : "applied", true);
+  const applied = await applyController(spec, { force, show: showApplyState });
+  if (applied.state === null) return refuseApply(`not applied: ${applied.refusal}`);
+  const { state } = applied;
+  showApplyState(applied.forced ? "applied (forced)" : "applied", true);
   say(`live controller: ${state.type.toUpperCase()} with K = [${state.gains.K.map((k) => k.toPrecision(4)).join(", ")}]`);
   document.body.dataset.lqr = "applied";
 }

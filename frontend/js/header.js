@@ -22,6 +22,7 @@ const PAGES = [
   { href: "/identification.html", title: "Identify" },
   { href: "/payloads.html", title: "Payloads" },
   { href: "/design.html", title: "Design" },
+  { href: "/benchmark.html", title: "Benchmark" },
 ];
 
 /** A page's name whichever address opened it: "/runs" and "/runs.html" are one. */

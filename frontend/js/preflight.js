@@ -1,8 +1,9 @@
 // The pre-flight analysis of a controller (backend/app/API.md): its verdict in words, and
 // the confirmation asked before a request refused as "predicted unstable" is sent again
-// with `force: true`.
+// with `force: true`. Also the one way the pages other than Live (Design's LQR,
+// Benchmark's rows) apply a controller: its pre-flight shown, then PUT /api/controller.
 
-import { operatorToken } from "./api.js";
+import { control, operatorToken, post } from "./api.js";
 
 const fixed = (value, digits = 2) =>
   value === null || value === undefined ? "∞" : Number(value).toFixed(digits);
@@ -74,5 +75,59 @@ export async function sendConfirmingForce(what, send) {
     if (!isPredictedUnstable(error)) throw error;
     if (!(await confirmForce(what, error))) return null;
     return send(true);
+  }
+}
+
+// -- applying a controller from the Design and Benchmark pages ---------------------------
+
+const precise = (value, digits) =>
+  value === null || value === undefined ? "∞" : Number(value).toPrecision(digits);
+
+/** Gain and phase margin and the unstable modes of an analysis (the pre-flight's or the
+ *  margins route's), in one line. */
+export function describeAnalysis(a) {
+  const parts = [
+    `gain margin ${precise(a.gain_margin, 3)}`,
+    `phase margin ${precise(a.phase_margin_deg, 3)}°`,
+  ];
+  const modes = a.unstable_modes ?? [];
+  if (modes.length) {
+    parts.push(
+      `unstable modes ${modes.map((m) => `${m.frequency_hz.toFixed(1)} Hz (ζ ${m.damping.toFixed(3)})`).join(", ")}`,
+    );
+  }
+  return parts.join(", ");
+}
+
+/** The server's pre-flight of `spec` on the plant the loop runs (POST
+ *  /api/controller/preflight, which changes nothing), shown in the `badge`: what applying
+ *  it will be told. Resolves to `{analysis, verdict, detail}`. */
+export async function showPreflight(badge, spec) {
+  const result = await post("/api/controller/preflight", spec);
+  const { verdict, detail } = result;
+  badge.className = `badge ${{ stable: "ok", "predicted unstable": "bad" }[verdict] ?? "warn"}`;
+  badge.textContent = `pre-flight on the live plant: ${verdict === "stable" ? verdict : detail}`;
+  badge.hidden = false;
+  return result;
+}
+
+/** PUT `spec` as the live controller under the page's lease (`force`: already confirmed).
+ *  A 409 "predicted unstable" is shown (`show(refusal)`) with its analysis and sent again
+ *  with `"force": true` only if the operator confirms. Resolves to `{state, forced}` (the
+ *  controller applied), or `{state: null, refusal}` (nothing changed). */
+export async function applyController(spec, { force = false, show = () => {} } = {}) {
+  try {
+    const state = await control("PUT", "/api/controller", force ? { ...spec, force } : spec);
+    return { state, forced: force };
+  } catch (error) {
+    if (!isPredictedUnstable(error)) throw error;
+    const analysis = error.body?.analysis;
+    const refusal = `${error.message}${analysis ? ` (${describeAnalysis(analysis)})` : ""}`;
+    show(refusal);
+    if (!confirm(`The server refused: ${refusal}.\nApply it anyway (force)?`)) {
+      return { state: null, refusal };
+    }
+    const state = await control("PUT", "/api/controller", { ...spec, force: true });
+    return { state, forced: true };
   }
 }
