@@ -210,7 +210,8 @@ function showResponses(result) {
   const responses = result.responses ?? {};
   const payloads = [...new Set(result.rows.map((r) => r.payload_g))].sort((a, b) => a - b);
   const colourOf = (name) => COLORS[Math.max(controllerNames.indexOf(name), 0) % COLORS.length];
-  for (const payload of payloads) {
+  // Every panel in the grid first: each plot then takes its column's width.
+  const plots = payloads.map((payload) => {
     const panel = document.createElement("div");
     panel.className = "panel";
     const plot = document.createElement("div");
@@ -218,19 +219,22 @@ function showResponses(result) {
     plot.id = `response-${payload}`;
     panel.append(plot);
     box.append(panel);
+    return plot;
+  });
+  payloads.forEach((payload, index) => {
+    const plot = plots[index];
     const byStep = atNumber(responses, payload) ?? {};
     const steps = Object.keys(byStep).map(Number).sort((a, b) => a - b);
     const traces = [];
-    const shapes = [];
-    const annotations = [];
     steps.forEach((step, i) => {
       const dash = DASHES[i % DASHES.length];
       for (const [name, r] of Object.entries(atNumber(byStep, step))) {
         traces.push({
           x: r.t,
           y: r.angle_deg,
-          name: steps.length > 1 ? `${name} ${step}°` : name,
+          name,
           legendgroup: name,
+          showlegend: i === 0,
           mode: "lines",
           line: { color: colourOf(name), dash, width: 1.5 },
           hovertemplate: `${name}, ${step}°<br>t %{x:.3f} s<br>%{y:.2f}°<extra></extra>`,
@@ -238,42 +242,31 @@ function showResponses(result) {
       }
       const limit = atNumber(atNumber(result.time_optimal_s, payload), step);
       if (limit !== undefined) {
-        shapes.push({
-          type: "line",
-          xref: "x",
-          yref: "paper",
-          x0: limit,
-          x1: limit,
-          y0: 0,
-          y1: 1,
-          line: { color: "#57606a", dash: "dot", width: 1 },
-        });
-        annotations.push({
-          x: limit,
-          y: step,
-          yshift: 10,
-          xanchor: "left",
-          text: `limit ${limit.toFixed(2)} s (${step}°)`,
-          showarrow: false,
-          font: { size: 11, color: "#57606a" },
+        // The physical limit: where the time-optimal move arrives, up to the step.
+        traces.push({
+          x: [limit, limit],
+          y: [0, step],
+          name: `limit ${step}°: ${limit.toFixed(2)} s`,
+          mode: "lines",
+          line: { color: "#57606a", dash: "dot", width: 1.5 },
+          hovertemplate: `time-optimal ${step}°: %{x:.3f} s<extra></extra>`,
         });
       }
     });
+    const dashes = steps.map((step, i) => `${DASHES[i % DASHES.length]} ${step}°`).join(", ");
     Plotly.newPlot(
       plot,
       traces,
       {
-        title: { text: `${payload} g: step responses`, font: { size: 14 } },
+        title: { text: `${payload} g: step responses (${dashes})`, font: { size: 14 } },
         margin: { l: 56, r: 16, t: 36, b: 44 },
         xaxis: { title: { text: "t [s]" } },
         yaxis: { title: { text: "angle [°]" } },
         legend: { font: { size: 11 } },
-        shapes,
-        annotations,
       },
       PLOT_CONFIG,
     );
-  }
+  });
 }
 
 // -- Use this controller ---------------------------------------------------------------
