@@ -6,23 +6,24 @@ i.e. FastAPI's thread pool, or a service thread). `Jobs.submit(kind, parts, comb
 starts a long job of several pool tasks and returns its id at once; its tasks go to the
 pool one after the other (a quick task waits for one of them at most), its progress is
 the fraction of tasks done, and `combine(results)` (in the pool too) makes its result.
-The pool starts on first use (spawned processes: the web process has threads).
+The pool starts on first use: `backend.simulation.executor.executor_from(scheduler)`, the
+local pool of spawned processes (the web process has threads) or, when the setting
+`dask_scheduler` names one, a Dask distributed cluster (issue 12 §4).
 """
 
 from __future__ import annotations
 
 import itertools
 import logging
-import multiprocessing
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from typing import Any
 
 from backend.app.errors import Conflict, Unavailable
+from backend.simulation.executor import default_workers, executor_from
 
 log = logging.getLogger(__name__)
 
@@ -32,11 +33,6 @@ MAX_RUNNING_JOBS = 2
 KEEP_JOBS = 100
 """Finished jobs kept for GET /api/jobs/{id} (the oldest are forgotten first)."""
 SHUT_DOWN = "cancelled: the app shut down"
-
-
-def default_workers() -> int:
-    """One CPU left to the hardware worker's loop."""
-    return max(1, (os.cpu_count() or 2) - 1)
 
 
 @dataclass
@@ -69,22 +65,29 @@ class Job:
 
 
 class Jobs:
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, scheduler: str = "") -> None:
+        """`workers`: the local pool's processes; `scheduler`: a Dask scheduler's address
+        (empty: the local pool)."""
         self.workers = workers or default_workers()
-        self._pool: ProcessPoolExecutor | None = None
+        self.scheduler = scheduler
+        self._pool: Executor | None = None
         self._lock = threading.Lock()
         self._jobs: dict[str, Job] = {}
         self._ids = itertools.count(1)
         self._closed = False
 
     @property
-    def pool(self) -> ProcessPoolExecutor:
+    def pool(self) -> Executor:
         with self._lock:
             if self._closed:
                 raise Unavailable("the app is shutting down: no new computations")
             if self._pool is None:
-                context = multiprocessing.get_context("spawn")
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
+                try:
+                    self._pool = executor_from(self.scheduler, self.workers)
+                except OSError as exc:  # a named Dask scheduler out of reach
+                    raise Unavailable(
+                        f"the Dask scheduler {self.scheduler} cannot be reached: {exc}"
+                    ) from None
             return self._pool
 
     def run(self, fn: Callable[..., Any], *args: Any, timeout_s: float = RUN_TIMEOUT_S) -> Any:

@@ -115,7 +115,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             home_timeout_s=settings.home_timeout_s,  # issue 10 (part runs)
         )
         app.state.lab = lab
-        app.state.jobs = Jobs()
+        app.state.jobs = Jobs(scheduler=settings.dask_scheduler or "")
         app.state.identifications = Identifications(
             lab, app.state.jobs, settings.identification_min_fit_percent
         )

@@ -75,6 +75,10 @@ class Settings(BaseSettings):
     """Keep a spare worker process ready, so a restart after a worker death is quick."""
     worker_spare_delay_s: float = Field(default=30.0, ge=0.0, lt=3600.0)
     """How long after a worker is ready the spare starts (its imports then)."""
+    dask_scheduler: Annotated[str | None, BeforeValidator(lambda v: v or None)] = None
+    """A Dask distributed scheduler's address (e.g. tcp://10.0.0.5:8786): the app's jobs (the
+    PD gain surface, the benchmark, design searches) run on that cluster instead of the
+    local process pool (issue 12 §4). Unset: the local pool."""
     identification_min_fit_percent: float = Field(default=DEFAULT_MIN_FIT_PERCENT, ge=0.0, le=100.0)
     """The quality gate's lowest median-point fit of a strain or multisine identification's
     output [%] where the request gives no `min_fit_percent` (issue 11 §3)."""
