@@ -283,19 +283,52 @@ def benchmark_part(
     controller: str, payload_g: int, step_deg: float, seeds: int, duration_s: float
 ) -> list[dict[str, Any]]:
     """One benchmark row: `controller` (its registry defaults) on the payload's thesis model
-    for the step, once per noise seed (the step response kept: the page overlays it)."""
+    for the step, once per noise seed (the first seed's step response kept: the page
+    overlays it)."""
     from backend.simulation.benchmark import benchmark_row
 
     return [
-        benchmark_row(controller, payload_g, step_deg, seed, duration_s=duration_s, responses=True)
+        benchmark_row(
+            controller, payload_g, step_deg, seed, duration_s=duration_s, responses=seed == 0
+        )
         for seed in range(seeds)
     ]
+
+
+DITHER_FIELDS = {"amplitude_a": "dither_a", "frequency_hz": "dither_hz"}
+"""A dither's gains as a benchmark row reports them (under "dither") -> the registry's keys."""
+
+
+def controller_spec(controller: str, gains: dict[str, Any]) -> dict[str, Any]:
+    """The body of `PUT /api/controller` that selects `controller` with a row's `gains`:
+    the gains the registry takes by name (a wrapper's nested ones flattened, a dither's
+    renamed); the others (a gain set's fixed parts, e.g. VSSMC's switching surface) are the
+    registry's defaults anyway, which the benchmark ran."""
+    from backend.control.registry import CHOICE_GAINS, VECTOR_GAINS, gain_names
+
+    settable = {
+        *gain_names(controller),
+        *VECTOR_GAINS.get(controller, {}),
+        *CHOICE_GAINS.get(controller, {}),
+    }
+    spec: dict[str, Any] = {"type": controller}
+    for key, value in gains.items():
+        if isinstance(value, dict):
+            names = DITHER_FIELDS if key == "dither" else {k: k for k in value}
+            spec.update({names[k]: v for k, v in value.items() if names.get(k) in settable})
+        elif key in settable:
+            spec[key] = value
+    return spec
 
 
 def benchmark_combine(
     parts: list[list[dict[str, Any]]], payloads: list[int], steps_deg: list[float]
 ) -> dict[str, Any]:
-    """The rows (means over seeds) against the time-optimal limit, with the responses."""
+    """The rows (means over seeds) against the time-optimal limit, with the responses; each
+    row also has `use`, the `PUT /api/controller` body of its controller with its gains."""
     from backend.simulation.benchmark import combine_rows
 
-    return combine_rows([row for part in parts for row in part], payloads, steps_deg)
+    result = combine_rows([row for part in parts for row in part], payloads, steps_deg)
+    for row in result["rows"]:
+        row["use"] = controller_spec(row["controller"], row["gains"])
+    return result

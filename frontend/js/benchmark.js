@@ -15,7 +15,7 @@ const PAYLOADS = [0, 75, 150, 380];
 const COLORS = ["#1f6feb", "#cf222e", "#1a7f37", "#8250df", "#bf8700", "#0598bc", "#e16f24", "#57606a"];
 const DASHES = ["solid", "dash", "dot", "dashdot"];
 /** Issue 12's targets (100° step, one configuration on all four payloads). */
-const TARGET = { ratio: 1.34, overshoot: 0.05, finalErrorDeg: 0.5, peakA: 5.0 };
+const TARGET = { ratio: 1.34, overshoot: 0.05, finalErrorDeg: 0.5, peakA: 5.0, gainMargin: 2, phaseMarginDeg: 40 };
 
 const byId = (id) => document.getElementById(id);
 const message = byId("message");
@@ -145,8 +145,14 @@ function optimalRow(payload, step, seconds) {
     cell(fixed(seconds, 3), { number: true }),
     cell("1.00", { number: true }),
   );
-  for (let i = 0; i < 7; i += 1) tr.append(cell(""));
+  for (let i = 0; i < 9; i += 1) tr.append(cell(""));
   return tr;
+}
+
+/** A margin: null is infinite on a stable loop, not analysable where there is no linear form. */
+function margin(row, value, digits) {
+  if (value !== null && value !== undefined) return fixed(value, digits);
+  return row.stable_linear === null || row.stable_linear === undefined ? "–" : "∞";
 }
 
 function rowCells(row) {
@@ -168,7 +174,15 @@ function rowCells(row) {
     cell(precise(row.second_strain_residual_rms_v, 3), { number: true }),
     cell(fixed(row.peak_current_a, 2), { number: true, miss: row.peak_current_a > TARGET.peakA + 1e-9 }),
     cell(String(row.adc_saturated_ticks), { number: true, miss: row.adc_saturated_ticks > 0 }),
-    cell(row.stable_linear ? "yes" : "NO", { miss: !row.stable_linear }),
+    cell(row.stable_linear === null ? "n/a" : row.stable_linear ? "yes" : "NO", {
+      miss: row.stable_linear !== true,
+      title: row.stable_linear === null ? "no linear form (a switching law)" : "",
+    }),
+    cell(margin(row, row.gain_margin, 2), { number: true, miss: row.gain_margin !== null && row.gain_margin < TARGET.gainMargin }),
+    cell(margin(row, row.phase_margin_deg, 1), {
+      number: true,
+      miss: row.phase_margin_deg !== null && row.phase_margin_deg < TARGET.phaseMarginDeg,
+    }),
   ];
 }
 
@@ -302,7 +316,7 @@ function applyFailed(error) {
 /** The row's controller with its gains as the live one: its pre-flight verdict shown,
  *  then PUT /api/controller (a refusal shown, forced only when the operator confirms). */
 async function useController(row, button) {
-  const spec = { type: row.controller, ...row.gains };
+  const spec = row.use;
   const what = `${row.controller} (benchmarked on ${row.payload_g} g, ${row.step_deg}°)`;
   for (const b of document.querySelectorAll("button.use-controller")) b.disabled = true;
   document.body.dataset.apply = "checking";
