@@ -84,7 +84,7 @@ class Jobs:
             if self._pool is None:
                 try:
                     self._pool = executor_from(self.scheduler, self.workers)
-                except OSError as exc:  # a named Dask scheduler out of reach
+                except (OSError, ValueError) as exc:  # a named Dask scheduler out of reach
                     raise Unavailable(
                         f"the Dask scheduler {self.scheduler} cannot be reached: {exc}"
                     ) from None

@@ -6,9 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from backend.cli import analyze, demo, design, identify, loop, serve, simulate
+from backend.cli import analyze, benchmark, demo, design, identify, loop, serve, simulate
 
-SUBCOMMANDS = (simulate, demo, design, analyze, loop, serve, identify)
+SUBCOMMANDS = (simulate, demo, design, analyze, loop, serve, identify, benchmark)
 
 
 class ArgumentParser(argparse.ArgumentParser):

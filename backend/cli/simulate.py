@@ -13,9 +13,8 @@ import numpy as np
 from backend.cli.args import at_most, non_negative_int, non_zero_float, positive_float
 from backend.cli.gains import add_gain_arguments, controller_from_args
 from backend.control.base import Controller
-from backend.control.dither import Dithered
-from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS
+from backend.simulation.benchmark import benchmark_metrics, gains_of
 from backend.simulation.reference import Reference
 from backend.simulation.runner import COLUMNS, SimulationResult, simulate
 from hardware.params import GEAR_MODELS, PAYLOADS, payload_model
@@ -106,16 +105,11 @@ def write_csv(target: str | TextIO, table: np.ndarray) -> None:
         raise _csv_error(getattr(target, "name", target), exc) from None
 
 
-def gains_of(controller: Controller) -> dict:
-    """The gain set as JSON-ready values, with a wrapper's dither or pre-filter channels."""
-    if isinstance(controller, Dithered):
-        return {**gains_of(controller.inner), "dither": vars(controller.gains)}
-    if isinstance(controller, Prefiltered):
-        return {**gains_of(controller.inner), "prefilter": list(controller.channels)}
-    return vars(controller.gains)
-
-
 def report(args: argparse.Namespace, controller: Controller, result: SimulationResult) -> dict:
+    """The run's options, the step metrics and the benchmark's (`benchmark_metrics`: a
+    `flexlab benchmark` row of the same options has the same numbers)."""
+    model = payload_model(args.payload)
+    calibration = plant_options(args).calibration
     return {
         "payload_g": args.payload,
         "controller": controller.name,
@@ -128,6 +122,7 @@ def report(args: argparse.Namespace, controller: Controller, result: SimulationR
         "noise": not args.no_noise,
         "seed": args.seed,
         **result.metrics.as_dict(),
+        **benchmark_metrics(result, controller, model, args.step_deg, calibration),
     }
 
 

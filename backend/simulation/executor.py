@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import socket
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Any
@@ -35,6 +36,7 @@ class DaskExecutor(Executor):
     def __init__(self, address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         import distributed  # imported here: the local pool needs no Dask
 
+        _check_reachable(address, timeout_s)
         self.address = address
         self.client = distributed.Client(address, timeout=timeout_s, set_as_default=False)
         self._executor = self.client.get_executor(pure=False)
@@ -62,6 +64,22 @@ class DaskExecutor(Executor):
 
     def __repr__(self) -> str:
         return f"DaskExecutor({self.address!r})"
+
+
+def _check_reachable(address: str, timeout_s: float) -> None:
+    """ValueError for a malformed address, OSError for a TCP scheduler that refuses or does
+    not answer: at once and in one line, before a client starts retrying."""
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+    from distributed.comm.registry import get_backend
+
+    scheme, location = parse_address(address)
+    get_backend(scheme)  # ValueError naming the known schemes
+    if scheme != "tcp":
+        return
+    host, port = parse_host_port(location)
+    with socket.create_connection((host, port), timeout=timeout_s):
+        pass
 
 
 def scheduler_address(address: str | None = None) -> str:

@@ -74,6 +74,14 @@ def _settle_time(outside: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.where(outside[..., -1], np.inf, settled)
 
 
+def settle_time_s(angle: np.ndarray, target: float, band: float, dt: float) -> float:
+    """Time from the first sample after which |angle - target| <= band for good (samples
+    every dt, the last one lasting dt); inf if outside the band at the end."""
+    angle = np.asarray(angle, dtype=float)
+    ends = np.arange(len(angle) + 1) * dt
+    return float(_settle_time(np.abs(angle - target) > band, ends))
+
+
 def step_metrics(
     dt: float,
     reference: np.ndarray,
