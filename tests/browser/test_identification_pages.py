@@ -2,7 +2,8 @@
 simulator: an identification launched from the form moves its progress bar and ends on a
 result page with the fitted Bode plot; the design page computes a small PD gain surface
 and marks its optimum, draws Nyquist and Bode with margins, and applies an LQR design's K
-to the live controller. Screenshots: test-output/browser/."""
+to the live controller; the Benchmark page runs a tiny benchmark and applies a row's
+controller. Screenshots: test-output/browser/."""
 
 from __future__ import annotations
 
@@ -411,3 +412,86 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
         # The controller found, before the plant goes back.
         restore_controller(page, before)
         simulate_plant(page, server, "thesis:0")
+
+
+# -- the Benchmark page (issue 12 §3) ----------------------------------------------------
+# A tiny benchmark run from the form (two controllers, 0 g, a 30 deg step, 2 s) fills the
+# table with its rows under the time-optimal limit and plots the responses overlaid; "Use
+# this controller" shows the row's pre-flight verdict and makes it the live controller.
+# In this module for its server and warm process pool; keys typed at a human's pace.
+
+HUMAN_KEY_DELAY_MS = 50
+BENCHMARKED = ("pd", "pidp")
+
+
+def type_into(page: Page, selector: str, text: str) -> None:
+    field = page.locator(selector)
+    field.click()
+    field.press("Control+a")
+    field.press_sequentially(text, delay=HUMAN_KEY_DELAY_MS)
+
+
+def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
+    server: Server, operator_page: Page
+) -> None:
+    page = operator_page
+    before = server.get("/api/controller")
+    open_as_operator(page, server, "/benchmark.html")
+    page.wait_for_selector("body[data-ready=true]")
+    expect(page.locator("#bench-source")).to_have_text("no benchmark yet: run one")
+    # Every registry controller is offered; only two are kept, and only 0 g.
+    for box in page.locator("#bench-controllers input").all():
+        if box.get_attribute("value") not in BENCHMARKED:
+            box.click()
+    for box in page.locator("#bench-payloads input").all():
+        if box.get_attribute("value") != "0":
+            box.click()
+    type_into(page, "#bench-steps", "30")
+    type_into(page, "#bench-duration", "2")
+    with page.expect_request("**/api/benchmark") as sent:
+        page.click("#bench-start")
+    body = sent.value.post_data_json
+    assert body == {
+        "payloads": [0],
+        "steps_deg": [30],
+        "seeds": 1,
+        "duration_s": 2,
+        "controllers": list(BENCHMARKED),
+    }
+    expect(page.locator("#bench-progress")).to_be_visible()
+    page.wait_for_selector("body[data-benchmark=shown]", timeout=POOL_TIMEOUT_MS)
+
+    # The table: the time-optimal line of 0 g / 30 deg (issue 12 §1: 0.726 s), then a row
+    # per controller with its ratio to it.
+    optimal = page.locator("#bench-table tr.optimal")
+    expect(optimal).to_have_count(1)
+    expect(optimal).to_contain_text("time-optimal (limit)")
+    expect(optimal.locator("td").nth(3)).to_have_text("0.726")
+    rows = page.locator("#bench-table tr[data-controller]")
+    expect(rows).to_have_count(2)
+    latest = server.get("/api/benchmark/latest")["result"]["rows"]
+    for row, shown in zip(latest, rows.all(), strict=True):
+        assert shown.get_attribute("data-controller") == row["controller"]
+        cells = shown.locator("td")
+        ratio = row["settle_ratio_to_optimal"]  # null: it never settles within 1 deg
+        expect(cells.nth(4)).to_have_text("–" if ratio is None else f"{ratio:.2f}")
+        expect(cells.nth(5)).to_have_text(f"{100 * row['overshoot']:.1f}")
+    # One plot for the payload: a trace per controller and the limit's line.
+    traces = page.evaluate(
+        "() => document.getElementById('response-0').data.map((t) => [t.name, t.x.length])"
+    )
+    assert [name for name, _ in traces] == [*BENCHMARKED, "limit 30°: 0.73 s"]
+    assert all(100 < n <= 500 for _, n in traces[:2])
+    screenshot(page, "benchmark-tiny")
+
+    # Use this controller (PIDP, its thesis gains): the pre-flight's verdict, then live.
+    pidp = page.locator("#bench-table tr[data-controller=pidp]")
+    pidp.get_by_role("button", name="Use this controller").click()
+    page.wait_for_selector("body[data-apply=applied]")
+    expect(page.locator("#apply-preflight")).to_have_text("pre-flight on the live plant: stable")
+    expect(page.locator("#live-controller")).to_contain_text("PIDP: kp 2.900")
+    live = server.get("/api/controller")
+    assert live["type"] == "pidp" and live["gains"]["kb"] == pytest.approx(0.7)
+    expect(pidp).to_have_class("live")
+    screenshot(page, "benchmark-use-controller")
+    restore_controller(page, before)
