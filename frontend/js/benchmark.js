@@ -105,10 +105,10 @@ async function runBenchmark(event) {
     const request = benchmarkRequest();
     const job = await post("/api/benchmark", request);
     state.textContent = "started";
+    message.textContent = "";
     const done = await waitForJob(job.id, progress, state);
     if (done.status !== "completed") throw new Error(`the benchmark ${done.status}: ${done.error}`);
-    showResult(done.result, `${done.id}, ${done.progress.elapsed_s.toFixed(1)} s`);
-    message.textContent = "";
+    showResult(done.result, `${done.id}, computed in ${done.progress.elapsed_s.toFixed(1)} s`);
   } catch (error) {
     document.body.dataset.benchmark = "failed";
     throw error;
@@ -120,7 +120,7 @@ async function runBenchmark(event) {
 // -- the result ------------------------------------------------------------------------
 
 function showResult(result, source) {
-  byId("bench-source").textContent = `benchmark ${source}`;
+  byId("bench-source").textContent = source;
   showTable(result);
   showResponses(result);
   document.body.dataset.benchmark = "shown";
@@ -343,7 +343,7 @@ async function start() {
   try {
     const latest = await get("/api/benchmark/latest");
     showRequest(latest.request);
-    showResult(latest.result, `${latest.id} (the newest)`);
+    showResult(latest.result, `${latest.id} (the newest), computed in ${latest.progress.elapsed_s.toFixed(1)} s`);
   } catch (error) {
     if (!(error instanceof ApiError && error.status === 404)) throw error;
   }
