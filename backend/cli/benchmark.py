@@ -118,8 +118,9 @@ COLUMNS = (
 )
 
 
-def print_table(data: dict[str, Any], out: Any = sys.stdout) -> None:
+def print_table(data: dict[str, Any], out: Any = None) -> None:
     """The benchmark as a table: the physical limits, one line per row, the robustness."""
+    out = sys.stdout if out is None else out
     print("time-optimal move [s]:", file=out)
     for payload, steps in data["time_optimal_s"].items():
         shown = ", ".join(f"{s} deg {v:.3f}" for s, v in steps.items())
