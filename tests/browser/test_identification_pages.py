@@ -495,3 +495,9 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
     expect(pidp).to_have_class("live")
     screenshot(page, "benchmark-use-controller")
     restore_controller(page, before)
+    # Opened again, the page shows the newest benchmark (GET /api/benchmark/latest).
+    page.reload()
+    page.wait_for_selector("body[data-benchmark=shown]")
+    expect(page.locator("#bench-source")).to_contain_text("(the newest)")
+    expect(page.locator("#bench-table tr[data-controller]")).to_have_count(2)
+    expect(page.locator("#bench-steps")).to_have_value("30")
