@@ -120,7 +120,8 @@ async function runBenchmark(event) {
 // -- the result ------------------------------------------------------------------------
 
 function showResult(result, source) {
-  byId("bench-source").textContent = source;
+  const seeds = result.rows[0]?.seeds;
+  byId("bench-source").textContent = seeds ? `${source}; each row the mean over ${seeds} noise seeds` : source;
   showTable(result);
   showResponses(result);
   document.body.dataset.benchmark = "shown";
