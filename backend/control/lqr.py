@@ -63,7 +63,6 @@ from backend.control.base import (
     ANGLE,
     BASE_STRAIN,
     REFERENCE,
-    SAMPLE_FIELDS,
     SECOND_STRAIN,
     SPEED,
     Controller,
@@ -79,6 +78,7 @@ from backend.control.filters import (
 )
 from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
 from backend.control.lti import channel, channel_system, error_row
+from backend.control.observer import StateObserver, observer_system
 from hardware.linear import zoh
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
 
@@ -250,15 +250,9 @@ class LQR(Controller):
         self._differences = [BackwardDifference(dt) for _ in range(3)]
         self._x = np.zeros(N_STATES)
         if observer != "difference":
-            self._C = np.eye(N_STATES)[list(MEASURED)]
-            self._update_gain = (
-                _kalman_gain(self.design, kalman) if observer == "kalman" else self._C.T.copy()
-            )
-            self._y = np.zeros(len(MEASURED))
-            self._innovation = np.zeros(len(MEASURED))
-            self._predicted = np.zeros(N_STATES)
-            self._input_step = np.zeros(N_STATES)
-            self._Bd = np.ascontiguousarray(self.design.Bd[:, 0])
+            C = np.eye(N_STATES)[list(MEASURED)]
+            M = _kalman_gain(self.design, kalman) if observer == "kalman" else C.T
+            self._observer = StateObserver(self.design.Ad, self.design.Bd, C, M)
         self._integral = ConditionalIntegral(dt)
         super().__init__(LQRGains(tuple(self.design.K)), dt, current_limit_a)
         self._state_terms = self.terms[:N_STATES]
@@ -272,7 +266,8 @@ class LQR(Controller):
         for f in (*self._noise, self._lpf, *self._differences):
             f.reset()
         self._x[:] = 0.0
-        self._primed = False
+        if self.observer != "difference":
+            self._observer.reset()
         self._integral.reset()
 
     def _strains(self, sample: np.ndarray) -> tuple[float, float]:
@@ -308,38 +303,15 @@ class LQR(Controller):
         self.terms[N_STATES] = i
         u = self.saturate(feedback + i if i else feedback)
         if self.observer != "difference":
-            self._predict(sample[REFERENCE], u)
+            self._observer.predict(x, sample[REFERENCE], u)
         return u
 
     def _estimate(self, sample: np.ndarray, base: float, x6: float) -> None:
-        """Measurement update of the absolute state, x = x_pred + M (y - C x_pred); X1 then
-        made theta - r. The first step after a reset starts from the measured states, the
-        others zero (Sec 4.1).
-
-        Works in preallocated buffers: the loop's hot path allocates nothing.
-        """
-        y = self._y
+        """The model or Kalman observer's measurement update (`StateObserver.correct`); the
+        first step after a reset starts from the measured states, the others zero (Sec 4.1)."""
+        y = self._observer.y
         y[0], y[1], y[2], y[3] = sample[ANGLE], sample[SPEED], base, x6
-        predicted = self._predicted
-        if not self._primed:
-            predicted[:] = 0.0
-            for i, k in enumerate(MEASURED):
-                predicted[k] = y[i]
-            self._primed = True
-        innovation = self._innovation
-        np.dot(self._C, predicted, out=innovation)
-        np.subtract(y, innovation, out=innovation)
-        x = self._x
-        np.dot(self._update_gain, innovation, out=x)
-        x += predicted
-        x[0] -= sample[REFERENCE]
-
-    def _predict(self, reference: float, u: float) -> None:
-        x = self._x
-        x[0] += reference
-        np.dot(self.design.Ad, x, out=self._predicted)
-        np.multiply(self._Bd, u, out=self._input_step)
-        self._predicted += self._input_step
+        self._observer.correct(self._x, sample[REFERENCE])
 
     def linear_system(self) -> control.StateSpace:
         dt = self.dt
@@ -366,23 +338,7 @@ class LQR(Controller):
         self, base: control.StateSpace, f: control.StateSpace
     ) -> control.StateSpace:
         """Observer + feedback as one system of the measurement (r, theta, omega, base_f,
-        X6, and the integral I when it runs), in series with the strain filters and the
-        integrator; I enters the effort and, through it, the observer's prediction."""
-        d, M, K = self.design, self._update_gain, self._K.reshape(1, -1)
-        closed = d.Ad - d.Bd @ K
-        update = np.eye(N_STATES) - M @ self._C
-        e1 = np.eye(N_STATES)[:, :1]  # X1 = theta - r
-        A = closed @ update
-        B = np.hstack([d.Bd @ K @ e1, closed @ M])
-        C = -K @ update
-        D = np.hstack([K @ e1, -K @ M])
+        X6, and the integral I when it runs), in series with the strain filters."""
         identity = control.ss([], [], [], np.eye(3), self.dt)
         pre = control.append(identity, base, -f)
-        paths = self._integrator_paths()
-        if paths:
-            B, D = np.hstack([B, d.Bd]), np.hstack([D, [[1.0]]])
-            n = len(SAMPLE_FIELDS)
-            integral = channel_system(self.dt, np.zeros(n), paths)
-            split = control.ss([], [], [], np.vstack([np.eye(n), np.eye(n)]), self.dt)
-            pre = control.append(pre, integral) * split
-        return control.ss(A, B, C, D, self.dt) * pre
+        return observer_system(self._observer, self._K, self.dt, pre, self._integrator_paths())
