@@ -28,10 +28,16 @@ GAIN_RANGES = {
     "ks": (0.0, 10.0),
     "lpf_hz": (1.0, 50.0),
     "boundary_layer": (0.0, 1.0),
+    "q_angle": (1.0, 10000.0),
+    "q_speed": (0.0, 100.0),
+    "q_strain": (0.0, 10000.0),
+    "r": (0.01, 100.0),
+    "kalman_input_a": (0.1, 100.0),
     "dither_a": (0.0, 1.0),
     "dither_hz": (1.0, 50.0),
 }
-"""Valid range of each gain [its unit: A/rad, A·s/rad, A/(rad·s), rad, A/V, Hz, A]."""
+"""Valid range of each gain [its unit: A/rad, A·s/rad, A/(rad·s), rad, A/V, Hz, A; the
+LQG's weights 1/rad², s²/rad², 1/V², 1/A² and its Kalman disturbance A]."""
 
 SPECIAL_DEFAULTS = {"lpf_hz": LPF_HZ, "dither_a": 0.0, "dither_hz": DitherGains().frequency_hz}
 """Defaults not held by a gains dataclass (dither off unless dither_a > 0)."""

@@ -20,6 +20,11 @@ GAIN_FLAGS = (
     ("kb", finite_float, "base strain gain [A/V]"),
     ("ks", finite_float, "second strain gain [A/V]"),
     ("lpf_hz", positive_float, "second-strain low-pass frequency [Hz]"),
+    ("q_angle", positive_float, "lqg: weight of the angle error [1/rad^2]"),
+    ("q_speed", non_negative_float, "lqg: weight of the speed [s^2/rad^2]"),
+    ("q_strain", non_negative_float, "lqg: weight of each strain signal [1/V^2]"),
+    ("r", positive_float, "lqg: weight of the current [1/A^2]"),
+    ("kalman_input_a", positive_float, "lqg: Kalman filter's current disturbance [A rms]"),
     ("dither_a", non_negative_float, "dither amplitude [A]"),
     ("dither_hz", positive_float, "dither frequency [Hz]"),
 )

@@ -5,6 +5,8 @@ Sec 3.1; lqr's ki defaults to 0, Eq 4-5's LQR exactly); kb, ks, lpf_hz (pidp; lp
 means no low-pass); lpf_hz (lqr, needs the filter); boundary_layer (vssmc); dither_a,
 dither_hz (any: either key adds a dither, thesis values for the other; dither_a 0 adds
 none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
+q_angle, q_speed, q_strain, r, kalman_input_a (lqg: the weights of its full-model design,
+`backend.design.lqg.LQGWeights`; with ki, e_window_rad its conditional integral);
 observer (lqr: "model", the default, the states propagated by the design model from the
 applied current and corrected by the measured outputs as on the rig (Sec 4.1);
 "difference", backward differences; or "kalman", the steady-state Kalman observer);
@@ -23,6 +25,7 @@ from typing import Any
 from backend.control.base import Controller
 from backend.control.dither import Dithered, DitherGains
 from backend.control.filters import LPF_HZ
+from backend.control.lqg import LQG, WEIGHT_KEYS, LQGGains
 from backend.control.lqr import LQR, N_STATES, OBSERVERS
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
@@ -30,7 +33,7 @@ from backend.control.prefilter import Prefiltered
 from backend.control.vssmc import VSSMC, VSSMCGains
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
 
-CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc")
+CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc", "lqg")
 DITHER_KEYS = ("dither_a", "dither_hz")
 VECTOR_GAINS = {"lqr": {"K": N_STATES}}
 """Gains that are a list of numbers (not sliders): their length, per controller."""
@@ -44,6 +47,7 @@ _KEYS = {
     "pidp": ("kp", "kd", "ki", "e_window_rad", "kb", "ks", "lpf_hz"),
     "lqr": ("lpf_hz", "ki", "e_window_rad"),
     "vssmc": ("boundary_layer",),
+    "lqg": (*WEIGHT_KEYS, "ki", "e_window_rad"),
 }
 
 
@@ -104,7 +108,8 @@ def build_controller(
     dt: float = SAMPLE_PERIOD_S,
     current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
 ) -> Controller:
-    """The controller `name` with `gains`; `model` is the LQR's design model (0 g default)."""
+    """The controller `name` with `gains`; `model` is the LQR's and the LQG's design model
+    (0 g default)."""
     values = dict(gains or {})
     prefilter = values.pop("prefilter", None)
     values = _checked(name, values)
@@ -128,6 +133,8 @@ def build_controller(
             values["K"] = check_vector_gain(name, "K", K)
         if values:
             controller.set_gains(replace(controller.gains, **values))
+    elif name == "lqg":
+        controller = LQG(replace(LQGGains(), **values), model, **limits)
     else:
         controller = VSSMC(replace(VSSMCGains(), **values), **limits)
     if dither:
