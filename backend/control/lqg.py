@@ -5,7 +5,10 @@ or an identified `PayloadModel`; 0 g by default): 13 states (G_R's theta, omega,
 the state pairs of the three base and two second-gauge modes). Each step:
 
 - the estimate is corrected by the four measurements as the A/D delivers them (angle,
-  speed, base strain, second strain: no pre-filter, no low-pass), x = x_pred + L (y - C x_pred),
+  speed, base strain, second strain: no pre-filter, no low-pass), x = x_pred + L (y - C x_pred);
+  a strain at the A/D's end code is clipped and carries no information: it reads its
+  prediction (no correction from that gauge this tick; a heavy payload's first 5 A clips
+  the second gauge: 380 g's first mode is -2.07 V/A),
 - u = -K (x - r e1) + I, I the conditional integral of Sec 3.1 for the Coulomb friction
   (`backend.control.integral`, as the LQR's: ki (r - theta) integrated only while
   |r - theta| < e_window_rad and not saturated),
@@ -30,6 +33,10 @@ from backend.control.observer import StateObserver, observer_system
 from backend.design.lqg import LQGDesign, LQGWeights, design_lqg
 from hardware.linear import OMEGA, RIGID_STATES, THETA
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
+from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
+
+ADC_LIMIT_V = ADC_RANGE_V - 1.5 * ADC_LSB_V
+"""A strain reading at or beyond this [V] is the A/D's end code (9.995 / -10 V): clipped."""
 
 RECOMMENDED_KI = 4.0
 """ki [A/(rad s)] of the default LQG: removes the friction's final error (README)."""
@@ -93,6 +100,7 @@ class LQG(Controller):
         prime = np.zeros((n, design.C.shape[0]))
         prime[THETA, ANGLE - 1] = prime[OMEGA, SPEED - 1] = 1.0  # the modes at rest
         self._observer = StateObserver(design.Ad, design.Bd, design.C, design.L, prime)
+        self._C_rows = tuple(np.ascontiguousarray(row) for row in design.C)
         self._x = np.zeros(n)
         products = self._products = np.zeros(n)
         n_base = RIGID_STATES + 2 * len(self.model.base_modes)
@@ -125,6 +133,10 @@ class LQG(Controller):
             sample[BASE_STRAIN],
             sample[SECOND_STRAIN],
         )
+        # A strain at the A/D's limit is clipped: it reads its prediction (no correction).
+        for k in (2, 3):
+            if not -ADC_LIMIT_V < y[k] < ADC_LIMIT_V:
+                y[k] = self._C_rows[k] @ observer.predicted
         observer.correct(x, sample[REFERENCE])
         np.multiply(self._K, x, out=self._products)
         terms = self.terms

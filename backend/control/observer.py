@@ -43,6 +43,11 @@ class StateObserver:
         self._input_step = np.zeros(n)
         self.primed = False
 
+    @property
+    def predicted(self) -> np.ndarray:
+        """The state predicted for this step (valid once primed; read-only use)."""
+        return self._predicted
+
     def reset(self) -> None:
         self.primed = False
 
