@@ -11,6 +11,7 @@ from fastapi.testclient import TestClient
 
 from backend.app.main import create_app
 from backend.app.settings import Settings
+from backend.control.registry import CONTROLLERS
 
 TOKEN = "test-operator-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -235,7 +236,7 @@ def test_controller_put_and_patch_apply_live(client):
     assert client.get("/api/controller").json() == patched
     entries = {c["type"]: c for c in client.get("/api/controllers").json()}
     catalogue = {name: c["gains"] for name, c in entries.items()}
-    assert set(catalogue) == {"pd", "pid", "pidp", "lqr", "vssmc"}
+    assert set(catalogue) == set(CONTROLLERS)
     assert catalogue["pd"]["kp"] == {"default": 2.9, "min": 0.0, "max": 20.0}
     assert entries["lqr"]["choices"] == {"observer": ["model", "difference", "kalman"]}
     assert entries["pd"]["choices"] == {}

@@ -39,6 +39,7 @@ def linear_controllers():
             )
             for observer in OBSERVERS
         },
+        "lqg": build_controller("lqg", {"e_window_rad": WIDE}, current_limit_a=UNLIMITED),
         "dithered-pd": Dithered(PD(PDGains(), current_limit_a=UNLIMITED), DitherGains(0.0, 11.0)),
     }
 

@@ -7,6 +7,7 @@ import pytest
 
 from backend.cli import main, parser
 from backend.cli.design import MAX_GRID
+from backend.control.registry import CONTROLLERS
 
 EQ_4_5 = [2.72, 1.29, 0.40, 0.0, 0.0, 1.03, 0.05, 0.0008, 0.0]
 
@@ -109,7 +110,7 @@ def test_the_largest_grid_is_accepted():
 
 
 def test_simulate_runs_every_controller(capsys):
-    for controller in ("pd", "pid", "pidp", "lqr", "vssmc"):
+    for controller in CONTROLLERS:
         argv = ["simulate", "--controller", controller, "--duration", "1", "--json"]
         data = run_json(capsys, argv)
         assert data["controller"] == controller and data["peak_current_a"] <= 5.0

@@ -12,6 +12,7 @@ from backend.app.identify import planned_travel_rad
 from backend.app.persister import run_metrics
 from backend.app.plant_models import current_model, thesis_models
 from backend.app.preflight import NOT_ANALYSABLE, STABLE, UNSTABLE, _preflight, preflight
+from backend.control.registry import CONTROLLERS
 from backend.identification.plans import RampPlan, SquareWavePlan
 from backend.simulation.metrics import step_metrics
 from backend.storage.identifications import (
@@ -132,7 +133,7 @@ def test_thesis_pd_is_stable_and_vssmc_not_analysable():
     assert vssmc.verdict == NOT_ANALYSABLE and vssmc.analysis is None and not vssmc.refused
 
 
-@pytest.mark.parametrize("controller_type", ["pd", "pid", "pidp", "lqr", "vssmc"])
+@pytest.mark.parametrize("controller_type", CONTROLLERS)
 def test_a_repeated_preflight_comes_from_the_cache(controller_type):
     """The gate of PUT / PATCH / a run's start analyses fresh gains once; the same gains
     again are a cache hit returning the same verdict (its cost, fresh and cached, is
