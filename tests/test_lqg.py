@@ -80,7 +80,7 @@ def test_closed_loop_on_the_full_linear_model_is_stable_by_separation(payload):
 def test_margins_at_the_plant_input_on_the_design_model(payload, designed):
     """Issue 12's target, gain margin >= 2 and phase margin >= 40 deg, on the model the
     LQG was designed on, the conditional integral included (as running inside its window).
-    Measured: GM 69 / 30 / 29 / 23 and PM 68 / 68 / 69 / 70 deg at 0 / 75 / 150 / 380 g."""
+    Measured: GM 65 / 29 / 29 / 23 and PM 67 / 68 / 68 / 69 deg at 0 / 75 / 150 / 380 g."""
     result = analyse_loop(designed[payload], payload_model(payload))
     assert result.stable
     assert result.gain_margin >= 2.0 and result.phase_margin_deg >= 40.0
@@ -96,13 +96,13 @@ def settle_1deg_s(result, band_deg=1.0):
 
 @pytest.mark.parametrize(
     ("payload", "step_deg", "duration_s", "by_s"),
-    [(0, 30.0, 3.0, 2.3), (75, 30.0, 3.0, 2.8), (150, 30.0, 3.0, 2.8), (380, 100.0, 7.0, 6.5)],
+    [(0, 30.0, 3.0, 2.2), (75, 30.0, 3.0, 2.8), (150, 30.0, 3.0, 2.0), (380, 100.0, 4.0, 3.3)],
 )
 def test_a_step_on_the_nonlinear_model_settles(payload, step_deg, duration_s, by_s, designed):
     """Friction and backlash on, noise off, designed on the payload's own model: within
-    +-1 deg by `by_s` (measured 1.96 / 2.43 / 2.46 s for the 30 deg step, 5.6 s for 380 g's
-    100 deg), overshoot under 5 %, peak current within the 5 A limit. At 380 g the 30 deg
-    step is NOT used: it overshoots 21 % (the README's table)."""
+    +-1 deg by `by_s` (measured 1.70 / 2.31 / 1.49 s for the 30 deg step, 2.63 s for 380 g's
+    100 deg step), overshoot under 5 %, peak current within the 5 A limit. At 380 g the
+    30 deg step is NOT the one tested: it overshoots 27 % (README, "Full-model LQG")."""
     controller = designed[payload]
     controller.reset()
     plant = Plant(payload, options=NO_NOISE)

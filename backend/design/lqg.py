@@ -62,11 +62,11 @@ class LQGWeights:
     kalman_input_a [A]: rms of the white disturbance on the current assumed by the Kalman
     filter (its bandwidth: larger trusts the measurements more)."""
 
-    q_angle: float = 60.0
-    q_speed: float = 3.0
+    q_angle: float = 100.0
+    q_speed: float = 5.0
     q_strain: float = 0.03
     r: float = 1.0
-    kalman_input_a: float = 1.0
+    kalman_input_a: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("q_angle", "r", "kalman_input_a"):
