@@ -11,7 +11,7 @@ from backend.cli.gains import add_gain_arguments, controller_from_args
 from backend.design.frequency import analyse_loop
 from hardware.params import PAYLOADS, payload_model
 
-CONTROLLERS = ("pd", "pidp", "lqr")
+CONTROLLERS = ("pd", "pidp", "lqr", "lqg")
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
