@@ -175,3 +175,12 @@ def test_the_step_allocates_nothing_that_stays():
     short_net, _ = traced_steps(controller, sample, 300)
     long_net, long_peak = traced_steps(controller, sample, 3000)
     assert abs(long_net - short_net) <= 64 and long_peak < 2048
+
+
+@pytest.mark.parametrize("payload", [75, 150, 380])
+def test_the_0_g_design_holds_the_heavier_payloads(payload, designed):
+    """Robustness: the default LQG designed on 0 g closes a stable loop on each heavier
+    payload's full linear model (largest |z| measured 0.9990 at 380 g; gain margin 3.2 /
+    4.1 / 1.84 at 75 / 150 / 380 g, README)."""
+    poles = closed_loop_poles(designed[0], payload_model(payload))
+    assert np.max(np.abs(poles)) < 1.0
