@@ -30,7 +30,7 @@ import numpy as np
 from backend.control.base import ANGLE, BASE_STRAIN, REFERENCE, SECOND_STRAIN, SPEED, Controller
 from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
 from backend.control.observer import StateObserver, observer_system
-from backend.design.lqg import LQGDesign, LQGWeights, design_lqg
+from backend.design.lqg import LQGDesign, LQGWeights, check_weight, design_lqg
 from hardware.linear import OMEGA, RIGID_STATES, THETA
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
 from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
@@ -57,10 +57,7 @@ class LQGGains:
 
     def __post_init__(self) -> None:
         self.weights  # noqa: B018 - ValueError naming a bad weight
-        if isinstance(self.ki, bool) or not (
-            isinstance(self.ki, int | float) and 0.0 <= self.ki < float("inf")
-        ):
-            raise ValueError(f"gain ki must be a finite number >= 0, got {self.ki!r}")
+        check_weight("ki", self.ki)
         check_window(self.e_window_rad)
 
     @property

@@ -78,7 +78,7 @@ from backend.control.filters import (
 )
 from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
 from backend.control.lti import channel, channel_system, error_row
-from backend.control.observer import StateObserver, observer_system
+from backend.control.observer import StateObserver, kalman_update_gain, observer_system
 from hardware.linear import zoh
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
 
@@ -216,10 +216,7 @@ def _kalman_gain(design: LQRDesign, noise: KalmanNoise) -> np.ndarray:
     """Steady-state measurement-update gain M: x = x_pred + M (y - C x_pred)."""
     C = np.eye(N_STATES)[list(MEASURED)]
     RN = np.diag(np.square(noise.measurement))
-    G = design.Bd * noise.input_a
-    QN = 0.5 * (G @ G.T + (G @ G.T).T)  # exactly symmetric, as dare insists
-    _, P, _ = control.dlqe(design.Ad, np.eye(N_STATES), C, QN, RN)
-    return P @ C.T @ np.linalg.inv(C @ P @ C.T + RN)
+    return kalman_update_gain(design.Ad, design.Bd * noise.input_a, C, RN)
 
 
 class LQR(Controller):

@@ -18,6 +18,14 @@ from backend.control.base import SAMPLE_FIELDS
 from backend.control.lti import Path, channel_system
 
 
+def kalman_update_gain(Ad: np.ndarray, G: np.ndarray, C: np.ndarray, RN: np.ndarray) -> np.ndarray:
+    """The steady-state Kalman filter's measurement-update gain M (x = x_pred + M (y -
+    C x_pred)) of x+ = Ad x + G w, y = C x + v, w and v white with covariances I and RN."""
+    QN = 0.5 * (G @ G.T + (G @ G.T).T)  # exactly symmetric, as dare insists
+    _, P, _ = control.dlqe(Ad, np.eye(len(Ad)), C, QN, RN)
+    return P @ C.T @ np.linalg.inv(C @ P @ C.T + RN)
+
+
 class StateObserver:
     """Observer of (Ad, Bd) measured through C with update gain M. The first step after a
     reset starts from `prime` @ y (default C^T y: the measured states, the others zero)."""

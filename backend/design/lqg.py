@@ -30,12 +30,13 @@ poles of A - B K and of the estimator, all inside the unit circle by constructio
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import control
 import numpy as np
 
-from hardware.linear import THETA, linear_plant, zoh
+from backend.control.observer import kalman_update_gain
+from hardware.linear import linear_plant, zoh
 from hardware.params import SAMPLE_PERIOD_S, PayloadModel
 from hardware.plant import PlantOptions
 from hardware.sensors import ADC_LSB_V
@@ -50,6 +51,23 @@ def sensor_noise_std(options: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
     divided by the channel's calibration."""
     volts = np.hypot(np.asarray(options.noise_std_v), ADC_LSB_V / math.sqrt(12.0))
     return volts / np.abs(options.calibration.gains)
+
+
+def check_weight(name: str, value: object, positive: bool = False) -> None:
+    """ValueError naming the gain unless `value` is a finite number > 0 (`positive`) or >= 0."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not (value > 0.0 if positive else value >= 0.0)
+        or not value < math.inf
+    ):
+        kind = "a positive finite number" if positive else "a finite number >= 0"
+        raise ValueError(f"gain {name} must be {kind}, got {value!r}")
+
+
+POSITIVE_WEIGHTS = ("q_angle", "r", "kalman_input_a")
+"""The weights that must be > 0 (the angle makes the rigid body detectable; R and the
+disturbance must be positive definite); q_speed and q_strain may be 0."""
 
 
 @dataclass(frozen=True)
@@ -69,18 +87,8 @@ class LQGWeights:
     kalman_input_a: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("q_angle", "r", "kalman_input_a"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (
-                isinstance(value, int | float) and 0.0 < value < math.inf
-            ):
-                raise ValueError(f"gain {name} must be a positive finite number, got {value!r}")
-        for name in ("q_speed", "q_strain"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (
-                isinstance(value, int | float) and 0.0 <= value < math.inf
-            ):
-                raise ValueError(f"gain {name} must be a finite number >= 0, got {value!r}")
+        for f in fields(self):
+            check_weight(f.name, getattr(self, f.name), positive=f.name in POSITIVE_WEIGHTS)
 
 
 @dataclass(frozen=True)
@@ -130,30 +138,10 @@ def design_lqg(
     R = np.array([[float(w.r)]])
     K, _, regulator_poles = control.dlqr(Ad, Bd, Q, R)
     G = Bd * w.kalman_input_a
-    QN = G @ G.T
-    QN = 0.5 * (QN + QN.T)  # exactly symmetric, as dare insists
     RN = np.diag(np.square(sensor_noise_std(noise)))
-    _, P, _ = control.dlqe(Ad, np.eye(len(A)), C, QN, RN)
-    L = P @ C.T @ np.linalg.inv(C @ P @ C.T + RN)
+    L = np.ascontiguousarray(kalman_update_gain(Ad, G, C, RN))
     estimator_poles = np.linalg.eigvals((np.eye(len(A)) - L @ C) @ Ad)
+    K = np.ascontiguousarray(K[0])
     return LQGDesign(
-        K=np.ascontiguousarray(K[0]),
-        L=np.ascontiguousarray(L),
-        A=A,
-        B=B,
-        C=C,
-        Ad=Ad,
-        Bd=Bd,
-        Q=Q,
-        R=R,
-        QN=QN,
-        RN=RN,
-        dt=dt,
-        weights=w,
-        regulator_poles=regulator_poles,
-        estimator_poles=estimator_poles,
+        K, L, A, B, C, Ad, Bd, Q, R, G @ G.T, RN, dt, w, regulator_poles, estimator_poles
     )
-
-
-ANGLE_STATE = THETA
-"""The state the reference offsets: u = -K (x - r e_ANGLE_STATE)."""
