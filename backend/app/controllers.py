@@ -38,9 +38,19 @@ GAIN_RANGES = {
     "kalman_input_a": (0.1, 100.0),
     "dither_a": (0.0, 1.0),
     "dither_hz": (1.0, 50.0),
+    "move_current_a": (0.5, 5.0),
+    "takeup_current_a": (0.0, 1.0),
+    "takeup_s": (0.0, 0.5),
+    "estimate_s": (0.05, 0.5),
+    "coulomb_a": (0.0, 1.0),
+    "viscous_a_per_rad_s": (0.0, 1.0),
+    "min_move_deg": (0.5, 90.0),
+    "hold_deadband_deg": (0.0, 5.0),
+    "hold_friction_a": (0.0, 1.0),
 }
 """Valid range of each gain [its unit: A/rad, A·s/rad, A/(rad·s), rad, A/V, Hz, A; the
-LQG's weights 1/rad², s²/rad², 1/V², 1/A² and its Kalman disturbance A]."""
+LQG's weights 1/rad², s²/rad², 1/V², 1/A² and its Kalman disturbance A; the scheduled
+move's currents A, times s, angles deg]."""
 
 SPECIAL_DEFAULTS = {"lpf_hz": LPF_HZ, "dither_a": 0.0, "dither_hz": DitherGains().frequency_hz}
 """Defaults not held by a gains dataclass (dither off unless dither_a > 0)."""

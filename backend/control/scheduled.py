@@ -57,6 +57,7 @@ SHAPED_MODE_DAMPING = 0.05
 MAX_MOVE_S = 8.0
 """Longest planned move; a longer one (a huge step at a tiny current) is held instead."""
 MAX_STEP_RAD = 2.0 * math.pi
+MAX_ESTIMATE_S = 0.5
 HOLD, TAKEUP, ESTIMATE, MOVE = range(4)
 PHASES = ("hold", "takeup", "estimate", "move")
 
@@ -85,6 +86,10 @@ class ScheduledGains:
 
     def __post_init__(self) -> None:
         check_window(self.e_window_rad)
+        if not self.estimate_s <= MAX_ESTIMATE_S:
+            raise ValueError(
+                f"gain estimate_s must be <= {MAX_ESTIMATE_S:g} s, got {self.estimate_s!r}"
+            )
         for name in ("move_current_a", "estimate_s", "min_move_deg"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"gain {name} must be positive, got {getattr(self, name)!r}")
@@ -168,8 +173,8 @@ class Scheduled(Controller):
         self._ff = np.zeros(n_max)
         self._ref = np.zeros((n_max, 3))
         self._raw = np.zeros(n_max)
-        self._omega = np.zeros(0)
-        self._responses = np.zeros((0, 0))
+        self.dt = dt
+        self._precompute_responses()
         super().__init__(gains, dt, current_limit_a)
 
     @staticmethod
@@ -179,22 +184,27 @@ class Scheduled(Controller):
         return np.asarray(sysd.A), np.asarray(sysd.B)[:, 0]
 
     def set_gains(self, gains: ScheduledGains) -> None:
+        """A new gain set; a new estimate window takes views of the precomputed responses
+        (no computation at the tick the worker applies it)."""
         super().set_gains(gains)
         n_est = max(1, round(gains.estimate_s / self.dt))
-        if n_est != len(self._omega):
-            # Each candidate's speed under the shaped unit step, over the estimate window.
-            step = np.cumsum(self._taps)
-            u = np.ones(n_est)
-            u[: min(n_est, len(step))] = step[:n_est]
-            responses = np.zeros((len(self._masses), n_est))
-            for j, (Ad, Bd) in enumerate(self._zoh):
-                x = np.zeros(3)
-                for k in range(n_est):
-                    responses[j, k] = x[1]
-                    x = Ad @ x + Bd * u[k]
-            self._responses = responses
-            self._omega = np.zeros(n_est)
-            self._shaped_step = u
+        self._omega = self._omega_all[:n_est]
+        self._responses = self._responses_all[:, :n_est]
+        self._shaped_step = self._shaped_step_all[:n_est]
+
+    def _precompute_responses(self) -> None:
+        """Each candidate's speed under the shaped unit step over the longest estimate window."""
+        n = round(MAX_ESTIMATE_S / self.dt)
+        step = np.cumsum(self._taps)
+        u = np.ones(n)
+        u[: min(n, len(step))] = step[:n]
+        responses = np.zeros((len(self._masses), n))
+        for j, (Ad, Bd) in enumerate(self._zoh):
+            x = np.zeros(3)
+            for k in range(n):
+                responses[j, k] = x[1]
+                x = Ad @ x + Bd * u[k]
+        self._responses_all, self._shaped_step_all, self._omega_all = responses, u, np.zeros(n)
 
     def reset(self) -> None:
         super().reset()
