@@ -116,3 +116,24 @@ class Controller(ABC):
         """The step as a discrete-time system (period dt): inputs the five sample channels,
         output the effort [A] before saturation, valid while no limit or switch acts."""
         raise NoLinearForm(f"controller {self.name!r} has no linear form: it cannot be analysed")
+
+
+class Wrapper(Controller):
+    """A controller around `inner` whose gains, name and terms are `inner`'s: `set_gains`
+    passes them on and `reset` resets both. Subclasses make their own buffers before
+    calling this `__init__` (which resets)."""
+
+    def __init__(self, inner: Controller) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.term_names = inner.term_names
+        self.switching_law = inner.switching_law
+        super().__init__(inner.gains, inner.dt, inner.current_limit_a)
+
+    def set_gains(self, gains: Any) -> None:
+        super().set_gains(gains)
+        self.inner.set_gains(gains)
+
+    def reset(self) -> None:
+        super().reset()
+        self.inner.reset()

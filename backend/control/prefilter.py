@@ -9,11 +9,11 @@ from __future__ import annotations
 import control
 import numpy as np
 
-from backend.control.base import SAMPLE_FIELDS, Controller
+from backend.control.base import SAMPLE_FIELDS, Controller, Wrapper
 from backend.control.filters import NOISE_ALPHA, NoiseFilter
 
 
-class Prefiltered(Controller):
+class Prefiltered(Wrapper):
     """`inner` fed with the chosen channels of each sample through Eq 3-2 (alpha); the
     gains are `inner`'s (`set_gains` passes them on)."""
 
@@ -24,22 +24,14 @@ class Prefiltered(Controller):
         if unknown or not channels:
             known = ", ".join(SAMPLE_FIELDS[1:])
             raise ValueError(f"prefilter channels must be some of {known}, got {channels!r}")
-        self.inner = inner
-        self.name = inner.name
-        self.term_names = inner.term_names
         self.channels = tuple(dict.fromkeys(channels))
         self._index = [SAMPLE_FIELDS.index(c) for c in self.channels]
         self._filters = [NoiseFilter(alpha, inner.dt) for _ in self.channels]
         self._filtered = np.zeros(len(SAMPLE_FIELDS))
-        super().__init__(inner.gains, inner.dt, inner.current_limit_a)
-
-    def set_gains(self, gains) -> None:
-        super().set_gains(gains)
-        self.inner.set_gains(gains)
+        super().__init__(inner)
 
     def reset(self) -> None:
         super().reset()
-        self.inner.reset()
         for f in self._filters:
             f.reset()
 

@@ -19,7 +19,7 @@ import control
 import numba
 import numpy as np
 
-from backend.control.base import ANGLE, REFERENCE, SAMPLE_FIELDS, Controller
+from backend.control.base import ANGLE, REFERENCE, SAMPLE_FIELDS, Controller, Wrapper
 from backend.design.shaping import Shaper
 
 
@@ -37,7 +37,7 @@ def fir(history: np.ndarray, taps: np.ndarray, newest: int) -> float:
     return acc
 
 
-class Shaped(Controller):
+class Shaped(Wrapper):
     """`inner` fed with the reference shaped by `shaper` (its taps on `inner`'s grid); the
     gains, terms and term names are `inner`'s (`set_gains` passes them on). `kind` and
     `payload_g` say which shaper it is, for the run records and reports."""
@@ -53,25 +53,16 @@ class Shaped(Controller):
             raise ValueError(
                 f"the shaper's grid ({shaper.dt} s) differs from the controller's ({inner.dt} s)"
             )
-        self.inner = inner
-        self.name = inner.name
-        self.term_names = inner.term_names
-        self.switching_law = inner.switching_law
         self.shaper = shaper
         self.kind = kind
         self.payload_g = payload_g
         self._taps = np.ascontiguousarray(shaper.taps(), dtype=np.float64)
         self._history = np.zeros(len(self._taps))
         self._shaped = np.zeros(len(SAMPLE_FIELDS))
-        super().__init__(inner.gains, inner.dt, inner.current_limit_a)
-
-    def set_gains(self, gains) -> None:
-        super().set_gains(gains)
-        self.inner.set_gains(gains)
+        super().__init__(inner)
 
     def reset(self) -> None:
         super().reset()
-        self.inner.reset()
         self._history[:] = 0.0
         self._newest = 0
         self._fresh = True
