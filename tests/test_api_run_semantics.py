@@ -255,3 +255,22 @@ def test_home_not_reached_in_time_is_a_504_naming_the_timeout(tmp_path):
         assert response.json()["detail"].startswith("not home within 0.1 s")
         wait_for(lambda: not client.get("/api/status").json()["homing"], what="homing to end")
         assert not client.get("/api/status").json()["enabled"]  # the state found: disabled
+
+
+def test_a_script_runs_the_scheduled_move_on_the_live_worker(client):
+    """Issue 12 from a REST script: a home-first 30 deg run of the scheduled controller on
+    the real worker (3 ms loop, simulator at 0 g) moves the arm there and holds it; the
+    record names the controller and its gains, the hold leaves the arm within a degree.
+    Offline the same move settles in 1.5 s, overshoot 10 % (tests/test_scheduled.py)."""
+    body = {
+        "reference": {"type": "step", "amplitude_deg": 30.0},
+        "duration_s": 3.0,
+        "home_first": True,
+        "controller": {"type": "scheduled"},
+    }
+    run = finished_run(client, start_run(client, body))
+    assert run["status"] == "completed" and run["controller_type"] == "scheduled"
+    assert run["gains"]["move_current_a"] == 4.0
+    assert run["metrics"]["overshoot"] < 0.2
+    assert abs(run["metrics"]["steady_state_error_deg"]) < 1.0
+    assert live(client)["type"] == "pd"
