@@ -31,7 +31,7 @@ from hardware.plant import Plant
 
 distributed = pytest.importorskip("distributed")
 
-TINY = {"payloads": (0,), "steps_deg": (30.0,), "controllers": ("pd", "pidp"), "duration_s": 2.0}
+TINY = {"payloads": (0,), "steps_deg": (30.0,), "controllers": ("pidp", "lqr"), "duration_s": 2.0}
 """Two controllers x one payload x one step, 2 s runs: a benchmark in a few seconds."""
 
 
@@ -76,7 +76,9 @@ def test_a_benchmark_row_equals_flexlab_simulate_and_its_definitions(capsys, tmp
 
 def test_dask_local_cluster_gives_exactly_the_local_pools_benchmark(cluster):
     """Issue 12 §4: "results identical to the local pool" on a real LocalCluster - the whole
-    JSON (rows, limits, decimated responses) compared exactly."""
+    JSON (rows, limits, decimated responses) compared exactly; PIDP and the LQR (designed
+    in the worker), whose margins' last bits would follow the BLAS's thread count (one on
+    a Dask worker) but for their 6 significant digits."""
     local = executor_from("", workers=1)
     assert isinstance(local, ProcessPoolExecutor)
     try:
@@ -91,11 +93,11 @@ def test_dask_local_cluster_gives_exactly_the_local_pools_benchmark(cluster):
         dask.shutdown()
     assert on_dask == on_pool
     assert [(r["controller"], r["payload_g"], r["step_deg"]) for r in on_pool["rows"]] == [
-        ("pd", 0, 30.0),
         ("pidp", 0, 30.0),
+        ("lqr", 0, 30.0),
     ]
     assert on_pool["time_optimal_s"] == {"0": {"30": pytest.approx(0.726, abs=0.001)}}
-    response = on_pool["responses"]["0"]["30"]["pd"]
+    response = on_pool["responses"]["0"]["30"]["lqr"]
     assert len(response["t"]) == len(response["angle_deg"]) <= 500
 
 

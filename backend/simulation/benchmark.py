@@ -27,8 +27,8 @@ Metrics (t from the start of the run, r_f the reference's final value):
   payload's full linear model G_L inside the unit circle (`backend.design.frequency`, as
   the pre-flight); null for a controller without a linear form (a switching law).
 - gain_margin, phase_margin_deg: the loop's margins on the same model (python-control's
-  choice, see `LoopAnalysis`); null where not analysable or infinite (the loop never
-  crosses -180 deg / unit gain: not a limit).
+  choice, see `LoopAnalysis`), to 6 significant digits (`MARGIN_DIGITS`); null where not
+  analysable or infinite (the loop never crosses -180 deg / unit gain: not a limit).
 """
 
 from __future__ import annotations
@@ -76,6 +76,10 @@ RESPONSE_POINTS = 500
 MARGIN_POINTS = 100
 """Base frequency grid of the margins (dense points are added around each mode): within
 0.1 % of a 400-point grid's margins for the thesis controllers at 380 g."""
+MARGIN_DIGITS = 6
+"""Significant digits of the reported margins. The grid makes them good to 0.1 %; their
+last bits depend on the BLAS's thread count (a Dask worker runs one thread, a desktop
+process several: 1e-15 apart), so more digits would make equal runs differ."""
 METRIC_KEYS = (
     "settle_1deg_s",
     "settle_ratio_to_optimal",
@@ -132,9 +136,13 @@ def linear_verdict(controller: Controller, model: PayloadModel) -> dict[str, Any
         return {"stable_linear": None, "gain_margin": None, "phase_margin_deg": None}
     return {
         "stable_linear": analysis.stable,
-        "gain_margin": _number(analysis.gain_margin),
-        "phase_margin_deg": _number(analysis.phase_margin_deg),
+        "gain_margin": _rounded(analysis.gain_margin),
+        "phase_margin_deg": _rounded(analysis.phase_margin_deg),
     }
+
+
+def _rounded(value: float) -> float | None:
+    return float(f"{value:.{MARGIN_DIGITS}g}") if math.isfinite(value) else None
 
 
 @lru_cache(maxsize=256)
