@@ -209,3 +209,21 @@ def test_the_cli_prints_the_json_or_a_table(capsys, cluster):
     assert main(argv) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "time-optimal move [s]:" and len(lines) == 5
+
+
+def test_the_pd_gain_surface_on_the_cluster_is_the_local_one(cluster):
+    """Issue 12 §4: the PD gain surface (Sec 3.1, Eq 3-1) through the executor interface -
+    a 4 x 4 grid of 2 s runs on the full simulator, every array equal to the in-process
+    surface's."""
+    from backend.design.pd_gains import optimise_pd
+
+    grid = {"kp": np.linspace(1.0, 2.9, 4), "kd": np.linspace(0.5, 1.4, 4), "duration_s": 2.0}
+    dask = executor_from(cluster.scheduler_address)
+    try:
+        remote = optimise_pd(executor=dask, **grid)
+    finally:
+        dask.shutdown()
+    local = optimise_pd(**grid)
+    for name in ("cost", "iae", "peak_current_a", "overshoot", "settling_time_s", "feasible"):
+        np.testing.assert_array_equal(getattr(remote, name), getattr(local, name))
+    assert remote.best == local.best

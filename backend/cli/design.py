@@ -12,6 +12,7 @@ import numpy as np
 from backend.cli.args import at_most, finite_float, non_negative_int, non_zero_float, positive_float
 from backend.control.lqr import N_STATES, THESIS_Q, THESIS_R, design_lqr
 from backend.design.pd_gains import LINEAR, NONLINEAR, gain_axis, optimise_pd
+from backend.simulation.executor import SCHEDULER_ENV, executor_from, scheduler_address
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PAYLOADS, SAMPLE_PERIOD_S, payload_model
 
 MAX_GRID = 100
@@ -46,6 +47,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     pd.add_argument(
         "--grid", type=_grid_size, default=50, help=f"points per gain axis, 2 to {MAX_GRID}"
     )
+    pd.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help=f"run the grid on this Dask scheduler (default ${SCHEDULER_ENV}; unset: locally)",
+    )
     pd.add_argument("--kp-max", type=positive_float, default=5.0, help="grid end [A/rad]")
     pd.add_argument("--kd-max", type=positive_float, default=3.0, help="grid end [A s/rad]")
     lqr.add_argument("--ts", type=positive_float, default=SAMPLE_PERIOD_S, help="period [s]")
@@ -76,15 +83,25 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--q: {exc}") from None
         data: dict = {"K": design.K.tolist(), "dt": args.ts, "Q": design.Q.tolist(), "R": args.r}
     else:
-        surface = optimise_pd(
-            model,
-            args.step_deg,
-            kp=gain_axis(args.kp_max, args.grid),
-            kd=gain_axis(args.kd_max, args.grid),
-            options=LINEAR if args.linear else NONLINEAR,
-            current_limit_a=args.current_limit_a,
-            workers=min(2, os.cpu_count() or 1),
-        )
+        address = scheduler_address(args.scheduler)
+        try:
+            executor = executor_from(address) if address else None
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--scheduler {address}: {exc}") from None
+        try:
+            surface = optimise_pd(
+                model,
+                args.step_deg,
+                kp=gain_axis(args.kp_max, args.grid),
+                kd=gain_axis(args.kd_max, args.grid),
+                options=LINEAR if args.linear else NONLINEAR,
+                current_limit_a=args.current_limit_a,
+                workers=min(2, os.cpu_count() or 1),
+                executor=executor,
+            )
+        finally:
+            if executor is not None:
+                executor.shutdown()
         if surface.best is None:
             raise ValueError("no feasible gains on the grid (raise --kp-max/--kd-max or the limit)")
         data = vars(surface.best)

@@ -9,7 +9,7 @@ The commanded effort is recorded unclipped so that its peak is seen; the plant c
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -98,10 +98,12 @@ def optimise_pd(
     dt: float = SAMPLE_PERIOD_S,
     seed: int = 0,
     workers: int = 1,
+    executor: Executor | None = None,
 ) -> PDSurface:
     """F = IAE + penalties over the kp x kd grid (defaults `gain_axis` up to 5 A/rad and
     3 A s/rad, 50 each: `flexlab design pd`'s) for a step of `step_deg` on `model` (0 g);
-    `workers` > 1 uses a process pool."""
+    `workers` > 1 uses a process pool, `executor` (`backend.simulation.executor`: the local
+    pool or a Dask cluster) any executor: the same chunks and seeds, the same surface."""
     model = payload_model(0) if model is None else model
     kp = gain_axis(5.0, 50) if kp is None else np.asarray(kp, dtype=float)
     kd = gain_axis(3.0, 50) if kd is None else np.asarray(kd, dtype=float)
@@ -113,7 +115,9 @@ def optimise_pd(
         (model, options, step_deg, duration_s, dt, KP[i : i + CHUNK], KD[i : i + CHUNK], seed + i)
         for i in range(0, len(KP), CHUNK)
     ]
-    if workers > 1:
+    if executor is not None:
+        parts = list(executor.map(_metrics, jobs))
+    elif workers > 1:
         with ProcessPoolExecutor(workers) as pool:
             parts = list(pool.map(_metrics, jobs))
     else:

@@ -10,8 +10,10 @@ results do not depend on which ran them (each task seeds its own random numbers)
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.context
 import os
 import socket
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Any
@@ -20,6 +22,33 @@ SCHEDULER_ENV = "FLEXLAB_DASK_SCHEDULER"
 """The environment variable (the app's setting `dask_scheduler`) naming a Dask scheduler."""
 CONNECT_TIMEOUT_S = 10.0
 """How long a Dask client tries to reach its scheduler before the study fails."""
+WORKER_ENVIRON = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""One BLAS thread per pool process, as distributed's nanny gives its workers: with one
+process per CPU more threads only compete (measured: 12 rows of the benchmark on two local
+processes took 12.6 s with OpenBLAS's default threads, 2.9 s with one). Variables the
+environment sets already are kept."""
+
+_spawn_lock = threading.Lock()
+
+
+class _PoolProcess(multiprocessing.context.SpawnProcess):
+    """A spawned process started with `WORKER_ENVIRON` (the parent's own libraries have
+    read their variables already, so changing its environment for the start is harmless;
+    a process another thread starts in that moment gets the same limits)."""
+
+    def start(self) -> None:
+        with _spawn_lock:
+            added = [k for k in WORKER_ENVIRON if k not in os.environ]
+            os.environ.update({k: WORKER_ENVIRON[k] for k in added})
+            try:
+                super().start()
+            finally:
+                for k in added:
+                    os.environ.pop(k, None)
+
+
+class _PoolContext(multiprocessing.context.SpawnContext):
+    Process = _PoolProcess
 
 
 def default_workers() -> int:
@@ -91,13 +120,13 @@ def scheduler_address(address: str | None = None) -> str:
 
 
 def executor_from(address: str | None = None, workers: int | None = None) -> Executor:
-    """The local spawn process pool (`workers` processes, default one per CPU but one) when
-    no scheduler is named, else a `DaskExecutor` on the scheduler at `address`.
+    """The local spawn process pool (`workers` processes, default one per CPU but one; one
+    BLAS thread each, `WORKER_ENVIRON`) when no scheduler is named, else a `DaskExecutor`
+    on the scheduler at `address`.
 
     `address` None means the environment decides ($FLEXLAB_DASK_SCHEDULER, unset or empty:
     local); an empty string means local whatever the environment says."""
     address = scheduler_address(address)
     if address:
         return DaskExecutor(address)
-    context = multiprocessing.get_context("spawn")
-    return ProcessPoolExecutor(workers or default_workers(), mp_context=context)
+    return ProcessPoolExecutor(workers or default_workers(), mp_context=_PoolContext())
