@@ -19,6 +19,7 @@ from backend.design.time_optimal import time_optimal_move
 from backend.simulation.benchmark import (
     METRIC_KEYS,
     TARGETS,
+    benchmark_job,
     benchmark_row,
     model_uncertainty,
     robustness,
@@ -106,7 +107,8 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
 ):
     """FLEXLAB_DASK_SCHEDULER names the cluster: executor_from() and the app's Settings
     follow it, "" is the local pool whatever it says; a Jobs pool on the cluster runs a
-    job's parts and combines them as the local pool does (tests/test_jobs.py)."""
+    job's parts and combines them as the local pool does (tests/test_jobs.py), the
+    benchmark's job too."""
     monkeypatch.delenv(SCHEDULER_ENV, raising=False)
     pool = executor_from()
     assert isinstance(pool, ProcessPoolExecutor)
@@ -126,6 +128,11 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
         assert jobs.run(sum, range(4)) == 6
         wait_for(lambda: job.status != "running", what="the job on the cluster")
         assert (job.status, job.done, job.result) == ("completed", 3, 45 + 4950 + 499500)
+        parts, combine = benchmark_job(**TINY, responses=False)
+        job = jobs.submit("benchmark", parts, combine)
+        wait_for(lambda: job.status != "running", timeout_s=60.0, what="the benchmark job")
+        assert job.status == "completed" and job.done == 2
+        assert [r["controller"] for r in job.result["rows"]] == ["pidp", "lqr"]
     finally:
         jobs.shutdown()
 

@@ -33,9 +33,10 @@ Metrics (t from the start of the run, r_f the reference's final value):
 
 from __future__ import annotations
 
+import functools
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -344,6 +345,23 @@ def benchmark_grid(
         for s in steps_deg
         for k in range(seeds)
     ]
+
+
+def benchmark_job(
+    payloads: Sequence[int] = BENCHMARK_PAYLOADS,
+    steps_deg: Sequence[float] = BENCHMARK_STEPS_DEG,
+    seeds: int = 1,
+    controllers: Sequence[str] | None = None,
+    duration_s: float = 10.0,
+    responses: bool = False,
+) -> tuple[list[tuple[Callable[..., Any], tuple]], Callable[[list[Any]], dict[str, Any]]]:
+    """The benchmark as a job of the app's pool (`Jobs.submit(kind, parts, combine)`): one
+    `benchmark_row` part per row and seed, and the picklable `combine_rows` that makes the
+    benchmark's JSON of their results."""
+    payloads, steps_deg = tuple(payloads), tuple(float(s) for s in steps_deg)
+    grid = benchmark_grid(payloads, steps_deg, seeds, controllers, duration_s, responses)
+    combine = functools.partial(combine_rows, payloads=payloads, steps_deg=steps_deg)
+    return [(benchmark_row, args) for args in grid], combine
 
 
 def run_benchmark(
