@@ -115,6 +115,8 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
     pool.shutdown()
     monkeypatch.setenv(SCHEDULER_ENV, cluster.scheduler_address)
     assert Settings().dask_scheduler == cluster.scheduler_address
+    with pytest.raises(ValueError, match="unknown address scheme 'nope'"):
+        Settings(dask_scheduler="nope://x:1")  # refused at start, not at the first job
     pool = executor_from()
     assert isinstance(pool, DaskExecutor) and pool.address == cluster.scheduler_address
     assert list(pool.map(pow, [2, 3], [10, 2])) == [1024, 9]

@@ -10,6 +10,7 @@ from pydantic import BeforeValidator, Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
+from backend.simulation.executor import check_address
 from backend.storage.database import DEFAULT_DATABASE_URL
 from backend.worker import WorkerConfig
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
@@ -131,6 +132,13 @@ class Settings(BaseSettings):
     def _known_gear_model(cls, value: str) -> str:
         if value not in GEAR_MODELS:
             raise ValueError(f"must be one of {', '.join(GEAR_MODELS)}")
+        return value
+
+    @field_validator("dask_scheduler")
+    @classmethod
+    def _valid_scheduler(cls, value: str | None) -> str | None:
+        if value is not None:
+            check_address(value)  # its form only: the cluster may start after the app
         return value
 
     @field_validator("das1600_base_address")

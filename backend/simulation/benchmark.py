@@ -94,6 +94,7 @@ METRIC_KEYS = (
     "phase_margin_deg",
 )
 """A row's metrics, in this order (`flexlab simulate --json` reports them too)."""
+LINEAR_KEYS = ("stable_linear", "gain_margin", "phase_margin_deg")
 
 
 def gains_of(controller: Controller) -> dict[str, Any]:
@@ -290,7 +291,8 @@ def combine_rows(
         row = {k: v for k, v in first.items() if k not in ("seed", "response")}
         if len(group) > 1:
             for key in METRIC_KEYS:
-                row[key] = _mean([g[key] for g in group])
+                if key not in LINEAR_KEYS:  # the linear analysis has no noise: the first's
+                    row[key] = _mean([g[key] for g in group])
             row["seeds"] = len(group)
         out_rows.append(row)
         if "response" in first:

@@ -95,15 +95,23 @@ class DaskExecutor(Executor):
         return f"DaskExecutor({self.address!r})"
 
 
-def _check_reachable(address: str, timeout_s: float) -> None:
-    """ValueError for a malformed address, OSError for a TCP scheduler that refuses or does
-    not answer: at once and in one line, before a client starts retrying."""
+def check_address(address: str) -> tuple[str, str]:
+    """(scheme, location) of a Dask scheduler address; ValueError for a malformed one or
+    an unknown scheme (naming the known ones)."""
     from distributed.comm import parse_address
-    from distributed.comm.addressing import parse_host_port
     from distributed.comm.registry import get_backend
 
     scheme, location = parse_address(address)
-    get_backend(scheme)  # ValueError naming the known schemes
+    get_backend(scheme)
+    return scheme, location
+
+
+def _check_reachable(address: str, timeout_s: float) -> None:
+    """ValueError for a malformed address, OSError for a TCP scheduler that refuses or does
+    not answer: at once and in one line, before a client starts retrying."""
+    from distributed.comm.addressing import parse_host_port
+
+    scheme, location = check_address(address)
     if scheme != "tcp":
         return
     host, port = parse_host_port(location)
