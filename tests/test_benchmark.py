@@ -126,10 +126,13 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
     pool.shutdown()
     jobs = Jobs(scheduler=cluster.scheduler_address)
     try:
-        job = jobs.submit("sums", [(sum, (range(n),)) for n in (10, 100, 1000)], sum)
+        sizes = (10, 100, 1000, 5, 7)
+        job = jobs.submit("sums", [(sum, (range(n),)) for n in sizes], list)
         assert jobs.run(sum, range(4)) == 6
         wait_for(lambda: job.status != "running", what="the job on the cluster")
-        assert (job.status, job.done, job.result) == ("completed", 3, 45 + 4950 + 499500)
+        # two parts at a time (the cluster's two worker threads), combined in their order
+        assert jobs._lanes() == 2
+        assert (job.status, job.done, job.result) == ("completed", 5, [45, 4950, 499500, 10, 21])
         parts, combine = benchmark_job(**TINY, responses=False)
         job = jobs.submit("benchmark", parts, combine)
         wait_for(lambda: job.status != "running", timeout_s=60.0, what="the benchmark job")

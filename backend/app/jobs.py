@@ -4,8 +4,10 @@ out of the hardware worker.
 `Jobs.run(fn, *args)` computes one task in the pool and waits for it (from a sync route,
 i.e. FastAPI's thread pool, or a service thread). `Jobs.submit(kind, parts, combine)`
 starts a long job of several pool tasks and returns its id at once; its tasks go to the
-pool one after the other (a quick task waits for one of them at most), its progress is
-the fraction of tasks done, and `combine(results)` (in the pool too) makes its result.
+local pool one after the other (a quick task waits for one of them at most; on a Dask
+cluster one per worker thread at a time), its progress is the fraction of tasks done, and
+`combine(results)` (in the pool too, with the results in the order of the tasks) makes its
+result.
 The pool starts on first use: `backend.simulation.executor.executor_from(scheduler)`, the
 local pool of spawned processes (the web process has threads) or, when the setting
 `dask_scheduler` names one, a Dask distributed cluster (issue 12 §4).
@@ -13,6 +15,7 @@ local pool of spawned processes (the web process has threads) or, when the setti
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import threading
@@ -23,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from backend.app.errors import Conflict, Unavailable
-from backend.simulation.executor import default_workers, executor_from
+from backend.simulation.executor import DaskExecutor, default_workers, executor_from
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +118,9 @@ class Jobs:
             finished = [j for j in self._jobs.values() if j.status != "running"]
             for old in finished[: max(len(finished) - KEEP_JOBS, 0)]:
                 del self._jobs[old.id]
-        results: list[Any] = []
+        results: list[Any] = [None] * len(parts)
+        position = [0]
+        """The next part to start."""
 
         def finish(error: str | None, result: Any = None) -> None:
             with self._lock:
@@ -138,23 +143,49 @@ class Jobs:
             except Exception as exc:
                 failed(exc)
 
-        def next_part(future: Future | None) -> None:
-            """One part in the pool at a time, so quick tasks wait for one part at most."""
+        def next_part(index: int | None, future: Future | None) -> None:
+            """Store the part that ended, start the next one (or `combine` after the last):
+            so the local pool has one part of a job at a time (a quick task waits for one
+            part at most), a Dask cluster one per worker thread (`_lanes`)."""
             try:
+                with self._lock:
+                    if job.status != "running":
+                        return
                 if future is not None:
-                    results.append(future.result())
+                    results[index] = future.result()
                     with self._lock:
                         job.done += 1
-                if len(results) < len(parts):
-                    fn, args = parts[len(results)]
-                    self.pool.submit(fn, *args).add_done_callback(next_part)
-                else:
+                        last = job.done == len(parts)
+                    if last:
+                        self.pool.submit(combine, results).add_done_callback(combined)
+                        return
+                with self._lock:
+                    i = position[0]
+                    position[0] += 1
+                if i < len(parts):
+                    fn, args = parts[i]
+                    self.pool.submit(fn, *args).add_done_callback(functools.partial(next_part, i))
+                elif not parts:
                     self.pool.submit(combine, results).add_done_callback(combined)
             except Exception as exc:
                 failed(exc)
 
-        next_part(None)
+        try:
+            lanes = self._lanes()
+        except Exception as exc:
+            failed(exc)
+            return job
+        for _ in range(max(1, min(lanes, len(parts)))):
+            next_part(None, None)
         return job
+
+    def _lanes(self) -> int:
+        """Parts of one job in flight at once: 1 on the local pool, the worker threads of a
+        Dask cluster (each a separate CPU there, none the hardware loop's)."""
+        pool = self.pool
+        if isinstance(pool, DaskExecutor):
+            return max(1, sum(pool.client.nthreads().values()))
+        return 1
 
     def get(self, job_id: str) -> Job | None:
         with self._lock:
