@@ -239,3 +239,23 @@ def test_the_pd_gain_surface_on_the_cluster_is_the_local_one(cluster):
     for name in ("cost", "iae", "peak_current_a", "overshoot", "settling_time_s", "feasible"):
         np.testing.assert_array_equal(getattr(remote, name), getattr(local, name))
     assert remote.best == local.best
+
+
+def test_with_seeds_each_row_is_the_mean_over_the_noise_seeds(cluster):
+    """Issue 12 §3's "--seeds N": PD at 0 g, 30 deg, 1.5 s, seeds 0 and 1 - the row's metrics
+    are the two seeds' rows' means (exactly: the same arithmetic), "seeds": 2, the linear
+    analysis (no noise in it) the same for both."""
+    dask = executor_from(cluster.scheduler_address)
+    try:
+        data = run_benchmark(
+            (0,), (30.0,), seeds=2, controllers=("pd",), executor=dask, duration_s=1.5
+        )
+    finally:
+        dask.shutdown()
+    (row,) = data["rows"]
+    one, two = (benchmark_row("pd", 0, 30.0, seed, duration_s=1.5) for seed in (0, 1))
+    assert row["seeds"] == 2 and "seed" not in row
+    for key in ("overshoot", "final_error_deg", "second_strain_residual_rms_v"):
+        assert row[key] == float(np.mean([one[key], two[key]]))
+    assert one["final_error_deg"] != two["final_error_deg"]  # the noise differs
+    assert row["gain_margin"] == one["gain_margin"] == two["gain_margin"]
