@@ -19,6 +19,7 @@ from backend.design.time_optimal import time_optimal_move
 from backend.simulation.benchmark import (
     METRIC_KEYS,
     TARGETS,
+    benchmark_job,
     benchmark_row,
     model_uncertainty,
     robustness,
@@ -31,7 +32,7 @@ from hardware.plant import Plant
 
 distributed = pytest.importorskip("distributed")
 
-TINY = {"payloads": (0,), "steps_deg": (30.0,), "controllers": ("pd", "pidp"), "duration_s": 2.0}
+TINY = {"payloads": (0,), "steps_deg": (30.0,), "controllers": ("pidp", "lqr"), "duration_s": 2.0}
 """Two controllers x one payload x one step, 2 s runs: a benchmark in a few seconds."""
 
 
@@ -76,7 +77,9 @@ def test_a_benchmark_row_equals_flexlab_simulate_and_its_definitions(capsys, tmp
 
 def test_dask_local_cluster_gives_exactly_the_local_pools_benchmark(cluster):
     """Issue 12 §4: "results identical to the local pool" on a real LocalCluster - the whole
-    JSON (rows, limits, decimated responses) compared exactly."""
+    JSON (rows, limits, decimated responses) compared exactly; PIDP and the LQR (designed
+    in the worker), whose margins' last bits would follow the BLAS's thread count (one on
+    a Dask worker) but for their 6 significant digits."""
     local = executor_from("", workers=1)
     assert isinstance(local, ProcessPoolExecutor)
     try:
@@ -91,11 +94,11 @@ def test_dask_local_cluster_gives_exactly_the_local_pools_benchmark(cluster):
         dask.shutdown()
     assert on_dask == on_pool
     assert [(r["controller"], r["payload_g"], r["step_deg"]) for r in on_pool["rows"]] == [
-        ("pd", 0, 30.0),
         ("pidp", 0, 30.0),
+        ("lqr", 0, 30.0),
     ]
     assert on_pool["time_optimal_s"] == {"0": {"30": pytest.approx(0.726, abs=0.001)}}
-    response = on_pool["responses"]["0"]["30"]["pd"]
+    response = on_pool["responses"]["0"]["30"]["lqr"]
     assert len(response["t"]) == len(response["angle_deg"]) <= 500
 
 
@@ -104,13 +107,16 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
 ):
     """FLEXLAB_DASK_SCHEDULER names the cluster: executor_from() and the app's Settings
     follow it, "" is the local pool whatever it says; a Jobs pool on the cluster runs a
-    job's parts and combines them as the local pool does (tests/test_jobs.py)."""
+    job's parts and combines them as the local pool does (tests/test_jobs.py), the
+    benchmark's job too."""
     monkeypatch.delenv(SCHEDULER_ENV, raising=False)
     pool = executor_from()
     assert isinstance(pool, ProcessPoolExecutor)
     pool.shutdown()
     monkeypatch.setenv(SCHEDULER_ENV, cluster.scheduler_address)
     assert Settings().dask_scheduler == cluster.scheduler_address
+    with pytest.raises(ValueError, match="unknown address scheme 'nope'"):
+        Settings(dask_scheduler="nope://x:1")  # refused at start, not at the first job
     pool = executor_from()
     assert isinstance(pool, DaskExecutor) and pool.address == cluster.scheduler_address
     assert list(pool.map(pow, [2, 3], [10, 2])) == [1024, 9]
@@ -120,10 +126,18 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
     pool.shutdown()
     jobs = Jobs(scheduler=cluster.scheduler_address)
     try:
-        job = jobs.submit("sums", [(sum, (range(n),)) for n in (10, 100, 1000)], sum)
+        sizes = (10, 100, 1000, 5, 7)
+        job = jobs.submit("sums", [(sum, (range(n),)) for n in sizes], list)
         assert jobs.run(sum, range(4)) == 6
         wait_for(lambda: job.status != "running", what="the job on the cluster")
-        assert (job.status, job.done, job.result) == ("completed", 3, 45 + 4950 + 499500)
+        # two parts at a time (the cluster's two worker threads), combined in their order
+        assert jobs._lanes() == 2
+        assert (job.status, job.done, job.result) == ("completed", 5, [45, 4950, 499500, 10, 21])
+        parts, combine = benchmark_job(**TINY, responses=False)
+        job = jobs.submit("benchmark", parts, combine)
+        wait_for(lambda: job.status != "running", timeout_s=60.0, what="the benchmark job")
+        assert job.status == "completed" and job.done == 2
+        assert [r["controller"] for r in job.result["rows"]] == ["pidp", "lqr"]
     finally:
         jobs.shutdown()
 
@@ -207,3 +221,41 @@ def test_the_cli_prints_the_json_or_a_table(capsys, cluster):
     assert main(argv) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "time-optimal move [s]:" and len(lines) == 5
+
+
+def test_the_pd_gain_surface_on_the_cluster_is_the_local_one(cluster):
+    """Issue 12 §4: the PD gain surface (Sec 3.1, Eq 3-1) through the executor interface -
+    a 4 x 4 grid of 2 s runs on the full simulator, every array equal to the in-process
+    surface's."""
+    from backend.design.pd_gains import optimise_pd
+
+    grid = {"kp": np.linspace(1.0, 2.9, 4), "kd": np.linspace(0.5, 1.4, 4), "duration_s": 2.0}
+    dask = executor_from(cluster.scheduler_address)
+    try:
+        remote = optimise_pd(executor=dask, **grid)
+    finally:
+        dask.shutdown()
+    local = optimise_pd(**grid)
+    for name in ("cost", "iae", "peak_current_a", "overshoot", "settling_time_s", "feasible"):
+        np.testing.assert_array_equal(getattr(remote, name), getattr(local, name))
+    assert remote.best == local.best
+
+
+def test_with_seeds_each_row_is_the_mean_over_the_noise_seeds(cluster):
+    """Issue 12 §3's "--seeds N": PD at 0 g, 30 deg, 1.5 s, seeds 0 and 1 - the row's metrics
+    are the two seeds' rows' means (exactly: the same arithmetic), "seeds": 2, the linear
+    analysis (no noise in it) the same for both."""
+    dask = executor_from(cluster.scheduler_address)
+    try:
+        data = run_benchmark(
+            (0,), (30.0,), seeds=2, controllers=("pd",), executor=dask, duration_s=1.5
+        )
+    finally:
+        dask.shutdown()
+    (row,) = data["rows"]
+    one, two = (benchmark_row("pd", 0, 30.0, seed, duration_s=1.5) for seed in (0, 1))
+    assert row["seeds"] == 2 and "seed" not in row
+    for key in ("overshoot", "final_error_deg", "second_strain_residual_rms_v"):
+        assert row[key] == float(np.mean([one[key], two[key]]))
+    assert one["final_error_deg"] != two["final_error_deg"]  # the noise differs
+    assert row["gain_margin"] == one["gain_margin"] == two["gain_margin"]

@@ -27,15 +27,16 @@ Metrics (t from the start of the run, r_f the reference's final value):
   payload's full linear model G_L inside the unit circle (`backend.design.frequency`, as
   the pre-flight); null for a controller without a linear form (a switching law).
 - gain_margin, phase_margin_deg: the loop's margins on the same model (python-control's
-  choice, see `LoopAnalysis`); null where not analysable or infinite (the loop never
-  crosses -180 deg / unit gain: not a limit).
+  choice, see `LoopAnalysis`), to 6 significant digits (`MARGIN_DIGITS`); null where not
+  analysable or infinite (the loop never crosses -180 deg / unit gain: not a limit).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -77,6 +78,10 @@ RESPONSE_POINTS = 500
 MARGIN_POINTS = 100
 """Base frequency grid of the margins (dense points are added around each mode): within
 0.1 % of a 400-point grid's margins for the thesis controllers at 380 g."""
+MARGIN_DIGITS = 6
+"""Significant digits of the reported margins. The grid makes them good to 0.1 %; their
+last bits depend on the BLAS's thread count (a Dask worker runs one thread, a desktop
+process several: 1e-15 apart), so more digits would make equal runs differ."""
 METRIC_KEYS = (
     "settle_1deg_s",
     "settle_ratio_to_optimal",
@@ -90,6 +95,7 @@ METRIC_KEYS = (
     "phase_margin_deg",
 )
 """A row's metrics, in this order (`flexlab simulate --json` reports them too)."""
+LINEAR_KEYS = ("stable_linear", "gain_margin", "phase_margin_deg")
 
 
 def gains_of(controller: Controller) -> dict[str, Any]:
@@ -139,9 +145,13 @@ def linear_verdict(controller: Controller, model: PayloadModel) -> dict[str, Any
         return {"stable_linear": None, "gain_margin": None, "phase_margin_deg": None}
     return {
         "stable_linear": analysis.stable,
-        "gain_margin": _number(analysis.gain_margin),
-        "phase_margin_deg": _number(analysis.phase_margin_deg),
+        "gain_margin": _rounded(analysis.gain_margin),
+        "phase_margin_deg": _rounded(analysis.phase_margin_deg),
     }
+
+
+def _rounded(value: float) -> float | None:
+    return float(f"{value:.{MARGIN_DIGITS}g}") if math.isfinite(value) else None
 
 
 @lru_cache(maxsize=256)
@@ -288,7 +298,8 @@ def combine_rows(
         row = {k: v for k, v in first.items() if k not in ("seed", "response")}
         if len(group) > 1:
             for key in METRIC_KEYS:
-                row[key] = _mean([g[key] for g in group])
+                if key not in LINEAR_KEYS:  # the linear analysis has no noise: the first's
+                    row[key] = _mean([g[key] for g in group])
             row["seeds"] = len(group)
         out_rows.append(row)
         if "response" in first:
@@ -343,6 +354,23 @@ def benchmark_grid(
         for s in steps_deg
         for k in range(seeds)
     ]
+
+
+def benchmark_job(
+    payloads: Sequence[int] = BENCHMARK_PAYLOADS,
+    steps_deg: Sequence[float] = BENCHMARK_STEPS_DEG,
+    seeds: int = 1,
+    controllers: Sequence[str] | None = None,
+    duration_s: float = 10.0,
+    responses: bool = False,
+) -> tuple[list[tuple[Callable[..., Any], tuple]], Callable[[list[Any]], dict[str, Any]]]:
+    """The benchmark as a job of the app's pool (`Jobs.submit(kind, parts, combine)`): one
+    `benchmark_row` part per row and seed, and the picklable `combine_rows` that makes the
+    benchmark's JSON of their results."""
+    payloads, steps_deg = tuple(payloads), tuple(float(s) for s in steps_deg)
+    grid = benchmark_grid(payloads, steps_deg, seeds, controllers, duration_s, responses)
+    combine = functools.partial(combine_rows, payloads=payloads, steps_deg=steps_deg)
+    return [(benchmark_row, args) for args in grid], combine
 
 
 def run_benchmark(
