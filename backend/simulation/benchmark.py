@@ -48,6 +48,7 @@ from backend.control.base import Controller, NoLinearForm
 from backend.control.dither import Dithered
 from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS, build_controller
+from backend.control.shaped import Shaped
 from backend.design.frequency import analyse_loop, frequency_grid
 from backend.design.time_optimal import time_optimal_move, time_optimal_table
 from backend.simulation.executor import executor_from
@@ -98,14 +99,21 @@ LINEAR_KEYS = ("stable_linear", "gain_margin", "phase_margin_deg")
 
 
 def gains_of(controller: Controller) -> dict[str, Any]:
-    """The gain set as JSON-ready values (tuples as lists), with a wrapper's: a dither's
-    under "dither", a pre-filter's channels under "prefilter", any other wrapper's (one
-    with an `inner` controller) own gains, where they differ from `inner`'s, under its
+    """The gain set as JSON-ready values (tuples as lists), with a wrapper's: a reference
+    shaper's kind and the payload whose modes it shapes ("shaper", "shaper_payload"), a
+    dither's under "dither", a pre-filter's channels under "prefilter", any other wrapper's
+    (one with an `inner` controller) own gains, where they differ from `inner`'s, under its
     class name in lower case."""
     own = _jsonable(vars(controller.gains))
     inner = getattr(controller, "inner", None)
     if inner is None:
         return own
+    if isinstance(controller, Shaped):
+        return {
+            **gains_of(inner),
+            "shaper": controller.kind,
+            "shaper_payload": controller.payload_g,
+        }
     if isinstance(controller, Prefiltered):
         return {**gains_of(inner), "prefilter": list(controller.channels)}
     if isinstance(controller, Dithered):
