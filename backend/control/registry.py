@@ -208,7 +208,7 @@ def build_controller(
     elif name == "lqg":
         controller = LQG(replace(LQGGains(), **values), model, **limits)
     elif name == "scheduled":
-        controller = Scheduled(replace(ScheduledGains(), **values), **limits)
+        controller = Scheduled(replace(ScheduledGains(), **values), **limits, prior=model)
     else:
         controller = VSSMC(replace(VSSMCGains(), **values), **limits)
     if dither:

@@ -58,6 +58,11 @@ MAX_MOVE_S = 8.0
 """Longest planned move; a longer one (a huge step at a tiny current) is held instead."""
 MAX_STEP_RAD = 2.0 * math.pi
 MAX_ESTIMATE_S = 0.5
+GAIN_REFERENCE_B1 = PAYLOADS[75].rigid.b1
+"""kp and kd are the gains at 75 g; a lighter payload, whose G_R has a larger b1, gets them
+scaled by GAIN_REFERENCE_B1 / b1 so the loop gain b1 kp stays that of 75 g (at 0 g: x 0.59;
+unscaled the 0 g hold rang across the backlash, 100 deg settling in 2.2 s, scaled 1.3 s).
+Heavier payloads keep them (more gain made the 380 g loop ring)."""
 HOLD, TAKEUP, ESTIMATE, MOVE = range(4)
 PHASES = ("hold", "takeup", "estimate", "move")
 
@@ -78,7 +83,10 @@ class ScheduledGains:
     """Kinetic Coulomb friction fed forward while moving (Eq 2-19: 0.22 A); 0 switches off."""
     viscous_a_per_rad_s: float = 0.1
     min_move_deg: float = 5.0
-    hold_deadband_deg: float = 0.5
+    coast_deg: float = 2.0
+    """The move is planned this much short of the target: braking, the motor crosses the 3 deg
+    gear gap while the arm coasts on (measured: 2.3-3.4 deg past the plan at every payload)."""
+    hold_deadband_deg: float = 0.3
     """Outside it the hold law adds hold_friction_a towards the target."""
     hold_friction_a: float = 0.22
     """Friction the hold law adds outside its dead band (the 0.22 A kinetic level: the 0.32 A
@@ -145,6 +153,11 @@ def _shaped_move(t1, t2, tf, current_a, dt, taps, Ad, Bd, raw, ff, ref) -> int:
     return n
 
 
+def _gain_scale(b1: float) -> float:
+    """The factor on kp and kd for a G_R of gain b1 (`GAIN_REFERENCE_B1`)."""
+    return min(1.0, GAIN_REFERENCE_B1 / b1)
+
+
 def _model_of(rigid: RigidBody) -> PayloadModel:
     return PayloadModel(-1, rigid, (), ())
 
@@ -160,7 +173,11 @@ class Scheduled(Controller):
         gains: ScheduledGains = ScheduledGains(),
         dt: float = SAMPLE_PERIOD_S,
         current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
+        prior: PayloadModel | None = None,
     ) -> None:
+        self._prior_scale = 1.0 if prior is None else _gain_scale(prior.rigid.b1)
+        """The schedule before the first move's estimate: of `prior` (the payload the lab
+        says is on, e.g. the worker's), else the gains as given."""
         self._integral = ConditionalIntegral(dt)
         self.shaper = design_shaper(
             "zvd", [(2 * math.pi * SHAPED_MODE_HZ, SHAPED_MODE_DAMPING)], dt
@@ -212,6 +229,7 @@ class Scheduled(Controller):
         self.phase = HOLD
         self.target = math.nan
         self.payload_estimate_g = math.nan
+        self._gain_scale = self._prior_scale
         self._k = 0
         self._n_move = 0
         self._direction = 1.0
@@ -233,9 +251,10 @@ class Scheduled(Controller):
         costs = ((measured[None, :] - g.move_current_a * self._responses) ** 2).sum(axis=1)
         j = int(np.argmin(costs))
         self.payload_estimate_g = float(self._masses[j])
+        self._gain_scale = _gain_scale(self._candidates[j].rigid.b1)
         model = self._candidates[j]
         A, B = rigid_state_space(model)
-        step = abs(self.target - self._start)
+        step = abs(self.target - self._start) - math.radians(g.coast_deg)
         if not (math.isfinite(self.payload_estimate_g) and step <= MAX_STEP_RAD):
             self._n_move = 0  # a reading no arm gives: the hold law takes over
             return
@@ -261,8 +280,9 @@ class Scheduled(Controller):
     def _hold(self, sample: np.ndarray) -> float:
         g = self._gains
         e = self.target - sample[ANGLE]
-        p = g.kp * e
-        d = -g.kd * sample[SPEED]
+        kp, kd = self.scheduled_pd()
+        p = kp * e
+        d = -kd * sample[SPEED]
         friction = 0.0
         if abs(e) > math.radians(g.hold_deadband_deg):
             friction = math.copysign(g.hold_friction_a, e)  # break the arm away towards the target
@@ -329,17 +349,25 @@ class Scheduled(Controller):
         friction = 0.0
         if abs(omega_ref) > 0.01:
             friction = math.copysign(g.coulomb_a, omega_ref) + g.viscous_a_per_rad_s * omega_ref
-        p = g.kp * (theta_ref - theta)
-        d = g.kd * (omega_ref - omega)
+        kp, kd = self.scheduled_pd()
+        p = kp * (theta_ref - theta)
+        d = kd * (omega_ref - omega)
         self.terms[0], self.terms[1], self.terms[2], self.terms[3] = ff, friction, p, d
         self._k += 1
         if self._k >= self._n_move:
             self.phase = HOLD
         return ff + friction + p + d
 
+    def scheduled_pd(self) -> tuple[float, float]:
+        """kp, kd as scheduled on the payload estimate (the gains themselves before one)."""
+        return self._gains.kp * self._gain_scale, self._gains.kd * self._gain_scale
+
     def linear_system(self) -> control.StateSpace:
-        """The hold law: PD on the target plus the conditional integral inside its window."""
+        """The hold law as scheduled now (on the last estimate, or the prior before one): PD
+        on the target plus the conditional integral inside its window."""
         g = self._gains
         return channel_system(
-            self.dt, rigid_row(g.kp, g.kd), integrator_paths(g.ki, g.e_window_rad, self.dt)
+            self.dt,
+            rigid_row(*self.scheduled_pd()),
+            integrator_paths(g.ki, g.e_window_rad, self.dt),
         )
