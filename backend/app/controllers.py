@@ -47,6 +47,7 @@ GAIN_RANGES = {
     "min_move_deg": (0.5, 90.0),
     "hold_deadband_deg": (0.0, 5.0),
     "hold_friction_a": (0.0, 1.0),
+    "coast_deg": (0.0, 5.0),
 }
 """Valid range of each gain [its unit: A/rad, A·s/rad, A/(rad·s), rad, A/V, Hz, A; the
 LQG's weights 1/rad², s²/rad², 1/V², 1/A² and its Kalman disturbance A; the scheduled
