@@ -128,8 +128,9 @@ def test_reads_need_no_token(served):
         if isinstance(route, APIRoute) and "GET" in route.methods and "{" not in route.path
     ]
     assert len(reads) >= 6
+    empty = {"/api/benchmark/latest"}  # 404 until a benchmark has run (API.md)
     for path in reads:
-        assert client.get(path).status_code == 200, path
+        assert client.get(path).status_code == (404 if path in empty else 200), path
 
 
 def test_a_websocket_viewer_receives_but_cannot_command(served):

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from garbage_gears import GARBAGE_DELAY, garbage_run
+from garbage_gears import GARBAGE_DELAY, assert_garbage_reasons, garbage_run
 
 from backend.cli import main
 from backend.identification.driver import run_plan
@@ -202,17 +202,14 @@ def test_a_rejected_fit_prints_the_verdict_and_exits_3(tmp_path, capsys):
     argv = ["identify", "multisine", "--csv", str(path), "--delay-samples", str(GARBAGE_DELAY)]
     assert main(argv) == 3
     lines = capsys.readouterr().out.splitlines()
-    assert lines[-4].split() == ["verdict", "rejected"]
-    assert lines[-3:] == [
-        "  - base strain G_2: the fit is -2.5 % (median point), below the 90 % threshold.",
-        "  - base strain G_2: modes 1 and 2 at 28.1 and 28.4 Hz cancel each other (gains"
-        " +12.7 and -12.2 sum to +0.489): two modes fitted to one feature.",
-        "  - second strain G_3: the fit is 12.0 % (median point), below the 90 % threshold.",
-    ]
+    verdict = next(i for i, line in enumerate(lines) if line.split() == ["verdict", "rejected"])
+    reasons = lines[verdict + 1 :]
+    assert all(line.startswith("  - ") for line in reasons)
+    assert_garbage_reasons([line[4:] for line in reasons])
     assert main([*argv, "--json", "--min-fit-percent", "10"]) == 3
     out = json.loads(capsys.readouterr().out)
-    assert out["verdict"] == "rejected"
-    assert out["rejection_reasons"] == [line[4:].replace("90 %", "10 %") for line in lines[-3:-1]]
+    assert out["verdict"] == "rejected"  # G_3's fit (12 %) passes 10 %: only G_2's reasons
+    assert out["rejection_reasons"] == [line[4:].replace("90 %", "10 %") for line in reasons[:-1]]
     with pytest.raises(SystemExit):
         main(["identify", "--help"])
     assert "3 the fit was rejected by the quality gate" in " ".join(capsys.readouterr().out.split())

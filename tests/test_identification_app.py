@@ -4,14 +4,13 @@ the models list with an identified model, the design endpoints and jobs; issue 1
 benchmark job. Short plans."""
 
 import io
-import re
 import time
 
 import numpy as np
 import pytest
 import scipy.io
 from fastapi.testclient import TestClient
-from garbage_gears import GARBAGE_DELAY, garbage_table
+from garbage_gears import GARBAGE_DELAY, assert_garbage_reasons, garbage_table
 from test_api import AUTH, TOKEN, make_client, wait_for
 
 from backend.app.main import create_app
@@ -371,25 +370,7 @@ def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
     assert result["error"] is None and result["accepted_at"] is None
     assert result["config"]["min_fit_percent"] == 90.0  # the setting's default
     reasons = result["rejection_reasons"]
-    # The stored run is float32, and the fit is so ill-conditioned that the rounding (and
-    # the LAPACK build: numpy 2.4 / scipy 1.17 against the earlier) moves its spurious
-    # modes: the float64 run's cancelling pair of modes (tests/test_identification_gate.py)
-    # or a 22.5 Hz mode of almost no gain that a zero cancels. Either is the gate's
-    # cancellation reason; the verdict does not move.
-    fit = r"the fit is (-?\d+\.\d) % \(median point\), below the 90 % threshold\."
-    assert len(reasons) == 3
-    for reason, output in zip(reasons[::2], ("base strain G_2", "second strain G_3"), strict=True):
-        found = re.fullmatch(f"{output}: {fit}", reason)
-        assert found and float(found[1]) < 20.0, reason
-    assert re.fullmatch(
-        r"base strain G_2: mode \d at [\d.]+ Hz \(gain \S+\) is cancelled by a zero at"
-        r" [\d.]+ Hz \([\d.]+ % apart\): a mode the data do not support\.",
-        reasons[1],
-    ) or re.fullmatch(
-        r"base strain G_2: modes \d and \d at [\d.]+ and [\d.]+ Hz cancel each other \(gains"
-        r" \S+ and \S+ sum to \S+\): two modes fitted to one feature\.",
-        reasons[1],
-    ), reasons[1]
+    assert_garbage_reasons(reasons)  # the spurious modes move with float32 (garbage_gears)
     modes = result["results"]["parameters"]["base_modes"]  # the results stay readable
     assert min(abs(m["frequency_hz"] / 8.5 - 1.0) for m in modes) > 0.03  # no 8.5 Hz mode
     listed = client.get("/api/identifications", params={"status": "rejected"}).json()

@@ -1,10 +1,17 @@
 """Issue 11 §3: the quality gate of a strain fit, on real fits of the simulator."""
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
-from garbage_gears import GARBAGE_DELAY, GARBAGE_PLAN, garbage_run
+from garbage_gears import (
+    CANCELLATION,
+    GARBAGE_DELAY,
+    GARBAGE_PLAN,
+    assert_garbage_reasons,
+    garbage_run,
+)
 
 from backend.identification.analysis import identify_strain
 from backend.identification.driver import run_plan
@@ -15,7 +22,6 @@ from backend.identification.gate import (
     modes_reasons,
     strain_reasons,
 )
-from backend.simulation.runner import COLUMNS, Signals
 from hardware.params import PAYLOADS
 from hardware.plant import Plant, PlantOptions
 
@@ -34,29 +40,34 @@ def good():
 
 
 def test_the_rigid_gears_multisine_is_rejected_naming_the_cancelling_pair(garbage):
-    """The issue's garbage (base-strain modes 28.2 / 28.4 / 45.9 Hz): the reasons name the
-    pair that cancels with its frequencies and gains, and each output's fit."""
-    assert [round(m.frequency_hz, 1) for m in garbage.base.modes] == [28.2, 28.3, 45.9]
+    """The issue's garbage (base-strain modes 28.2 / 28.4 / 45.9 Hz; on this LAPACK build a
+    22.4 Hz pair, tests/garbage_gears.py): rejected, each output's fit named, and the pair
+    that cancels named by the fitted modes' own frequencies and gains."""
     assert garbage.base.goodness.fit_percent < -200.0
     reasons = strain_reasons(garbage)
-    assert reasons == [
-        "base strain G_2: the fit is -2.6 % (median point), below the 90 % threshold.",
-        "base strain G_2: modes 1 and 2 at 28.2 and 28.3 Hz cancel each other (gains +30"
-        " and -29.5 sum to +0.489): two modes fitted to one feature.",
-        "second strain G_3: the fit is 12.0 % (median point), below the 90 % threshold.",
-    ]
+    assert_garbage_reasons(reasons)
+    pair = re.fullmatch(
+        r"base strain G_2: modes (\d) and (\d) at ([\d.]+) and ([\d.]+) Hz cancel each other"
+        r" \(gains (\S+) and (\S+) sum to (\S+)\): two modes fitted to one feature\.",
+        reasons[1],
+    )
+    assert pair, reasons[1]
+    a, b = (garbage.base.modes[int(pair[i]) - 1] for i in (1, 2))
+    assert (f"{a.frequency_hz:.1f}", f"{b.frequency_hz:.1f}") == (pair[3], pair[4])
+    assert (f"{a.gain:+.3g}", f"{b.gain:+.3g}") == (pair[5], pair[6])
+    assert abs(a.gain + b.gain) < 0.05 * max(abs(a.gain), abs(b.gain))
 
 
-def test_a_mode_cancelled_by_a_zero_is_named():
-    """The same run rounded to float32 (as the app stores runs): the fit moves (the split
-    of a cancelling pair is ill-conditioned) to a 24.3 Hz mode of almost no gain, its pole
-    1.6 % from a zero of G."""
-    table = np.column_stack([getattr(garbage_run(), c) for c in COLUMNS]).astype(np.float32)
-    s = Signals(*table.astype(float).T)
-    reasons = strain_reasons(identify_strain(s, GARBAGE_PLAN, delay_samples=GARBAGE_DELAY))
-    assert reasons[1] == (
-        "base strain G_2: mode 2 at 24.3 Hz (gain -0.0267) is cancelled by a zero at 24.5 Hz"
-        " (1.6 % apart): a mode the data do not support."
+def test_a_mode_cancelled_by_a_zero_is_named(good):
+    """A mode of almost no gain added to the good fit (the float32 garbage of an earlier
+    LAPACK build: 24.3 Hz, gain -0.0267) puts a zero of G next to its pole: named."""
+    spurious = Mode(24.3, 0.05, -0.0267)
+    fit = dataclasses.replace(good.base, modes=(*good.base.modes, spurious))
+    f = good.response.frequency_hz
+    reasons = modes_reasons("base strain G_2", fit, f, np.ones(len(f), bool), 0.0)
+    assert len(reasons) == 1 and CANCELLATION.fullmatch(reasons[0]), reasons
+    assert reasons[0].startswith(
+        f"base strain G_2: mode {len(fit.modes)} at 24.3 Hz (gain -0.0267) is cancelled by a zero"
     )
 
 

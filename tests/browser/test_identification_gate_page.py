@@ -14,7 +14,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 from browser_harness import Server, open_as_operator, screenshot
-from garbage_gears import GARBAGE_DELAY, garbage_table
+from garbage_gears import GARBAGE_DELAY, assert_garbage_reasons, garbage_table
 from playwright.sync_api import Page, expect
 
 from backend.simulation.runner import COLUMNS
@@ -87,7 +87,7 @@ def test_a_rejected_identification_is_shown_and_offered_only_once_accepted(
     page = operator_page
     ident_id = rejected["id"]
     reasons = rejected["rejection_reasons"]
-    assert len(reasons) == 3 and "is cancelled by a zero" in reasons[1]
+    assert_garbage_reasons(reasons)
 
     open_as_operator(page, server, "/identification.html")
     row = page.locator(f"#ident-table tr[data-ident-id='{ident_id}']")
