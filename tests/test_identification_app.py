@@ -6,6 +6,7 @@ benchmark job. Short plans."""
 import io
 import re
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from backend.app.main import create_app
 from backend.app.settings import Settings
 from backend.identification.driver import run_plan
 from backend.identification.plans import MultisinePlan, RampPlan, SquareWavePlan
-from backend.simulation.benchmark import benchmark_row, combine_rows
+from backend.simulation.benchmark import TARGETS, benchmark_row, combine_rows, robustness
 from backend.simulation.runner import COLUMNS
 from hardware.plant import Plant, PlantOptions
 
@@ -603,6 +604,39 @@ def test_use_selects_the_rows_controller_with_its_gains(client, tiny_benchmark):
             "duration_s",
             "simulated seconds",
         ),
+        # The robustness study (issue 12 §4): a known controller, 1..50 draws, and the
+        # benchmark's budget of simulations and simulated seconds with its draws counted.
+        ({"robustness": {"controller": "nope", "draws": 2}}, "robustness.controller", "'nope'"),
+        ({"robustness": {"draws": 2}}, "robustness.controller", "Field required"),
+        (
+            {"robustness": {"controller": "pd", "draws": 0}},
+            "robustness.draws",
+            "than or equal to 1",
+        ),
+        ({"robustness": {"controller": "pd", "draws": 51}}, "robustness.draws", "equal to 50"),
+        ({"robustness": {"controller": "pd", "draws": 2, "n": 1}}, "robustness.n", "Extra inputs"),
+        (
+            {
+                "controllers": None,
+                "payloads": BENCH_ALL,
+                "steps_deg": [30, 100],
+                "seeds": 5,
+                "robustness": {"controller": "pd", "draws": 20},
+            },
+            "robustness.draws",
+            "280 benchmark simulations and 81 of the robustness study",
+        ),
+        (
+            {
+                "controllers": None,
+                "payloads": BENCH_ALL,
+                "steps_deg": [30, 100],
+                "duration_s": 30,
+                "robustness": {"controller": "pd", "draws": 50},
+            },
+            "robustness.draws",
+            "simulated seconds",
+        ),
     ],
 )
 def test_a_bad_benchmark_is_422_naming_the_field(client, change, field, words):
@@ -613,3 +647,54 @@ def test_a_bad_benchmark_is_422_naming_the_field(client, change, field, words):
 
 def test_a_benchmark_needs_the_operator_token(client):
     assert client.post("/api/benchmark", json=BENCH_TINY).status_code == 401
+
+
+BENCH_ROBUST = {
+    "payloads": [0],
+    "steps_deg": [30.0],
+    "controllers": ["pd"],
+    "duration_s": 2.0,
+    "robustness": {"controller": "scheduled", "draws": 2},
+}
+ROBUSTNESS_KEYS = {
+    "controller",
+    "draws",
+    "seed",
+    "step_deg",
+    "duration_s",
+    "pidp_second_strain_residual_rms_0g_v",
+    "payloads",
+}
+"""The keys of `flexlab benchmark --robustness-draws N --json`'s "robustness"."""
+
+
+def test_a_benchmark_with_a_robustness_study_carries_the_studys_json(client):
+    """Issue 12 §4: the robustness study as draws of the benchmark's job (its progress counts
+    them: one row, PIDP's reference run, two draws), its result the CLI's "robustness"
+    exactly - equal to `robustness` called in this process with the same arguments. A tiny
+    study: the scheduled controller, 0 g, two draws of 2 s (the target's 100 deg step)."""
+    response = client.post("/api/benchmark", json=BENCH_ROBUST, headers=AUTH)
+    assert response.status_code == 202, response.text
+
+    def done():
+        job = client.get(f"/api/jobs/{response.json()['id']}").json()
+        return job if job["status"] != "running" else None
+
+    job = wait_for(done, 60.0, "the benchmark job with its robustness study")
+    assert job["status"] == "completed", job["error"]
+    result = job["result"]
+    assert set(result) == {"time_optimal_s", "rows", "responses", "robustness"}
+    assert [r["controller"] for r in result["rows"]] == ["pd"]
+    study = result["robustness"]
+    assert set(study) == ROBUSTNESS_KEYS
+    assert (study["controller"], study["draws"], study["seed"]) == ("scheduled", 2, 0)
+    assert (study["step_deg"], study["duration_s"]) == (100.0, 2.0)
+    share = study["payloads"]["0"]
+    assert set(study["payloads"]) == {"0"} and set(share["per_target"]) == set(TARGETS)
+    assert all(v in (0.0, 0.5, 1.0) for v in share["per_target"].values())
+    assert share["share_meeting_targets"] <= min(share["per_target"].values())
+    with ThreadPoolExecutor(max_workers=1) as here:
+        direct = robustness("scheduled", [0], 2, 0, executor=here, duration_s=2.0)
+    assert study == direct
+    latest = client.get("/api/benchmark/latest").json()
+    assert latest["request"]["robustness"] == {**BENCH_ROBUST["robustness"], "seed": 0}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -322,13 +323,24 @@ def controller_spec(controller: str, gains: dict[str, Any]) -> dict[str, Any]:
 
 
 def benchmark_combine(
-    parts: list[list[dict[str, Any]]], payloads: list[int], steps_deg: list[float]
+    parts: list[Any],
+    payloads: list[int],
+    steps_deg: list[float],
+    robustness_parts: int = 0,
+    robustness_combine: Callable[[list[Any]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """The rows (means over seeds) against the time-optimal limit, with the responses; each
-    row also has `use`, the `PUT /api/controller` body of its controller with its gains."""
+    row also has `use`, the `PUT /api/controller` body of its controller with its gains.
+    The last `robustness_parts` results are the robustness study's
+    (`backend.simulation.benchmark.robustness_job`): `robustness_combine` of them is the
+    result's "robustness", as `flexlab benchmark --robustness-draws N` reports it."""
     from backend.simulation.benchmark import combine_rows
 
-    result = combine_rows([row for part in parts for row in part], payloads, steps_deg)
+    split = len(parts) - robustness_parts
+    rows = [row for part in parts[:split] for row in part]
+    result = combine_rows(rows, payloads, steps_deg)
     for row in result["rows"]:
         row["use"] = controller_spec(row["controller"], row["gains"])
+    if robustness_combine is not None:
+        result["robustness"] = robustness_combine(parts[split:])
     return result

@@ -551,46 +551,59 @@ def robustness_row(
     return {**row, "draw": draw}
 
 
-def robustness(
+def robustness_job(
     controller: str,
     payloads: Sequence[int],
     draws: int,
     seed: int,
-    executor: Executor | None = None,
     gains: dict[str, Any] | None = None,
     duration_s: float = 10.0,
     pidp_residual_0g_v: float | None = None,
-) -> dict[str, Any]:
-    """The share of `draws` draws of model uncertainty per payload on which `controller`
-    meets every target, and each target's share (`meets_targets`; the residual target
-    against PIDP's at 0 g on the nominal model with seed `seed`, computed unless given)."""
+) -> tuple[list[tuple[Callable[..., Any], tuple]], Callable[[list[Any]], dict[str, Any]]]:
+    """The robustness study as tasks of any executor or a job of the app's pool
+    (`Jobs.submit`): PIDP's nominal 0 g row with seed `seed` (the residual target's
+    reference; none when `pidp_residual_0g_v` is given), then one `robustness_row` part per
+    payload and draw; and the picklable `combine_robustness` that makes the study's JSON of
+    their results (in the order of the parts)."""
     payloads = tuple(payloads)
     _checked_grid(payloads, (TARGET_STEP_DEG,), 1, (controller,), duration_s)
-    if not isinstance(draws, int) or draws < 1:
+    if not isinstance(draws, int) or isinstance(draws, bool) or draws < 1:
         raise ValueError(f"draws must be a positive integer, got {draws!r}")
-    own = executor is None
-    pool = executor_from(None) if executor is None else executor
-    try:
-        reference = None
-        if pidp_residual_0g_v is None:
-            reference = pool.submit(benchmark_row, "pidp", 0, TARGET_STEP_DEG, seed, duration_s)
-        tasks = [(p, k) for p in payloads for k in range(draws)]
-        rows = list(
-            pool.map(
-                robustness_row,
-                [controller] * len(tasks),
-                [p for p, _ in tasks],
-                [seed] * len(tasks),
-                [k for _, k in tasks],
-                [duration_s] * len(tasks),
-                [gains] * len(tasks),
-            )
-        )
-        if reference is not None:
-            pidp_residual_0g_v = reference.result()["second_strain_residual_rms_v"]
-    finally:
-        if own:
-            pool.shutdown()
+    parts: list[tuple[Callable[..., Any], tuple]] = []
+    if pidp_residual_0g_v is None:
+        parts.append((benchmark_row, ("pidp", 0, TARGET_STEP_DEG, seed, duration_s)))
+    parts += [
+        (robustness_row, (controller, p, seed, k, duration_s, gains))
+        for p in payloads
+        for k in range(draws)
+    ]
+    combine = functools.partial(
+        combine_robustness,
+        controller=controller,
+        payloads=payloads,
+        draws=draws,
+        seed=seed,
+        duration_s=duration_s,
+        pidp_residual_0g_v=pidp_residual_0g_v,
+    )
+    return parts, combine
+
+
+def combine_robustness(
+    results: Sequence[dict[str, Any]],
+    controller: str,
+    payloads: Sequence[int],
+    draws: int,
+    seed: int,
+    duration_s: float,
+    pidp_residual_0g_v: float | None = None,
+) -> dict[str, Any]:
+    """The study's JSON from the results of `robustness_job`'s parts (PIDP's reference row
+    first unless `pidp_residual_0g_v` is given): per payload the share of draws meeting
+    every target and each target's share (`meets_targets`)."""
+    rows = list(results)
+    if pidp_residual_0g_v is None:
+        pidp_residual_0g_v = rows.pop(0)["second_strain_residual_rms_v"]
     result: dict[str, Any] = {}
     for p in payloads:
         met = [meets_targets(r, pidp_residual_0g_v) for r in rows if r["payload_g"] == p]
@@ -607,3 +620,32 @@ def robustness(
         "pidp_second_strain_residual_rms_0g_v": pidp_residual_0g_v,
         "payloads": result,
     }
+
+
+def robustness(
+    controller: str,
+    payloads: Sequence[int],
+    draws: int,
+    seed: int,
+    executor: Executor | None = None,
+    gains: dict[str, Any] | None = None,
+    duration_s: float = 10.0,
+    pidp_residual_0g_v: float | None = None,
+) -> dict[str, Any]:
+    """The share of `draws` draws of model uncertainty per payload on which `controller`
+    meets every target, and each target's share (`meets_targets`; the residual target
+    against PIDP's at 0 g on the nominal model with seed `seed`, computed unless given):
+    `robustness_job`'s parts on `executor` (None: one of `executor_from()`'s, shut down at
+    the end), combined."""
+    parts, combine = robustness_job(
+        controller, payloads, draws, seed, gains, duration_s, pidp_residual_0g_v
+    )
+    own = executor is None
+    pool = executor_from(None) if executor is None else executor
+    try:
+        futures = [pool.submit(fn, *args) for fn, args in parts]
+        results = [future.result() for future in futures]
+    finally:
+        if own:
+            pool.shutdown()
+    return combine(results)

@@ -29,8 +29,32 @@ MAX_SIMULATED_S = 3200.0
 MIN_DURATION_S = 2.0
 """The shortest simulation: a 30 deg step at 0 g takes 0.73 s at the physical limit, and
 the second-strain residual is measured from that + 0.5 s to the end."""
+MAX_ROBUSTNESS_DRAWS = 50
+"""Draws of model uncertainty per payload one robustness study may ask for: with the default
+grid, 50 draws on four payloads (and PIDP's reference run) keep the job within
+`MAX_SIMULATIONS` (257 simulations)."""
 KEEP_BENCHMARKS = 20
 """Benchmark jobs remembered for `latest` (the newest finished one is kept regardless)."""
+
+
+class RobustnessRequest(BaseModel):
+    """The Monte Carlo robustness study of issue 12 §4 beside the benchmark: `controller`
+    (its registry defaults) on `draws` draws of model uncertainty per payload of the
+    benchmark (mode frequencies +-10 %, damping +-30 %, friction +-30 %, backlash 0-4 deg),
+    100 deg steps of the benchmark's duration; the draws are those of study `seed`."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    controller: str = Field(description="registry name")
+    draws: int = Field(ge=1, le=MAX_ROBUSTNESS_DRAWS, description="draws per payload")
+    seed: int = Field(default=0, ge=0, le=2**31 - 1, description="the study's seed")
+
+    @field_validator("controller")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        if value not in CONTROLLERS:
+            raise ValueError(f"unknown controller {value!r} (known: {', '.join(CONTROLLERS)})")
+        return value
 
 
 class BenchmarkRequest(BaseModel):
@@ -45,6 +69,9 @@ class BenchmarkRequest(BaseModel):
         default=None, min_length=1, description="registry names; null: every controller"
     )
     duration_s: float = Field(default=10.0, ge=MIN_DURATION_S, le=30.0)
+    robustness: RobustnessRequest | None = Field(
+        default=None, description="the robustness study too (the result's `robustness`)"
+    )
 
     @field_validator("payloads")
     @classmethod
@@ -114,8 +141,9 @@ def record(request: Request) -> BenchmarkRecord:
 @router.post("", status_code=status.HTTP_202_ACCEPTED)
 def start_benchmark(body: BenchmarkRequest, request: Request, _: OperatorDep) -> dict[str, Any]:
     """The benchmark of the grid as a job: 202 with it (`GET /api/jobs/{id}` for progress
-    and, once completed, `{"time_optimal_s", "rows", "responses"}`). One pool task per row
-    (a controller on a payload and a step, all its seeds)."""
+    and, once completed, `{"time_optimal_s", "rows", "responses"}`, and "robustness" when
+    asked). One pool task per row (a controller on a payload and a step, all its seeds),
+    then one per robustness draw (and PIDP's reference run)."""
     controllers = body.controllers or list(CONTROLLERS)
     rows = len(controllers) * len(body.payloads) * len(body.steps_deg)
     simulations = rows * body.seeds
@@ -139,9 +167,43 @@ def start_benchmark(body: BenchmarkRequest, request: Request, _: OperatorDep) ->
         for controller in controllers
     ]
     combine = partial(benchmark_combine, payloads=body.payloads, steps_deg=body.steps_deg)
+    if body.robustness is not None:
+        robust_parts, robust_combine = _robustness_job(body, simulations)
+        parts += robust_parts
+        combine = partial(
+            combine, robustness_parts=len(robust_parts), robustness_combine=robust_combine
+        )
     job = request.app.state.jobs.submit("benchmark", parts, combine)
-    record(request).add(job, {**body.model_dump(), "controllers": controllers})
+    kept = body.model_dump(exclude={"robustness"} if body.robustness is None else set())
+    record(request).add(job, {**kept, "controllers": controllers})
     return job.public()
+
+
+def _robustness_job(body: BenchmarkRequest, simulations: int) -> tuple[list, Any]:
+    """The robustness study's parts and combine (`robustness_job`), within the benchmark's
+    budget of simulations (`simulations` its rows' already) and simulated seconds."""
+    from backend.simulation.benchmark import robustness_job  # the web process needs it only here
+
+    study = body.robustness
+    assert study is not None
+    draws = study.draws * len(body.payloads) + 1  # and PIDP's reference run
+    total = simulations + draws
+    if total > MAX_SIMULATIONS:
+        raise InvalidInput(
+            "robustness.draws",
+            f"{simulations} benchmark simulations and {draws} of the robustness study"
+            f" ({study.draws} draws x {len(body.payloads)} payloads, and PIDP's reference):"
+            f" at most {MAX_SIMULATIONS}",
+        )
+    if total * body.duration_s > MAX_SIMULATED_S:
+        raise InvalidInput(
+            "robustness.draws",
+            f"{total} simulations (the robustness study's included) of {body.duration_s:g} s:"
+            f" at most {MAX_SIMULATED_S:g} simulated seconds in all",
+        )
+    return robustness_job(
+        study.controller, body.payloads, study.draws, study.seed, duration_s=body.duration_s
+    )
 
 
 @router.get("/latest")
