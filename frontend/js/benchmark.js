@@ -3,7 +3,9 @@
 // rows with the time-optimal limit of each payload and step, the step responses of each
 // payload overlaid, and "Use this controller": the row's controller with its gains applied
 // to the live loop the way the Design page applies an LQR (pre-flight shown, a refusal
-// changes nothing unless the operator forces it).
+// changes nothing unless the operator forces it). With draws > 0 the job also runs the
+// Monte Carlo robustness study of issue 12 §4 (one controller over draws of model
+// uncertainty per payload): a table of the share of draws meeting the targets.
 
 import { ApiError, get, post } from "./api.js";
 import { PLOT_CONFIG } from "./freq.js";
@@ -16,6 +18,18 @@ const COLORS = ["#1f6feb", "#cf222e", "#1a7f37", "#8250df", "#bf8700", "#0598bc"
 const DASHES = ["solid", "dash", "dot", "dashdot"];
 /** Issue 12's targets (100° step, one configuration on all four payloads). */
 const TARGET = { ratio: 1.34, overshoot: 0.05, finalErrorDeg: 0.5, peakA: 5.0, gainMargin: 2, phaseMarginDeg: 40 };
+/** The robustness study's per_target keys (backend TARGETS) as column heads and their meaning. */
+const TARGET_LABELS = {
+  settle: ["settle", "settles within ±1° in at most 1.34 × the time-optimal move"],
+  overshoot: ["overshoot", "overshoot ≤ 5 %"],
+  final_error: ["final error", "|final error| ≤ 0.5°"],
+  peak_current: ["peak", "peak current ≤ 5 A"],
+  adc_saturation: ["A/D", "no A/D saturation of either strain channel"],
+  residual_vibration: ["residual", "second-strain residual RMS ≤ 1/3 of PIDP's at 0 g"],
+  linear_margins: ["margins", "stable on the drawn linear model with GM ≥ 2 and PM ≥ 40°"],
+};
+/** The default controller of the robustness study (the issue's chosen one), if registered. */
+const ROBUST_DEFAULT = "scheduled";
 
 const byId = (id) => document.getElementById(id);
 const message = byId("message");
@@ -57,6 +71,9 @@ function fillForm(catalogue) {
   byId("bench-payloads").append(...PAYLOADS.map((p) => checkbox("payload", p, `${p}`)));
   controllerNames = catalogue.map((c) => c.type);
   byId("bench-controllers").append(...controllerNames.map((name) => checkbox("controller", name, name)));
+  const select = byId("robust-controller");
+  select.append(...controllerNames.map((name) => new Option(name, name)));
+  select.value = controllerNames.includes(ROBUST_DEFAULT) ? ROBUST_DEFAULT : controllerNames[0];
 }
 
 function checked(name) {
@@ -69,7 +86,7 @@ function benchmarkRequest() {
     .filter((s) => s !== "")
     .map(Number);
   const controllers = checked("controller");
-  return {
+  const request = {
     payloads: checked("payload").map(Number),
     steps_deg: steps,
     seeds: Number(byId("bench-seeds").value),
@@ -77,6 +94,10 @@ function benchmarkRequest() {
     // All of them: null, so that the server's registry decides (new controllers included).
     controllers: controllers.length === controllerNames.length ? null : controllers,
   };
+  const draws = Number(byId("robust-draws").value || 0);
+  // Draws 0: no study; anything else goes to the server, which names a bad value.
+  if (draws !== 0) request.robustness = { controller: byId("robust-controller").value, draws };
+  return request;
 }
 
 /** The form as a request left it (the newest benchmark's, on opening the page). */
@@ -91,6 +112,8 @@ function showRequest(request) {
   byId("bench-steps").value = request.steps_deg.join(", ");
   byId("bench-seeds").value = request.seeds;
   byId("bench-duration").value = request.duration_s;
+  byId("robust-draws").value = request.robustness?.draws ?? 0;
+  if (request.robustness) byId("robust-controller").value = request.robustness.controller;
 }
 
 async function runBenchmark(event) {
@@ -123,6 +146,7 @@ function showResult(result, source) {
   const seeds = result.rows[0]?.seeds;
   byId("bench-source").textContent = seeds ? `${source}; each row the mean over ${seeds} noise seeds` : source;
   showTable(result);
+  showRobustness(result.robustness);
   showResponses(result);
   document.body.dataset.benchmark = "shown";
 }
@@ -217,6 +241,58 @@ function showTable(result) {
   }
   byId("bench-table").tBodies[0].replaceChildren(...body);
   showLive();
+}
+
+const percent = (share) => `${(100 * share).toFixed(0)} %`;
+
+function headCell(text, { number = false, title = "" } = {}) {
+  const th = document.createElement("th");
+  th.textContent = text;
+  if (number) th.className = "number";
+  if (title) th.title = title;
+  return th;
+}
+
+/** The robustness study (issue 12 §4), when the result has one: per payload the share of
+ *  draws meeting every target, then each target's share (red below 100 %). */
+function showRobustness(study) {
+  const panel = byId("robust-panel");
+  panel.hidden = !study;
+  if (!study) return;
+  const payloads = Object.keys(study.payloads).sort((a, b) => Number(a) - Number(b));
+  const targets = Object.keys(study.payloads[payloads[0]]?.per_target ?? {});
+  byId("robust-source").textContent =
+    `${study.controller} over ${study.draws} draw${study.draws === 1 ? "" : "s"} of model uncertainty` +
+    ` per payload: ${study.step_deg}° steps of ${study.duration_s} s, draws of seed ${study.seed}`;
+  const table = byId("robust-table");
+  table.tHead.rows[0].replaceChildren(
+    headCell("payload [g]", { number: true }),
+    headCell("every target", { number: true, title: "share of the draws meeting all of the targets" }),
+    ...targets.map((t) => {
+      const [label, title] = TARGET_LABELS[t] ?? [t.replaceAll("_", " "), t];
+      const th = headCell(label, { number: true, title });
+      th.dataset.target = t;
+      return th;
+    }),
+  );
+  table.tBodies[0].replaceChildren(
+    ...payloads.map((payload) => {
+      const share = study.payloads[payload];
+      const tr = document.createElement("tr");
+      tr.dataset.payload = payload;
+      const all = cell(percent(share.share_meeting_targets), {
+        number: true,
+        miss: share.share_meeting_targets < 1,
+      });
+      all.classList.add("all");
+      tr.append(
+        cell(payload, { number: true }),
+        all,
+        ...targets.map((t) => cell(percent(share.per_target[t]), { number: true, miss: share.per_target[t] < 1 })),
+      );
+      return tr;
+    }),
+  );
 }
 
 function showResponses(result) {

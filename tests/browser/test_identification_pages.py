@@ -418,6 +418,7 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
 # A tiny benchmark run from the form (two controllers, 0 g, a 30 deg step, 2 s) fills the
 # table with its rows under the time-optimal limit and plots the responses overlaid; "Use
 # this controller" shows the row's pre-flight verdict and makes it the live controller.
+# Two robustness draws (issue 12 §4, the scheduled controller by default) add its table.
 # In this module for its server and warm process pool; keys typed at a human's pace.
 
 HUMAN_KEY_DELAY_MS = 50
@@ -448,6 +449,8 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
             box.click()
     type_into(page, "#bench-steps", "30")
     type_into(page, "#bench-duration", "2")
+    expect(page.locator("#robust-controller")).to_have_value("scheduled")
+    type_into(page, "#robust-draws", "2")
     with page.expect_request("**/api/benchmark") as sent:
         page.click("#bench-start")
     body = sent.value.post_data_json
@@ -457,6 +460,7 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
         "seeds": 1,
         "duration_s": 2,
         "controllers": list(BENCHMARKED),
+        "robustness": {"controller": "scheduled", "draws": 2},
     }
     expect(page.locator("#bench-progress")).to_be_visible()
     page.wait_for_selector("body[data-benchmark=shown]", timeout=POOL_TIMEOUT_MS)
@@ -483,6 +487,18 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
     assert [name for name, _ in traces] == [*BENCHMARKED, "limit 30°: 0.73 s"]
     assert all(100 < n <= 500 for _, n in traces[:2])
     screenshot(page, "benchmark-tiny")
+    # The robustness table: 0 g's share of the two draws meeting every target, then each
+    # target's (the per_target keys), as the job's result has them.
+    study = server.get("/api/benchmark/latest")["result"]["robustness"]["payloads"]["0"]
+    robust = page.locator("#robust-table tbody tr")
+    expect(robust).to_have_count(1)
+    shares = [study["share_meeting_targets"], *study["per_target"].values()]
+    expect(robust.locator("td")).to_have_text(["0", *[f"{100 * v:.0f} %" for v in shares]])
+    heads = page.locator("#robust-table th[data-target]")
+    assert [h.get_attribute("data-target") for h in heads.all()] == list(study["per_target"])
+    expect(page.locator("#robust-source")).to_contain_text("scheduled over 2 draws")
+    page.locator("#robust-panel").scroll_into_view_if_needed()
+    screenshot(page, "benchmark-robustness")
 
     # Use this controller (PIDP, its thesis gains): the pre-flight's verdict, then live.
     pidp = page.locator("#bench-table tr[data-controller=pidp]")
@@ -501,3 +517,5 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
     expect(page.locator("#bench-source")).to_contain_text("(the newest)")
     expect(page.locator("#bench-table tr[data-controller]")).to_have_count(2)
     expect(page.locator("#bench-steps")).to_have_value("30")
+    expect(page.locator("#robust-draws")).to_have_value("2")
+    expect(page.locator("#robust-table tbody tr")).to_have_count(1)
