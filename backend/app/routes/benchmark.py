@@ -168,7 +168,7 @@ def start_benchmark(body: BenchmarkRequest, request: Request, _: OperatorDep) ->
     ]
     combine = partial(benchmark_combine, payloads=body.payloads, steps_deg=body.steps_deg)
     if body.robustness is not None:
-        robust_parts, robust_combine = _robustness_job(body, simulations)
+        robust_parts, robust_combine = _robustness_job(body, body.robustness, simulations)
         parts += robust_parts
         combine = partial(
             combine, robustness_parts=len(robust_parts), robustness_combine=robust_combine
@@ -179,13 +179,13 @@ def start_benchmark(body: BenchmarkRequest, request: Request, _: OperatorDep) ->
     return job.public()
 
 
-def _robustness_job(body: BenchmarkRequest, simulations: int) -> tuple[list, Any]:
+def _robustness_job(
+    body: BenchmarkRequest, study: RobustnessRequest, simulations: int
+) -> tuple[list, Any]:
     """The robustness study's parts and combine (`robustness_job`), within the benchmark's
     budget of simulations (`simulations` its rows' already) and simulated seconds."""
     from backend.simulation.benchmark import robustness_job  # the web process needs it only here
 
-    study = body.robustness
-    assert study is not None
     draws = study.draws * len(body.payloads) + 1  # and PIDP's reference run
     total = simulations + draws
     if total > MAX_SIMULATIONS:
