@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from test_lqr_observer import traced_steps
+from test_lqr_observer import assert_steps_keep_nothing
 
 from backend.app.controllers import catalogue, default_gains
 from backend.cli import main
@@ -172,9 +172,7 @@ def test_the_step_allocates_nothing_that_stays():
     sample = new_sample()
     sample[:] = (1.0, 0.2, 0.1, 0.05, 9.995)
     controller.step(sample)
-    short_net, _ = traced_steps(controller, sample, 300)
-    long_net, long_peak = traced_steps(controller, sample, 3000)
-    assert abs(long_net - short_net) <= 64 and long_peak < 2048
+    assert_steps_keep_nothing(controller, sample)
 
 
 @pytest.mark.parametrize("payload", [75, 150, 380])

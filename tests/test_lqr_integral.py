@@ -8,7 +8,7 @@ short (tests/test_lqr_rig.py). Figures to test-output/lqr-integral-figures.json.
 
 import numpy as np
 import pytest
-from test_lqr_observer import traced_steps
+from test_lqr_observer import assert_steps_keep_nothing
 from test_lqr_rig import STEPS_DEG, step_run, write_figures
 
 from backend.app.preflight import STABLE, UNSTABLE, preflight
@@ -77,10 +77,8 @@ def test_the_integrals_step_allocates_nothing_that_stays():
     controller = build_controller("lqr", RUNS["lqr+i"][1])
     sample = _error_sample(0.05)
     controller.step(sample)
-    short_net, _ = traced_steps(controller, sample, 300)
-    long_net, long_peak = traced_steps(controller, sample, 3000)
+    assert_steps_keep_nothing(controller, sample)
     assert controller.terms[9] > 0.0
-    assert abs(long_net - short_net) <= 64 and long_peak < 2048
 
 
 def test_the_pre_flight_judges_the_loop_with_the_integral_running():

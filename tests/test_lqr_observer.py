@@ -92,6 +92,13 @@ def test_the_model_observer_propagates_the_applied_current():
     assert clamped > 100
 
 
+def assert_steps_keep_nothing(controller, sample):
+    """300 and 3000 steps keep the same memory within the tracer's own 64 B, peak under 2 KiB."""
+    short_net, _ = traced_steps(controller, sample, 300)
+    long_net, long_peak = traced_steps(controller, sample, 3000)
+    assert abs(long_net - short_net) <= 64 and long_peak < 2048
+
+
 def traced_steps(controller, sample, steps):
     """Net and peak bytes traced while `controller` takes `steps` steps."""
     tracemalloc.start()
@@ -110,9 +117,7 @@ def test_the_model_observers_step_allocates_nothing_that_stays():
     sample = new_sample()
     sample[:] = (1.0, 0.2, 0.1, 0.05, -0.05)
     controller.step(sample)
-    short_net, _ = traced_steps(controller, sample, 300)
-    long_net, long_peak = traced_steps(controller, sample, 3000)
-    assert abs(long_net - short_net) <= 64 and long_peak < 2048
+    assert_steps_keep_nothing(controller, sample)
 
 
 def test_the_model_observers_closed_loop_on_the_full_identified_models():

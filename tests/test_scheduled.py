@@ -6,10 +6,10 @@ margins on every payload's linear model, and a hot path that keeps nothing."""
 from __future__ import annotations
 
 import math
-import tracemalloc
 
 import numpy as np
 import pytest
+from test_lqr_observer import assert_steps_keep_nothing
 
 from backend.control.base import new_sample
 from backend.control.registry import build_controller
@@ -129,18 +129,12 @@ def test_the_hold_law_is_stable_on_every_payloads_linear_model(payload_g):
 
 
 def test_the_step_keeps_nothing_outside_the_planning_tick():
-    """The hot path: 2000 steps of hold and move keep no memory (the one planning tick is
-    stepped before the trace)."""
+    """The hot path: steps of the move and the hold keep no memory (the one planning tick
+    is stepped before the trace)."""
     controller = Scheduled()
     sample = new_sample()
     sample[0] = math.radians(100.0)
     for _ in range(160):  # take-up and the estimate window: the move is planned
         controller.step(sample)
     assert controller.phase == MOVE
-    tracemalloc.start()
-    before, _ = tracemalloc.get_traced_memory()
-    for _ in range(2000):
-        controller.step(sample)
-    after, _ = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    assert after - before < 300
+    assert_steps_keep_nothing(controller, sample)

@@ -12,7 +12,7 @@ import json
 import control
 import numpy as np
 import pytest
-from test_lqr_observer import traced_steps
+from test_lqr_observer import assert_steps_keep_nothing
 
 from backend.cli import main
 from backend.control.base import ANGLE, REFERENCE, new_sample
@@ -86,9 +86,7 @@ def test_the_shaped_step_allocates_nothing_that_stays():
     sample = new_sample()
     sample[:] = (1.0, 0.2, 0.1, 0.05, -0.05)
     controller.step(sample)
-    short_net, _ = traced_steps(controller, sample, 300)
-    long_net, long_peak = traced_steps(controller, sample, 3000)
-    assert abs(long_net - short_net) <= 64 and long_peak < 2048
+    assert_steps_keep_nothing(controller, sample)
 
 
 def test_the_linear_system_is_the_fir_in_series_with_the_inner_one():
