@@ -57,6 +57,18 @@ def rigid_state_space(model: PayloadModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 @numba.njit(cache=True)
+def _matmul4(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = a @ b for 4 x 4 matrices (loops: numba compiles them in a fraction of the time
+    its BLAS-backed @ takes, which a fresh checkout pays once per process)."""
+    for i in range(4):
+        for j in range(4):
+            total = 0.0
+            for k in range(4):
+                total += a[i, k] * b[k, j]
+            out[i, j] = total
+
+
+@numba.njit(cache=True)
 def _zoh(A: np.ndarray, B: np.ndarray, h: float, E: np.ndarray, g: np.ndarray) -> None:
     """E = exp(A h), g = int_0^h exp(A s) B ds, by the exponential of the augmented 4 x 4
     matrix [[A h, B h], [0, 0]]: scaling and squaring of a 14-term Taylor series (the
@@ -64,9 +76,14 @@ def _zoh(A: np.ndarray, B: np.ndarray, h: float, E: np.ndarray, g: np.ndarray) -
     the scheduled controller solves a move inside one 3 ms tick (scipy's expm with the
     least-squares loop took 20-50 ms)."""
     M = np.zeros((4, 4))
-    M[:3, :3] = A * h
-    M[:3, 3] = B * h
-    norm = np.abs(M).sum(axis=1).max()
+    norm = 0.0
+    for i in range(3):
+        row = abs(B[i] * h)
+        for j in range(3):
+            M[i, j] = A[i, j] * h
+            row += abs(M[i, j])
+        M[i, 3] = B[i] * h
+        norm = max(norm, row)
     squarings = 0
     while norm > 0.5:
         norm *= 0.5
@@ -74,11 +91,14 @@ def _zoh(A: np.ndarray, B: np.ndarray, h: float, E: np.ndarray, g: np.ndarray) -
     M *= 0.5**squarings
     result = np.eye(4)
     term = np.eye(4)
+    product = np.zeros((4, 4))
     for k in range(1, 15):
-        term = term @ M / k
+        _matmul4(term, M, product)
+        term[:, :] = product / k
         result += term
     for _ in range(squarings):
-        result = result @ result
+        _matmul4(result, result, product)
+        result[:, :] = product
     E[:, :] = result[:3, :3]
     g[:] = result[:3, 3]
 
@@ -87,14 +107,39 @@ def _zoh(A: np.ndarray, B: np.ndarray, h: float, E: np.ndarray, g: np.ndarray) -
 def _end_state(A: np.ndarray, B: np.ndarray, durations: np.ndarray, u: float) -> np.ndarray:
     """The rigid state after +u, -u, +u for the three `durations`, from rest."""
     x = np.zeros(3)
+    y = np.zeros(3)
     E = np.zeros((3, 3))
     g = np.zeros(3)
     sign = 1.0
     for h in durations:
         _zoh(A, B, abs(h), E, g)
-        x = E @ x + g * (sign * u)
+        for i in range(3):
+            y[i] = E[i, 0] * x[0] + E[i, 1] * x[1] + E[i, 2] * x[2] + g[i] * (sign * u)
+        x[:] = y
         sign = -sign
     return x
+
+
+@numba.njit(cache=True)
+def _det3(J: np.ndarray) -> float:
+    return (
+        J[0, 0] * (J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1])
+        - J[0, 1] * (J[1, 0] * J[2, 2] - J[1, 2] * J[2, 0])
+        + J[0, 2] * (J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0])
+    )
+
+
+@numba.njit(cache=True)
+def _solve3(J: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """J^-1 rhs by Cramer's rule (3 x 3; J non-singular)."""
+    det = _det3(J)
+    out = np.zeros(3)
+    column = J.copy()
+    for k in range(3):
+        column[:, :] = J
+        column[:, k] = rhs
+        out[k] = _det3(column) / det
+    return out
 
 
 @numba.njit(cache=True)
@@ -117,9 +162,10 @@ def bang_bang_durations(
             d = 1e-7 * max(z[j], 1e-3)
             dz[j] += d
             J[:, j] = (_end_state(A, B, dz, current_a) - target - F) / d
-        if not np.all(np.isfinite(J)) or abs(np.linalg.det(J)) < 1e-300:
+        det = _det3(J)
+        if not (np.all(np.isfinite(J)) and abs(det) > 1e-300):
             break  # a degenerate start (a step far beyond the model's range): no move
-        delta = np.linalg.solve(J, -F)
+        delta = _solve3(J, -F)
         scale = 1.0
         while scale > 1e-4:
             trial = np.abs(z + scale * delta)
