@@ -15,18 +15,21 @@ estimates from its own signals. A reference step of at least `min_move_deg` star
    response to the same input (the thesis's four G_R, interpolated linearly in the mass,
    every 5 g from 0 to 380 g), and the best fit is the payload estimate.
 3. Move: the bang-bang rest-to-rest move of G_R for that payload under `move_current_a`
-   (`backend.design.time_optimal`, solved in the tick) is shaped by a ZVD shaper on the
-   first mode (8 Hz: 7.5-8.5 Hz at every payload, inside ZVD's robust band) and applied as
-   feed-forward, plus the Coulomb and viscous friction of Eq 2-19 at the planned speed,
-   plus PD feedback on the error from the planned rigid trajectory.
-4. Hold: PD on the target with the conditional integral (Sec 3.1), which removes the
-   friction's final error.
+   (`backend.design.time_optimal`, solved in the tick) over the step less `coast_deg`
+   (braking, the motor crosses the 3 deg gear gap while the arm coasts on), shaped by a ZVD
+   shaper on the first mode (8 Hz: 7.5-8.5 Hz at every payload, inside ZVD's robust band)
+   and applied as feed-forward, plus the Coulomb and viscous friction of Eq 2-19 at the
+   planned speed, plus PD feedback on the error from the planned rigid trajectory.
+4. Hold: PD on the target, `hold_friction_a` towards it outside `hold_deadband_deg`, and
+   the conditional integral (Sec 3.1): the friction's final error goes without a limit
+   cycle.
 
-The move's current is planned below the 5 A limit (`move_current_a`), leaving the rest for
-friction feed-forward and feedback. A step smaller than `min_move_deg` is regulated by the
-hold law alone. The linear form (`linear_system`) is the hold law: the feedback every
-payload's loop has around its target; the move's feed-forward is open loop and changes no
-pole.
+The schedule: kp and kd are scaled on the estimate (`GAIN_REFERENCE_B1`); before the first
+move, on the `prior` model the controller is built on. The move's current is planned below
+the 5 A limit (`move_current_a`), leaving the rest for friction feed-forward and feedback.
+A step smaller than `min_move_deg` is regulated by the hold law alone. The linear form
+(`linear_system`) is the hold law as scheduled: the feedback every payload's loop has
+around its target; the move's feed-forward is open loop and changes no pole.
 """
 
 from __future__ import annotations
@@ -64,7 +67,7 @@ scaled by GAIN_REFERENCE_B1 / b1 so the loop gain b1 kp stays that of 75 g (at 0
 unscaled the 0 g hold rang across the backlash, 100 deg settling in 2.2 s, scaled 1.3 s).
 Heavier payloads keep them (more gain made the 380 g loop ring)."""
 HOLD, TAKEUP, ESTIMATE, MOVE = range(4)
-PHASES = ("hold", "takeup", "estimate", "move")
+"""The phases, as the `phase` term records them."""
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,8 @@ class Scheduled(Controller):
 
     name = "scheduled"
     term_names = ("feedforward", "friction", "p", "d", "i", "payload_g", "phase")
+    """The efforts [A] of the move's feed-forward, the friction, P, D and I; the payload
+    estimate [g] (NaN before a move); the phase (HOLD 0, TAKEUP 1, ESTIMATE 2, MOVE 3)."""
 
     def __init__(
         self,
