@@ -14,6 +14,7 @@ import pytest
 from browser_harness import OUTPUT, Server
 from conftest import open_page
 from playwright.sync_api import Browser, Page, expect
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 FETCH_LOG = """
 window.fetchLog = [];
@@ -126,10 +127,24 @@ def test_the_heartbeat_renews_the_page_lease_well_inside_its_ttl(
         assert attempt(page, 'control("PUT", "/api/controller", { type: "pd" })')[0] == "ok"
         held = page.evaluate("window.fetchLog.find((e) => e[1] === 'PUT /api/controller')[2]")
         page.clock.run_for(16_000)  # the page's timers only: > one 15 s TTL
-        page.wait_for_function(
+        # The renewals' responses arrive in real time, and what the page does on each (its
+        # fetch log's 100 ms delay, the status poll's timers) runs on the fake clock, which
+        # stands still after run_for: let it move 100 ms at a time while waiting, up to
+        # 19.9 s (the next renewal is due at 20 s). Seen once in a full suite: the wait
+        # timed out with the clock stopped.
+        ended = (
             "window.fetchLog.filter((e) => e[0] === 'end' && e[1] === 'POST /api/lease')"
             ".length >= 4"
         )
+        for _ in range(39):
+            if page.evaluate(ended):
+                break
+            page.clock.run_for(100)
+            try:
+                page.wait_for_function(ended, timeout=250)
+            except PlaywrightTimeout:
+                continue
+        assert page.evaluate(ended), page.evaluate("window.fetchLog")
         renewals = page.evaluate(
             "window.fetchLog.filter((e) => e[0] === 'start' && e[1] === 'POST /api/lease')"
         )
