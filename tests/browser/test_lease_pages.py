@@ -29,7 +29,13 @@ window.fetch = (url, options = {}) => {
   const sent = delay
     ? new Promise((resolve) => setTimeout(resolve, delay)).then(() => realFetch(url, options))
     : realFetch(url, options);
-  return sent.finally(() => window.fetchLog.push(["end", entry, lease]));
+  return sent.then(
+    (response) => (window.fetchLog.push(["end", entry, lease, response.status]), response),
+    (error) => {
+      window.fetchLog.push(["end", entry, lease, null]);
+      throw error;
+    },
+  );
 };
 """
 RUN = {
@@ -105,7 +111,7 @@ def test_enter_then_start_50_ms_later_go_out_in_order_under_one_lease(
         for entry in log
         if not entry[1].startswith("GET ") and entry[1] != "POST /api/controller/preflight"
     ]
-    control = [(kind, entry) for kind, entry, _ in sent]
+    control = [(e[0], e[1]) for e in sent]
     assert outcome == ["fulfilled", "fulfilled"]
     assert control[:6] == [
         ("start", "POST /api/lease"),
@@ -115,7 +121,7 @@ def test_enter_then_start_50_ms_later_go_out_in_order_under_one_lease(
         ("start", "POST /api/runs"),
         ("end", "POST /api/runs"),
     ]
-    leases = {lease_id for _, entry, lease_id in sent if entry != "POST /api/lease"}
+    leases = {e[2] for e in sent if e[1] != "POST /api/lease"}
     assert len(leases) == 1 and None not in leases  # both under the one lease
 
 
@@ -148,11 +154,18 @@ def test_the_heartbeat_renews_the_page_lease_well_inside_its_ttl(
         renewals = page.evaluate(
             "window.fetchLog.filter((e) => e[0] === 'start' && e[1] === 'POST /api/lease')"
         )
+        answers = page.evaluate(
+            "window.fetchLog.filter((e) => e[0] === 'end' && e[1] === 'POST /api/lease')"
+        )
         state = lease(server)
     finally:
         page.close()
     assert [entry[2] for entry in renewals] == [None, held, held, held]  # every 5 s: TTL / 3
-    assert state["held"] and state["expires_in_s"] > 14.0
+    # Each renewal was accepted (it extends the 15 s TTL), and the lease is held. (Not its
+    # time left: run_for plays 16 s of the page's timers in however long Chromium takes, and
+    # the server's clock is real.)
+    assert [entry[3] for entry in answers] == [200, 200, 200, 200]
+    assert state["held"]
 
 
 def test_closing_a_page_releases_its_lease_at_once(
