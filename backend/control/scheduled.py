@@ -190,7 +190,8 @@ class Scheduled(Controller):
         self._taps = self.shaper.taps()
         self._masses = np.arange(0, max(PAYLOADS) + 1, MASS_STEP_G, dtype=float)
         self._candidates = [_model_of(interpolated_rigid(m)) for m in self._masses]
-        self._zoh = [self._discrete(model, dt) for model in self._candidates]
+        self._rigid = [rigid_state_space(model) for model in self._candidates]
+        self._zoh = [self._discrete(A, B, dt) for A, B in self._rigid]
         n_max = round(MAX_MOVE_S / dt) + len(self._taps)
         self._ff = np.zeros(n_max)
         self._ref = np.zeros((n_max, 3))
@@ -200,8 +201,7 @@ class Scheduled(Controller):
         super().__init__(gains, dt, current_limit_a)
 
     @staticmethod
-    def _discrete(model: PayloadModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        A, B = rigid_state_space(model)
+    def _discrete(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         sysd = control.c2d(control.ss(A, B[:, None], np.eye(3), np.zeros((3, 1))), dt)
         return np.asarray(sysd.A), np.asarray(sysd.B)[:, 0]
 
@@ -258,7 +258,7 @@ class Scheduled(Controller):
         self.payload_estimate_g = float(self._masses[j])
         self._gain_scale = _gain_scale(self._candidates[j].rigid.b1)
         model = self._candidates[j]
-        A, B = rigid_state_space(model)
+        A, B = self._rigid[j]  # built once, not in the planning tick
         step = abs(self.target - self._start) - math.radians(g.coast_deg)
         if not (math.isfinite(self.payload_estimate_g) and step <= MAX_STEP_RAD):
             self._n_move = 0  # a reading no arm gives: the hold law takes over
