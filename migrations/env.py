@@ -10,6 +10,7 @@ import sqlalchemy as sa
 from alembic import context
 from sqlmodel import SQLModel
 
+import backend.storage.commissionings
 import backend.storage.identifications
 import backend.storage.models  # noqa: F401  (defines the tables on SQLModel.metadata)
 from backend.storage.database import create_db_engine, database_url_from_env, parse_database_url

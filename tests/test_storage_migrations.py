@@ -19,6 +19,7 @@ TABLES = {
     "run_signal_chunk",
     "controller_preset",
     "identification",
+    "commissioning",
 }
 
 
@@ -96,5 +97,32 @@ def test_0004_adds_the_verdict_and_its_downgrade_fails_the_rejected(database_url
             ("completed", None),
             ("failed", "rejected by the quality gate"),
         ]
+    finally:
+        engine.dispose()
+
+
+def test_0005_holds_the_twins_channels_and_its_downgrade_drops_them(database_url):
+    """Issue 13: 0005 adds the commissioning table and run.twin, and widens a signal
+    channel's name to 40 characters (`predicted_second_strain`); its downgrade deletes the
+    chunks whose channel the older schema cannot hold and keeps the rest."""
+    config = alembic_config(database_url)
+    command.upgrade(config, "0005")
+    engine = create_db_engine(database_url)
+    run = (
+        "INSERT INTO run (label, tags, backend, controller_type, gains, reference, home_first,"
+        " forced, status, started_at) VALUES ('r', '[]', 'sim', 'pd', '{}', '{}', false,"
+        " false, 'completed', '2026-12-21 16:00:00+00:00')"
+    )
+    chunk = "INSERT INTO run_signal_chunk (run_id, channel, seq, data) VALUES (1, :channel, 0, '')"
+    try:
+        with engine.begin() as connection:
+            connection.execute(sa.text(run))
+            for channel in ("angle", "predicted_second_strain"):
+                connection.execute(sa.text(chunk), {"channel": channel})
+        command.downgrade(config, "0004")
+        assert "commissioning" not in table_names(database_url)
+        with engine.connect() as connection:
+            channels = connection.execute(sa.text("SELECT channel FROM run_signal_chunk")).all()
+        assert [c for (c,) in channels] == ["angle"]
     finally:
         engine.dispose()

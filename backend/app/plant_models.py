@@ -6,7 +6,8 @@ one (the friction-compensated fit when there is one), G_2 / G_3 from a strain or
 one, the Coulomb currents from a friction one. A part no identification gave comes from
 the thesis model of the same payload (0 g if the payload is unknown); every part's
 `source` says where it came from (the friction's: "identified" or "thesis default").
-Ids: `thesis:<g>` and `identified:<payload label>`.
+Ids: `thesis:<g>` and `identified:<payload label>`; and `commissioned:<id>`, the model a
+completed commissioning (issue 13) assembled and stored, kept as it was then.
 """
 
 from __future__ import annotations
@@ -17,11 +18,13 @@ from typing import Any
 from sqlmodel import Session
 
 from backend.app.errors import InvalidInput
+from backend.storage.commissionings import completed_commissionings
 from backend.storage.identifications import Identification, usable_by_label
 from hardware.params import FRICTION, PAYLOADS, Friction, Mode, PayloadModel, RigidBody
 
 THESIS_PREFIX = "thesis:"
 IDENTIFIED_PREFIX = "identified:"
+COMMISSIONED_PREFIX = "commissioned:"
 DEFAULT_MODEL = "thesis:0"
 FRICTION_IDENTIFIED = "identified"
 FRICTION_THESIS = "thesis default"
@@ -118,8 +121,40 @@ def identified_models(session: Session) -> list[PlantModel]:
     return [assemble(label, rows) for label, rows in usable_by_label(session).items()]
 
 
+def model_from_public(public: dict[str, Any]) -> PlantModel:
+    """The PlantModel of its `public()` form (a stored snapshot)."""
+    r, f = public["rigid"], public["friction"]
+
+    def modes(key: str) -> tuple[Mode, ...]:
+        return tuple(
+            Mode(m["frequency_hz"], m["gain"], m["damping"], m.get("source", ""))
+            for m in public[key]
+        )
+
+    payload_g = public.get("payload_g")
+    return PlantModel(
+        public["id"],
+        public["source"],
+        public["label"],
+        payload_g,
+        PayloadModel(
+            payload_g or 0,
+            RigidBody(r["b1"], r["a2"], r["a3"], r.get("source", "")),
+            modes("base_modes"),
+            modes("second_modes"),
+        ),
+        Friction(f["breakaway_a"], f["kinetic_a"], f["viscous_a_per_rad_s"]),
+        dict(public.get("identifications") or {}),
+    )
+
+
+def commissioned_models(session: Session) -> list[PlantModel]:
+    """The models of the completed commissionings, newest first."""
+    return [model_from_public(row.model) for row in completed_commissionings(session)]
+
+
 def all_models(session: Session) -> list[PlantModel]:
-    return thesis_models() + identified_models(session)
+    return thesis_models() + identified_models(session) + commissioned_models(session)
 
 
 def resolve(session: Session, model_id: str, field: str = "model") -> PlantModel:
@@ -133,6 +168,10 @@ def resolve(session: Session, model_id: str, field: str = "model") -> PlantModel
         rows = usable_by_label(session).get(label)
         if rows:
             return assemble(label, rows)
+    elif model_id.startswith(COMMISSIONED_PREFIX):
+        for m in commissioned_models(session):
+            if m.id == model_id:
+                return m
     known = ", ".join(m.id for m in all_models(session))
     raise InvalidInput(field, f"unknown model {model_id!r} (known: {known})")
 
@@ -148,3 +187,13 @@ def current_model(session: Session, plant_id: str | None, payload_g: int | None)
         return max(same, key=lambda m: max(m.identifications.values()))
     thesis = {m.payload_g: m for m in thesis_models()}
     return thesis.get(payload_g, thesis[0])
+
+
+def default_twin_model(session: Session, payload_g: int | None) -> PlantModel:
+    """The digital twin's model when none was chosen: the newest completed commissioning's
+    (a commissioning is of the rig as it stands), else the newest identified model of the
+    payload, else the thesis's (0 g if the payload is unknown)."""
+    commissioned = commissioned_models(session)
+    if commissioned:
+        return commissioned[0]
+    return current_model(session, None, payload_g)

@@ -102,6 +102,11 @@ class Run(RunBase, table=True):
     ended_at: datetime | None = Field(default=None, sa_type=UTCDateTime)
     metrics: dict[str, float | bool | None] | None = Field(default=None, sa_type=JSON)
     timing: dict[str, float | int | None] | None = Field(default=None, sa_type=JSON)
+    twin: dict[str, Any] | None = Field(
+        default=None,
+        sa_type=JSON,
+        description="The digital twin beside the run: its model and every mismatch it flagged",
+    )
     gain_changes: list["RunGainChange"] = Relationship(
         cascade_delete=True,
         passive_deletes=True,
@@ -136,6 +141,7 @@ class RunPublic(RunBase):
     ended_at: datetime | None
     metrics: dict[str, float | bool | None] | None
     timing: LoopTiming | None
+    twin: dict[str, Any] | None = None
     gain_changes: list[GainChangePublic] = []
 
 
@@ -149,7 +155,7 @@ class RunSignalChunk(SQLModel, table=True):
     __tablename__ = "run_signal_chunk"
 
     run_id: int = Field(foreign_key="run.id", ondelete="CASCADE", primary_key=True)
-    channel: str = Field(max_length=20, primary_key=True)
+    channel: str = Field(max_length=40, primary_key=True)
     seq: int = Field(primary_key=True)
     data: bytes = Field(sa_type=sa.LargeBinary)
 
