@@ -12,6 +12,7 @@ from backend.control.filters import LPF_HZ
 from backend.control.registry import (
     CHOICE_GAINS,
     CONTROLLERS,
+    NULLABLE_GAINS,
     SHAPER_KEYS,
     VECTOR_GAINS,
     build_controller,
@@ -48,10 +49,16 @@ GAIN_RANGES = {
     "hold_deadband_deg": (0.0, 5.0),
     "hold_friction_a": (0.0, 1.0),
     "coast_deg": (0.0, 5.0),
+    "shaper_hz": (2.0, 40.0),
+    "shaper_damping": (0.0, 0.5),
+    "model_b1": (0.01, 100.0),
+    "model_a2": (0.01, 100.0),
+    "model_a3": (0.01, 100.0),
 }
 """Valid range of each gain [its unit: A/rad, A·s/rad, A/(rad·s), rad, A/V, Hz, A; the
 LQG's weights 1/rad², s²/rad², 1/V², 1/A² and its Kalman disturbance A; the scheduled
-move's currents A, times s, angles deg]."""
+move's currents A, times s, angles deg, its shaper's mode Hz and damping ratio, and its
+fixed G_R's b1 rad/(A·s²), a2 1/s, a3 1/s² (each also null: estimate the payload)]."""
 
 SPECIAL_DEFAULTS = {"lpf_hz": LPF_HZ, "dither_a": 0.0, "dither_hz": DitherGains().frequency_hz}
 """Defaults not held by a gains dataclass (dither off unless dither_a > 0)."""
@@ -101,8 +108,11 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
     allowed = gain_names(controller_type)
     vector = VECTOR_GAINS.get(controller_type, {})
     choices = CHOICE_GAINS.get(controller_type, {})
+    nullable = NULLABLE_GAINS.get(controller_type, ())
     for key, value in gains.items():
         field = f"{field_prefix}{key}"
+        if key in nullable and value is None:
+            continue  # scheduled's fixed model: null estimates the payload
         # lqr's K (nine finite numbers) and observer (a name), any's shaper keys: no range
         check = (
             check_vector_gain if key in vector else check_choice_gain if key in choices else None
@@ -115,11 +125,11 @@ def checked_gains(controller_type: str, gains: dict[str, Any], field_prefix: str
             except ValueError as exc:
                 raise InvalidInput(field, str(exc)) from None
             continue
-        if key not in allowed:
+        if key not in allowed and key not in nullable:
             raise InvalidInput(
                 field,
                 f"does not apply to {controller_type} (its gains:"
-                f" {', '.join((*allowed, *vector, *choices, *SHAPER_KEYS))})",
+                f" {', '.join((*allowed, *nullable, *vector, *choices, *SHAPER_KEYS))})",
             )
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InvalidInput(field, f"must be a number, got {value!r}")

@@ -7,7 +7,9 @@ dither_hz (any: either key adds a dither, thesis values for the other; dither_a 
 none); K (lqr: nine state-feedback gains given outright instead of the designed ones);
 q_angle, q_speed, q_strain, r, kalman_input_a (lqg: the weights of its full-model design,
 `backend.design.lqg.LQGWeights`; with ki, e_window_rad its conditional integral);
-scheduled: the fast move's currents, times, feedback and friction feed-forward
+scheduled: the fast move's currents, times, feedback and friction feed-forward, its
+shaper's mode (shaper_hz, shaper_damping) and the fixed model model_b1, model_a2, model_a3
+(numbers, or null: estimate the payload; `NULLABLE_GAINS`, not sliders)
 (`backend.control.scheduled.ScheduledGains`);
 observer (lqr: "model", the default, the states propagated by the design model from the
 applied current and corrected by the measured outputs as on the rig (Sec 4.1);
@@ -36,7 +38,7 @@ from backend.control.lqr import LQR, N_STATES, OBSERVERS
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
-from backend.control.scheduled import Scheduled, ScheduledGains
+from backend.control.scheduled import MODEL_GAINS, Scheduled, ScheduledGains
 from backend.control.shaped import Shaped
 from backend.control.vssmc import VSSMC, VSSMCGains
 from backend.design.shaping import KINDS as SHAPER_KINDS
@@ -55,6 +57,9 @@ VECTOR_GAINS = {"lqr": {"K": N_STATES}}
 """Gains that are a list of numbers (not sliders): their length, per controller."""
 LQR_TUNING = ("K", "ki", "e_window_rad")
 """The LQR's gains that are not its design: set on a designed LQR without a new one."""
+NULLABLE_GAINS = {"scheduled": MODEL_GAINS}
+"""Gains that are a number or None and have no default number (not sliders), per
+controller: the scheduled move's fixed model (None: estimate the payload)."""
 CHOICE_GAINS = {"lqr": {"observer": OBSERVERS}}
 """Gains that are one of a few names (not sliders): the names, per controller."""
 NO_SHAPER = "none"
@@ -71,12 +76,13 @@ _KEYS = {
     "lqr": ("lpf_hz", "ki", "e_window_rad"),
     "vssmc": ("boundary_layer",),
     "lqg": (*WEIGHT_KEYS, "ki", "e_window_rad"),
-    "scheduled": tuple(f.name for f in fields(ScheduledGains)),
+    "scheduled": tuple(f.name for f in fields(ScheduledGains) if f.name not in MODEL_GAINS),
 }
 
 
 def gain_names(name: str) -> tuple[str, ...]:
-    """The keys `build_controller` accepts for a controller."""
+    """The number keys `build_controller` accepts for a controller (the sliders; beside
+    them its `VECTOR_GAINS`, `CHOICE_GAINS`, `NULLABLE_GAINS` and the shaper's)."""
     if name not in _KEYS:
         raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
     return (*_KEYS[name], *DITHER_KEYS)
@@ -153,7 +159,14 @@ def _checked(name: str, values: dict[str, Any]) -> dict[str, Any]:
     allowed = gain_names(name)
     vector = VECTOR_GAINS.get(name, {})
     choices = CHOICE_GAINS.get(name, {})
+    nullable = NULLABLE_GAINS.get(name, ())
     for key, value in values.items():
+        if key in nullable:
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, int | float)
+            ):
+                raise ValueError(f"gain {key} must be a number or null, got {value!r}")
+            continue  # the gains dataclass judges the value
         if key in vector:
             check_vector_gain(name, key, value)
             continue

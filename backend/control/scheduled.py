@@ -30,6 +30,13 @@ the 5 A limit (`move_current_a`), leaving the rest for friction feed-forward and
 A step smaller than `min_move_deg` is regulated by the hold law alone. The linear form
 (`linear_system`) is the hold law as scheduled: the feedback every payload's loop has
 around its target; the move's feed-forward is open loop and changes no pole.
+
+A fixed model (issue 13's commissioning: `model_b1`, `model_a2`, `model_a3` given together)
+replaces the estimate: the window still starts the move in open loop, then the move is
+planned on that G_R, and kp, kd are scheduled on its b1 from the start (the `prior` is then
+not used). No payload is estimated: `payload_estimate_g` and the `payload_g` term stay NaN.
+`shaper_hz`, `shaper_damping` set the ZVD shaper's mode (default 8 Hz, 0.05: the thesis
+payloads' first mode); the commissioning puts the identified one there.
 """
 
 from __future__ import annotations
@@ -57,6 +64,12 @@ from hardware.params import (
 MASS_STEP_G = 5
 SHAPED_MODE_HZ = 8.0
 SHAPED_MODE_DAMPING = 0.05
+SHAPER_HZ_RANGE = (2.0, 40.0)
+"""The shaped mode's frequency range [Hz]: the ZVD lasts 1 / f_d (0.5 s at 2 Hz); above 40 Hz
+its three taps are under five ticks apart at the 3 ms period."""
+MAX_SHAPER_DAMPING = 0.5
+MODEL_GAINS = ("model_b1", "model_a2", "model_a3")
+"""The fixed G_R = b1 / (s (s^2 + a2 s + a3)): all three or none (None: estimate)."""
 MAX_MOVE_S = 8.0
 """Longest planned move; a longer one (a huge step at a tiny current) is held instead."""
 MAX_STEP_RAD = 2.0 * math.pi
@@ -94,9 +107,19 @@ class ScheduledGains:
     hold_friction_a: float = 0.22
     """Friction the hold law adds outside its dead band (the 0.22 A kinetic level: the 0.32 A
     breakaway made the hold hunt at 150 and 380 g)."""
+    model_b1: float | None = None
+    """With model_a2 and model_a3: the fixed G_R the move is planned on and kp, kd scheduled
+    on (no payload estimate); None (all three): estimate the payload."""
+    model_a2: float | None = None
+    model_a3: float | None = None
+    shaper_hz: float = SHAPED_MODE_HZ
+    """The mode the move's ZVD shaper cancels [Hz] (`SHAPER_HZ_RANGE`)."""
+    shaper_damping: float = SHAPED_MODE_DAMPING
+    """Its damping ratio, 0 <= damping <= `MAX_SHAPER_DAMPING`."""
 
     def __post_init__(self) -> None:
         check_window(self.e_window_rad)
+        self._check_model()
         if not self.estimate_s <= MAX_ESTIMATE_S:
             raise ValueError(
                 f"gain estimate_s must be <= {MAX_ESTIMATE_S:g} s, got {self.estimate_s!r}"
@@ -114,6 +137,40 @@ class ScheduledGains:
         ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"gain {name} must be >= 0, got {getattr(self, name)!r}")
+
+    def _check_model(self) -> None:
+        """The fixed-model and shaper gains: clear messages naming the gain."""
+        given = [name for name in MODEL_GAINS if getattr(self, name) is not None]
+        for name in given:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"gain {name} must be a number or null, got {value!r}")
+            if not 0.0 < value < math.inf:
+                raise ValueError(f"gain {name} must be positive and finite, got {value!r}")
+        if given and len(given) < len(MODEL_GAINS):
+            missing = ", ".join(n for n in MODEL_GAINS if n not in given)
+            raise ValueError(
+                f"gains {', '.join(MODEL_GAINS)} fix the model together: {missing} missing"
+            )
+        low, high = SHAPER_HZ_RANGE
+        if isinstance(self.shaper_hz, bool) or not low <= self.shaper_hz <= high:
+            raise ValueError(
+                f"gain shaper_hz must be in {low:g}..{high:g} Hz, got {self.shaper_hz!r}"
+            )
+        if isinstance(self.shaper_damping, bool) or not (
+            0.0 <= self.shaper_damping <= MAX_SHAPER_DAMPING
+        ):
+            raise ValueError(
+                f"gain shaper_damping must be in 0..{MAX_SHAPER_DAMPING:g},"
+                f" got {self.shaper_damping!r}"
+            )
+
+    @property
+    def fixed_rigid(self) -> RigidBody | None:
+        """The fixed G_R, or None (the payload is estimated)."""
+        if self.model_b1 is None:
+            return None
+        return RigidBody(float(self.model_b1), float(self.model_a2), float(self.model_a3), "gains")
 
 
 def interpolated_rigid(mass_g: float) -> RigidBody:
@@ -180,24 +237,12 @@ class Scheduled(Controller):
         current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
         prior: PayloadModel | None = None,
     ) -> None:
-        self._prior_scale = 1.0 if prior is None else _gain_scale(prior.rigid.b1)
+        self._prior = prior
         """The schedule before the first move's estimate: of `prior` (the payload the lab
-        says is on, e.g. the worker's), else the gains as given."""
+        says is on, e.g. the worker's), else the gains as given; a fixed model's b1 instead."""
         self._integral = ConditionalIntegral(dt)
-        self.shaper = design_shaper(
-            "zvd", [(2 * math.pi * SHAPED_MODE_HZ, SHAPED_MODE_DAMPING)], dt
-        )
-        self._taps = self.shaper.taps()
-        self._masses = np.arange(0, max(PAYLOADS) + 1, MASS_STEP_G, dtype=float)
-        self._candidates = [_model_of(interpolated_rigid(m)) for m in self._masses]
-        self._rigid = [rigid_state_space(model) for model in self._candidates]
-        self._zoh = [self._discrete(A, B, dt) for A, B in self._rigid]
-        n_max = round(MAX_MOVE_S / dt) + len(self._taps)
-        self._ff = np.zeros(n_max)
-        self._ref = np.zeros((n_max, 3))
-        self._raw = np.zeros(n_max)
+        self._structure: tuple | None = None
         self.dt = dt
-        self._precompute_responses()
         super().__init__(gains, dt, current_limit_a)
 
     @staticmethod
@@ -207,12 +252,46 @@ class Scheduled(Controller):
 
     def set_gains(self, gains: ScheduledGains) -> None:
         """A new gain set; a new estimate window takes views of the precomputed responses
-        (no computation at the tick the worker applies it)."""
+        (no computation at the tick the worker applies it). A new fixed model or shaper mode
+        rebuilds the candidates and the shaper (milliseconds: the worker should build a new
+        controller for those) and a move under way ends in the hold law."""
         super().set_gains(gains)
+        structure = (gains.shaper_hz, gains.shaper_damping, gains.fixed_rigid)
+        if structure != self._structure:
+            self._build(gains)
+            self._structure = structure
+            if getattr(self, "phase", HOLD) != HOLD:
+                self.phase, self._n_move = HOLD, 0  # the move's plan is gone: hold the target
         n_est = max(1, round(gains.estimate_s / self.dt))
         self._omega = self._omega_all[:n_est]
         self._responses = self._responses_all[:, :n_est]
         self._shaped_step = self._shaped_step_all[:n_est]
+
+    def _build(self, gains: ScheduledGains) -> None:
+        """The shaper, the candidate models (the one fixed model, or every `MASS_STEP_G`),
+        their discrete G_R, the move's buffers and the estimate's responses."""
+        dt = self.dt
+        self.shaper = design_shaper(
+            "zvd", [(2 * math.pi * gains.shaper_hz, gains.shaper_damping)], dt
+        )
+        self._taps = self.shaper.taps()
+        fixed = gains.fixed_rigid
+        self.fixed_model = None if fixed is None else _model_of(fixed)
+        if self.fixed_model is None:
+            self._masses = np.arange(0, max(PAYLOADS) + 1, MASS_STEP_G, dtype=float)
+            self._candidates = [_model_of(interpolated_rigid(m)) for m in self._masses]
+            self._prior_scale = 1.0 if self._prior is None else _gain_scale(self._prior.rigid.b1)
+        else:
+            self._masses = np.array([math.nan])
+            self._candidates = [self.fixed_model]
+            self._prior_scale = _gain_scale(fixed.b1)
+        self._rigid = [rigid_state_space(model) for model in self._candidates]
+        self._zoh = [self._discrete(A, B, dt) for A, B in self._rigid]
+        n_max = round(MAX_MOVE_S / dt) + len(self._taps)
+        self._ff = np.zeros(n_max)
+        self._ref = np.zeros((n_max, 3))
+        self._raw = np.zeros(n_max)
+        self._precompute_responses()
 
     def _precompute_responses(self) -> None:
         """Each candidate's speed under the shaped unit step over the longest estimate window."""
@@ -250,17 +329,22 @@ class Scheduled(Controller):
         self.phase = TAKEUP if self._gains.takeup_s > 0.0 else ESTIMATE
 
     def _plan(self) -> None:
-        """Estimate the payload from the window's speeds, then plan the whole move."""
+        """Estimate the payload from the window's speeds (or take the fixed model), then plan
+        the whole move."""
         g = self._gains
-        measured = (self._omega - self._omega[0]) * self._direction  # the speed gained
-        costs = ((measured[None, :] - g.move_current_a * self._responses) ** 2).sum(axis=1)
-        j = int(np.argmin(costs))
-        self.payload_estimate_g = float(self._masses[j])
+        if self.fixed_model is None:
+            measured = (self._omega - self._omega[0]) * self._direction  # the speed gained
+            costs = ((measured[None, :] - g.move_current_a * self._responses) ** 2).sum(axis=1)
+            j = int(np.argmin(costs))
+            self.payload_estimate_g = float(self._masses[j])
+            estimated = math.isfinite(self.payload_estimate_g)
+        else:
+            j, estimated = 0, bool(np.all(np.isfinite(self._omega)))  # a reading an arm gives
         self._gain_scale = _gain_scale(self._candidates[j].rigid.b1)
         model = self._candidates[j]
         A, B = self._rigid[j]  # built once, not in the planning tick
         step = abs(self.target - self._start) - math.radians(g.coast_deg)
-        if not (math.isfinite(self.payload_estimate_g) and step <= MAX_STEP_RAD):
+        if not (estimated and step <= MAX_STEP_RAD):
             self._n_move = 0  # a reading no arm gives: the hold law takes over
             return
         guess = first_guess(model, step, g.move_current_a)
