@@ -271,9 +271,15 @@ class Scheduled(Controller):
         """The shaper, the candidate models (the one fixed model, or every `MASS_STEP_G`),
         their discrete G_R, the move's buffers and the estimate's responses."""
         dt = self.dt
-        self.shaper = design_shaper(
-            "zvd", [(2 * math.pi * gains.shaper_hz, gains.shaper_damping)], dt
-        )
+        try:
+            self.shaper = design_shaper(
+                "zvd", [(2 * math.pi * gains.shaper_hz, gains.shaper_damping)], dt
+            )
+        except ValueError as exc:  # a grid tick on a textbook impulse: 0.01 Hz holes
+            raise ValueError(
+                f"gain shaper_hz: {exc} (shaper_hz {gains.shaper_hz:g}, shaper_damping"
+                f" {gains.shaper_damping:g}); a frequency 0.01-0.05 Hz away can be shaped"
+            ) from None
         self._taps = self.shaper.taps()
         fixed = gains.fixed_rigid
         self.fixed_model = None if fixed is None else _model_of(fixed)

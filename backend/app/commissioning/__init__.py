@@ -1,0 +1,1 @@
+"""The one-action commissioning of a payload (issue 13)."""
