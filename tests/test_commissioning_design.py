@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from test_lqr_observer import assert_steps_keep_nothing
 
 from backend.app.commissioning.design import (
     AGREEMENT_TARGET_DEG,
@@ -85,6 +86,16 @@ def test_a_fixed_model_equal_to_the_estimate_makes_the_same_move():
     assert fixed._n_move == estimated._n_move > 0
     np.testing.assert_array_equal(a.effort, b.effort)
     np.testing.assert_array_equal(a.angle, b.angle)
+
+
+def test_the_fixed_models_step_keeps_nothing_outside_the_planning_tick():
+    controller = build_controller("scheduled", FIXED_160)
+    sample = new_sample()
+    sample[0] = math.radians(100.0)
+    for _ in range(160):  # take-up and the estimate window: the move is planned
+        controller.step(sample)
+    assert controller.phase == MOVE
+    assert_steps_keep_nothing(controller, sample)
 
 
 def test_a_new_model_mid_move_ends_the_move_in_the_hold_law():
