@@ -29,7 +29,7 @@ from backend.design.time_optimal import time_optimal_move
 from backend.simulation.benchmark import SETTLE_RATIO_TARGET, benchmark_metrics
 from backend.simulation.reference import Reference
 from backend.simulation.runner import Signals, simulate
-from hardware.params import Mode, PayloadModel, RigidBody, payload_model
+from hardware.params import PAYLOADS, Mode, PayloadModel, RigidBody, payload_model
 from hardware.plant import Plant, PlantOptions
 
 NOT_ANALYSED = {"stable_linear": None, "gain_margin": None, "phase_margin_deg": None}
@@ -113,6 +113,13 @@ def test_a_new_model_mid_move_ends_the_move_in_the_hold_law():
     )
     controller.set_gains(gains)
     assert controller.phase == HOLD and controller.fixed_model.rigid.b1 == other.b1
+    assert controller.scheduled_pd() == (6.0, 4.0)  # 300 g's b1 < 75 g's: unscaled
+    light = interpolated_rigid(0.0)
+    controller.set_gains(
+        dataclasses.replace(gains, model_b1=light.b1, model_a2=light.a2, model_a3=light.a3)
+    )
+    scale = PAYLOADS[75].rigid.b1 / light.b1  # the hold at once on the new model's b1
+    assert controller.scheduled_pd() == pytest.approx((6.0 * scale, 4.0 * scale))
     assert math.isfinite(controller.step(sample))
 
 

@@ -262,6 +262,9 @@ class Scheduled(Controller):
             self._structure = structure
             if getattr(self, "phase", HOLD) != HOLD:
                 self.phase, self._n_move = HOLD, 0  # the move's plan is gone: hold the target
+            if self.fixed_model is not None and hasattr(self, "_gain_scale"):
+                self._gain_scale = self._prior_scale  # the hold scheduled on the new model
+                self.payload_estimate_g = math.nan
         n_est = max(1, round(gains.estimate_s / self.dt))
         self._omega = self._omega_all[:n_est]
         self._responses = self._responses_all[:, :n_est]
