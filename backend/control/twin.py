@@ -47,6 +47,7 @@ from functools import lru_cache
 
 import numba
 import numpy as np
+from scipy import signal
 
 from backend.control.base import Controller, new_sample
 from backend.control.observer import kalman_update_gain
@@ -54,7 +55,7 @@ from backend.control.registry import build_controller
 from hardware.linear import RIGID_STATES, linear_plant, zoh
 from hardware.params import SAMPLE_PERIOD_S, Friction, Mode, PayloadModel
 from hardware.plant import Plant, PlantOptions
-from hardware.sensors import ADC_LSB_V
+from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
 
 TWIN_SIGNALS = ("angle", "base_strain", "second_strain")
 PREDICTED_FIELDS = ("predicted_angle", "predicted_base_strain", "predicted_second_strain")
@@ -75,6 +76,12 @@ THRESHOLD_FACTOR = 2.0
 FLOOR_NOISE_MULTIPLE = 3.0
 """The floor of each signal: this many times its channel's sensor noise (A/D noise and
 quantisation), so a noise-free normal level cannot make the threshold vanish."""
+LOWPASS_HZ = 2.0
+"""Innovations pass a 2nd-order low-pass before their RMS: gear impacts ring the beam's
+modes (8 Hz and up) beyond anything the linear model predicts, while a wrong payload shows
+in the strains' slow, quasi-static response to the drive."""
+ESTIMATED_SPEED = True
+CORRECT_FROM_SPEED = False
 RIGID_INPUT_A = 1.0
 """RMS of the white disturbance on the current the rigid observer assumes [A]."""
 REST_SPEED_SIGMAS = 3.0
@@ -131,6 +138,13 @@ class TwinDesign:
     normal_rms: np.ndarray
     floor: np.ndarray
     factor: float
+    rails: np.ndarray
+    """Per TWIN_SIGNALS (low, high) [SI]: values at or beyond them are the A/D at its rail
+    (a saturated channel repeats its code legitimately: not stuck)."""
+    lowpass: tuple[float, float, float, float, float]
+    """(b0, b1, b2, a1, a2): the low-pass of the innovations before their RMS."""
+    estimated_speed: bool
+    """Friction and rest from the observer's speed (True) or the measured one."""
     frozen_ticks: np.ndarray
     """Per TWIN_SIGNALS: run of identical values that counts as stuck (0: check off)."""
     thresholds: np.ndarray = field(init=False)
@@ -169,14 +183,20 @@ N_STATE = 5
     P_HOLD,
     P_CLEAR,
     P_CLEAR_FRACTION,
-) = range(8)
-N_PAR = 8
+    P_B0,
+    P_B1,
+    P_B2,
+    P_A1,
+    P_A2,
+    P_EST_SPEED,
+) = range(14)
+N_PAR = 14
 
 
 @numba.njit(cache=True)
 def _twin_step(
-    y, u, Ad, Bd, C, M, par, thresholds, frozen_ticks, x, xp, e, pred, ring, sums, rms,
-    last, same, over, flagged, state,
+    y, u, Ad, Bd, C, M, par, thresholds, frozen_ticks, rails, x, xp, e, pred, ring, sums,
+    rms, last, same, over, flagged, state, lp, z,
 ):  # fmt: skip
     """One tick of the twin (see the module docstring); returns 1 when the mismatch state
     changed. x: the corrected state; xp: this tick's predicted state (next tick's on return)."""
@@ -206,7 +226,7 @@ def _twin_step(
     for i in range(RIGID_STATES):
         x[i] += M[i, 0] * e[0] + M[i, 1] * e[1]
     # drive: applied current minus friction
-    speed = y[1]
+    speed = x[1] if par[P_EST_SPEED] != 0.0 else y[1]
     at_rest = abs(speed) < par[P_REST_SPEED]
     stuck = at_rest and abs(u) <= par[P_BREAKAWAY]
     if stuck:
@@ -228,7 +248,12 @@ def _twin_step(
     window = int(par[P_WINDOW])
     k = state[S_INDEX]
     for j in range(3):
-        sq = e[SIGNAL_CHANNELS[j]] ** 2
+        v = e[SIGNAL_CHANNELS[j]]
+        w = par[P_B0] * v + z[j, 0]
+        z[j, 0] = par[P_B1] * v - par[P_A1] * w + z[j, 1]
+        z[j, 1] = par[P_B2] * v - par[P_A2] * w
+        lp[j] = w
+        sq = w * w
         sums[j] += sq - ring[k, j]
         ring[k, j] = sq
     k += 1
@@ -251,7 +276,7 @@ def _twin_step(
     for j in range(3):
         rms[j] = math.sqrt(max(sums[j], 0.0) / filled)
         value = y[SIGNAL_CHANNELS[j]]
-        if value == last[j]:
+        if value == last[j] and rails[j, 0] < value < rails[j, 1]:
             same[j] += 1
         else:
             same[j] = 0
@@ -311,11 +336,14 @@ class Twin:
                 d.hold_ticks,
                 d.clear_ticks,
                 d.clear_fraction,
+                *d.lowpass,
+                d.estimated_speed,
             ],
             dtype=float,
         )
         self._thresholds = np.ascontiguousarray(d.thresholds, dtype=float)
         self._frozen = np.ascontiguousarray(d.frozen_ticks, dtype=np.int64)
+        self._rails = np.ascontiguousarray(d.rails, dtype=float)
         self.x = np.zeros(n)
         self.x_pred = np.zeros(n)
         self.innovation = np.zeros(4)
@@ -329,6 +357,9 @@ class Twin:
         self._over = np.zeros(3, dtype=np.int64)
         self._flagged = np.zeros(3, dtype=np.int64)
         self._state = np.zeros(N_STATE, dtype=np.int64)
+        self.filtered = np.zeros(3)
+        """The low-passed innovations of TWIN_SIGNALS whose windowed RMS is monitored."""
+        self._z = np.zeros((3, 2))
         self.step(np.zeros(4), 0.0)  # load the compiled kernel now, not in the loop
         self.reset()
 
@@ -344,6 +375,8 @@ class Twin:
         """Forget the state and the residuals: the next step primes from the measurement
         (angle and speed; the strain states from rest). Clears a mismatch."""
         self._state[:] = 0
+        self._z[:] = 0.0
+        self.filtered[:] = 0.0
         self._ring[:] = 0.0
         self._sums[:] = 0.0
         self._same[:] = 0
@@ -368,6 +401,7 @@ class Twin:
                 self._par,
                 self._thresholds,
                 self._frozen,
+                self._rails,
                 self.x,
                 self.x_pred,
                 self.innovation,
@@ -380,6 +414,8 @@ class Twin:
                 self._over,
                 self._flagged,
                 self._state,
+                self.filtered,
+                self._z,
             )
         )
 
@@ -503,7 +539,10 @@ def twin_matrices(
     Ar, Br, Cr = Ad[r, r], Bd[r], plant.C[:2, r]
     RN = np.diag(np.square(sensor_sigma(sensors)[:2]))
     M = np.zeros((plant.n_states, 2))
-    M[r] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr, RN)
+    if CORRECT_FROM_SPEED:
+        M[r] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr, RN)
+    else:
+        M[r, :1] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr[:1], RN[:1, :1])
     return Ad, np.ascontiguousarray(Bd[:, 0]), np.ascontiguousarray(plant.C), M
 
 
@@ -576,7 +615,28 @@ def base_design(
         floor=FLOOR_NOISE_MULTIPLE * sigma[list(SIGNAL_CHANNELS)],
         factor=THRESHOLD_FACTOR,
         frozen_ticks=frozen,
+        rails=adc_rails(sensors),
+        lowpass=lowpass_coefficients(LOWPASS_HZ, dt),
+        estimated_speed=ESTIMATED_SPEED,
     )
+
+
+def adc_rails(sensors: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
+    """(low, high) [SI] of each of TWIN_SIGNALS: 2 LSB inside the A/D's +-range, through the
+    calibration (volts = gain si + offset)."""
+    edge = ADC_RANGE_V - 2.0 * ADC_LSB_V
+    gains, offsets = sensors.calibration.gains, sensors.calibration.offsets
+    rails = np.zeros((3, 2))
+    for j, c in enumerate(SIGNAL_CHANNELS):
+        ends = ((-edge - offsets[c]) / gains[c], (edge - offsets[c]) / gains[c])
+        rails[j] = min(ends), max(ends)
+    return rails
+
+
+def lowpass_coefficients(hz: float, dt: float) -> tuple[float, float, float, float, float]:
+    """The second-order Butterworth low-pass at hz (scipy, bilinear) as (b0, b1, b2, a1, a2)."""
+    b, a = signal.butter(2, hz, fs=1.0 / dt)
+    return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
 
 
 @lru_cache(maxsize=32)
