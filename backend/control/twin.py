@@ -647,9 +647,9 @@ def _matrices(model: PayloadModel, dt: float, sensors: PlantOptions):
     return matrices
 
 
-NORMAL_SEQUENCE = ((30.0, 2.5), (-70.0, 3.5))
+NORMAL_SEQUENCE = ((30.0, 2.5), (130.0, 3.5), (30.0, 3.5))
 """The standard sequence of `normal_levels`: (set point [deg], hold [s]) from rest at 0:
-a 30 deg step, then a 100 deg step back past the start."""
+a 30 deg step, then a 100 deg step up and one back."""
 NORMAL_CONTROLLERS = ("pd", "scheduled")
 """The lab's default controller (PD, thesis gains) and the issue-12 scheduled controller."""
 
@@ -682,6 +682,14 @@ def run_beside(
             plant.step(u)
 
 
+@lru_cache(maxsize=8)
+def _controller(name: str, dt: float) -> Controller:
+    """The controller `name` with its default gains, built once per period (reset before
+    each use): neither depends on the model (the scheduled one estimates the payload at the
+    start of every move; its prior only schedules the hold before the first)."""
+    return build_controller(name, dt=dt)
+
+
 @lru_cache(maxsize=32)
 def normal_levels(
     model: PayloadModel, friction: Friction, dt: float, sensors: PlantOptions = SIMULATOR_SENSORS
@@ -694,7 +702,8 @@ def normal_levels(
     peaks = np.zeros(3)
     for seed, name in enumerate(NORMAL_CONTROLLERS):
         plant = Plant(model, dt, options, seed=seed)
-        controller = build_controller(name, model=model, dt=dt)
+        controller = _controller(name, dt)
+        controller.reset()
         bare.reset()
         run_beside(bare, plant, controller, NORMAL_SEQUENCE, peaks)
     peaks.setflags(write=False)
