@@ -71,7 +71,7 @@ HOLD_S = 0.03
 CLEAR_S = 0.5
 """Every signal must stay below CLEAR_FRACTION of its threshold this long to clear it [s]."""
 CLEAR_FRACTION = 0.7
-THRESHOLD_FACTOR = 2.0
+THRESHOLD_FACTOR = 2.5
 """Threshold = factor x the level in normal operation + the floor."""
 FLOOR_NOISE_MULTIPLE = 3.0
 """The floor of each signal: this many times its channel's sensor noise (A/D noise and
@@ -647,9 +647,10 @@ def _matrices(model: PayloadModel, dt: float, sensors: PlantOptions):
     return matrices
 
 
-NORMAL_SEQUENCE = ((30.0, 2.5), (130.0, 3.5), (30.0, 3.5))
+NORMAL_SEQUENCE = ((30.0, 2.5), (130.0, 3.5), (30.0, 3.5), (-70.0, 3.5), (-40.0, 2.5))
 """The standard sequence of `normal_levels`: (set point [deg], hold [s]) from rest at 0:
-a 30 deg step, then a 100 deg step up and one back."""
+30 deg steps and 100 deg steps in both directions (the gear impacts' strain, which sets the
+normal levels, depends on the direction and on the flank the motor starts on)."""
 NORMAL_CONTROLLERS = ("pd", "scheduled")
 """The lab's default controller (PD, thesis gains) and the issue-12 scheduled controller."""
 
