@@ -144,7 +144,7 @@ def test_c_a_minute_on_matching_plants_raises_no_mismatch():
 def test_prediction_is_this_ticks_model_output_before_the_correction():
     """predicted = C x_pred of this tick: with the rigid body at rest (stuck, u = 0) the
     prediction is the last corrected angle; the fields name the signals in order."""
-    assert PREDICTED_FIELDS == tuple(f"predicted_{s}" for s in TWIN_SIGNALS)
+    assert tuple(f"predicted_{s}" for s in TWIN_SIGNALS) == PREDICTED_FIELDS
     twin = Twin(design(0))
     y = np.array([0.3, 0.0, 0.01, -0.02])
     twin.step(y, 0.0)
