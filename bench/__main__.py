@@ -17,7 +17,7 @@ import sys
 
 from backend.cli.args import positive_int
 
-MODULES = ("plant", "control", "loop", "web", "identification", "load", "benchmark")
+MODULES = ("plant", "control", "twin", "loop", "web", "identification", "load", "benchmark")
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
 
