@@ -266,3 +266,29 @@ def test_design_rejects_bad_models_naming_the_values():
         design_twin("", model, FRICTION)
     with pytest.raises(ValueError, match="dt"):
         design_twin("m", model, FRICTION, dt=0.0)
+
+
+def test_the_windowed_rms_is_the_rms_of_the_last_window_after_large_and_small_residuals():
+    """Running sums of squares re-summed once per window: after residuals of 1e3 V the RMS
+    of small ones is still exact (against the last window of the low-passed innovations)."""
+    d = design(0)
+    twin = Twin(d)
+    rng = np.random.default_rng(2)
+    history = []
+    for k in range(5 * d.window_ticks + 17):
+        scale = 1e3 if k < d.window_ticks else 1e-3
+        y = np.array([rng.normal(0, 1e-3), 0.0, *rng.normal(0.0, scale, 2)])
+        twin.step(y, 0.0)
+        history.append(twin.filtered.copy())
+    last = np.array(history[-d.window_ticks :])
+    np.testing.assert_allclose(twin.residual_rms, np.sqrt(np.mean(last**2, axis=0)), rtol=1e-9)
+
+
+def test_a_channel_at_the_ad_rail_is_not_called_stuck():
+    """A saturated strain repeats the A/D's top code legitimately: a residual, not stuck."""
+    twin = Twin(design(0))
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        twin.step(np.array([rng.normal(0, 1e-3), 0.0, 9.995, rng.normal(0, 0.01)]), 0.0)
+    assert twin.mismatch and twin.mismatched_signals() == ("base_strain",)
+    assert "stuck" not in twin.reason() and "base_strain residual" in twin.reason()

@@ -3,40 +3,57 @@
 The twin is the model's linear part G_L (`hardware.linear.linear_plant`: 13 states, outputs
 angle, speed, base strain, second strain), discretised by zero-order hold at the loop's
 period as the LQG does (`backend.design.lqg`), driven by the applied current minus the
-model's friction, and corrected from the measurements as an observer:
+model's friction, and corrected from the measurements as an observer. Each tick:
 
-- Drive: u_d = u - kinetic_a sgn(omega) - viscous omega with omega the measured speed (A2 of
-  `hardware.plant`: friction acts at the drive input). At rest (|omega| below the speed
-  channel's noise band) and |u| <= breakaway_a the arm does not move (stiction): u_d = 0 and
-  the predicted rigid state is held (angle kept, speed and acceleration zero); at rest with
-  |u| above breakaway it breaks away, u_d = u - kinetic_a sgn(u).
-- Correction: only the rigid states (theta, omega, alpha) are corrected, from the angle and
-  the speed, by the steady-state Kalman gain of the rigid body (`kalman_update_gain`, a
-  white disturbance of `RIGID_INPUT_A` on the current, the simulator's sensor noise). The
-  strain states are the model's own response to the drive: their innovations measure the
-  model (a filter correcting them from the strains would follow a wrong model and hide it;
-  measured in the module's docs: the correcting filter's strain residuals under a 0 g twin
-  on a 380 g plant are a fraction of these).
 - Prediction: C x_pred of this tick, before its correction (`Twin.predicted`: angle, base
-  strain, second strain); innovation y - C x_pred.
-- Residual monitor: per signal the innovation RMS over a sliding window (`WINDOW_S`, running
-  sums of squares in a ring buffer, re-summed exactly once per window against drift).
-  A signal is over its threshold when its RMS exceeds factor x its level in normal
-  operation + a floor; a mismatch starts when a signal stays over for `HOLD_S` and clears
-  when every signal stayed below `CLEAR_FRACTION` of its threshold for `CLEAR_S`.
+  strain, second strain); innovation y - C x_pred (`Twin.innovation`, all four channels).
+- Correction: only the rigid states (theta, omega, alpha), from the angle only, by the
+  steady-state Kalman gain of the rigid body (`kalman_update_gain`; a white disturbance of
+  `RIGID_INPUT_A` on the current, the simulator's angle noise). The strain states are the
+  model's own response to the drive, so the predicted strains are what the model says the
+  beam does and their innovations measure the model. Why not the speed: the tachometer sits
+  on the motor (A5 of `hardware.plant`), which crosses the 3 deg gear gap on its own;
+  corrected from it the angle's normal residual is 0.033 rad rms (gear gap transients), from
+  the angle alone 0.0015 rad (0 g). Why not the strains (a full Kalman filter as the LQG's):
+  measured, its margins are mixed (0 g twin on 380 g / 75 g plants: 32x / 4x its
+  threshold vs 7x / 1.6x; 150 g or 380 g twins on 0 g: flagged later, by the angle, 0.87 /
+  0.95 s vs 0.47 / 0.56 s by the base strain), and its predicted strains follow the
+  measurement a tick ahead, which the live overlay would show as agreement.
+- Drive: u_d = u - kinetic_a sgn(omega) - viscous omega (A2 of `hardware.plant`: friction at
+  the drive input) with omega the corrected speed estimate (the tach reads the motor: in
+  the gear gap it drifts at a few 0.01 rad/s while the arm is stuck). At rest (|omega|
+  below REST_SPEED_SIGMAS speed-channel sigmas) with |u| <= breakaway_a the arm does not
+  move (stiction, A2): u_d = 0 and the predicted rigid state is held (angle kept, speed and
+  acceleration zero); at rest above breakaway it breaks away, u_d = u - kinetic_a sgn(u).
+- Residual monitor: per signal the innovation, low-passed (`LOWPASS_HZ`, 2nd-order
+  Butterworth), its RMS over a sliding window (`WINDOW_S`; running sums of squares in a
+  ring buffer, re-summed exactly once per window against drift). The low-pass because the
+  gear impacts (backlash, A4) ring the beam's modes, 8 Hz and up, far beyond anything the
+  linear model predicts: unfiltered, the normal strain levels are 1-2.4 V rms at 0 g (30x
+  the backlash-free ones) and a 380 g plant under the 0 g twin stays within 2x of them;
+  filtered, the normal levels are 0.18 / 0.08 V and the 380 g plant reaches 7-25x the
+  thresholds: a wrong payload shows in the strains' slow, quasi-static response to the
+  drive. A signal is over its threshold when its RMS exceeds THRESHOLD_FACTOR x its level
+  in normal operation + a floor (FLOOR_NOISE_MULTIPLE sensor sigmas); a mismatch starts
+  when a signal stays over for `HOLD_S` and clears when every signal stayed below
+  `CLEAR_FRACTION` of its threshold for `CLEAR_S`.
 - Stuck channel: the A/D of a stuck channel returns the code it last converted, so its
-  measured value repeats exactly; with the sensor noise above an LSB a live channel's code
-  repeats only by chance. A channel whose value stayed bit-identical for `frozen_ticks`
-  ticks (the run length a live channel reaches with probability < 1e-12 when the noise
-  holds it on one code as well as it can) is a mismatch too, moving or at rest. With noise
-  below an LSB (codes legitimately stable at rest) the check is off for that channel.
+  measured value repeats bit for bit; with the sensor noise above an LSB a live channel's
+  code repeats only by chance. A channel whose value stayed identical for `frozen_ticks`
+  ticks (the run a live channel reaches with probability < FROZEN_PROBABILITY when its mean
+  sits on a code's centre, its best case) is a mismatch too, moving or at rest (at rest its
+  innovation stays small: the stuck value is a noise sample). Values at the A/D's rails
+  repeat legitimately (saturation) and do not count. With noise below an LSB the check
+  cannot tell a stuck code from a quiet one and is off for that channel.
 
 "Level in normal operation" is measured, not assumed: `design_twin` runs the model itself
-(`hardware.plant.Plant`, the simulator's sensor noise, the model's friction, the default
-backlash) through a 30 deg and a 100 deg step under the lab's default PD and under the
-scheduled controller, with this twin beside it, and takes each signal's largest windowed RMS.
+(`hardware.plant.Plant`, the sensors' noise, the model's friction, the default backlash)
+through NORMAL_SEQUENCE (30 deg and 100 deg steps both ways) under the lab's default PD and
+under the scheduled controller, this twin beside it, and takes each signal's largest
+windowed RMS (cached per model, friction, period and sensors).
 
-`Twin.step` allocates nothing: one compiled kernel (numba) over preallocated buffers.
+`Twin.step` allocates nothing: one compiled kernel (numba) over preallocated buffers, 2 us
+a tick (bench/bench_twin.py; the same step in numpy calls 14 us, p99 61 us).
 """
 
 from __future__ import annotations
@@ -80,8 +97,10 @@ LOWPASS_HZ = 2.0
 """Innovations pass a 2nd-order low-pass before their RMS: gear impacts ring the beam's
 modes (8 Hz and up) beyond anything the linear model predicts, while a wrong payload shows
 in the strains' slow, quasi-static response to the drive."""
-ESTIMATED_SPEED = True
-CORRECT_FROM_SPEED = False
+CORRECTIONS = ("rigid", "rigid+speed", "full")
+"""What the observer corrects (see the module docstring; "rigid" is the twin's, the others
+are kept for the measurements that chose it): the rigid states from the angle, from the
+angle and the speed, or every state from every channel (the LQG's filter)."""
 RIGID_INPUT_A = 1.0
 """RMS of the white disturbance on the current the rigid observer assumes [A]."""
 REST_SPEED_SIGMAS = 3.0
@@ -143,8 +162,6 @@ class TwinDesign:
     (a saturated channel repeats its code legitimately: not stuck)."""
     lowpass: tuple[float, float, float, float, float]
     """(b0, b1, b2, a1, a2): the low-pass of the innovations before their RMS."""
-    estimated_speed: bool
-    """Friction and rest from the observer's speed (True) or the measured one."""
     frozen_ticks: np.ndarray
     """Per TWIN_SIGNALS: run of identical values that counts as stuck (0: check off)."""
     thresholds: np.ndarray = field(init=False)
@@ -188,9 +205,8 @@ N_STATE = 5
     P_B2,
     P_A1,
     P_A2,
-    P_EST_SPEED,
-) = range(14)
-N_PAR = 14
+) = range(13)
+N_PAR = 13
 
 
 @numba.njit(cache=True)
@@ -223,10 +239,10 @@ def _twin_step(
     # correction of the rigid states
     for i in range(n):
         x[i] = xp[i]
-    for i in range(RIGID_STATES):
-        x[i] += M[i, 0] * e[0] + M[i, 1] * e[1]
+    for i in range(n):
+        x[i] += M[i, 0] * e[0] + M[i, 1] * e[1] + M[i, 2] * e[2] + M[i, 3] * e[3]
     # drive: applied current minus friction
-    speed = x[1] if par[P_EST_SPEED] != 0.0 else y[1]
+    speed = x[1]
     at_rest = abs(speed) < par[P_REST_SPEED]
     stuck = at_rest and abs(u) <= par[P_BREAKAWAY]
     if stuck:
@@ -337,7 +353,6 @@ class Twin:
                 d.clear_ticks,
                 d.clear_fraction,
                 *d.lowpass,
-                d.estimated_speed,
             ],
             dtype=float,
         )
@@ -529,18 +544,26 @@ def check_model(model: object, friction: object) -> None:
 
 
 def twin_matrices(
-    model: PayloadModel, dt: float, sensors: PlantOptions = SIMULATOR_SENSORS
+    model: PayloadModel,
+    dt: float,
+    sensors: PlantOptions = SIMULATOR_SENSORS,
+    correction: str = CORRECTIONS[0],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(Ad, Bd, C, M): G_L's ZOH at dt and the rigid states' Kalman update gain from the
-    angle and speed innovations (zero rows for the strain states)."""
+    """(Ad, Bd, C, M): G_L's ZOH at dt and the update gain M (n x 4: x = x_pred + M (y -
+    C x_pred)) of `correction` (one of CORRECTIONS)."""
+    if correction not in CORRECTIONS:
+        raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {correction!r}")
     plant = linear_plant(model)
     Ad, Bd = zoh(plant.A, plant.B, dt)
     r = slice(0, RIGID_STATES)
     Ar, Br, Cr = Ad[r, r], Bd[r], plant.C[:2, r]
     RN = np.diag(np.square(sensor_sigma(sensors)[:2]))
-    M = np.zeros((plant.n_states, 2))
-    if CORRECT_FROM_SPEED:
-        M[r] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr, RN)
+    M = np.zeros((plant.n_states, 4))
+    if correction == "full":
+        RN = np.diag(np.square(sensor_sigma(sensors)))
+        M[:] = kalman_update_gain(Ad, Bd * RIGID_INPUT_A, plant.C, RN)
+    elif correction == "rigid+speed":
+        M[r, :2] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr, RN)
     else:
         M[r, :1] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr[:1], RN[:1, :1])
     return Ad, np.ascontiguousarray(Bd[:, 0]), np.ascontiguousarray(plant.C), M
@@ -617,7 +640,6 @@ def base_design(
         frozen_ticks=frozen,
         rails=adc_rails(sensors),
         lowpass=lowpass_coefficients(LOWPASS_HZ, dt),
-        estimated_speed=ESTIMATED_SPEED,
     )
 
 
