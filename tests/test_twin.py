@@ -228,10 +228,12 @@ def test_step_allocates_nothing_that_stays():
 def test_design_is_picklable_public_and_fast():
     """The worker gets the design through multiprocessing: a pickle round trip gives a twin
     that steps identically; public() names the model, window, levels and thresholds; a new
-    model's design (the normal-level simulation) takes under 2 s."""
-    start = time.perf_counter()
+    model's design (the normal-level simulation) takes under 2 s of compute (process CPU
+    time: the machine is shared; measured 0.3 s, 1.0 s for a process's first design, which
+    builds the scheduled controller)."""
+    start = time.process_time()
     d = design_twin("commissioned:7", payload_model(75), Friction(0.3, 0.21, 0.12))
-    assert time.perf_counter() - start < 2.0
+    assert time.process_time() - start < 2.0
     back = pickle.loads(pickle.dumps(d))
     a, b = Twin(d), Twin(back)
     rng = np.random.default_rng(3)
