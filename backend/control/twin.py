@@ -69,6 +69,7 @@ from scipy import signal
 from backend.control.base import Controller, new_sample
 from backend.control.observer import kalman_update_gain
 from backend.control.registry import build_controller
+from backend.design.lqg import sensor_noise_std
 from hardware.linear import RIGID_STATES, linear_plant, zoh
 from hardware.params import SAMPLE_PERIOD_S, Friction, Mode, PayloadModel
 from hardware.plant import Plant, PlantOptions
@@ -116,10 +117,9 @@ def channel_noise_v(options: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
 
 
 def sensor_sigma(options: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
-    """Standard deviation of each measured channel in SI: the A/D input noise and the
-    quantisation (LSB / sqrt(12)), through the channel's calibration."""
-    volts = np.hypot(channel_noise_v(options), ADC_LSB_V / math.sqrt(12.0))
-    return volts / np.abs(options.calibration.gains)
+    """Standard deviation of each measured channel in SI (`backend.design.lqg`'s: the A/D
+    input noise and the quantisation), without the noise when the options switch it off."""
+    return sensor_noise_std(options if options.noise else replace(options, noise_std_v=(0.0,) * 4))
 
 
 def frozen_run_ticks(noise_v: float, max_ticks: int) -> int:
