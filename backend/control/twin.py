@@ -6,7 +6,9 @@ period as the LQG does (`backend.design.lqg`), driven by the applied current min
 model's friction, and corrected from the measurements as an observer. Each tick:
 
 - Prediction: C x_pred of this tick, before its correction (`Twin.predicted`: angle, base
-  strain, second strain); innovation y - C x_pred (`Twin.innovation`, all four channels).
+  strain, second strain); innovation y - C x_pred (`Twin.innovation`, all four channels),
+  the prediction clipped to the A/D's range first (a saturated strain reads 10 V where the
+  model says 30: PIDP at 150 g, 380 g's gear impacts).
 - Correction: only the rigid states (theta, omega, alpha), from the angle only, by the
   steady-state Kalman gain of the rigid body (`kalman_update_gain`; a white disturbance of
   `RIGID_INPUT_A` on the current, the simulator's angle noise). The strain states are the
@@ -159,7 +161,8 @@ class TwinDesign:
     factor: float
     rails: np.ndarray
     """Per TWIN_SIGNALS (low, high) [SI]: values at or beyond them are the A/D at its rail
-    (a saturated channel repeats its code legitimately: not stuck)."""
+    (a saturated channel repeats its code legitimately: not stuck), and the prediction is
+    clipped to them before it is compared (the measurement cannot leave them)."""
     lowpass: tuple[float, float, float, float, float]
     """(b0, b1, b2, a1, a2): the low-pass of the innovations before their RMS."""
     frozen_ticks: np.ndarray
@@ -231,11 +234,12 @@ def _twin_step(
         acc = 0.0
         for i in range(n):
             acc += C[r, i] * xp[i]
-        e[r] = y[r] - acc
-        if r == 0:
-            pred[0] = acc
-        elif r >= 2:
-            pred[r - 1] = acc
+        if r == 1:
+            e[r] = y[r] - acc
+        else:  # the monitored signals, compared as the A/D would read the prediction
+            j = 0 if r == 0 else r - 1
+            pred[j] = acc
+            e[r] = y[r] - min(max(acc, rails[j, 0]), rails[j, 1])
     # correction of the rigid states
     for i in range(n):
         x[i] = xp[i]
