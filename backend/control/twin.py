@@ -107,7 +107,7 @@ angle and the speed, or every state from every channel (the LQG's filter)."""
 RIGID_INPUT_A = 1.0
 """RMS of the white disturbance on the current the rigid observer assumes [A]."""
 REST_SPEED_SIGMAS = 3.0
-"""|measured speed| below this many speed-noise sigmas counts as at rest."""
+"""|speed estimate| below this many sigmas of the speed channel counts as at rest."""
 FROZEN_PROBABILITY = 1e-12
 """A live channel's code repeats for frozen_ticks ticks with less than this probability."""
 SIMULATOR_SENSORS = PlantOptions()
@@ -141,8 +141,9 @@ class TwinDesign:
     """Everything the worker needs to run a twin: built off the loop, picklable.
 
     Ad, Bd, C: the ZOH of G_L at dt (C rows angle, speed, base, second strain); M: the
-    update gain of the rigid states from (angle, speed) innovations, shape (n, 2), zero on
-    the strain rows. normal_rms, floor, thresholds: per TWIN_SIGNALS (SI: rad, V)."""
+    update gain, shape (n, 4), x = x_pred + M (y - C x_pred) (the twin's: the rigid rows'
+    angle column only, `twin_matrices`). normal_rms, floor, thresholds: per TWIN_SIGNALS
+    (SI: rad, V); threshold = factor x normal_rms + floor."""
 
     model_id: str
     dt: float
@@ -177,6 +178,7 @@ class TwinDesign:
         return self.window_ticks * self.dt
 
     def public(self) -> dict:
+        """{"model", "window_s", "normal_rms", "thresholds", "frozen_s"} (SI: rad, V, s)."""
         return {
             "model": self.model_id,
             "window_s": self.window_s,
