@@ -50,8 +50,8 @@ model's friction, and corrected from the measurements as an observer. Each tick:
 
 "Level in normal operation" is measured, not assumed: `design_twin` runs the model itself
 (`hardware.plant.Plant`, the sensors' noise, the model's friction, the default backlash)
-through NORMAL_SEQUENCE (30 deg and 100 deg steps both ways) under the lab's default PD and
-under the scheduled controller, this twin beside it, and takes each signal's largest
+through NORMAL_SEQUENCE (30 deg and 100 deg steps both ways) under the lab's default PD, the
+scheduled controller and the PIDP, this twin beside it, and takes each signal's largest
 windowed RMS (cached per model, friction, period and sensors).
 
 `Twin.step` allocates nothing: one compiled kernel (numba) over preallocated buffers, 2 us
@@ -679,8 +679,9 @@ NORMAL_SEQUENCE = ((30.0, 2.5), (130.0, 3.5), (30.0, 3.5), (-70.0, 3.5), (-40.0,
 """The standard sequence of `normal_levels`: (set point [deg], hold [s]) from rest at 0:
 30 deg steps and 100 deg steps in both directions (the gear impacts' strain, which sets the
 normal levels, depends on the direction and on the flank the motor starts on)."""
-NORMAL_CONTROLLERS = ("pd", "scheduled")
-"""The lab's default controller (PD, thesis gains) and the issue-12 scheduled controller."""
+NORMAL_CONTROLLERS = ("pd", "scheduled", "pidp")
+"""The lab's default controller (PD, thesis gains), the issue-12 scheduled controller and
+the thesis's PIDP (without it a PIDP 100 deg step at 380 g reached 1.24x the threshold)."""
 
 
 def run_beside(
@@ -714,7 +715,7 @@ def run_beside(
 @lru_cache(maxsize=8)
 def _controller(name: str, dt: float) -> Controller:
     """The controller `name` with its default gains, built once per period (reset before
-    each use): neither depends on the model (the scheduled one estimates the payload at the
+    each use): none depends on the model (the scheduled one estimates the payload at the
     start of every move; its prior only schedules the hold before the first)."""
     return build_controller(name, dt=dt)
 
