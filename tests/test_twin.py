@@ -64,9 +64,8 @@ def drive(twin, plant, segments, stuck=None):
 @pytest.mark.parametrize("controller", ["pd", "scheduled"])
 def test_a_0g_twin_on_a_380g_plant_mismatches_within_1s_of_a_30deg_step(controller):
     """Twin thesis:0 on the 380 g plant: a 30 deg step from rest (0.3 s after the start)
-    raises the mismatch within 1 s of the step, naming the strains (measured: PD 0.17 s,
-    second strain 0.42 V rms > 0.17 V; scheduled earlier), and it stays raised through the
-    move."""
+    raises the mismatch within 1 s of the step, naming the strains (measured after a
+    0.5 s rest: PD 0.18 s, second strain 0.42 V rms > 0.22 V; scheduled 0.25 s)."""
     twin = Twin(design(0))
     plant = Plant(payload_model(380), DT, PlantOptions(), seed=5)
     c = build_controller(controller, model=payload_model(380))
@@ -85,7 +84,7 @@ def test_a_0g_twin_on_a_380g_plant_mismatches_within_1s_of_a_30deg_step(controll
 )
 def test_other_wrong_payloads_mismatch_after_a_30deg_step(twin_g, plant_g, controller, within_s):
     """A few rows of the detection table (docs): a wrong twin is flagged within within_s
-    of a 30 deg step (measured 0.21, 0.30, 0.25 s)."""
+    of a 30 deg step (measured 0.27, 0.33, 0.30 s)."""
     twin = Twin(design(twin_g))
     plant = Plant(payload_model(plant_g), DT, PlantOptions(), seed=5)
     c = build_controller(controller, model=payload_model(plant_g))
