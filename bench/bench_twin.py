@@ -1,5 +1,8 @@
-"""Digital twin cost per tick (µs: the compiled step vs the same step in numpy calls, against
-the loop's 3 ms), design time (s) and the allocation of a step."""
+"""Digital twin: Twin.step µs per tick (compiled and in numpy calls), design s, allocation.
+
+The step's median and p99 against the loop's 3 ms tick, on recorded PD steps of the 0 g
+simulator; the same step written with numpy calls for comparison; design_twin's time for a
+process's first and for a new model; the bytes 3000 steps keep and peak at."""
 
 from __future__ import annotations
 
