@@ -410,11 +410,12 @@ class Twin:
     def step(self, measured: np.ndarray, applied_a: float) -> bool:
         """One tick: measured (angle, speed, base_strain, second_strain) of this tick, the
         current written this tick (DAQ-clamped). Fills predicted and residual_rms; True
-        when the mismatch state changed this tick."""
+        when the mismatch state changed this tick. `measured` must be a float64 array of
+        4 (the kernel is compiled for it; another dtype would compile in the loop)."""
         return bool(
             _twin_step(
                 measured,
-                applied_a,
+                float(applied_a),
                 self._Ad,
                 self._Bd,
                 self._C,
