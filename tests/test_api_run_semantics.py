@@ -37,8 +37,9 @@ def live(client):
 
 
 def move_to(client, angle_deg):
-    """Drive the arm to `angle_deg` with the live PD and wait until the hold has stilled it."""
-    body = {"reference": {"type": "step", "amplitude_deg": angle_deg}, "duration_s": 3.0}
+    """Drive the arm to `angle_deg` with the live PD and wait until the hold has stilled it
+    (the run's end hold keeps the reference until the arm is still: the run need not)."""
+    body = {"reference": {"type": "step", "amplitude_deg": angle_deg}, "duration_s": 1.5}
     return finished_run(client, start_run(client, body))
 
 
@@ -159,10 +160,12 @@ def test_home_brings_the_arm_to_zero_and_is_refused_with_the_estop(client):
 def test_scripted_gain_sweep_with_home_first_starts_every_run_at_zero(client):
     """The issue's journey: a 5-run 100 deg step sweep over kp; without homing runs 2-5
     started where the last left the arm. With home_first each starts within 0.5 deg of 0,
-    stores its own kp and is judged as the 100 deg step it made."""
+    stores its own kp and is judged as the 100 deg step it made. Three runs here (kp from
+    the issue's first, middle and last): the first homes from where the module left the
+    arm, the next two from ~100 deg as the issue's runs 2-5 did (each homing ~5-10 s)."""
     client.put("/api/controller", json={"type": "pd", "kp": 2.9, "kd": 1.4}, headers=AUTH)
     homing_s = []
-    for kp in (2.0, 2.4, 2.8, 3.2, 3.6):
+    for kp in (2.0, 2.8, 3.6):
         body = {
             "controller": {"type": "pd", "kp": kp, "kd": 1.4},
             "reference": {"type": "step", "amplitude_deg": 100.0},
