@@ -81,9 +81,11 @@ def test_a_csv_with_other_columns_is_refused(tmp_path, capsys):
 
 
 def test_a_run_of_another_plan_is_refused(tmp_path, capsys):
-    """The plan flags must be those the run was recorded with."""
+    """The plan flags must be those the run was recorded with. (A short plan, that of
+    test_a_good_fit_s_verdict_is_completed: the refusal is the same for any plan.)"""
     path = tmp_path / "multisine.csv"
-    argv = ["identify", "multisine", "--no-backlash"]
+    argv = ["identify", "multisine", "--no-backlash", "--f-min", "3", "--components", "40"]
+    argv += ["--delay-samples", "0"]
     assert main([*argv, "--simulate", "--save", str(path), "--json"]) == 0
     capsys.readouterr()
     assert main([*argv, "--peak", "3", "--csv", str(path)]) == 1
