@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 
 import numpy as np
@@ -107,20 +109,44 @@ def assert_table_modes(out: dict) -> None:
         assert [m["frequency_hz"] for m in out[key]["modes"]] == pytest.approx(hz, rel=0.03)
 
 
+def cli_json(*argv: str) -> dict:
+    """`flexlab identify ARGV --json` (exit 0) outside capsys: for a module's fixture."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["identify", *argv, "--json"]) == 0
+    return json.loads(out.getvalue())
+
+
+STRAIN_SHORT = ["--no-backlash", "--f-min", "5", "--points", "40"]
+
+
+@pytest.fixture(scope="module")
+def late_run(tmp_path_factory):
+    """late -> (the CSV of `identify strain --simulate` on STRAIN_SHORT recorded `late`
+    ticks late, its `--csv` analysis with the delay estimated), each made once: the delay
+    test and the DFT cross-check read the same late = 0 run and analysis."""
+    made: dict[int, tuple] = {}
+
+    def get(late: int) -> tuple:
+        if late not in made:
+            path = tmp_path_factory.mktemp(f"late-{late}") / "late.csv"
+            delay = ["--delay-samples", str(late)]
+            cli_json("strain", "--simulate", *STRAIN_SHORT, *delay, "--save", str(path))
+            made[late] = path, cli_json("strain", "--csv", str(path), *STRAIN_SHORT[1:])
+        return made[late]
+
+    return get
+
+
 @pytest.mark.parametrize("late", [0, 1])
-def test_a_recording_s_delay_is_found_without_the_flag(tmp_path, capsys, late):
+def test_a_recording_s_delay_is_found_without_the_flag(capsys, late_run, late):
     """Issue 6: `identify strain --csv FILE --json` on a run recorded `late` ticks late
     (a rig's delay beyond the hold) finds the delay itself and is not biased by it."""
-    path = tmp_path / "late.csv"
-    short = ["--no-backlash", "--f-min", "5", "--points", "40"]
-    run_json(
-        capsys, "strain", "--simulate", *short, "--delay-samples", str(late), "--save", str(path)
-    )
-    out = run_json(capsys, "strain", "--csv", str(path), "--f-min", "5", "--points", "40")
+    path, out = late_run(late)
     assert out["delay_samples"] == late and out["delay_estimated"] is True
     assert min(out["delay_residuals"], key=out["delay_residuals"].get) == str(late)
     assert_table_modes(out)
-    argv = ["identify", "strain", "--csv", str(path), *short[1:], "--delay-samples", "0"]
+    argv = ["identify", "strain", "--csv", str(path), *STRAIN_SHORT[1:], "--delay-samples", "0"]
     # Issue 11: given a delay the data do not have, the fit fails the quality gate.
     assert main([*argv, "--json"]) == (3 if late else 0)
     given = json.loads(capsys.readouterr().out)
@@ -128,13 +154,12 @@ def test_a_recording_s_delay_is_found_without_the_flag(tmp_path, capsys, late):
     assert given["verdict"] == ("rejected" if late else "completed")
 
 
-def test_the_json_carries_the_dft_cross_check(capsys):
+def test_the_json_carries_the_dft_cross_check(late_run):
     """Each response's points carry the plain-DFT estimate beside the RLS one; near the
     first resonance (within 10 dB of the peak) they agree within 0.5 dB and 3 deg (see
-    test_the_dft_cross_check_agrees_with_rls_where_the_signal_is_strong)."""
-    out = run_json(
-        capsys, "strain", "--simulate", "--no-backlash", "--f-min", "5", "--points", "40"
-    )
+    test_the_dft_cross_check_agrees_with_rls_where_the_signal_is_strong). The JSON of
+    `identify strain` on STRAIN_SHORT's simulated run (saved, analysed from its CSV)."""
+    _, out = late_run(0)
     for key in ("base_response", "second_response"):
         points = out[key]
         mag, dft_mag = np.array(points["magnitude_db"]), np.array(points["dft_magnitude_db"])
