@@ -93,6 +93,13 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 Rigid's `kinetic_a` / `viscous_a_per_rad_s` (None: looked up, see `rigid_friction`) are the
 friction the compensated fit takes off. Strain's and multisine's `min_fit_percent` (None:
 the setting `FLEXLAB_IDENTIFICATION_MIN_FIT_PERCENT`) is the quality gate's threshold."""
+FAST: dict[str, dict[str, Any]] = {
+    "friction": {"peak_a": 0.6, "rate_a_per_s": 0.1, "rest_s": 1.0, "settle_s": 1.0},
+}
+"""Parameter sets (overrides of DEFAULTS) for a run against the clock, as commissioning uses
+them: the friction ramps in 26 s instead of 164 s, as accurate (the motion equation of
+`identify_friction` takes the lag of the speed behind the fast ramp into account; on the
+default simulator both ramps find breakaway and kinetic within 6 mA at 0 ... 380 g)."""
 COMMON = ("kind", "payload_label", "payload_g", "run_id", "delay_samples")
 
 

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import integrate, optimize, signal
 
 from backend.identification.fitting import (
     FirstOrderFit,
@@ -381,12 +381,20 @@ class FrictionDirection:
 
 @dataclass(frozen=True)
 class FrictionIdentification:
-    """Coulomb friction of Eq 2-19 from slow current ramps, mean of both directions.
+    """Coulomb friction of Eq 2-19 from current ramps, mean of both directions.
 
-    Breakaway: |u| where the arm starts to move for good on the rising ramp. Kinetic:
-    the current at which the speed-current line of the moving arm reaches zero speed;
-    the lines of the rising and the falling ramp lag the steady state by equal and
-    opposite amounts, so their mean is taken.
+    While the arm moves in one direction it obeys G_1 driven by u - u_C - K omega:
+    omega'' + a2 omega' + (a3 + K b1) omega = b1 (u - u_C). Integrated twice from the start
+    of the moving window, that is linear in its coefficients, with the measured speed only
+    as the output and (integrated, so averaged) in the regressors:
+    omega = c0 + c1 tau + c2 tau^2 - a2 W1 - (a3 + K b1) W2 + b1 U2, where W1, W2 and U2
+    are the single and double integrals of omega and u, and u_C = -2 c2 / b1.
+    Kinetic: that u_C, fitted over the rising and the falling ramp of the moving arm
+    together, so the lag of the speed behind a fast ramp is part of the model, not a bias.
+    Breakaway: |u| at the instant from which that motion equation, started at rest,
+    reproduces the measured speed best (the arm starts from rest when |u| exceeds the
+    breakaway current, and a speed threshold would see it late on a fast ramp).
+    `directions`: each direction's own values.
     """
 
     breakaway_a: float
@@ -396,15 +404,22 @@ class FrictionIdentification:
 
 MOVING_RAD_S = 0.03
 """Low-passed speed above which the arm counts as moving [rad/s]."""
+FRICTION_EDGE_S = 0.2
+"""Cut from each end of the moving window: the stick-slip transitions (and the backlash
+impact at breakaway) that the motion equation does not describe [s]."""
+BREAKAWAY_SEARCH_S = 1.5
+"""How far before the speed threshold the breakaway instant is searched [s]."""
 
 
 def identify_friction(s: Signals, settle_s: float = 2.0) -> FrictionIdentification:
-    """Breakaway and kinetic currents from an open-loop ramp run (`RampPlan`)."""
+    """Breakaway and kinetic currents from an open-loop ramp run (`RampPlan`). `settle_s`:
+    the shortest run of motion that counts as breaking away for good."""
     _check_signals(s, 100)
     dt = sample_period(s.t)
     sos = signal.butter(2, 2.0, fs=1.0 / dt, output="sos")
     speed = signal.sosfiltfilt(sos, s.speed)
     settle = round(settle_s / dt)
+    edge = round(FRICTION_EDGE_S / dt)
     found = []
     for direction in (1, -1):
         u = direction * s.effort
@@ -420,26 +435,67 @@ def identify_friction(s: Signals, settle_s: float = 2.0) -> FrictionIdentificati
             raise ValueError(
                 f"the arm never breaks away in direction {direction:+d}: raise the ramp peak"
             )
-        start = run
-        while start > 0 and w[start - 1] > 0.2 * MOVING_RAD_S:
-            start -= 1
         stop_rel = np.flatnonzero(~moving[peak - lo :])
-        stop = peak - lo + (stop_rel[0] if len(stop_rel) else hi - peak)
-        rise = slice(lo + run + settle, peak)
-        fall = slice(peak + settle, lo + stop - settle // 4)
-        if rise.stop - rise.start < settle or fall.stop - fall.start < settle:
+        stop = lo + peak - lo + (stop_rel[0] if len(stop_rel) else hi - peak)
+        a, b = lo + run + edge, stop - edge
+        if b - a < settle:
             raise ValueError(
                 f"direction {direction:+d}: too little motion on the ramps to fit friction"
             )
-        intercepts = [
-            _zero_speed_current(u[part], direction * speed[part]) for part in (rise, fall)
-        ]
-        found.append(FrictionDirection(direction, float(u[lo + start]), float(np.mean(intercepts))))
+        measured = direction * s.speed
+        b1, a2, a3k, kinetic = _motion_equation(u[a:b], measured[a:b], dt)
+        start = _breakaway_index(u, measured, dt, (b1, a2, a3k, kinetic), lo, lo + run, b)
+        found.append(FrictionDirection(direction, float(u[start]), float(kinetic)))
     return FrictionIdentification(
         float(np.mean([d.breakaway_a for d in found])),
         float(np.mean([d.kinetic_a for d in found])),
         tuple(found),
     )
+
+
+def _motion_equation(u: np.ndarray, w: np.ndarray, dt: float) -> tuple[float, float, float, float]:
+    """b1, a2, a3 + K b1 and u_C of the moving arm's equation (see FrictionIdentification)."""
+    tau = np.arange(len(w)) * dt
+    w1 = integrate.cumulative_trapezoid(w, dx=dt, initial=0.0)
+    w2 = integrate.cumulative_trapezoid(w1, dx=dt, initial=0.0)
+    u2 = integrate.cumulative_trapezoid(
+        integrate.cumulative_trapezoid(u, dx=dt, initial=0.0), dx=dt, initial=0.0
+    )
+    regressors = np.column_stack([np.ones_like(tau), tau, tau**2, w1, w2, u2])
+    c = np.linalg.lstsq(regressors, w, rcond=None)[0]
+    b1, a2, a3k = c[5], -c[3], -c[4]
+    if not (b1 > 0.0 and a2 > 0.0 and a3k > 0.0):
+        raise ValueError(
+            "the speed on the ramps does not follow a damped response to the current"
+            f" (b1 {b1:.3g}, a2 {a2:.3g}, a3 {a3k:.3g})"
+        )
+    return float(b1), float(a2), float(a3k), float(-2.0 * c[2] / b1)
+
+
+def _breakaway_index(
+    u: np.ndarray,
+    w: np.ndarray,
+    dt: float,
+    equation: tuple[float, float, float, float],
+    lo: int,
+    seen: int,
+    end: int,
+) -> int:
+    """The tick from which the motion equation started at rest fits the measured speed
+    best, searched from BREAKAWAY_SEARCH_S before the threshold `seen` (not before the
+    ramp's start `lo`) to `seen`; compared over the same window (speed 0 before the start)."""
+    b1, a2, a3k, kinetic = equation
+    numd, dend, _ = signal.cont2discrete(([b1], [1.0, a2, a3k]), dt, method="zoh")
+    first = max(lo, seen - round(BREAKAWAY_SEARCH_S / dt))
+    window = w[first:end]
+    best, best_cost = seen, math.inf
+    for j in range(first, seen + 1):
+        predicted = np.zeros(end - first)
+        predicted[j - first :] = signal.lfilter(numd.ravel(), dend, u[j:end] - kinetic)
+        cost = float(np.sum((window - predicted) ** 2))
+        if cost < best_cost:
+            best, best_cost = j, cost
+    return best
 
 
 def _first_run(mask: np.ndarray, length: int) -> int | None:
@@ -450,10 +506,3 @@ def _first_run(mask: np.ndarray, length: int) -> int | None:
         if count >= length:
             return i - length + 1
     return None
-
-
-def _zero_speed_current(u: np.ndarray, w: np.ndarray) -> float:
-    slope, intercept = np.polyfit(u, w, 1)
-    if not slope > 0.0:
-        raise ValueError("the speed does not grow with the current on a ramp")
-    return -intercept / slope
