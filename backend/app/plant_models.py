@@ -80,40 +80,65 @@ def thesis_models() -> list[PlantModel]:
     ]
 
 
+def model_from_parameters(
+    model_id: str,
+    source: str,
+    label: str,
+    payload_g: int | None,
+    rigid: dict[str, Any] | None = None,
+    strain: dict[str, Any] | None = None,
+    friction: dict[str, Any] | None = None,
+    identifications: dict[str, int] | None = None,
+    sources: dict[str, str] | None = None,
+) -> PlantModel:
+    """A model of identified parts: each of `rigid`, `strain` (also a multisine's) and
+    `friction` is an analysis's "parameters" (`backend.app.tasks.analyse_identification`);
+    a part not given comes from the thesis model of `payload_g` (0 g if unknown), the
+    thesis friction. `sources`: the source text of each given part (default "identified");
+    `identifications`: the identification each part came from."""
+    sources = sources or {}
+    base = PAYLOADS.get(payload_g, PAYLOADS[0])
+    rigid_body, base_modes, second_modes = base.rigid, base.base_modes, base.second_modes
+    coulomb = FRICTION
+    if rigid is not None:
+        fit = rigid.get("friction_compensated") or rigid["second_order"]
+        rigid_body = RigidBody(fit["b1"], fit["a2"], fit["a3"], sources.get("rigid", "identified"))
+    if strain is not None:
+        text = sources.get("strain", "identified")
+        base_modes = tuple(
+            Mode(m["frequency_hz"], m["gain"], m["damping"], text) for m in strain["base_modes"]
+        )
+        second_modes = tuple(
+            Mode(m["frequency_hz"], m["gain"], m["damping"], text) for m in strain["second_modes"]
+        )
+    if friction is not None:
+        breakaway, kinetic = friction["breakaway_a"], friction["kinetic_a"]
+        coulomb = Friction(max(breakaway, kinetic), kinetic, FRICTION.viscous_a_per_rad_s)
+    model = PayloadModel(payload_g or 0, rigid_body, base_modes, second_modes)
+    return PlantModel(
+        model_id, source, label, payload_g, model, coulomb, dict(identifications or {})
+    )
+
+
 def assemble(label: str, rows: list[Identification]) -> PlantModel:
     """The identified model of one payload label from its usable identifications
     (newest first)."""
     payload_g = next((r.payload_g for r in rows if r.payload_g is not None), None)
-    base = PAYLOADS.get(payload_g, PAYLOADS[0])
-    rigid, base_modes, second_modes, friction = (
-        base.rigid,
-        base.base_modes,
-        base.second_modes,
-        FRICTION,
-    )
+    parts: dict[str, dict[str, Any]] = {}
     used: dict[str, int] = {}
     for row in rows:
-        p = row.parameters or {}
-        if row.kind == "rigid" and "rigid" not in used:
-            fit = p.get("friction_compensated") or p["second_order"]
-            rigid = RigidBody(fit["b1"], fit["a2"], fit["a3"], f"identification {row.id}")
-            used["rigid"] = row.id
-        elif row.kind in ("strain", "multisine") and "strain" not in used:
-            source = f"identification {row.id}"
-            base_modes = tuple(
-                Mode(m["frequency_hz"], m["gain"], m["damping"], source) for m in p["base_modes"]
-            )
-            second_modes = tuple(
-                Mode(m["frequency_hz"], m["gain"], m["damping"], source) for m in p["second_modes"]
-            )
-            used["strain"] = row.id
-        elif row.kind == "friction" and "friction" not in used:
-            breakaway, kinetic = p["breakaway_a"], p["kinetic_a"]
-            friction = Friction(max(breakaway, kinetic), kinetic, FRICTION.viscous_a_per_rad_s)
-            used["friction"] = row.id
-    model = PayloadModel(payload_g or 0, rigid, base_modes, second_modes)
-    return PlantModel(
-        f"{IDENTIFIED_PREFIX}{label}", "identified", label, payload_g, model, friction, used
+        part = "strain" if row.kind in ("strain", "multisine") else str(row.kind)
+        if part not in used and part in ("rigid", "strain", "friction"):
+            parts[part] = row.parameters or {}
+            used[part] = row.id
+    return model_from_parameters(
+        f"{IDENTIFIED_PREFIX}{label}",
+        "identified",
+        label,
+        payload_g,
+        identifications=used,
+        sources={part: f"identification {i}" for part, i in used.items()},
+        **parts,
     )
 
 
