@@ -5,15 +5,28 @@ A PD alone stops short by u_C / kp (0.32 A breakaway / 6 A/rad = 3 deg, beyond t
 tolerance); the integral, running only inside `e_window_rad`, builds the missing current
 until the arm breaks away. On the default simulator (friction, backlash, noise) it is home
 in about 5.5 s from 170 deg at 2 A (tests/test_worker_homing.py).
+
+Two things make it home at every thesis payload (issue 13, measured from -170 ... 100 deg
+on 0/75/150/380 g, four noise seeds: all 128 home, 2 ... 8 s; before, 78 of 128):
+- kd = 4 A s/rad: with G_1 = b1 / (s^2 + a2 s + a3) the PD loop is stable only while
+  a2 (a3 + b1 kd) > b1 kp; at 380 g (b1 1.05, a2 1.58, a3 1.77) kd = 2 gave 6.1 < 6.3 - a
+  growing oscillation held to +-13 deg by the friction - and kd = 4 gives 9.4.
+- the integral is reset when it pushes the arm away from home (I e < 0): the current it
+  built to break the stiction on one side would carry the slipping arm past home and stick
+  it on the other side by about 1 deg (0.1 A of breakaway minus kinetic current over kp),
+  beyond the 0.5 deg tolerance, again and again (stick-slip hunting at 150 and 380 g).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from backend.control.base import ANGLE, REFERENCE
 from backend.control.pid import PID, PIDGains
 
-HOMING_GAINS = PIDGains(kp=6.0, kd=2.0, ki=6.0, e_window_rad=0.05)
+HOMING_GAINS = PIDGains(kp=6.0, kd=4.0, ki=6.0, e_window_rad=0.05)
 HOMING_CURRENT_A = 2.0
 """The homing current limit; in recovery `RECOVERY_CURRENT_A`."""
 RECOVERY_CURRENT_A = 1.0
@@ -28,6 +41,15 @@ HOME_SETTLE_S = 0.1
 HOME_ANGLE_RAD (not one noisy sample passing through 0)."""
 
 
+class HomingPID(PID):
+    """The PID whose integral is reset where it pushes the arm away from the reference."""
+
+    def _step(self, sample: np.ndarray) -> float:
+        if self._integral.value * (sample[REFERENCE] - sample[ANGLE]) < 0.0:
+            self._integral.reset()
+        return super()._step(sample)
+
+
 def homing_controller(dt: float, current_limit_a: float = HOMING_CURRENT_A) -> PID:
     """A fresh homing controller (reference 0 rad)."""
-    return PID(HOMING_GAINS, dt=dt, current_limit_a=min(current_limit_a, HOMING_CURRENT_A))
+    return HomingPID(HOMING_GAINS, dt=dt, current_limit_a=min(current_limit_a, HOMING_CURRENT_A))
