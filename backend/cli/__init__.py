@@ -6,9 +6,19 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from backend.cli import analyze, benchmark, demo, design, identify, loop, serve, simulate
+from backend.cli import (
+    analyze,
+    benchmark,
+    commission,
+    demo,
+    design,
+    identify,
+    loop,
+    serve,
+    simulate,
+)
 
-SUBCOMMANDS = (simulate, demo, design, analyze, loop, serve, identify, benchmark)
+SUBCOMMANDS = (simulate, demo, design, analyze, loop, serve, identify, benchmark, commission)
 
 
 class ArgumentParser(argparse.ArgumentParser):

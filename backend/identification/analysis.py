@@ -179,48 +179,70 @@ MAX_COMPENSATION_RATIO = 10.0
 
 
 def check_rigid(r: RigidIdentification, dt: float) -> None:
-    """ValueError naming the fit and what is wrong if a fit of `r` is degenerate: a
-    coefficient not finite or not positive, a pole beyond the Nyquist frequency (the
-    structure collapsed), the model's goodness far off (the compensated fit when there is
-    one, else the second order), or a compensated b1 the frequency response does not
-    support (b1 ~ 0)."""
+    """ValueError naming the fit and what is wrong if the model's fit of `r` is degenerate:
+    a coefficient not finite or not positive, a pole beyond the Nyquist frequency (the
+    structure collapsed), its goodness far off, or a compensated b1 the frequency response
+    does not support (b1 ~ 0).
+
+    The model is the compensated fit when there is one, else the second order (with the
+    first order checked beside it). With a compensated fit the frequency-domain fits are
+    its cross-check only while they are sound: at 380 g on the default simulator the PD's
+    stiction stops (up to u_C / kp = 14 deg short) bend G_c until its fits collapse (a
+    pole at 1e4 rad/s), while the compensated fit, on the moving segments only, finds G_1
+    within 0.1 % at 99.8 % fit; so then the compensated fit is judged on its own."""
     first, second, c = r.first_order, r.second_order, r.compensated
-    fits = [("first-order", {"b1": first.b1, "a1": first.a1})]
-    fits.append(("second-order", {"b1": second.b1, "a2": second.a2, "a3": second.a3}))
-    if c is not None:
-        fits.append(("friction-compensated", {"b1": c.b1, "a2": c.a2, "a3": c.a3}))
-    nyquist = math.pi / dt
-    for name, coefficients in fits:
-        for key, value in coefficients.items():
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"degenerate {name} fit of G_1: {key} = {value:.3g} (must be > 0)")
-        den = (
-            [1.0, coefficients["a1"]]
-            if "a1" in coefficients
-            else [1.0, coefficients["a2"], coefficients["a3"]]
-        )
-        fastest = float(np.max(np.abs(np.roots(den))))
-        if fastest > nyquist:
+    frequency_fits = [
+        ("first-order", {"b1": first.b1, "a1": first.a1}),
+        ("second-order", {"b1": second.b1, "a2": second.a2, "a3": second.a3}),
+    ]
+    problems = [_degenerate(name, k, dt) for name, k in frequency_fits]
+    if c is None:
+        for problem in problems:
+            if problem is not None:
+                raise ValueError(problem)
+        if not second.goodness.fit_percent >= MIN_FIT_PERCENT:
             raise ValueError(
-                f"degenerate {name} fit of G_1: a pole at {fastest:.3g} rad/s, beyond the"
-                f" Nyquist frequency {nyquist:.0f} rad/s"
+                f"degenerate second-order fit of G_1: fit {second.goodness.fit_percent:.1f} %"
+                f" (needs >= {MIN_FIT_PERCENT:g} %)"
             )
-    name, fit_percent, least = (
-        ("second-order", second.goodness.fit_percent, MIN_FIT_PERCENT)
-        if c is None
-        else ("friction-compensated", c.fit_percent, MIN_SEGMENT_FIT_PERCENT)
-    )
-    if not fit_percent >= least:
-        raise ValueError(
-            f"degenerate {name} fit of G_1: fit {fit_percent:.1f} % (needs >= {least:g} %)"
+        return
+    problem = _degenerate("friction-compensated", {"b1": c.b1, "a2": c.a2, "a3": c.a3}, dt)
+    if problem is None and not c.fit_percent >= MIN_SEGMENT_FIT_PERCENT:
+        problem = (
+            f"degenerate friction-compensated fit of G_1: fit {c.fit_percent:.1f} %"
+            f" (needs >= {MIN_SEGMENT_FIT_PERCENT:g} %)"
         )
-    ratio = math.nan if c is None else c.b1 / second.b1
-    if c is not None and not 1.0 / MAX_COMPENSATION_RATIO <= ratio <= MAX_COMPENSATION_RATIO:
+    if problem is not None:
+        # Where the frequency-domain fit collapsed too, that is the first thing wrong.
+        raise ValueError(next((p for p in problems if p is not None), problem))
+    ratio = c.b1 / second.b1
+    sound = problems[1] is None and second.goodness.fit_percent >= MIN_FIT_PERCENT
+    if sound and not 1.0 / MAX_COMPENSATION_RATIO <= ratio <= MAX_COMPENSATION_RATIO:
         raise ValueError(
             f"degenerate friction-compensated fit of G_1: b1 = {c.b1:.3g}, against"
             f" {second.b1:.3g} from the frequency response (more than"
             f" {MAX_COMPENSATION_RATIO:g} times apart)"
         )
+
+
+def _degenerate(name: str, coefficients: dict[str, float], dt: float) -> str | None:
+    """What is degenerate in a fit of G_1 (a coefficient not > 0, a pole beyond Nyquist)."""
+    for key, value in coefficients.items():
+        if not (math.isfinite(value) and value > 0.0):
+            return f"degenerate {name} fit of G_1: {key} = {value:.3g} (must be > 0)"
+    den = (
+        [1.0, coefficients["a1"]]
+        if "a1" in coefficients
+        else [1.0, coefficients["a2"], coefficients["a3"]]
+    )
+    fastest = float(np.max(np.abs(np.roots(den))))
+    nyquist = math.pi / dt
+    if fastest > nyquist:
+        return (
+            f"degenerate {name} fit of G_1: a pole at {fastest:.3g} rad/s, beyond the"
+            f" Nyquist frequency {nyquist:.0f} rad/s"
+        )
+    return None
 
 
 def _segment_fit(
