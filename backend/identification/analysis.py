@@ -10,7 +10,7 @@ a rig). The strain analysis estimates it when it is None (`fitting.best_delay`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import integrate, optimize, signal
@@ -27,7 +27,11 @@ from backend.identification.fitting import (
     rigid_response,
     rigid_tf,
 )
-from backend.identification.frequency import FrequencyResponse, frequency_response
+from backend.identification.frequency import (
+    FrequencyResponse,
+    frequency_response,
+    unclipped_response,
+)
 from backend.identification.plans import MultisinePlan, SteppedSinePlan, samples
 from backend.simulation.runner import Signals
 from hardware.params import FRICTION, Friction
@@ -367,6 +371,9 @@ def identify_strain(
         clip_levels=(clip_level, clip_level),
     )
 
+    if isinstance(plan, MultisinePlan):
+        response = _unclipped(response, s, plan, clip_level)
+
     def fit(delay: int) -> tuple[ModesFit, ModesFit]:
         fits = []
         for output, n_modes, name in ((0, base_modes, "base"), (1, second_modes, "second")):
@@ -390,6 +397,24 @@ def identify_strain(
     return StrainIdentification(
         response, base, second, plan.n_ticks * plan.dt, delay, delay_samples is None, tried
     )
+
+
+def _unclipped(
+    response: FrequencyResponse, s: Signals, plan: MultisinePlan, clip_level: float
+) -> FrequencyResponse:
+    """A multisine's outputs that reached the A/D limit in the window (which marks every
+    line invalid: one window holds them all) measured again on their samples within range
+    (`unclipped_response`), where enough are left."""
+    values, valid = response.response.copy(), response.valid.copy()
+    for j, y in enumerate((s.base_strain, s.second_strain)):
+        if valid[j].all():
+            continue
+        again = unclipped_response(
+            s.effort, y, response.frequency_hz, plan.dt, plan.window, clip_level
+        )
+        if again is not None:
+            values[j], valid[j] = again, True
+    return replace(response, response=values, valid=valid)
 
 
 @dataclass(frozen=True)

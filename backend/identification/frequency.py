@@ -156,3 +156,36 @@ def frequency_response(
             dft[j, i] = dft_phasor(ys[j, lo:hi], f, t) / du
             valid[j, i] = np.max(np.abs(ys[j, lo:hi])) < clip[j]
     return FrequencyResponse(freqs, response, dft, valid, amplitude)
+
+
+MIN_UNCLIPPED_SHARE = 0.5
+"""`unclipped_response` needs at least this share of a window's samples within range."""
+
+
+def unclipped_response(
+    u: np.ndarray, y: np.ndarray, frequencies_hz: np.ndarray, dt: float, window: slice, clip: float
+) -> np.ndarray | None:
+    """One output's response at every line of a periodic multi-frequency input, by least
+    squares on the samples the A/D did not clip: y_k ~ c + sum_i a_i cos(w_i t_k) +
+    b_i sin(w_i t_k) over the samples with |y_k| < clip, each line's phasor over the
+    input's (fitted alike on every sample). A saturating A/D loses the samples at its limit
+    and no others, so the samples within range are the linear response exactly; where a
+    resonance drives the output over the limit for a few per cent of a window, every line
+    of it is still measured. None if fewer than MIN_UNCLIPPED_SHARE of the samples, or too
+    few for the lines, are left."""
+    lo, hi, _ = window.indices(len(u))
+    t = np.arange(lo, hi) * dt
+    keep = np.abs(y[lo:hi]) < clip
+    columns = 2 * len(frequencies_hz) + 1
+    if keep.mean() < MIN_UNCLIPPED_SHARE or keep.sum() < 2 * columns:
+        return None
+    phase = 2.0 * np.pi * np.outer(t, frequencies_hz)
+    basis = np.hstack([np.ones((len(t), 1)), np.cos(phase), np.sin(phase)])
+
+    def phasors(rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+        coef = np.linalg.lstsq(basis[rows], x[rows], rcond=None)[0]
+        k = len(frequencies_hz)
+        return coef[1 : k + 1] - 1j * coef[k + 1 :]
+
+    every = np.ones(len(t), bool)
+    return phasors(keep, y[lo:hi]) / phasors(every, u[lo:hi])

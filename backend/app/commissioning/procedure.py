@@ -43,12 +43,19 @@ STEPS = ("home", "friction", "rigid", "strain", "model", "design", "verification
 OFFLINE_MODEL_ID = f"{COMMISSIONED_PREFIX}offline"
 """The assembled model's id where no service stored it (the CLI)."""
 
+MULTISINE_MIN_FIT_PERCENT = 75.0
+"""The quality gate's threshold for the commissioning multisine [%]. On the default
+simulator its good fits (every mode within 2.3 % in frequency and 15 % in damping at 75,
+150 and 380 g) have a median-point fit of 82 ... 96 % (G_3 at 380 g: 82 %, its lines near
+the antiresonance between the opposite-sign modes), the garbage fits the gate was made for
+12 % or less (backend.identification.gate); 75 % keeps both apart."""
 PLAN: dict[str, dict[str, Any]] = {
     "friction": dict(FAST["friction"]),
     "rigid": {"periods": 3},
-    "multisine": {"components": 60, "period_s": 2.0, "periods": 4, "settle_periods": 1},
+    "multisine": {"periods": 4, "settle_periods": 1, "min_fit_percent": MULTISINE_MIN_FIT_PERCENT},
 }
-"""The procedure's overrides of each kind's DEFAULTS (the rig-time budget is 120 s)."""
+"""The procedure's overrides of each kind's DEFAULTS (the rig-time budget is 120 s):
+friction 26 s, rigid 30 s (two analysed periods), multisine 10 s (four analysed)."""
 IDENTIFY_KIND = {"friction": "friction", "rigid": "rigid", "strain": "multisine"}
 """The identification kind each identifying step runs."""
 
