@@ -169,6 +169,7 @@ class _Progress:
         self.dt, self.report, self.results = dt, report, results
         self.plan = {step: planned_s(step, dt) for step in STEPS}
         self.step = STEPS[0]
+        self.fraction = 0.0
 
     def replan(self, step: str, seconds: float) -> None:
         self.plan[step] = seconds
@@ -178,8 +179,10 @@ class _Progress:
         total = sum(self.plan.values())
         before = sum(self.plan[s] for s in STEPS[: STEPS.index(step)])
         done = before + min(max(within, 0.0), 1.0) * self.plan[step]
-        fraction = done / total if total > 0.0 else 1.0
-        self.report(step, min(fraction, 1.0), max(total - done, 0.0), self.results)
+        # Never backwards: a replanned step (the verification's length, known after the
+        # design) may shift the weights.
+        self.fraction = max(self.fraction, min(done / total if total > 0.0 else 1.0, 1.0))
+        self.report(step, self.fraction, max(total - done, 0.0), self.results)
 
 
 def decimated(s: Signals, points: int = SIGNAL_POINTS) -> dict[str, list[float]]:
@@ -418,12 +421,5 @@ def run_commissioning(rig: Rig, request: CommissioningRequest, report: Report) -
         "model": None if model is None else model.public(),
         "rig_time_s": spent[0],
     }
-    fraction = 1.0 if status == "completed" else None
-    report(step, fraction if fraction is not None else _fraction_of(progress), 0.0, results)
+    report(step, 1.0 if status == "completed" else progress.fraction, 0.0, results)
     return outcome
-
-
-def _fraction_of(progress: _Progress) -> float:
-    total = sum(progress.plan.values())
-    done = sum(progress.plan[s] for s in STEPS[: STEPS.index(progress.step)])
-    return done / total if total > 0.0 else 0.0
