@@ -26,9 +26,10 @@ from hardware.plant import PlantOptions
 
 AGREEMENT_DEG = {75: 2.0, 150: 2.0, 380: 2.5}
 """Predicted vs measured angle RMS of the verification run. The target is 2 deg; at 380 g
-the prediction starts with the gears on the thesis's flank (initial_contact -1) while the
-homing leaves them where its last push put them, which at 380 g moves the step by up to
-8 deg at 1.5 s: 2.3 deg measured (see the report)."""
+the homing leaves the motor free in the gear gap 0.13 deg from the pushing flank, where the
+scheduled take-up's early exit does not fire and it runs to its 0.2 s timeout, while the
+prediction (motor on the far flank, a full crossing, seen) starts the move 54 ms sooner:
+2.3 deg measured. A take-up of fixed length makes it 0.7 deg (cm-design's scheduled.py)."""
 
 
 def _commission(rig: Any, label: str = "a cup") -> tuple[dict, list[tuple]]:
