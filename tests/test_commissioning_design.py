@@ -73,19 +73,45 @@ def test_the_api_accepts_the_fixed_model_as_numbers_or_null_and_keeps_it_off_the
 
 
 def test_a_fixed_model_equal_to_the_estimate_makes_the_same_move():
-    """150 g, 100 deg: the estimate picks the 160 g candidate; fixing the model to that
-    candidate's G_R gives the same move, tick for tick, with no payload estimate (NaN)."""
-    runs = {}
-    for label, gains in (("estimated", None), ("fixed", FIXED_160)):
-        controller = build_controller("scheduled", gains, model=payload_model(150))
-        plant = Plant(payload_model(150), options=PlantOptions(), seed=0)
-        runs[label] = controller, simulate(plant, controller, Reference("step", 100.0), 2.5)
-    (estimated, a), (fixed, b) = runs["estimated"], runs["fixed"]
-    assert estimated.payload_estimate_g == 160.0 and math.isnan(fixed.payload_estimate_g)
+    """150 g, 100 deg: fixing the model to the G_R of the candidate the estimate picks
+    (150 g here) gives the same move, tick for tick, with no payload estimate (NaN).
+    Without the take-up (takeup_s 0; a fixed model's take-up lasts its full time, the
+    estimate's ends on the flank's hit), so without backlash (no gap for it to close)."""
+
+    def run(gains: dict) -> tuple:
+        controller = build_controller(
+            "scheduled", {**gains, "takeup_s": 0.0}, model=payload_model(150)
+        )
+        plant = Plant(payload_model(150), options=PlantOptions(backlash=False), seed=0)
+        return controller, simulate(plant, controller, Reference("step", 100.0), 2.5)
+
+    estimated, a = run({})
+    picked = interpolated_rigid(estimated.payload_estimate_g)
+    fixed, b = run({"model_b1": picked.b1, "model_a2": picked.a2, "model_a3": picked.a3})
+    assert estimated.payload_estimate_g == 150.0 and math.isnan(fixed.payload_estimate_g)
     assert math.isnan(fixed.terms[5])
     assert fixed._n_move == estimated._n_move > 0
     np.testing.assert_array_equal(a.effort, b.effort)
     np.testing.assert_array_equal(a.angle, b.angle)
+
+
+def test_a_fixed_models_take_up_lasts_its_full_time():
+    """The estimate's take-up ends when the motor hits the flank; a fixed model's lasts
+    takeup_s, so its move starts when the model predicts wherever the motor rests."""
+    starts = {}
+    for label, gains in (("estimated", None), ("fixed", FIXED_160)):
+        controller = build_controller("scheduled", gains, model=payload_model(150))
+        plant = Plant(payload_model(150), options=PlantOptions(), seed=0)
+        phases = []
+        sample = np.zeros(5)
+        sample[0] = math.radians(100.0)
+        for _ in range(200):
+            sample[1:] = plant.measured
+            plant.step(controller.step(sample))
+            phases.append(controller.phase)
+        starts[label] = phases.index(2) + 1  # ticks of take-up current (ESTIMATE next)
+    assert starts["fixed"] == math.ceil(0.2 / 0.003)
+    assert starts["estimated"] < starts["fixed"]
 
 
 def test_the_fixed_models_step_keeps_nothing_outside_the_planning_tick():

@@ -24,12 +24,11 @@ from backend.simulation.benchmark import SETTLE_RATIO_TARGET
 from hardware.params import PAYLOADS
 from hardware.plant import PlantOptions
 
-AGREEMENT_DEG = {75: 2.0, 150: 2.0, 380: 2.5}
-"""Predicted vs measured angle RMS of the verification run. The target is 2 deg; at 380 g
-the homing leaves the motor free in the gear gap 0.13 deg from the pushing flank, where the
-scheduled take-up's early exit does not fire and it runs to its 0.2 s timeout, while the
-prediction (motor on the far flank, a full crossing, seen) starts the move 54 ms sooner:
-2.3 deg measured. A take-up of fixed length makes it 0.7 deg (cm-design's scheduled.py)."""
+AGREEMENT_DEG = 2.0
+"""Predicted vs measured angle RMS of the verification run (issue 13's target). At 380 g it
+holds because the designed (fixed-model) scheduled move's take-up lasts its full 0.2 s:
+with the early exit, a homed motor resting 0.13 deg short of the flank started the measured
+move 54 ms after the predicted one (2.3 deg)."""
 
 
 def _commission(rig: Any, label: str = "a cup") -> tuple[dict, list[tuple]]:
@@ -63,7 +62,7 @@ def test_commissioning_finds_the_payload_and_meets_the_targets(payload_g: int) -
     measured = results["measured"]
     assert measured["settle_1deg_s"] is not None
     assert measured["settle_1deg_s"] <= SETTLE_RATIO_TARGET * optimal
-    assert results["agreement"]["angle_rms_deg"] <= AGREEMENT_DEG[payload_g]
+    assert results["agreement"]["angle_rms_deg"] <= AGREEMENT_DEG
     assert len(results["measured"]["signals"]["t"]) <= 1000
     assert result["rig_time_s"] <= 120.0
     assert result["rig_time_s"] == pytest.approx(

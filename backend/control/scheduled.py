@@ -35,6 +35,10 @@ A fixed model (issue 13's commissioning: `model_b1`, `model_a2`, `model_a3` give
 replaces the estimate: the window still starts the move in open loop, then the move is
 planned on that G_R, and kp, kd are scheduled on its b1 from the start (the `prior` is then
 not used). No payload is estimated: `payload_estimate_g` and the `payload_g` term stay NaN.
+The take-up then always lasts `takeup_s` (no early exit on the flank's hit), so the move's
+start does not depend on where in the gear gap the motor rests - which no model knows: the
+prediction of a commissioning's verification run (backend/app/commissioning/design.py)
+starts on a flank, a homed rig anywhere in the gap.
 `shaper_hz`, `shaper_damping` set the ZVD shaper's mode (default 8 Hz, 0.05: the thesis
 payloads' first mode); the commissioning puts the identified one there.
 """
@@ -419,7 +423,11 @@ class Scheduled(Controller):
         elapsed = self._k * self.dt
         hit_flank = self._speed_seen > 0.2 and speed < 0.5 * self._speed_seen
         on_flank = elapsed >= 0.03 and self._speed_seen < 0.05
-        if hit_flank or on_flank or elapsed >= g.takeup_s:
+        # A fixed model's take-up always lasts takeup_s: the move then starts when the model
+        # says, wherever the motor rests in the gap (a homed motor may rest just short of a
+        # flank, where no clear hit is seen and the early exits fired 54 ms apart).
+        early = self.fixed_model is None and (hit_flank or on_flank)
+        if early or elapsed >= g.takeup_s:
             self.phase, self._k = ESTIMATE, 0
         return self._direction * g.takeup_current_a
 
