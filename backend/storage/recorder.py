@@ -30,28 +30,39 @@ from backend.storage.models import (
     RunStatus,
     utc_now,
 )
-from backend.storage.signals import CHANNELS, encode_chunk
+from backend.storage.signals import CHANNELS, EXTRA_CHANNELS, encode_chunk
 
 DEFAULT_FLUSH_INTERVAL_S = 1.0
 T = CHANNELS.index("t")
 ANGLE = CHANNELS.index("angle")
 
 
-def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray]:
-    """Samples as one float64 array per channel, in CHANNELS order.
+ALL_CHANNELS = CHANNELS + EXTRA_CHANNELS
 
-    `samples` is an array of shape (T, 7) in CHANNELS order or a mapping channel -> (T,).
+
+def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray]:
+    """Samples as one float64 array per channel, in CHANNELS order (then EXTRA_CHANNELS,
+    when given: all of them).
+
+    `samples` is an array of shape (T, 7) in CHANNELS order or (T, 10) with the extra
+    channels after them, or a mapping channel -> (T,).
     """
     if isinstance(samples, Mapping):
-        if set(samples) != set(CHANNELS):
+        names = set(samples)
+        if names != set(CHANNELS) and names != set(ALL_CHANNELS):
             raise ValueError(
-                f"samples need exactly the channels {', '.join(CHANNELS)}; got {', '.join(samples)}"
+                f"samples need exactly the channels {', '.join(CHANNELS)} (and optionally"
+                f" all of {', '.join(EXTRA_CHANNELS)}); got {', '.join(samples)}"
             )
-        columns = [np.asarray(samples[channel], dtype=np.float64) for channel in CHANNELS]
+        order = CHANNELS if names == set(CHANNELS) else ALL_CHANNELS
+        columns = [np.asarray(samples[channel], dtype=np.float64) for channel in order]
     else:
         block = np.asarray(samples, dtype=np.float64)
-        if block.ndim != 2 or block.shape[1] != len(CHANNELS):
-            raise ValueError(f"samples must have shape (T, {len(CHANNELS)}), not {block.shape}")
+        if block.ndim != 2 or block.shape[1] not in (len(CHANNELS), len(ALL_CHANNELS)):
+            raise ValueError(
+                f"samples must have shape (T, {len(CHANNELS)}) or (T, {len(ALL_CHANNELS)}),"
+                f" not {block.shape}"
+            )
         columns = list(block.T)
     lengths = {column.shape for column in columns}
     if len(lengths) != 1 or columns[0].ndim != 1:
@@ -82,6 +93,8 @@ class RunRecorder:
         self._pending: list[list[np.ndarray]] = []
         self._pending_gain_changes: list[RunGainChange] = []
         self._next_seq = 0
+        self._width: int | None = None
+        """Channels per sample, from the first batch on (7, or 10 with the extras)."""
         self._t0: float | None = None
         self._start_angle_deg: float | None = None
         """The first sample's angle, written with the first flush that holds it."""
@@ -92,7 +105,13 @@ class RunRecorder:
         """Buffer a batch of samples (see `columns_of`); flush if the last was long enough ago."""
         self._check_open()
         columns = columns_of(samples)
+        if self._width is not None and len(columns) != self._width:
+            raise ValueError(
+                f"samples of {len(columns)} channels after samples of {self._width}:"
+                " a run's batches all have the extra channels or none"
+            )
         if len(columns[0]):
+            self._width = len(columns)
             if self._t0 is None:
                 self._t0 = float(columns[T][0])
                 self._start_angle_deg = float(np.degrees(columns[ANGLE][0]))
@@ -130,10 +149,11 @@ class RunRecorder:
         metrics: Metrics | Mapping[str, float | bool | None] | None = None,
         timing: LoopTiming | Mapping[str, float | int] | None = None,
         ended_at: datetime | None = None,
+        twin: Mapping[str, Any] | None = None,
     ) -> None:
         """Commit what is buffered and close the run, in one transaction. `timing` may be
         the worker's timing summary as it is (its extra keys are kept); `metrics` a
-        Metrics or the dict to store."""
+        Metrics or the dict to store; `twin` the run's digital-twin summary (`run.twin`)."""
         self._check_open()
         status = RunStatus(status)
         if status is RunStatus.running:
@@ -146,6 +166,7 @@ class RunRecorder:
             run.metrics = metrics.as_dict() if isinstance(metrics, Metrics) else metrics
             run.timing = None if timing is None else LoopTiming.model_validate(timing).model_dump()
             run.ended_at = ended_at or utc_now()
+            run.twin = None if twin is None else dict(twin)
             session.commit()
         self._clear_pending()
         self._finished = True
@@ -154,7 +175,8 @@ class RunRecorder:
         if self._start_angle_deg is not None:
             session.get_one(Run, self.run_id).start_angle_deg = self._start_angle_deg
         if self._pending:
-            for channel, parts in zip(CHANNELS, zip(*self._pending, strict=True), strict=True):
+            columns = zip(*self._pending, strict=True)
+            for channel, parts in zip(ALL_CHANNELS, columns, strict=False):
                 session.add(
                     RunSignalChunk(
                         run_id=self.run_id,

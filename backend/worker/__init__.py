@@ -11,9 +11,11 @@ from backend.worker.commands import (
     Enable,
     EStop,
     Home,
+    InjectFault,
     ResetEStop,
     SelectController,
     SetReference,
+    SetTwin,
     StartExperiment,
     StartRun,
     StopRun,
@@ -21,7 +23,7 @@ from backend.worker.commands import (
 )
 from backend.worker.config import WorkerConfig
 from backend.worker.core import LoopCore
-from backend.worker.recorder import SIGNALS, RunRecord, RunRecorder
+from backend.worker.recorder import SIGNALS, STORED_SIGNALS, RunRecord, RunRecorder
 from backend.worker.ring import SAMPLE_FIELDS, SampleBatch, SampleRing
 from backend.worker.supervisor import HardwareWorker, WorkerStartupError
 from backend.worker.timing import MonotonicClock, run_loop, timing_summary
@@ -29,12 +31,14 @@ from backend.worker.timing import MonotonicClock, run_loop, timing_summary
 __all__ = [
     "SAMPLE_FIELDS",
     "SIGNALS",
+    "STORED_SIGNALS",
     "Command",
     "Disable",
     "EStop",
     "Enable",
     "HardwareWorker",
     "Home",
+    "InjectFault",
     "LoopCore",
     "MonotonicClock",
     "ResetEStop",
@@ -44,6 +48,7 @@ __all__ = [
     "SampleRing",
     "SelectController",
     "SetReference",
+    "SetTwin",
     "StartExperiment",
     "StartRun",
     "StopRun",

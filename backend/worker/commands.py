@@ -16,6 +16,7 @@ from typing import Any
 from backend.control.base import Controller
 from backend.control.homing import HOME_TIMEOUT_S, homing_controller
 from backend.control.registry import build_controller
+from backend.control.twin import Twin, TwinDesign
 from backend.identification.plans import CLOSED_LOOP, OPEN_LOOP, ExcitationPlan
 from backend.simulation.reference import Reference
 from hardware.params import PayloadModel
@@ -122,6 +123,36 @@ class StopRun:
 
 
 @dataclass(frozen=True)
+class SetTwin:
+    """Run the digital twin `design` beside the loop from the next tick boundary (primed from
+    that tick's measurement); None: no twin (the predicted fields NaN)."""
+
+    design: TwinDesign | None
+
+
+INJECTABLE_FAULTS = ("stick_channel",)
+"""Faults `InjectFault` can give a backend that supports them (the emulated DAS-1600)."""
+
+
+@dataclass(frozen=True)
+class InjectFault:
+    """For the fault tests of a running worker: call the backend's fault `fault(*args)`
+    (e.g. `InjectFault("stick_channel", (2,))`: A/D input 2 returns its last code forever).
+    The loop rejects it on a backend without that fault (the real card has none)."""
+
+    fault: str
+    args: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.fault not in INJECTABLE_FAULTS:
+            raise ValueError(
+                f"fault must be one of {', '.join(INJECTABLE_FAULTS)}, got {self.fault!r}"
+            )
+        if not all(isinstance(a, int) and not isinstance(a, bool) for a in self.args):
+            raise ValueError(f"fault args must be integers, got {self.args!r}")
+
+
+@dataclass(frozen=True)
 class EStop:
     reason: str = "operator E-stop"
 
@@ -153,6 +184,8 @@ Command = (
     | ResetEStop
     | Enable
     | Disable
+    | SetTwin
+    | InjectFault
 )
 
 
@@ -213,6 +246,27 @@ class PreparedExperiment:
         return len(self.values)
 
 
+@dataclass(frozen=True)
+class PreparedTwin:
+    """A prepared SetTwin: the per-tick twin built (its arrays preallocated), or None."""
+
+    twin: Twin | None
+    design: TwinDesign | None
+
+
+def check_twin(design: object, period_s: float) -> None:
+    """ValueError unless `design` is None or a TwinDesign for a loop of `period_s`."""
+    if design is None:
+        return
+    if not isinstance(design, TwinDesign):
+        raise ValueError(f"twin must be a TwinDesign or None, got {design!r}")
+    if not math.isclose(design.dt, period_s, rel_tol=1e-9):
+        raise ValueError(
+            f"twin {design.model_id!r} was designed for a {design.dt} s period, the loop's is"
+            f" {period_s} s"
+        )
+
+
 def rejection(command: object, reason: str) -> dict[str, Any]:
     """The event that reports a command the worker did not apply; `run_id` names the run a
     refused StartRun / StartExperiment would have been (None for other commands)."""
@@ -253,7 +307,9 @@ class CommandPreparer:
         """Take the loop's live controller as the view the next commands build on."""
         self.name, self.gains = name, dict(gains)
 
-    def prepare(self, command: Command) -> Command | ControllerChange | PreparedRun:
+    def prepare(
+        self, command: Command
+    ) -> Command | ControllerChange | PreparedRun | PreparedTwin:
         if isinstance(command, SelectController):
             return self._change(command.name, dict(command.gains), retune=False)
         if isinstance(command, UpdateGains):
@@ -267,6 +323,10 @@ class CommandPreparer:
             return self._experiment(command)
         if isinstance(command, Home):
             return PreparedHome(command.timeout_s, homing_controller(self.dt))
+        if isinstance(command, SetTwin):
+            check_twin(command.design, self.dt)
+            twin = None if command.design is None else Twin(command.design)
+            return PreparedTwin(twin, command.design)
         if not isinstance(command, Command):
             raise ValueError(f"not a loop command: {command!r}")
         if isinstance(command, StartRun):

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from backend.worker.commands import CommandPreparer
+from backend.control.twin import TwinDesign
+from backend.worker.commands import CommandPreparer, check_twin
 from hardware.daq import BACKENDS, DaqConfig
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, payload_model
 
@@ -40,6 +41,8 @@ class WorkerConfig:
       so a restart after a death takes a DAQ open, not a spawn (~2 s, more under load);
       it is started `spare_delay_s` after a worker is ready, so its imports (~2 s of CPU)
       never compete with a start-up or a plant switch's on a loaded 2-core machine.
+    - `twin`: the digital twin the loop runs beside the controller (backend.control.twin,
+      designed for `period_s`); None: none (the predicted fields are NaN).
     """
 
     backend: str = "sim"
@@ -59,6 +62,7 @@ class WorkerConfig:
     start_estop_reason: str | None = None
     spare_worker: bool = False
     spare_delay_s: float = 30.0
+    twin: TwinDesign | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -91,6 +95,7 @@ class WorkerConfig:
         _check_positive("parent_check_s", self.parent_check_s)
         if not (isinstance(self.spare_delay_s, int | float) and 0.0 <= self.spare_delay_s < 3600):
             raise ValueError(f"spare_delay_s must be in [0, 3600) s, got {self.spare_delay_s!r}")
+        check_twin(self.twin, self.period_s)
 
     @property
     def period_ns(self) -> int:

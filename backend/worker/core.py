@@ -23,6 +23,14 @@ values) is a run whose tick k takes value k of the plan: the reference of its ow
 controller (closed loop) or the current itself (open loop), under the same limits; it ends
 after the plan's last tick, or by StopRun or a trip, always disabled (zero current).
 
+The digital twin (`WorkerConfig.twin`, or `SetTwin` prepared off the tick into a `Twin`)
+steps after the write of every tick whose read succeeded, on the measurement and the
+current the DAQ applied; its cost is part of the tick's compute time. Its prediction and
+windowed innovation RMS go into the row (NaN without a twin), `FLAG_TWIN_MISMATCH` while
+its residual monitor reports a mismatch, and a `twin_mismatch` / `twin_match` event at
+each change. A mismatch is a notice, never a trip; a twin that raises is dropped
+(`twin_failed`), the loop runs on.
+
 Hot path: per tick nothing is allocated but Python floats, nothing is logged; events
 (`emit`) are sent only when the state changes.
 """
@@ -46,6 +54,7 @@ from backend.control.homing import (
     HOMING_CURRENT_A,
     RECOVERY_CURRENT_A,
 )
+from backend.control.twin import Twin
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
     CommandPreparer,
@@ -53,9 +62,11 @@ from backend.worker.commands import (
     Disable,
     Enable,
     EStop,
+    InjectFault,
     PreparedExperiment,
     PreparedHome,
     PreparedRun,
+    PreparedTwin,
     ResetEStop,
     SetReference,
     StopRun,
@@ -70,8 +81,11 @@ from backend.worker.ring import (
     FLAG_ESTOP,
     FLAG_OVERRUN,
     FLAG_RUN,
+    FLAG_TWIN_MISMATCH,
+    PREDICTED_FIELDS,
     SAMPLE_FIELDS,
     TERM_SLOTS,
+    TWIN_RMS_FIELDS,
     SampleRing,
 )
 from hardware.daq import Daq, DaqError
@@ -102,6 +116,9 @@ SATURATED_CODES = 2
 
 _SAMPLE = slice(FIELD["reference"], FIELD["reference"] + len(CONTROLLER_FIELDS))
 _TERMS = FIELD["term_0"]
+_TERMS_END = _TERMS + TERM_SLOTS
+_PREDICTED = FIELD[PREDICTED_FIELDS[0]]
+_TWIN_RMS = FIELD[TWIN_RMS_FIELDS[0]]
 _TICK, _T, _EFFORT, _FLAGS, _RUN, _LATENESS, _COMPUTE = (
     FIELD[name] for name in ("tick", "t", "effort", "flags", "run_id", "lateness_s", "compute_s")
 )
@@ -143,6 +160,11 @@ class LoopCore:
         self._sample = self._row[_SAMPLE]
         self._measured = self._sample[ANGLE:]
         self._terms = self._row[_TERMS:_TERMS]
+        self._predicted = self._row[_PREDICTED : _PREDICTED + len(PREDICTED_FIELDS)]
+        self._twin_rms = self._row[_TWIN_RMS : _TWIN_RMS + len(TWIN_RMS_FIELDS)]
+        self.twin: Twin | None = None if config.twin is None else Twin(config.twin)
+        self.twin_model: str | None = None if config.twin is None else config.twin.model_id
+        """The twin's model id, in one attribute: read from other threads."""
         self._experiment: PreparedExperiment | None = None
         self._experiment_values: tuple[float, ...] = ()
         self._experiment_tick0 = 0
@@ -241,11 +263,13 @@ class LoopCore:
         self._command_a = 0.0
         if self.daq_failed:
             self._measured.fill(np.nan)
+            self._predicted.fill(np.nan)
             self._effort = 0.0
             return
         try:
             self.daq.read(out=self._measured)
         except DaqError as exc:
+            self._predicted.fill(np.nan)
             self._daq_fault(exc)
             return
         if stalled_s > self._watchdog_s and (self.enabled or self.homing):
@@ -270,6 +294,78 @@ class LoopCore:
             self._effort = self.daq.write(effort)
         except DaqError as exc:
             self._daq_fault(exc)
+        if self.twin is not None:
+            self._twin_step()
+
+    def _twin_step(self) -> None:
+        """The twin on this tick's measurement and applied current; its row fields, and
+        an event when its verdict changed."""
+        twin = self.twin
+        try:
+            changed = twin.step(self._measured, self._effort)
+        except Exception as exc:
+            self._drop_twin(f"the twin raised {type(exc).__name__}: {exc}")
+            return
+        np.copyto(self._predicted, twin.predicted)
+        np.copyto(self._twin_rms, twin.residual_rms)
+        if changed:
+            if twin.mismatch:
+                self.emit(
+                    {
+                        "event": "twin_mismatch",
+                        "tick": self.tick,
+                        "signals": list(twin.mismatched_signals()),
+                        "reason": twin.reason(),
+                    }
+                )
+            else:
+                self.emit({"event": "twin_match", "tick": self.tick})
+
+    def _drop_twin(self, reason: str) -> None:
+        mismatched = self.twin is not None and self.twin.mismatch
+        self.twin, self.twin_model = None, None
+        self._predicted.fill(np.nan)
+        self._twin_rms.fill(np.nan)
+        if mismatched:
+            self.emit({"event": "twin_match", "tick": self.tick})
+        self.emit({"event": "twin_failed", "tick": self.tick, "reason": reason})
+
+    def _set_twin(self, prepared: PreparedTwin) -> None:
+        """The prepared twin runs from this tick on (primed by its first measurement)."""
+        if self.twin is not None and self.twin.mismatch:
+            self.emit({"event": "twin_match", "tick": self.tick})
+        self.twin = prepared.twin
+        self.twin_model = None if prepared.design is None else prepared.design.model_id
+        self._predicted.fill(np.nan)
+        self._twin_rms.fill(np.nan)
+        self.emit(
+            {
+                "event": "twin",
+                "tick": self.tick,
+                "model": self.twin_model,
+                "design": None if prepared.design is None else prepared.design.public(),
+            }
+        )
+
+    def _inject(self, command: InjectFault) -> None:
+        """A fault test's fault on the backend (the emulated card's `faults`), or a rejection."""
+        fault = getattr(getattr(self.daq, "faults", None), command.fault, None)
+        if fault is None:
+            self._reject(command, f"the {self.config.backend} backend has no {command.fault} fault")
+            return
+        try:
+            fault(*command.args)
+        except (TypeError, ValueError) as exc:
+            self._reject(command, str(exc))
+            return
+        self.emit(
+            {
+                "event": "fault_injected",
+                "tick": self.tick,
+                "fault": command.fault,
+                "args": list(command.args),
+            }
+        )
 
     def publish(self, compute_s: float, overrun: bool) -> None:
         """Telemetry, watchdog, the sample into the ring, a timed run's end."""
@@ -288,6 +384,8 @@ class LoopCore:
             flags |= FLAG_ESTOP
         if self.daq_failed:
             flags |= FLAG_DAQ_FAULT
+        if self.twin is not None and self.twin.mismatch:
+            flags |= FLAG_TWIN_MISMATCH
         row[_FLAGS] = flags
         if self.controller is not None and self._experiment is None:
             np.copyto(self._terms, self.controller.terms)
@@ -511,6 +609,11 @@ class LoopCore:
                 self._reject(ResetEStop(), f"the DAQ does not reopen: {exc}")
                 return
             self.daq_failed = False
+            if self.twin is not None:  # it missed the ticks the DAQ was gone
+                was = self.twin.mismatch
+                self.twin.reset()
+                if was and not self.twin.mismatch:
+                    self.emit({"event": "twin_match", "tick": self.tick})
         self.estop_reason = None
         self.emit({"event": "estop_reset", "tick": self.tick})
         angle = self._measured[0]
@@ -544,6 +647,10 @@ class LoopCore:
             self._set_reference(command.reference)
         elif isinstance(command, PreparedHome):
             self._start_home(command)
+        elif isinstance(command, PreparedTwin):
+            self._set_twin(command)
+        elif isinstance(command, InjectFault):
+            self._inject(command)
         elif moves and self.estop_reason is not None:
             self._reject(command, f"E-stop latched ({self.estop_reason}): reset it first")
         elif moves and self.recovery is not None:
@@ -610,7 +717,7 @@ class LoopCore:
         self.controller = controller
         self.live = (name, gains)
         names = controller.term_names[:TERM_SLOTS]
-        self._row[_TERMS:] = np.nan
+        self._row[_TERMS:_TERMS_END] = np.nan
         self._terms = self._row[_TERMS : _TERMS + len(names)]
         event = {
             "event": "controller",
@@ -746,7 +853,7 @@ class LoopCore:
         self._run_last_tick = self.tick + experiment.n_ticks - 1
         if experiment.controller is not None:
             experiment.controller.reset()
-        self._row[_TERMS:] = np.nan
+        self._row[_TERMS:_TERMS_END] = np.nan
         self.enabled = True
         plan = experiment.plan
         self.emit(

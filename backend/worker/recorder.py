@@ -8,12 +8,22 @@ from typing import Any
 
 import numpy as np
 
+from backend.control.twin import TWIN_SIGNALS
 from backend.simulation.runner import COLUMNS
-from backend.worker.ring import FIELD, SampleBatch
+from backend.worker.ring import (
+    FIELD,
+    FLAG_TWIN_MISMATCH,
+    PREDICTED_FIELDS,
+    TWIN_RMS_FIELDS,
+    SampleBatch,
+)
 from backend.worker.timing import timing_summary
 
 SIGNALS = COLUMNS
 """A run's recorded columns: the same as an offline run's."""
+STORED_SIGNALS = SIGNALS + PREDICTED_FIELDS
+"""What the app stores of a run: the signals, then the digital twin's predictions."""
+TWIN_EVENTS = ("twin_mismatch", "twin_match")
 
 
 @dataclass
@@ -37,6 +47,10 @@ class RunRecord:
     timing: dict[str, float | int] = field(default_factory=dict)
     experiment: dict[str, Any] | None = None
     """For an identification experiment: its `plan` (class name), `mode`, `n_ticks`."""
+    twin_model: str | None = None
+    """The digital twin's model when the run started (None: no twin)."""
+    twin_events: list[dict[str, Any]] = field(default_factory=list)
+    """The twin's twin_mismatch / twin_match events during the run."""
 
     @property
     def finished(self) -> bool:
@@ -46,6 +60,34 @@ class RunRecord:
         """A column of the samples; `t` from the start of the run."""
         column = self.samples[:, FIELD[name]]
         return column - column[0] if name == "t" and len(column) else column
+
+    def twin_summary(self, period_s: float) -> dict[str, Any] | None:
+        """`run.twin`: the twin's `model`, whether it flagged a `mismatch` in any tick of
+        the run, its `events` ({t, signals, reason} or {t, match: true}; t from the run's
+        start) and the largest windowed innovation RMS per signal (`residual_rms_max`);
+        None for a run without a twin."""
+        if self.twin_model is None:
+            return None
+        samples = self.samples if self.samples is not None else np.empty((0, len(FIELD)))
+        flags = samples[:, FIELD["flags"]].astype(np.int64)
+        rms_max: dict[str, float | None] = {}
+        for signal, name in zip(TWIN_SIGNALS, TWIN_RMS_FIELDS, strict=True):
+            column = samples[:, FIELD[name]]
+            finite = column[np.isfinite(column)]
+            rms_max[signal] = float(finite.max()) if len(finite) else None
+        events = []
+        for event in self.twin_events:
+            t = round((event["tick"] - self.first_tick) * period_s, 6)
+            if event["event"] == "twin_mismatch":
+                events.append({"t": t, "signals": event["signals"], "reason": event["reason"]})
+            else:
+                events.append({"t": t, "match": True})
+        return {
+            "model": self.twin_model,
+            "mismatch": bool(np.any(flags & FLAG_TWIN_MISMATCH)),
+            "events": events,
+            "residual_rms_max": rms_max,
+        }
 
     def table(self) -> np.ndarray:
         """The signals in `SIGNALS` order (the CSV columns of `flexlab simulate`)."""
@@ -61,6 +103,8 @@ class RunRecorder:
         self.active: RunRecord | None = None
         self._chunks: dict[int, list[np.ndarray]] = {}
         self._last_tick_seen = -1
+        self.twin_model: str | None = None
+        """The twin's model now (the supervisor sets the configured one; "twin" events)."""
 
     def feed_event(self, event: dict[str, Any]) -> None:
         kind = event["event"]
@@ -74,8 +118,13 @@ class RunRecorder:
                 reference=event["reference"],
                 duration_s=event["duration_s"],
                 experiment=event.get("experiment"),
+                twin_model=self.twin_model,
             )
             self.runs[record.run_id] = self.active = record
+        elif kind in ("twin", "twin_failed"):
+            self.twin_model = event.get("model")
+        elif kind in TWIN_EVENTS and self.active is not None:
+            self.active.twin_events.append(event)
         elif kind in ("controller", "reference") and self.active is not None:
             if event["tick"] > self.active.first_tick:
                 self.active.changes.append(event)

@@ -14,7 +14,11 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
+from backend.control.twin import PREDICTED_FIELDS
+
 TERM_SLOTS = 12
+TWIN_RMS_FIELDS = ("twin_rms_angle", "twin_rms_base_strain", "twin_rms_second_strain")
+"""The twin's windowed innovation RMS of its TWIN_SIGNALS (the status's `residual_rms`)."""
 SAMPLE_FIELDS = (
     "tick",
     "t",
@@ -29,10 +33,15 @@ SAMPLE_FIELDS = (
     "lateness_s",
     "compute_s",
     *(f"term_{i}" for i in range(TERM_SLOTS)),
+    *PREDICTED_FIELDS,
+    *TWIN_RMS_FIELDS,
 )
 """One row per tick: tick index, tick time [s] (deadline since start), the controller's
 sample (rad, rad/s, V, V), effort [A] as commanded, state `flags` (FLAG_*), the active
-run (0: none), start lateness and compute time [s], the controller's terms (NaN unused)."""
+run (0: none), start lateness and compute time [s], the controller's terms (NaN unused),
+the digital twin's prediction of this tick's angle and strains (rad, V, V; made before
+this tick's measurement corrected it) and its windowed innovation RMS per signal (NaN
+without a twin, or in a tick whose read failed)."""
 FIELD = {name: i for i, name in enumerate(SAMPLE_FIELDS)}
 
 FLAG_ENABLED = 1
@@ -40,6 +49,8 @@ FLAG_RUN = 2
 FLAG_ESTOP = 4
 FLAG_OVERRUN = 8
 FLAG_DAQ_FAULT = 16
+FLAG_TWIN_MISMATCH = 32
+"""The digital twin's residual monitor reports a mismatch (a notice, not a trip)."""
 
 _HEADER_BYTES = 64
 _ROW_BYTES = 8 * len(SAMPLE_FIELDS)

@@ -7,7 +7,8 @@
     run_id = worker.start_run(Reference("step", 100.0), duration_s=5.0)  # controller=, home_first=
     batch = worker.read_samples(since_index)         # whole batches from the ring
     record = worker.wait_for_run(run_id, timeout_s=10.0)
-    worker.status()                                  # backend, E-stop, controller, run, timing
+    worker.set_twin(design)                          # the digital twin (kept across restarts)
+    worker.status()                                  # backend, E-stop, controller, run, timing, twin
     worker.stop()
 
 A supervisor thread (every `poll_s`, and at once when the process ends) drains the
@@ -35,12 +36,14 @@ from dataclasses import replace
 from typing import Any
 
 from backend.control.homing import HOME_TIMEOUT_S
+from backend.control.twin import TWIN_SIGNALS, TwinDesign
 from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
     Command,
     Home,
     SelectController,
+    SetTwin,
     StartExperiment,
     StartRun,
     StopRun,
@@ -48,7 +51,14 @@ from backend.worker.commands import (
 from backend.worker.config import WorkerConfig
 from backend.worker.process import SHUTDOWN, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
-from backend.worker.ring import FIELD, FLAG_ENABLED, FLAG_ESTOP, SampleBatch, SampleRing
+from backend.worker.ring import (
+    FIELD,
+    FLAG_ENABLED,
+    FLAG_ESTOP,
+    TWIN_RMS_FIELDS,
+    SampleBatch,
+    SampleRing,
+)
 from backend.worker.timing import timing_summary
 from hardware.daq import Daq, DaqError, create_daq
 
@@ -172,13 +182,18 @@ class HardwareWorker:
             )
         with self._lock:
             self._commands, self._events, self._process = commands, events, process
+            twin = config.twin
             self._state = {
                 "estop_reason": config.start_estop_reason,
                 "controller": None,
                 "gains": {},
                 "reference": None,
+                "twin_model": None if twin is None else twin.model_id,
+                "twin_design": None if twin is None else twin.public(),
+                "twin_mismatch": None,
                 **kept,
             }
+            self._recorder.twin_model = None if twin is None else twin.model_id
         if not from_spare:
             process.start()
         deadline = time.monotonic() + timeout_s
@@ -263,12 +278,19 @@ class HardwareWorker:
     # -- commands ------------------------------------------------------------------------
 
     def command(self, command: Command) -> None:
-        """Send a command (applied at a tick boundary, in order); ValueError if it cannot apply."""
+        """Send a command (applied at a tick boundary, in order); ValueError if it cannot apply.
+        A SetTwin's design becomes the config's `twin`: a restarted worker runs it too."""
         with self._lock:
             if self._process is None or not self._process.is_alive():
                 raise RuntimeError("the hardware worker is not running")
             self._preparer.prepare(command)
             self._commands.put(command)
+            if isinstance(command, SetTwin):
+                self.config = replace(self.config, twin=command.design)
+
+    def set_twin(self, design: TwinDesign | None) -> None:
+        """Run the digital twin `design` beside the loop (None: none), from the next tick."""
+        self.command(SetTwin(design))
 
     def start_run(
         self,
@@ -375,6 +397,7 @@ class HardwareWorker:
             "holding": state.get("holding", False),
             "recovery": state.get("recovery"),
             "worker_restarts": state.get("restarts", 0),
+            "twin": _twin_status(state, recent),
         }
 
     # -- supervision ---------------------------------------------------------------------
@@ -480,6 +503,17 @@ class HardwareWorker:
             elif kind == "rejected":
                 state["last_rejection"] = event
                 log.warning("hardware worker rejected %s: %s", event["command"], event["reason"])
+            elif kind == "twin":
+                state["twin_model"], state["twin_design"] = event["model"], event["design"]
+                state["twin_mismatch"] = None
+            elif kind == "twin_mismatch":
+                state["twin_mismatch"] = event
+            elif kind == "twin_match":
+                state["twin_mismatch"] = None
+            elif kind == "twin_failed":
+                state["twin_model"] = state["twin_design"] = state["twin_mismatch"] = None
+                state["twin_failure"] = event["reason"]
+                log.error("hardware worker dropped the digital twin: %s", event["reason"])
             elif kind == "loop_crashed":
                 log.error("hardware worker loop crashed:\n%s", event["error"])
             self._recorder.feed_event(event)
@@ -556,6 +590,30 @@ def spare_main(
         if isinstance(message, WorkerConfig):
             worker_main(message, ring_name, commands, events, parent_pid)
         return
+
+
+def _twin_status(state: dict[str, Any], recent: SampleBatch) -> dict[str, Any] | None:
+    """The digital twin as the status shows it: `model`, `residual_rms` per signal (the
+    newest published tick's windowed innovation RMS; None before its first step),
+    `mismatch`, the mismatched `signals` and the `reason` (from the worker's events), the
+    design's `window_s` / `normal_rms` / `thresholds`; None without a twin."""
+    if state.get("twin_model") is None:
+        return None
+    newest = recent.data[-1] if len(recent.data) else None
+    residual: dict[str, float | None] = {}
+    for signal, name in zip(TWIN_SIGNALS, TWIN_RMS_FIELDS, strict=True):
+        value = None if newest is None else float(newest[FIELD[name]])
+        residual[signal] = value if value is not None and value == value else None
+    mismatch = state.get("twin_mismatch")
+    design = state.get("twin_design") or {}
+    return {
+        **{key: value for key, value in design.items() if key != "model"},
+        "model": state["twin_model"],
+        "residual_rms": residual,
+        "mismatch": mismatch is not None,
+        "signals": [] if mismatch is None else list(mismatch["signals"]),
+        "reason": None if mismatch is None else mismatch["reason"],
+    }
 
 
 def outputs_enabled(

@@ -7,7 +7,9 @@ bench: sensors wired to A/D inputs, the amplifier reading the D/A and digital ou
 
 Faults are behaviours of the card, for the safety tests: `stall_conversions` (the busy
 bit never clears), `board_id` (a different card), `fail_io` (port accesses fail with the
-OSError the kernel would raise) — the model `InjectedFaults` shares with the simulator.
+OSError the kernel would raise) — the model `InjectedFaults` shares with the simulator —
+and `stick_channel` (an input stuck: the A/D returns the code it last converted on it).
+A running worker's card gets one by the worker's `InjectFault` command (`faults`).
 """
 
 from __future__ import annotations
@@ -76,9 +78,18 @@ class EmulatedDas1600(InjectedFaults):
         self._busy_reads_left = 0
         self._pending = (0, 0)
         self._data_low = self._data_high = 0
+        self._last_codes = [reg.BIPOLAR_ZERO_CODE] * 16
+        self._stuck = [False] * 16
         self.port_log: list[tuple[str, int, int]] | None = [] if record else None
 
     # -- what the outputs drive ----------------------------------------------------------
+
+    def stick_channel(self, channel: int) -> None:
+        """A/D input `channel` sticks: every later conversion on it returns the code last
+        converted on it (mid-scale if none was), whatever its pin reads."""
+        if isinstance(channel, bool) or not isinstance(channel, int) or not 0 <= channel <= 15:
+            raise ValueError(f"channel must be an A/D input 0..15, got {channel!r}")
+        self._stuck[channel] = True
 
     def dac_volts(self, dac: int) -> float:
         """Voltage on a D/A output pin now."""
@@ -152,6 +163,10 @@ class EmulatedDas1600(InjectedFaults):
         volts = self.input_volts[channel] * self._pga_gains[self.gain_code]
         code = math.floor(volts / ADC_LSB_V + 0.5) + reg.BIPOLAR_ZERO_CODE
         code = min(max(code, 0), reg.CODE_MAX)
+        if self._stuck[channel]:
+            code = self._last_codes[channel]
+        else:
+            self._last_codes[channel] = code
         self._pending = ((code & 0x0F) << 4 | channel, code >> 4)
         self.conversions += 1
         width = 0x0F if self.sixteen_single_ended else 0x07
@@ -238,6 +253,11 @@ class EmulatedDas1600Daq(Das1600Daq):
         commanded_a = super()._write_current(current_a)
         self.rig.advance()
         return commanded_a
+
+    @property
+    def faults(self) -> EmulatedDas1600:
+        """The card's injectable faults (`InjectFault` of a running worker calls them)."""
+        return self.rig.card
 
     def describe_outputs(self) -> str:
         card = self.rig.card
