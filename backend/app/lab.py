@@ -6,6 +6,7 @@ first tick): call them from sync routes, which FastAPI runs in its thread pool.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -18,10 +19,11 @@ from backend.app.auth import ControlLease
 from backend.app.controllers import checked_gains, full_gains
 from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, Unavailable
 from backend.app.persister import RunPersister, TrackedRun
-from backend.app.plant_models import PlantModel, current_model
+from backend.app.plant_models import PlantModel, current_model, default_twin_model, resolve
 from backend.app.preflight import Verdict, preflight
 from backend.app.schemas import ControllerSpec, ControllerState, RunRequest, reference_public
 from backend.control.homing import HOME_TIMEOUT_S
+from backend.control.twin import TwinDesign, design_twin
 from backend.storage.models import RunCreate
 from backend.storage.recorder import RunRecorder as StoredRun
 from backend.worker import (
@@ -35,9 +37,14 @@ from backend.worker import (
 )
 from backend.worker.ring import FIELD
 
+log = logging.getLogger(__name__)
+
 CONFIRM_TIMEOUT_S = 2.0
 """How long a command may take to show in the worker's state (it applies within a tick)."""
 INITIAL_CONTROLLER = ControllerSpec(type="pd")
+TWIN_CONFIRM_TIMEOUT_S = 10.0
+"""How long a twin change may take to show: the worker builds the twin off the tick (ms,
+seconds if its compiled kernel must be built again)."""
 STATUS_TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
 
 
@@ -107,6 +114,7 @@ class Lab:
             "homing": state["homing"],
             "holding": state["holding"],
             "recovery": state["recovery"],
+            "twin": state["twin"],
         }
 
     def controller(self) -> ControllerState | None:
@@ -142,6 +150,51 @@ class Lab:
             self.check_preflight(current.type, merged, force)
             self._send(UpdateGains(gains))
             return self._confirm_controller(current.type, merged)
+
+    # -- digital twin ------------------------------------------------------------------------
+
+    def twin(self) -> dict[str, Any] | None:
+        """The digital twin's status (the worker's `twin`): None without one."""
+        return self.worker.status()["twin"]
+
+    def set_twin(self, model_id: str) -> dict[str, Any]:
+        """Run the twin of the stored or thesis model `model_id` beside the loop (kept across
+        plant switches and worker restarts); InvalidInput naming `model` for an unknown one.
+        The design takes ~1-2 s of compute: call it off the event loop."""
+        with Session(self.engine) as session:
+            model = resolve(session, model_id)
+        return self._install_twin(model)
+
+    def set_default_twin(self) -> dict[str, Any] | None:
+        """The start-up twin: `default_twin_model` of the lab's payload (a model the twin
+        cannot be designed for is logged, and the lab runs without one)."""
+        with Session(self.engine) as session:
+            model = default_twin_model(session, self.payload_g)
+        try:
+            return self._install_twin(model)
+        except (InvalidInput, Unavailable) as exc:
+            log.error("no digital twin at start-up (model %s): %s", model.id, exc)
+            return None
+
+    def _install_twin(self, model: PlantModel) -> dict[str, Any]:
+        try:
+            design = twin_design(model, self.worker.config.period_s)
+        except ValueError as exc:
+            raise InvalidInput("model", f"no twin for {model.id}: {exc}") from None
+        with self._command_lock:
+            self._send_twin(design)
+            state = self._await(
+                lambda s: (s["twin"] or {}).get("model") == model.id,
+                "the twin change",
+                TWIN_CONFIRM_TIMEOUT_S,
+            )
+        return state["twin"]
+
+    def _send_twin(self, design: TwinDesign) -> None:
+        try:
+            self.worker.set_twin(design)
+        except RuntimeError as exc:
+            raise Unavailable(str(exc)) from None
 
     # -- pre-flight --------------------------------------------------------------------------
 
@@ -419,6 +472,12 @@ class Lab:
         if record is None:
             raise Conflict(f"the worker refused the run: {state['last_rejection']['reason']}")
         return record
+
+
+def twin_design(model: PlantModel, period_s: float) -> TwinDesign:
+    """The twin of a plant model at the loop's period (its levels in normal operation
+    measured on the simulated model: ~1 s, cached per model)."""
+    return design_twin(model.id, model.model, model.friction, period_s)
 
 
 def _experiment_progress(active: TrackedRun | None, progress: dict | None) -> dict | None:

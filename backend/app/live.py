@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from starlette.concurrency import run_in_threadpool
 
+from backend.control.twin import PREDICTED_FIELDS
 from backend.worker import SIGNALS, HardwareWorker
 from backend.worker.ring import FIELD
 
@@ -82,7 +83,10 @@ class LiveClient:
 
 
 class LiveFanout:
-    """Samples frames carry, beside `t`, `run_id` (the stored run, null outside runs) and
+    """Samples frames carry the SIGNALS, the digital twin's `predicted_angle`,
+    `predicted_base_strain`, `predicted_second_strain` (null where it predicted nothing:
+    no twin, a failed read), `flags` (the ring's FLAG_* bits, FLAG_TWIN_MISMATCH 32 among
+    them), `run_id` (the stored run, null outside runs) and
     `run_tick` (the tick's index within the run, null outside): `stored_runs()` gives the
     stored id of each tracked worker run ({worker run id: stored run id}). A frame whose run
     is not yet known waits for it (at most `RUN_WAIT_S`), so a run's first ticks are tagged."""
@@ -158,6 +162,9 @@ class LiveFanout:
             return "", 0
         self._index = batch.next_index
         body = {name: batch.data[:, FIELD[name]].tolist() for name in SIGNALS}
+        for name in PREDICTED_FIELDS:
+            body[name] = [None if v != v else v for v in batch.data[:, FIELD[name]].tolist()]
+        body["flags"] = batch.data[:, FIELD["flags"]].astype(int).tolist()
         frame = {"type": "samples", "index": batch.first_index, "lost": 0, **body}
         frame["run_id"], frame["run_tick"] = run_id, run_tick
         if batch.lost:

@@ -43,6 +43,7 @@ from backend.app.routes import (
     plant,
     presets,
     runs,
+    twin,  # issue 13: PUT/GET /api/twin
 )
 from backend.app.settings import Settings
 from backend.storage.database import create_db_engine, redact_url
@@ -75,6 +76,7 @@ ROUTERS = (
     jobs,
     home,  # issue 10 (part runs)
     benchmark,  # issue 12
+    twin,  # issue 13
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
@@ -123,6 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         try:
             await run_in_threadpool(lab.start)
+            await run_in_threadpool(lab.set_default_twin)  # issue 13: the digital twin
             app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10
                 worker,
                 lab.status,

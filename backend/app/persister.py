@@ -1,5 +1,6 @@
 """Stored runs fed from the worker: samples streamed from the ring into the storage
-recorder (flushed at least every second), gain changes, and the end with metrics and timing.
+recorder (flushed at least every second; the signals and the digital twin's predictions),
+gain changes, and the end with metrics, timing and the twin's summary (`run.twin`).
 
 One thread polls every `poll_s`; all database writes happen on it (one recorder, one thread).
 """
@@ -16,12 +17,12 @@ from sqlalchemy.exc import SQLAlchemyError
 from backend.simulation.metrics import step_metrics
 from backend.storage.models import RunStatus
 from backend.storage.recorder import RunRecorder as StoredRun
-from backend.worker import SIGNALS, EStop, HardwareWorker, RunRecord
+from backend.worker import SIGNALS, STORED_SIGNALS, EStop, HardwareWorker, RunRecord
 from backend.worker.ring import FIELD
 
 log = logging.getLogger(__name__)
 
-SIGNAL_COLUMNS = [FIELD[name] for name in SIGNALS]
+SIGNAL_COLUMNS = [FIELD[name] for name in STORED_SIGNALS]
 SHUTDOWN_REASON = "server shut down"
 """The reason of a run the server's shutdown aborted."""
 
@@ -154,7 +155,8 @@ class RunPersister:
         metrics = None
         if len(record.samples):
             metrics = run_metrics(record, self.worker.config.period_s, run.duration_s)
-        self._close(run, RunStatus(record.status), record.reason, metrics, record.timing)
+        twin = record.twin_summary(self.worker.config.period_s)
+        self._close(run, RunStatus(record.status), record.reason, metrics, record.timing, twin)
 
     def _close(
         self,
@@ -163,8 +165,9 @@ class RunPersister:
         reason: str | None,
         metrics: dict[str, float | bool | None] | None,
         timing: dict | None = None,
+        twin: dict | None = None,
     ) -> None:
-        run.stored.finish(status, reason, metrics=metrics, timing=timing)
+        run.stored.finish(status, reason, metrics=metrics, timing=timing, twin=twin)
         with self._lock:
             self._runs.pop(run.run_id, None)
         run.done.set()

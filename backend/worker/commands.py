@@ -307,9 +307,7 @@ class CommandPreparer:
         """Take the loop's live controller as the view the next commands build on."""
         self.name, self.gains = name, dict(gains)
 
-    def prepare(
-        self, command: Command
-    ) -> Command | ControllerChange | PreparedRun | PreparedTwin:
+    def prepare(self, command: Command) -> Command | ControllerChange | PreparedRun | PreparedTwin:
         if isinstance(command, SelectController):
             return self._change(command.name, dict(command.gains), retune=False)
         if isinstance(command, UpdateGains):

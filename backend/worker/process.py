@@ -27,12 +27,14 @@ import time
 import traceback
 from multiprocessing.queues import Queue
 
+from backend.control.twin import Twin, base_design
 from backend.worker.commands import rejection
 from backend.worker.config import WorkerConfig
 from backend.worker.core import LoopCore
 from backend.worker.ring import SampleRing
 from backend.worker.timing import MonotonicClock, apply_realtime, run_loop
 from hardware.daq import DaqError, open_daq
+from hardware.params import FRICTION, payload_model
 
 SHUTDOWN = "shutdown"
 BACKEND_DIED = "backend died"
@@ -61,6 +63,7 @@ def worker_main(
         ring.close()
         return
     core = LoopCore(config, daq, ring, events.put)
+    warm_twin_kernel(config.period_s)
     stop = threading.Event()
     notices: list[str] = []
     started = threading.Event()
@@ -98,6 +101,13 @@ def worker_main(
             _report_zeroed(core, parent_pid)
         events.put({"event": "exited", "reason": reason, "error": None})
         ring.close()
+
+
+def warm_twin_kernel(period_s: float) -> None:
+    """Load the digital twin's compiled kernel before the loop starts (compiling it, if its
+    cache is stale, takes seconds of CPU): a later SetTwin's Twin is then built in the
+    command thread in milliseconds, never competing with the loop for that long."""
+    Twin(base_design("warm-up", payload_model(0), FRICTION, period_s))
 
 
 def watch_parent(parent_pid: int) -> None:

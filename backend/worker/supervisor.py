@@ -8,7 +8,7 @@
     batch = worker.read_samples(since_index)         # whole batches from the ring
     record = worker.wait_for_run(run_id, timeout_s=10.0)
     worker.set_twin(design)                          # the digital twin (kept across restarts)
-    worker.status()                                  # backend, E-stop, controller, run, timing, twin
+    worker.status()                                  # state, timing, twin
     worker.stop()
 
 A supervisor thread (every `poll_s`, and at once when the process ends) drains the
@@ -601,9 +601,9 @@ def _twin_status(state: dict[str, Any], recent: SampleBatch) -> dict[str, Any] |
         return None
     newest = recent.data[-1] if len(recent.data) else None
     residual: dict[str, float | None] = {}
-    for signal, name in zip(TWIN_SIGNALS, TWIN_RMS_FIELDS, strict=True):
+    for signal_name, name in zip(TWIN_SIGNALS, TWIN_RMS_FIELDS, strict=True):
         value = None if newest is None else float(newest[FIELD[name]])
-        residual[signal] = value if value is not None and value == value else None
+        residual[signal_name] = value if value is not None and value == value else None
     mismatch = state.get("twin_mismatch")
     design = state.get("twin_design") or {}
     return {

@@ -14,7 +14,7 @@ from backend.app.schemas import RunPage, RunRequest
 from backend.storage.errors import RunNotFound
 from backend.storage.models import Run, RunPublic, RunStatus
 from backend.storage.runs import delete_run, list_runs
-from backend.storage.signals import CHANNELS, read_signals
+from backend.storage.signals import read_signals
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -80,20 +80,26 @@ def stop_run(run_id: RowId, lab: LabDep, session: SessionDep, _: ControlDep) -> 
 def get_signals(
     run_id: RowId, session: SessionDep, format: Literal["json", "csv", "mat"] = "json"
 ) -> Response | dict[str, list[float]]:
-    """Columns t, reference, angle, speed, base_strain, second_strain, effort (SI units)."""
+    """Columns t, reference, angle, speed, base_strain, second_strain, effort (SI units),
+    then, for a run recorded beside the digital twin, predicted_angle,
+    predicted_base_strain, predicted_second_strain (null in JSON, nan in CSV where it had none)."""
     try:
         signals = read_signals(session, run_id)
     except RunNotFound:
         raise NotFound(f"no run {run_id}") from None
     if format == "json":
-        return {channel: values.tolist() for channel, values in signals.items()}
+        return {
+            channel: [None if v != v else v for v in values.tolist()]
+            for channel, values in signals.items()
+        }
+    channels = list(signals)
     if format == "csv":
         text = io.StringIO()
-        table = np.column_stack([signals[channel] for channel in CHANNELS])
-        np.savetxt(text, table, delimiter=",", header=",".join(CHANNELS), comments="", fmt="%.9g")
+        table = np.column_stack([signals[channel] for channel in channels])
+        np.savetxt(text, table, delimiter=",", header=",".join(channels), comments="", fmt="%.9g")
         return _download(text.getvalue().encode(), "text/csv", f"run-{run_id}.csv")
     data = io.BytesIO()
-    scipy.io.savemat(data, {channel: signals[channel].reshape(-1, 1) for channel in CHANNELS})
+    scipy.io.savemat(data, {channel: signals[channel].reshape(-1, 1) for channel in channels})
     return _download(data.getvalue(), "application/x-matlab-data", f"run-{run_id}.mat")
 
 
