@@ -60,8 +60,8 @@ def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray
         block = np.asarray(samples, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] not in (len(CHANNELS), len(ALL_CHANNELS)):
             raise ValueError(
-                f"samples must have shape (T, {len(CHANNELS)}) or (T, {len(ALL_CHANNELS)}),"
-                f" not {block.shape}"
+                f"samples must have shape (T, {len(CHANNELS)}), not {block.shape} (or"
+                f" (T, {len(ALL_CHANNELS)}) with {', '.join(EXTRA_CHANNELS)} after them)"
             )
         columns = list(block.T)
     lengths = {column.shape for column in columns}

@@ -773,6 +773,7 @@ class LoopCore:
                 "reference": None if self._reference is None else asdict(self._reference),
                 "duration_s": command.duration_s,
                 "home_first": command.home_first,
+                "twin_model": self.twin_model,
             }
         )
 
@@ -871,6 +872,7 @@ class LoopCore:
                     "mode": plan.mode,
                     "n_ticks": experiment.n_ticks,
                 },
+                "twin_model": self.twin_model,
             }
         )
 

@@ -103,8 +103,6 @@ class RunRecorder:
         self.active: RunRecord | None = None
         self._chunks: dict[int, list[np.ndarray]] = {}
         self._last_tick_seen = -1
-        self.twin_model: str | None = None
-        """The twin's model now (the supervisor sets the configured one; "twin" events)."""
 
     def feed_event(self, event: dict[str, Any]) -> None:
         kind = event["event"]
@@ -118,11 +116,9 @@ class RunRecorder:
                 reference=event["reference"],
                 duration_s=event["duration_s"],
                 experiment=event.get("experiment"),
-                twin_model=self.twin_model,
+                twin_model=event.get("twin_model"),
             )
             self.runs[record.run_id] = self.active = record
-        elif kind in ("twin", "twin_failed"):
-            self.twin_model = event.get("model")
         elif kind in TWIN_EVENTS and self.active is not None:
             self.active.twin_events.append(event)
         elif kind in ("controller", "reference") and self.active is not None:

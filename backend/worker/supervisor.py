@@ -193,7 +193,6 @@ class HardwareWorker:
                 "twin_mismatch": None,
                 **kept,
             }
-            self._recorder.twin_model = None if twin is None else twin.model_id
         if not from_spare:
             process.start()
         deadline = time.monotonic() + timeout_s
