@@ -117,14 +117,15 @@ def test_run_lifecycle_signals_in_three_formats_and_delete(client):
     assert run["payload_g"] == 0 and run["backend"] == "sim"
     assert run["metrics"]["peak_current_a"] > 0 and run["timing"]["ticks"] == 101
     signals = client.get(f"/api/runs/{run_id}/signals").json()
-    assert list(signals) == CHANNELS and {len(v) for v in signals.values()} == {101}
+    assert list(signals)[: len(CHANNELS)] == CHANNELS  # then the twin's predicted channels
+    assert {len(v) for v in signals.values()} == {101}
     assert signals["t"][0] == 0.0 and signals["t"][1] == pytest.approx(0.003)
     assert signals["reference"][0] == pytest.approx(np.radians(20.0), rel=1e-6)
 
     csv = client.get(f"/api/runs/{run_id}/signals?format=csv")
     assert csv.headers["content-type"].startswith("text/csv")
     lines = csv.text.splitlines()
-    assert lines[0] == ",".join(CHANNELS) and len(lines) == 102
+    assert lines[0].startswith(",".join(CHANNELS) + ",predicted_") and len(lines) == 102
     table = np.loadtxt(io.StringIO(csv.text), delimiter=",", skiprows=1)
     np.testing.assert_allclose(table[:, 2], signals["angle"], rtol=1e-6)
 

@@ -397,6 +397,7 @@ class HardwareWorker:
             "recovery": state.get("recovery"),
             "worker_restarts": state.get("restarts", 0),
             "twin": _twin_status(state, recent),
+            "last_fault": state.get("last_fault"),
         }
 
     # -- supervision ---------------------------------------------------------------------
@@ -502,6 +503,9 @@ class HardwareWorker:
             elif kind == "rejected":
                 state["last_rejection"] = event
                 log.warning("hardware worker rejected %s: %s", event["command"], event["reason"])
+            elif kind == "fault_injected":
+                state["last_fault"] = event
+                log.warning("fault injected into the %s backend: %s", self.config.backend, event)
             elif kind == "twin":
                 state["twin_model"], state["twin_design"] = event["model"], event["design"]
                 state["twin_mismatch"] = None
