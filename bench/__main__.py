@@ -2,7 +2,7 @@
 
 `python -m bench [name ...] [--ticks N]` runs only the named modules (e.g. `plant`); their
 figures replace those modules' in results.json, the others' stay. `--ticks` is the loop
-benchmark's tick count per mode (default 20 000).
+and twin-loop benchmarks' tick count per mode (default 20 000).
 """
 
 from __future__ import annotations
@@ -17,7 +17,17 @@ import sys
 
 from backend.cli.args import positive_int
 
-MODULES = ("plant", "control", "twin", "loop", "web", "identification", "load", "benchmark")
+MODULES = (
+    "plant",
+    "control",
+    "twin",
+    "loop",
+    "twin_loop",
+    "web",
+    "identification",
+    "load",
+    "benchmark",
+)
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
 
@@ -39,7 +49,7 @@ def main(argv: list[str]) -> int:
     for name in args.names or MODULES:
         module = importlib.import_module(f"bench.bench_{name}")
         print(f"== {name}: {module.__doc__.strip().splitlines()[0]}", flush=True)
-        options = {"ticks": args.ticks} if name == "loop" and args.ticks else {}
+        options = {"ticks": args.ticks} if name in ("loop", "twin_loop") and args.ticks else {}
         figures = module.run(**options)
         for key, value in figures.items():
             print(

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from test_api import AUTH, TOKEN, finished_run, start_run
+from test_api import AUTH, TOKEN, start_run
 
 from backend.app.main import create_app
 from backend.app.settings import Settings
@@ -50,6 +50,18 @@ def wait_for(predicate, timeout_s=20.0, what="condition"):
             raise AssertionError(f"timed out waiting for {what}")
         time.sleep(0.02)
     return value
+
+
+def finished_run(client, run_id, timeout_s=20.0):
+    """The stored run once it ended and the end hold is over."""
+
+    def ended():
+        run = client.get(f"/api/runs/{run_id}").json()
+        return run if run["status"] != "running" else None
+
+    run = wait_for(ended, timeout_s, f"run {run_id} to end")
+    wait_for(lambda: not client.get("/api/status").json()["holding"], what="the hold to end")
+    return run
 
 
 def twin_status(client):
@@ -112,7 +124,7 @@ def test_a_60_s_run_on_a_matching_plant_with_noise_is_no_mismatch(client):
         "duration_s": 60.0,
         "label": "twin 60 s",
     }
-    run = finished_run(client, start_run(client, body))
+    run = finished_run(client, start_run(client, body), timeout_s=120.0)
     assert run["status"] == "completed"
     twin = run["twin"]
     assert twin["model"] == "thesis:0"
@@ -177,10 +189,10 @@ def test_a_stuck_strain_input_on_the_card_is_a_mismatch_within_half_a_second(cli
     first_tick = lab.worker.run(worker_run_id).first_tick
     twin = finished_run(client, run_id)["twin"]
     assert twin["mismatch"] is True and twin["events"][0]["signals"] == ["base_strain"]
-    stuck_t = (fault["tick"] - first_tick) * PERIOD_S
-    assert 0.0 < twin["events"][0]["t"] - stuck_t <= 0.5, (twin, stuck_t)
     signals = client.get(f"/api/runs/{run_id}/signals").json()
-    t = np.array(signals["t"])
-    strain = np.array(signals["base_strain"])[t > stuck_t + PERIOD_S]
-    assert np.ptp(strain) == 0.0  # the code last converted, forever
+    stuck = fault["tick"] - first_tick  # every tick of the run is stored: its index
+    stuck_t = signals["t"][stuck]  # the samples' time
+    assert 0.0 < twin["events"][0]["t"] - stuck_t <= 0.5, (twin, stuck_t)
+    strain = np.array(signals["base_strain"][stuck:])
+    assert len(strain) > 100 and np.ptp(strain) == 0.0  # the code last converted, forever
     assert math.isfinite(signals["predicted_base_strain"][-1])

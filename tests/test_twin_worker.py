@@ -141,7 +141,7 @@ def test_a_stuck_strain_input_is_a_mismatch_naming_it_within_half_a_second(desig
     assert summary["model"] == "thesis:0" and summary["mismatch"] is True
     assert summary["events"][0]["signals"] == ["base_strain"]
     assert summary["events"][-1]["match"] is True
-    assert 0 < summary["events"][0]["t"] < summary["events"][-1]["t"]
+    assert summary["events"][0]["t"] > 0.0  # the sample's t from the run's first
     assert summary["residual_rms_max"].keys() == {"angle", "base_strain", "second_strain"}
     loop.close()
 

@@ -63,9 +63,9 @@ class RunRecord:
 
     def twin_summary(self, period_s: float) -> dict[str, Any] | None:
         """`run.twin`: the twin's `model`, whether it flagged a `mismatch` in any tick of
-        the run, its `events` ({t, signals, reason} or {t, match: true}; t from the run's
-        start) and the largest windowed innovation RMS per signal (`residual_rms_max`);
-        None for a run without a twin."""
+        the run, its `events` ({t, signals, reason} or {t, match: true}; t: the sample's
+        time from the run's start) and the largest windowed innovation RMS per signal
+        (`residual_rms_max`); None for a run without a twin."""
         if self.twin_model is None:
             return None
         samples = self.samples if self.samples is not None else np.empty((0, len(FIELD)))
@@ -75,9 +75,14 @@ class RunRecord:
             column = samples[:, FIELD[name]]
             finite = column[np.isfinite(column)]
             rms_max[signal] = float(finite.max()) if len(finite) else None
+        ticks, times = samples[:, FIELD["tick"]], samples[:, FIELD["t"]]
         events = []
         for event in self.twin_events:
-            t = round((event["tick"] - self.first_tick) * period_s, 6)
+            row = np.searchsorted(ticks, event["tick"])  # the samples' t: lateness included
+            if row < len(ticks) and ticks[row] == event["tick"]:
+                t = round(float(times[row] - times[0]), 6)
+            else:  # its sample was lost
+                t = round((event["tick"] - self.first_tick) * period_s, 6)
             if event["event"] == "twin_mismatch":
                 events.append({"t": t, "signals": event["signals"], "reason": event["reason"]})
             else:
