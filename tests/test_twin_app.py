@@ -10,12 +10,11 @@ predicted channels of a stored run."""
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from test_api import AUTH, TOKEN, start_run
+from test_api import AUTH, TOKEN, start_run, wait_for
 
 from backend.app.main import create_app
 from backend.app.settings import Settings
@@ -41,15 +40,6 @@ def client(tmp_path_factory):
     )
     with TestClient(create_app(settings)) as test_client:
         yield test_client
-
-
-def wait_for(predicate, timeout_s=20.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while not (value := predicate()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-    return value
 
 
 def finished_run(client, run_id, timeout_s=20.0):

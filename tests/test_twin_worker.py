@@ -7,10 +7,10 @@ tick with the twin on; and on a real worker process, a restart after a death kee
 import dataclasses
 import os
 import signal
-import time
 
 import numpy as np
 import pytest
+from test_api import wait_for
 from test_worker_core import PD_GAINS, Loop, assert_tick_keeps_nothing, col, flags
 
 from backend.app.plant_models import thesis_models
@@ -186,15 +186,6 @@ def test_the_tick_with_the_twin_allocates_nothing_that_stays(design):
     assert_tick_keeps_nothing(loop.core, first_tick=200)
     assert np.isfinite(loop.core._predicted).all()
     loop.close()
-
-
-def wait_for(predicate, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while not (value := predicate()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-    return value
 
 
 def test_a_restarted_worker_runs_the_twin_it_was_given(design):
