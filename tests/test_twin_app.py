@@ -6,10 +6,11 @@ to 380 g under a 0 g twin is a mismatch within 1 s of the next 30 deg step, nami
 signals; a strain input stuck on the emulated card is a mismatch within 0.5 s naming it.
 Times are the samples' (the run's t, the ticks), not the wall clock; the waits on the worker
 are bounded polls. Also PUT /api/twin's bad input, status and WS fields, run.twin and the
-predicted channels of a stored run."""
+predicted channels of a stored run. The measured times go to test-output/twin-figures.json."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +27,15 @@ PERIOD_S = 0.003
 CHANNELS = ["t", "reference", "angle", "speed", "base_strain", "second_strain", "effort"]
 PD = {"type": "pd", "kp": 2.9, "kd": 1.4}
 BASE_STRAIN_INPUT = DaqConfig().das1600.channels.base_strain
+FIGURES: dict[str, dict] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def figures():
+    yield
+    out = Path("test-output")
+    out.mkdir(exist_ok=True)
+    (out / "twin-figures.json").write_text(json.dumps(FIGURES, indent=2) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -120,6 +130,12 @@ def test_a_60_s_run_on_a_matching_plant_with_noise_is_no_mismatch(client):
     assert twin["model"] == "thesis:0"
     assert twin["mismatch"] is False and twin["events"] == [], twin
     thresholds = client.get("/api/twin").json()["thresholds"]
+    FIGURES["60 s matching run"] = {
+        "events": twin["events"],
+        "residual_over_threshold_max": {
+            s: twin["residual_rms_max"][s] / thresholds[s] for s in TWIN_SIGNALS
+        },
+    }
     for signal in TWIN_SIGNALS:
         assert 0.0 < twin["residual_rms_max"][signal] < thresholds[signal]
     signals = client.get(f"/api/runs/{run['id']}/signals").json()
@@ -153,6 +169,7 @@ def test_a_380_g_plant_under_a_0_g_twin_is_a_mismatch_within_1_s_of_a_30_deg_ste
     twin = finished_run(client, run_id)["twin"]
     assert twin["mismatch"] is True
     first = twin["events"][0]
+    FIGURES["380 g plant, 0 g twin, 30 deg step"] = {"mismatch_after_s": first["t"], **first}
     assert first["t"] <= 1.0, twin  # within 1 s of the step (the run's first tick)
     assert first["signals"] and set(first["signals"]) <= set(TWIN_SIGNALS)
     assert all(s in first["reason"] for s in first["signals"])
@@ -182,6 +199,10 @@ def test_a_stuck_strain_input_on_the_card_is_a_mismatch_within_half_a_second(cli
     signals = client.get(f"/api/runs/{run_id}/signals").json()
     stuck = fault["tick"] - first_tick  # every tick of the run is stored: its index
     stuck_t = signals["t"][stuck]  # the samples' time
+    FIGURES["base strain stuck"] = {
+        "mismatch_after_s": twin["events"][0]["t"] - stuck_t,
+        **twin["events"][0],
+    }
     assert 0.0 < twin["events"][0]["t"] - stuck_t <= 0.5, (twin, stuck_t)
     strain = np.array(signals["base_strain"][stuck:])
     assert len(strain) > 100 and np.ptp(strain) == 0.0  # the code last converted, forever

@@ -5,6 +5,7 @@ the emulated DAS-1600, a failing twin dropped while the loop runs on, no allocat
 tick with the twin on; and on a real worker process, a restart after a death keeps it."""
 
 import dataclasses
+import errno
 import os
 import signal
 
@@ -20,6 +21,7 @@ from backend.worker import (
     Enable,
     HardwareWorker,
     InjectFault,
+    ResetEStop,
     SelectController,
     SetReference,
     SetTwin,
@@ -152,6 +154,20 @@ def test_a_fault_the_backend_lacks_is_rejected_and_changes_nothing(design):
     loop.run(3)
     rejected = [e for e in loop.events if e["event"] == "rejected"]
     assert len(rejected) == 1 and "sim backend has no stick_channel" in rejected[0]["reason"]
+    loop.close()
+
+
+def test_a_daq_error_leaves_the_predictions_nan_and_the_reopened_daq_primes_the_twin(design):
+    loop = Loop("das1600-emulated", twin=design)
+    card = loop.daq.rig.card
+    loop.run(20, at={0: [SelectController("pd", PD_GAINS), Enable()]})
+    card.fail_io(count=None, error=errno.EIO)
+    failed = loop.run(10)
+    assert np.isnan(predicted(failed)).all()
+    card.fail_io(count=0)
+    reopened = loop.run(10, at={loop.core.tick: [ResetEStop()]})
+    assert not loop.core.daq_failed and np.isfinite(predicted(reopened)[1:]).all()
+    assert loop.core.twin.primed and not loop.core.twin.mismatch
     loop.close()
 
 

@@ -264,12 +264,14 @@ class LoopCore:
         if self.daq_failed:
             self._measured.fill(np.nan)
             self._predicted.fill(np.nan)
+            self._twin_rms.fill(np.nan)
             self._effort = 0.0
             return
         try:
             self.daq.read(out=self._measured)
         except DaqError as exc:
             self._predicted.fill(np.nan)
+            self._twin_rms.fill(np.nan)
             self._daq_fault(exc)
             return
         if stalled_s > self._watchdog_s and (self.enabled or self.homing):
