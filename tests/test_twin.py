@@ -64,9 +64,8 @@ def drive(twin, plant, segments, stuck=None):
 @pytest.mark.parametrize("controller", ["pd", "scheduled"])
 def test_a_0g_twin_on_a_380g_plant_mismatches_within_1s_of_a_30deg_step(controller):
     """Twin thesis:0 on the 380 g plant: a 30 deg step from rest (0.3 s after the start)
-    raises the mismatch within 1 s of the step, naming the strains (measured: PD 0.17 s,
-    second strain 0.42 V rms > 0.17 V; scheduled earlier), and it stays raised through the
-    move."""
+    raises the mismatch within 1 s of the step, naming the strains (measured after a
+    0.5 s rest: PD 0.18 s, second strain 0.42 V rms > 0.22 V; scheduled 0.25 s)."""
     twin = Twin(design(0))
     plant = Plant(payload_model(380), DT, PlantOptions(), seed=5)
     c = build_controller(controller, model=payload_model(380))
@@ -85,7 +84,7 @@ def test_a_0g_twin_on_a_380g_plant_mismatches_within_1s_of_a_30deg_step(controll
 )
 def test_other_wrong_payloads_mismatch_after_a_30deg_step(twin_g, plant_g, controller, within_s):
     """A few rows of the detection table (docs): a wrong twin is flagged within within_s
-    of a 30 deg step (measured 0.21, 0.30, 0.25 s)."""
+    of a 30 deg step (measured 0.27, 0.33, 0.30 s)."""
     twin = Twin(design(twin_g))
     plant = Plant(payload_model(plant_g), DT, PlantOptions(), seed=5)
     c = build_controller(controller, model=payload_model(plant_g))
@@ -228,10 +227,12 @@ def test_step_allocates_nothing_that_stays():
 def test_design_is_picklable_public_and_fast():
     """The worker gets the design through multiprocessing: a pickle round trip gives a twin
     that steps identically; public() names the model, window, levels and thresholds; a new
-    model's design (the normal-level simulation) takes under 2 s."""
-    start = time.perf_counter()
+    model's design (the normal-level simulation) takes under 2 s of compute (process CPU
+    time: the machine is shared; measured 0.3 s, 1.0 s for a process's first design, which
+    builds the scheduled controller)."""
+    start = time.process_time()
     d = design_twin("commissioned:7", payload_model(75), Friction(0.3, 0.21, 0.12))
-    assert time.perf_counter() - start < 2.0
+    assert time.process_time() - start < 2.0
     back = pickle.loads(pickle.dumps(d))
     a, b = Twin(d), Twin(back)
     rng = np.random.default_rng(3)
@@ -266,3 +267,29 @@ def test_design_rejects_bad_models_naming_the_values():
         design_twin("", model, FRICTION)
     with pytest.raises(ValueError, match="dt"):
         design_twin("m", model, FRICTION, dt=0.0)
+
+
+def test_the_windowed_rms_is_the_rms_of_the_last_window_after_large_and_small_residuals():
+    """Running sums of squares re-summed once per window: after residuals of 1e3 V the RMS
+    of small ones is still exact (against the last window of the low-passed innovations)."""
+    d = design(0)
+    twin = Twin(d)
+    rng = np.random.default_rng(2)
+    history = []
+    for k in range(5 * d.window_ticks + 17):
+        scale = 1e3 if k < d.window_ticks else 1e-3
+        y = np.array([rng.normal(0, 1e-3), 0.0, *rng.normal(0.0, scale, 2)])
+        twin.step(y, 0.0)
+        history.append(twin.filtered.copy())
+    last = np.array(history[-d.window_ticks :])
+    np.testing.assert_allclose(twin.residual_rms, np.sqrt(np.mean(last**2, axis=0)), rtol=1e-9)
+
+
+def test_a_channel_at_the_ad_rail_is_not_called_stuck():
+    """A saturated strain repeats the A/D's top code legitimately: a residual, not stuck."""
+    twin = Twin(design(0))
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        twin.step(np.array([rng.normal(0, 1e-3), 0.0, 9.995, rng.normal(0, 0.01)]), 0.0)
+    assert twin.mismatch and twin.mismatched_signals() == ("base_strain",)
+    assert "stuck" not in twin.reason() and "base_strain residual" in twin.reason()
