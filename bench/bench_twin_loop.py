@@ -5,7 +5,8 @@ both ways) for `ticks` ticks per mode (`python -m bench twin_loop --ticks N`, de
 20 000: a minute at 3 ms), first without a twin, then with the twin of the thesis's 0 g
 model (`SetTwin`), a CPU-bound Python thread in the parent as in the loop benchmark. The
 twin steps inside the tick after the write, so its cost is in `compute_s`. Target: lateness
-p99 <= 0.5 ms with the twin (issue 13).
+p99 <= 0.5 ms with the twin (issue 13). The `_no_rt` modes repeat both without the
+real-time settings (normal scheduling, no pinning: as the tests run the app).
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ TICKS = 20_000
 PERIOD_S = 0.003
 
 
-def measure(ticks: int, twin: bool) -> dict:
-    config = WorkerConfig(backend="sim", ring_capacity=max(65536, 2 * ticks))
+def measure(ticks: int, twin: bool, realtime: bool = True) -> dict:
+    config = WorkerConfig(backend="sim", ring_capacity=max(65536, 2 * ticks), realtime=realtime)
     model = {m.id: m for m in thesis_models()}["thesis:0"]
     design = design_twin(model.id, model.model, model.friction, PERIOD_S) if twin else None
     with HardwareWorker(config) as worker:
@@ -75,7 +76,13 @@ def measure(ticks: int, twin: bool) -> dict:
 
 def run(ticks: int = TICKS) -> dict:
     results = {}
-    for mode, twin in (("no_twin", False), ("twin", True)):
-        for key, value in measure(ticks, twin).items():
+    modes = (
+        ("no_twin", False, True),
+        ("twin", True, True),
+        ("no_twin_no_rt", False, False),
+        ("twin_no_rt", True, False),
+    )
+    for mode, twin, realtime in modes:
+        for key, value in measure(ticks, twin, realtime).items():
             results[f"{mode}_{key}"] = value
     return results
