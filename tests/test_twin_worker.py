@@ -17,6 +17,8 @@ from test_worker_core import PD_GAINS, Loop, assert_tick_keeps_nothing, col, fla
 from backend.app.plant_models import thesis_models
 from backend.control.twin import PREDICTED_FIELDS, Twin, design_twin
 from backend.simulation.reference import Reference
+from backend.storage.recorder import columns_of
+from backend.storage.signals import CHANNELS, EXTRA_CHANNELS
 from backend.worker import (
     Enable,
     HardwareWorker,
@@ -229,3 +231,15 @@ def test_a_restarted_worker_runs_the_twin_it_was_given(design):
         assert np.isfinite(predicted(batch.data)).all()
     finally:
         worker.stop()
+
+
+def test_stored_samples_take_the_predicted_channels_after_the_seven_or_none():
+    block = np.arange(50.0).reshape(5, 10)
+    assert len(columns_of(block)) == 10 and len(columns_of(block[:, :7])) == 7
+    mapping = {name: block[:, i] for i, name in enumerate(CHANNELS + EXTRA_CHANNELS)}
+    np.testing.assert_array_equal(columns_of(mapping)[9], block[:, 9])
+    with pytest.raises(ValueError, match=r"shape \(T, 7\), not \(5, 8\).*predicted_angle"):
+        columns_of(block[:, :8])
+    del mapping["predicted_base_strain"]
+    with pytest.raises(ValueError, match="optionally all of predicted_angle"):
+        columns_of(mapping)
