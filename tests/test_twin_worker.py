@@ -2,7 +2,8 @@
 RMS in the ring (NaN without a twin), FLAG_TWIN_MISMATCH and the twin_mismatch / twin_match
 events, SetTwin prepared off the tick and installed at a tick boundary, a stuck A/D input of
 the emulated DAS-1600, a failing twin dropped while the loop runs on, no allocation per
-tick with the twin on; and on a real worker process, a restart after a death keeps it."""
+tick with the twin on, the stored predicted channels; on a real worker process, a restart
+after a death keeps the twin."""
 
 import dataclasses
 import errno
