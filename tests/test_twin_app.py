@@ -173,6 +173,12 @@ def test_a_380_g_plant_under_a_0_g_twin_is_a_mismatch_within_1_s_of_a_30_deg_ste
     assert first["t"] <= 1.0, twin  # within 1 s of the step (the run's first tick)
     assert first["signals"] and set(first["signals"]) <= set(TWIN_SIGNALS)
     assert all(s in first["reason"] for s in first["signals"])
+    # its CSV (the predicted channels appended) imports again, as the seven channels
+    csv = client.get(f"/api/runs/{run_id}/signals?format=csv").content
+    imported = client.post("/api/runs/import?label=twin%20csv", content=csv, headers=AUTH)
+    assert imported.status_code == 201, imported.text
+    again = client.get(f"/api/runs/{imported.json()['id']}/signals").json()
+    assert list(again) == CHANNELS and len(again["t"]) == len(csv.splitlines()) - 1
 
 
 def test_a_stuck_strain_input_on_the_card_is_a_mismatch_within_half_a_second(client):

@@ -15,7 +15,7 @@ from backend.app.errors import InvalidInput
 from backend.simulation.metrics import step_metrics
 from backend.storage.models import Run, RunCreate, RunPublic, RunStatus
 from backend.storage.recorder import RunRecorder
-from backend.storage.signals import CHANNELS
+from backend.storage.signals import CHANNELS, EXTRA_CHANNELS
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -48,14 +48,15 @@ def _csv(content: bytes) -> np.ndarray:
         raise InvalidInput("file", "not UTF-8 text: a CSV with a header line expected") from None
     header, _, rest = text.partition("\n")
     names = [h.strip() for h in header.strip().split(",")]
-    if sorted(names) != sorted(CHANNELS):
+    # an exported run's CSV may carry the twin's predicted channels after them: not imported
+    if sorted(names) not in (sorted(CHANNELS), sorted(CHANNELS + EXTRA_CHANNELS)):
         raise InvalidInput("file", f"header must be {','.join(CHANNELS)}, got {header.strip()!r}")
     try:
         data = np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2)
     except ValueError as exc:
-        raise InvalidInput("file", f"a row is not {len(CHANNELS)} numbers: {exc}") from None
-    if data.shape[1] != len(CHANNELS):
-        raise InvalidInput("file", f"rows need {len(CHANNELS)} values, got {data.shape[1]}")
+        raise InvalidInput("file", f"a row is not {len(names)} numbers: {exc}") from None
+    if data.shape[1] != len(names):
+        raise InvalidInput("file", f"rows need {len(names)} values, got {data.shape[1]}")
     return data[:, [names.index(c) for c in CHANNELS]]
 
 
