@@ -22,6 +22,7 @@ from starlette.concurrency import run_in_threadpool
 
 from backend import shipped_dir
 from backend.app.auth import ControlLease, load_or_create_token
+from backend.app.commissioning.service import Commissionings
 from backend.app.errors import ERROR_RESPONSES, install_error_handlers
 from backend.app.identify import Identifications
 from backend.app.jobs import Jobs
@@ -29,6 +30,7 @@ from backend.app.lab import Lab
 from backend.app.live import LiveFanout
 from backend.app.routes import (
     benchmark,  # issue 12: POST /api/benchmark
+    commissioning,  # issue 13: POST /api/commissioning
     controller,
     design,
     estop,
@@ -45,6 +47,7 @@ from backend.app.routes import (
     runs,
 )
 from backend.app.settings import Settings
+from backend.storage.commissionings import mark_unfinished_commissionings_failed
 from backend.storage.database import create_db_engine, redact_url
 from backend.storage.errors import DatabaseUnavailable
 from backend.storage.identifications import mark_unfinished_identifications_failed
@@ -75,6 +78,7 @@ ROUTERS = (
     jobs,
     home,  # issue 10 (part runs)
     benchmark,  # issue 12
+    commissioning,  # issue 13
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
@@ -87,6 +91,9 @@ def prepare_database(url: str) -> Engine:
     aborted = mark_unfinished_runs_aborted(engine)
     with Session(engine) as session:
         failed = mark_unfinished_identifications_failed(session)
+        unfinished = mark_unfinished_commissionings_failed(session)
+    if unfinished:
+        log.warning("commissionings %s were left running by a crash: marked failed", unfinished)
     if failed:
         log.warning("identifications %s were left unfinished by a crash: marked failed", failed)
     if aborted:
@@ -121,6 +128,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.identifications = Identifications(
             lab, app.state.jobs, settings.identification_min_fit_percent
         )
+        app.state.commissionings = Commissionings(lab, app.state.identifications, engine)
         try:
             await run_in_threadpool(lab.start)
             app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10
@@ -139,6 +147,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             with contextlib.suppress(asyncio.CancelledError):
                 await fanout_task
         finally:
+            await run_in_threadpool(app.state.commissionings.shutdown)
             await run_in_threadpool(lab.shutdown)
             await run_in_threadpool(app.state.identifications.wait_idle)
             await run_in_threadpool(app.state.jobs.shutdown)
