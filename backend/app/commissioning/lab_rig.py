@@ -9,6 +9,7 @@ stopped run's hold restores the state the run found), and the step raises `Cance
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -178,15 +179,12 @@ class LabRig:
         with self._lock:
             identification_id, run_id = self._identification_id, self._run_id
         if identification_id is not None:
-            try:
+            # Conflict: already analysing or ended; its wait sees the cancel.
+            with contextlib.suppress(Conflict, NotFound):
                 self.identifications.cancel(identification_id)
-            except (Conflict, NotFound):
-                pass  # already analysing or ended: its wait sees the cancel
         if run_id is not None:
-            try:
+            with contextlib.suppress(*LAB_ERRORS):  # already ended
                 self.lab.stop_run(run_id)
-            except LAB_ERRORS:
-                pass  # already ended
 
     def _check(self) -> None:
         if self._abort is not None:
