@@ -28,6 +28,7 @@ h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.8em; border-bottom
 table { border-collapse: collapse; margin: 0.6em 0; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th:first-child, td:first-child { text-align: left; }
+.summary td { text-align: left; }
 .status-completed { color: #1a7f37; } .status-failed, .status-cancelled { color: #b42318; }
 .bad { color: #b42318; } .good { color: #1a7f37; } .note { color: #555; font-size: 0.9em; }
 .figure { width: 100%; height: 420px; }
@@ -125,7 +126,7 @@ def _summary(
         ("Ended", _e(c.get("ended_at") or "-")),
     ]
     table = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
-    return f"<h2>Summary</h2><table>{table}</table>", []
+    return f'<h2>Summary</h2><table class="summary">{table}</table>', []
 
 
 def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, list[Figure]]:
