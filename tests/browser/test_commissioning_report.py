@@ -64,7 +64,15 @@ def completed_commissioning() -> dict:
         "created_at": "2026-12-21T16:00:00Z",
         "ended_at": "2026-12-21T16:02:00Z",
         "results": {
-            "friction": {"breakaway_a": 0.33, "kinetic_a": 0.215, "identification_id": 1},
+            "friction": {
+                "breakaway_a": 0.33,
+                "kinetic_a": 0.215,
+                "directions": [
+                    {"direction": 1, "breakaway_a": 0.34, "kinetic_a": 0.22},
+                    {"direction": -1, "breakaway_a": 0.32, "kinetic_a": 0.21},
+                ],
+                "identification_id": 1,
+            },
             "rigid": {"b1": r.b1 * 1.02, "a2": r.a2 * 0.97, "a3": r.a3, "identification_id": 2},
             "strain": {
                 "base_modes": _modes(THESIS.base_modes, 1.01),

@@ -37,6 +37,7 @@ LAB_ERRORS = (Conflict, GatewayTimeout, InvalidInput, NotFound, Unavailable)
 """What the lab refuses a step with: the step fails with its message."""
 RUNNING = (IdentificationStatus.running, IdentificationStatus.analysing)
 SHUT_DOWN = "server shut down"
+CANCELLED = "cancelled by the operator"
 
 
 class LabRig:
@@ -150,10 +151,13 @@ class LabRig:
         self._check()
         if run_status != RunStatus.completed:
             raise RigFailure(f"verification run {run_id} {run_status.value}: {reason}")
-        t = np.asarray(columns["t"], dtype=float)
-        if not len(t):
+        n = len(columns["t"])
+        if not n:
             raise RigFailure(f"verification run {run_id} stored no samples")
-        signals = Signals(t - t[0], *(np.asarray(columns[c], dtype=float) for c in COLUMNS[1:]))
+        # The loop's time: one period per tick, as the controller and the prediction count
+        # it (the stored t is the deadlines', which skips the deadlines a stalled loop missed).
+        t = np.arange(n) * self.dt
+        signals = Signals(t, *(np.asarray(columns[c], dtype=float) for c in COLUMNS[1:]))
         return Measured(
             signals=signals,
             run_id=run_id,
@@ -190,7 +194,7 @@ class LabRig:
         if self._abort is not None:
             raise RigFailure(self._abort)
         if self._cancel.is_set():
-            raise Cancelled()
+            raise Cancelled(CANCELLED)
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -251,7 +255,7 @@ class LabRig:
             if self._cancel.is_set():
                 self._stop_active()
                 tracked.done.wait(RUN_STORED_TIMEOUT_S)
-                raise Cancelled()
+                raise Cancelled(CANCELLED)
             newest = worker.read_samples(max(worker.write_index - 1, 0))
             if record is not None and len(newest.data):
                 done = (newest.data[-1, FIELD["tick"]] - record.first_tick) / deadline_ticks

@@ -186,11 +186,11 @@ def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, lis
         )
         parts.append('<div id="figure-modes" class="figure"></div>')
     friction = results.get("friction") or {}
-    values = [
-        (name, value)
-        for name, value in friction.items()
-        if isinstance(value, int | float) and not isinstance(value, bool) and name.endswith("_a")
-    ]
+    values = [(name, friction.get(name)) for name in ("breakaway_a", "kinetic_a")]
+    for d in friction.get("directions") or []:
+        sign = "+" if d.get("direction", 0) > 0 else "-"
+        values += [(f"{name} ({sign})", d.get(name)) for name in ("breakaway_a", "kinetic_a")]
+    values = [(name, value) for name, value in values if _real(value)]
     if values:
         rows = [(name, value, _thesis_friction(name)) for name, value in values]
         parts.append("<h3>Friction (beside Eq 2-19)</h3>" + _compare(rows))

@@ -14,7 +14,7 @@ from typing import Any
 from sqlalchemy.engine import Engine
 from sqlmodel import Session
 
-from backend.app.commissioning.lab_rig import SHUT_DOWN, LabRig
+from backend.app.commissioning.lab_rig import CANCELLED, SHUT_DOWN, LabRig
 from backend.app.commissioning.procedure import CommissioningRequest, run_commissioning
 from backend.app.errors import Conflict, NotFound, Unavailable
 from backend.app.identify import Identifications
@@ -33,7 +33,6 @@ log = logging.getLogger(__name__)
 CANCEL_WAIT_S = 15.0
 """How long a cancel waits for the procedure to end (the active step is stopped at once)."""
 IDENTIFICATION_PARTS = ("rigid", "strain", "friction")
-CANCELLED_REASON = "cancelled by the operator"
 
 
 class Commissionings:
@@ -191,7 +190,7 @@ class Commissionings:
             results["model_id"] = model["id"]
         reason = result.get("reason")
         if status == CommissioningStatus.cancelled and not reason:
-            reason = CANCELLED_REASON
+            reason = CANCELLED
         with Session(self.engine) as session:
             row = session.get(Commissioning, commissioning_id)
             fraction = 1.0 if status == CommissioningStatus.completed else row.progress
