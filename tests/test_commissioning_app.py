@@ -22,11 +22,11 @@ PAYLOAD_G = 0
 payload and times out, see the report)."""
 FAST = {
     "friction": {"rate_a_per_s": 0.3},  # the procedure's ramps 3x as fast: 10 s
-    "rigid": {"period_s": 6.0, "periods": 2, "max_frequency_hz": 1.2},  # 12 s, 4 harmonics
+    "rigid": {"periods": 2},  # Algorithm I: two 10 s periods, one analysed (5 s: degenerate)
     "multisine": {"periods": 3, "settle_periods": 1},  # 8 s
 }
 """Shorter plans than the procedure's (its accuracy targets are cm-proc's offline tests):
-about 40 s of rig time for a whole commissioning instead of about 80."""
+about 50 s of rig time for a whole commissioning instead of about 80."""
 RESULT_KEYS = {
     "friction",
     "rigid",
@@ -160,7 +160,7 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
     assert "Plotly.newPlot" in text and len(text) > 3_000_000  # plotly.min.js inlined
     for table in ("Table 2-1", "Table 2-2", "Table 2-3", "Eq 2-19", "Pre-flight", "Agreement"):
         assert table in text
-    assert 'id="figure-angle"' in text and f"the thesis&#x27;s {PAYLOAD_G} g payload" in text
+    assert 'id="figure-angle"' in text and f"the thesis's {PAYLOAD_G} g payload" in text
 
 
 def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
