@@ -14,12 +14,11 @@ from fastapi.testclient import TestClient
 from test_api import AUTH, TOKEN, wait_for
 
 from backend.app.main import create_app
+from backend.app.routes.commissioning import RESULT_KEYS
 from backend.app.settings import Settings
 from hardware.params import PAYLOADS
 
-PAYLOAD_G = 0
-"""The simulator's payload (not 150 g: the worker's homing hunts +-0.7 deg around 0 with a
-payload and times out, see the report)."""
+PAYLOAD_G = 150
 FAST = {
     "friction": {"rate_a_per_s": 0.3},  # the procedure's ramps 3x as fast: 10 s
     "rigid": {"periods": 2},  # Algorithm I: two 10 s periods, one analysed (5 s: degenerate)
@@ -27,17 +26,7 @@ FAST = {
 }
 """Shorter plans than the procedure's (its accuracy targets are cm-proc's offline tests):
 about 50 s of rig time for a whole commissioning instead of about 80."""
-RESULT_KEYS = {
-    "friction",
-    "rigid",
-    "strain",
-    "model_id",
-    "controller",
-    "predicted",
-    "measured",
-    "agreement",
-}
-START = {"payload_label": "bare arm", "verify_step_deg": 60.0}
+START = {"payload_label": "150 g cup", "verify_step_deg": 60.0}
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +85,7 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
     fractions = [f for _, f in seen]
     assert fractions == sorted(fractions) and any(0.0 < f < 1.0 for f in fractions)
     results = body["results"]
-    assert set(results) >= RESULT_KEYS
+    assert set(results) >= set(RESULT_KEYS)
     assert all(results[key] is not None for key in RESULT_KEYS)
     model_id = f"commissioned:{commissioning_id}"
     assert results["model_id"] == model_id
