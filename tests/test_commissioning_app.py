@@ -22,10 +22,9 @@ PAYLOAD_G = 150
 FAST = {
     "friction": {"rate_a_per_s": 0.3},  # the procedure's ramps 3x as fast: 10 s
     "rigid": {"periods": 2},  # Algorithm I: two 10 s periods, one analysed (5 s: degenerate)
-    "multisine": {"periods": 3, "settle_periods": 1},  # 8 s
 }
 """Shorter plans than the procedure's (its accuracy targets are cm-proc's offline tests):
-about 50 s of rig time for a whole commissioning instead of about 80."""
+about 55 s of rig time for a whole commissioning instead of about 80."""
 START = {"payload_label": "150 g cup", "verify_step_deg": 60.0}
 
 
@@ -191,13 +190,13 @@ def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
 
 
 def test_a_step_the_quality_gate_rejects_fails_the_commissioning_with_its_reason(client):
-    identifications = client.app.state.identifications
-    identifications.min_fit_percent = 99.99  # FLEXLAB_IDENTIFICATION_MIN_FIT_PERCENT
+    service = client.app.state.commissionings
+    service.overrides = {**FAST, "multisine": {"min_fit_percent": 99.99}}  # no fit is that good
     try:
         commissioning_id = start(client)
         body, _ = finished(client, commissioning_id)
     finally:
-        identifications.min_fit_percent = Settings().identification_min_fit_percent
+        service.overrides = FAST
     assert body["status"] == "failed"
     assert "rejected by the quality gate" in body["reason"], body["reason"]
     assert body["model"] is None and body["results"]["model_id"] is None

@@ -22,7 +22,6 @@ from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, NotFound,
 from backend.app.identify import DEFAULTS, IdentificationRequest, Identifications
 from backend.app.lab import Lab
 from backend.app.schemas import ControllerSpec, ReferenceSpec, RunRequest
-from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
 from backend.simulation.runner import COLUMNS, Signals
 from backend.storage.identifications import Identification, IdentificationStatus
 from backend.storage.models import Run, RunStatus
@@ -200,17 +199,14 @@ class LabRig:
 
     def request(self, kind: str, config: dict[str, Any], payload_label: str) -> Any:
         """The identification request of the procedure's `config` (the kind's DEFAULTS
-        with its choices): every parameter the kind has, NO payload_g. A quality gate
-        threshold left at the default is left unset: the server's setting
-        (FLEXLAB_IDENTIFICATION_MIN_FIT_PERCENT) judges, as for any identification."""
+        with its choices, its quality gate threshold included): every parameter the kind
+        has, NO payload_g."""
         values = {**config, **self.overrides.get(kind, {})}
         params = {
             name: values[name]
             for name in DEFAULTS[kind]
             if name in values and values[name] is not None
         }
-        if params.get("min_fit_percent") == DEFAULT_MIN_FIT_PERCENT:
-            del params["min_fit_percent"]
         if values.get("delay_samples") is not None:
             params["delay_samples"] = values["delay_samples"]
         return IdentificationRequest(kind=kind, payload_label=payload_label, **params)
