@@ -21,10 +21,10 @@ from hardware.params import PAYLOADS
 PAYLOAD_G = 150
 FAST = {
     "friction": {"rate_a_per_s": 0.3},  # the procedure's ramps 3x as fast: 10 s
-    "rigid": {"periods": 2},  # Algorithm I: two 10 s periods, one analysed (5 s: degenerate)
+    "rigid": {"periods": 1, "settle_periods": 0},  # Algorithm I: one 10 s period
 }
 """Shorter plans than the procedure's (its accuracy targets are cm-proc's offline tests):
-about 55 s of rig time for a whole commissioning instead of about 80."""
+about 45 s of rig time for a whole commissioning instead of about 80."""
 START = {"payload_label": "150 g cup", "verify_step_deg": 60.0}
 
 
