@@ -11,11 +11,13 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlmodel import Session
 from test_api import AUTH, TOKEN, wait_for
 
-from backend.app.main import create_app
+from backend.app.main import create_app, prepare_database
 from backend.app.routes.commissioning import RESULT_KEYS
 from backend.app.settings import Settings
+from backend.storage.commissionings import Commissioning, create_commissioning
 from hardware.params import PAYLOADS
 
 PAYLOAD_G = 150
@@ -272,3 +274,18 @@ def test_the_list_is_newest_first_and_pages(client):
     assert client.get("/api/commissioning/999999").status_code == 404
     assert client.post("/api/commissioning/999999/cancel", headers=AUTH).status_code == 404
     assert client.get("/api/commissioning/999999/report").status_code == 404
+
+
+def test_a_commissioning_a_crash_left_running_is_failed_at_the_next_start(tmp_path):
+    url = f"sqlite:///{tmp_path / 'crashed.db'}"
+    engine = prepare_database(url)
+    with Session(engine) as session:
+        row = create_commissioning(session, Commissioning(payload_label="cup", verify_step_deg=100))
+        left_running = row.id
+    engine.dispose()
+    engine = prepare_database(url)  # what the lifespan does at start-up
+    with Session(engine) as session:
+        row = session.get(Commissioning, left_running)
+        assert row.status == "failed" and row.reason == "interrupted: flexlab restarted"
+        assert row.ended_at is not None and row.model is None
+    engine.dispose()
