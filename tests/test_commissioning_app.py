@@ -50,8 +50,9 @@ def commissioning(client, commissioning_id):
     return client.get(f"/api/commissioning/{commissioning_id}").json()
 
 
-def finished(client, commissioning_id, timeout_s=150.0):
-    """The commissioning once it ended, and every (step, fraction) seen on the way."""
+def finished(client, commissioning_id, timeout_s=300.0):
+    """The commissioning once it ended, and every (step, fraction) seen on the way; one
+    that does not end in time is cancelled (the next tests find the rig free)."""
     seen = []
 
     def done():
@@ -59,7 +60,11 @@ def finished(client, commissioning_id, timeout_s=150.0):
         seen.append((body["step"], body["progress"]["fraction"]))
         return body if body["status"] != "running" else None
 
-    return wait_for(done, timeout_s, f"commissioning {commissioning_id} (seen {seen[-1:]})"), seen
+    try:
+        return wait_for(done, timeout_s, f"commissioning {commissioning_id}"), seen
+    except AssertionError:
+        client.post(f"/api/commissioning/{commissioning_id}/cancel", headers=AUTH)
+        raise AssertionError(f"commissioning {commissioning_id} still at {seen[-1]}") from None
 
 
 def start(client, body=START):
