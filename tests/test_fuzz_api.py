@@ -12,7 +12,14 @@ from schemathesis.checks import positive_data_acceptance
 from test_access import AUTH, served_app
 
 EXAMPLES_PER_OPERATION = 12
-EXPENSIVE = ("/api/design", "/api/analysis", "/api/identifications", "/api/import")
+EXPENSIVE = (
+    "/api/design",
+    "/api/analysis",
+    "/api/identifications",
+    "/api/import",
+    "/api/commissioning",
+    "/api/twin",
+)
 EXAMPLES_PER_EXPENSIVE_OPERATION = 3
 """Operations that compute (designs, fits) or start experiments: fewer examples."""
 LOOSER_THAN_CODE = positive_data_acceptance

@@ -32,6 +32,11 @@ STRUCTURAL_GAINS = (
     "prefilter",
     "shaper",
     "shaper_payload",
+    "model_b1",
+    "model_a2",
+    "model_a3",
+    "shaper_hz",
+    "shaper_damping",
 )
 """Gains that change a controller's structure: changing one rebuilds the controller."""
 

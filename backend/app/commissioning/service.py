@@ -16,7 +16,7 @@ from sqlmodel import Session
 
 from backend.app.commissioning.lab_rig import CANCELLED, SHUT_DOWN, LabRig
 from backend.app.commissioning.procedure import CommissioningRequest, run_commissioning
-from backend.app.errors import Conflict, NotFound, Unavailable
+from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, NotFound, Unavailable
 from backend.app.identify import Identifications
 from backend.app.lab import Lab
 from backend.app.plant_models import COMMISSIONED_PREFIX, model_from_public
@@ -205,6 +205,16 @@ class Commissionings:
             reason=reason,
             rig_time_s=float(result.get("rig_time_s") or steps_rig_time(results)),
         )
+        if model is not None:
+            self._follow_twin(model["id"])
+
+    def _follow_twin(self, model_id: str) -> None:
+        """The digital twin moves to the new commissioned model (its default: the rig as it
+        stands now); an operator's choice can be made again with PUT /api/twin."""
+        try:
+            self.lab.set_twin(model_id)
+        except (InvalidInput, Unavailable, Conflict, GatewayTimeout) as exc:
+            log.warning("the twin stays on its model, not %s: %s", model_id, exc)
 
     def _update(self, commissioning_id: int, **values: Any) -> None:
         with Session(self.engine) as session:
