@@ -18,6 +18,7 @@ PAGES = [
     "design",
     "identification-result",
     "benchmark",
+    "commission",
 ]
 
 

@@ -1,5 +1,7 @@
 // Comparison page: two or more stored runs overlaid from their first sample, with their
-// metrics and gain sets side by side. The choice is kept in the address (?runs=3,5).
+// metrics and gain sets side by side. The choice is kept in the address (?runs=3,5). With
+// "the twin's predictions" each run's stored prediction (issue 13) is drawn dashed beside
+// it; the table says whether the run's twin found a mismatch.
 
 import { get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
@@ -12,7 +14,8 @@ import {
   formatStartAngle,
   runTitle,
 } from "./run-format.js";
-import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
+import { PLOT_CONFIG, predictedTraces, signalLayout, signalTraces } from "./signal-plots.js";
+import { runTwinText } from "./twin.js";
 
 const RUNS_LISTED = 200;
 /** Runs whose start angles differ by more than this are not the same move [deg]. */
@@ -64,6 +67,13 @@ function showChoices(runs) {
     return label;
   });
   byId("run-choices").replaceChildren(...choices);
+}
+
+/** A stored run in full (GET /api/runs/{id}: its `twin` too, which the list leaves out). */
+const detailsById = new Map();
+async function detailOf(id) {
+  if (!detailsById.has(id)) detailsById.set(id, await get(`/api/runs/${id}`));
+  return detailsById.get(id);
 }
 
 async function signalsOf(id) {
@@ -148,13 +158,16 @@ async function render() {
   const runs = ids.map((id) => runsById.get(id));
   const color = (index) => COLORS[index % COLORS.length];
   byId("compare-hint").hidden = runs.length >= 2;
-  const signals = await Promise.all(ids.map(signalsOf));
-  const traces = signals.flatMap((runSignals, index) =>
-    signalTraces((channel) => ({ x: runSignals.t, y: runSignals[channel] }), {
-      color: color(index),
-      name: runTitle(runs[index]),
-    }),
-  );
+  const [signals, details] = await Promise.all([
+    Promise.all(ids.map(signalsOf)),
+    Promise.all(ids.map(detailOf)),
+  ]);
+  const twin = byId("twin-toggle").checked;
+  const traces = signals.flatMap((runSignals, index) => {
+    const series = (channel) => (runSignals[channel] ? { x: runSignals.t, y: runSignals[channel] } : null);
+    const look = { color: color(index), name: runTitle(runs[index]) };
+    return [...signalTraces(series, look), ...(twin ? predictedTraces(series, look) : [])];
+  });
   const layout = signalLayout({ xTitle: "t from run start [s]", showLegend: true });
   await Plotly.react(plot, traces, layout, PLOT_CONFIG);
   plot.dataset.runsShown = ids.join(",");
@@ -167,6 +180,11 @@ async function render() {
       ...METRICS.map((metric) => tableRow(metric.title, runs.map((run) => formatMetric(run, metric)))),
       tableRow("lateness p99 [ms]", runs.map((run) => formatNumber(run.timing?.lateness_p99_ms))),
       tableRow("status", runs.map((run) => run.status)),
+      tableRow(
+        "twin",
+        details.map((run) => runTwinText(run.twin)),
+        (i) => Boolean(details[i].twin?.mismatch),
+      ),
     ],
     color,
     starts.outliers,
@@ -184,5 +202,7 @@ async function start() {
   showChoices(runs);
   await render();
 }
+
+byId("twin-toggle").addEventListener("change", () => render().catch(report));
 
 start().catch(report);

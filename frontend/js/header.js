@@ -23,6 +23,7 @@ const PAGES = [
   { href: "/payloads.html", title: "Payloads" },
   { href: "/design.html", title: "Design" },
   { href: "/benchmark.html", title: "Benchmark" },
+  { href: "/commission.html", title: "Commission" },
 ];
 
 /** A page's name whichever address opened it: "/runs" and "/runs.html" are one. */

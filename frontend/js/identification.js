@@ -6,17 +6,12 @@
 
 import { control, get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
-import { connectLive } from "./live-socket.js";
+import { recordLive } from "./live-recorder.js";
 import { identificationPlan, statusBadge } from "./run-format.js";
-import { SampleWindow } from "./sample-window.js";
-import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 
 const POLL_MS = 400;
 const LISTED = 50;
 const LIVE_WINDOW_S = 20;
-const SAMPLE_RATE_HZ = 1 / 0.003;
-const DRAW_EVERY_MS = 200;
-const PX_PER_SLICE = 2;
 const ACTIVE = new Set(["running", "analysing"]);
 
 /** Each kind's parameters, defaults as API.md gives them (the thesis's). */
@@ -76,12 +71,17 @@ const message = byId("message");
 const kindSelect = byId("ident-kind");
 let followed = null;
 let pollTimer = null;
-/** The stream's samples while the followed identification's experiment runs. */
-const samples = new SampleWindow(Math.ceil(LIVE_WINDOW_S * SAMPLE_RATE_HZ * 1.2));
-const livePlot = byId("ident-live-plot");
-const liveLayout = signalLayout({ xTitle: "t [s] on the loop clock" });
 let liveRecording = false;
-let drawnRevision = -1;
+/** The stream's samples while the followed identification's experiment runs. */
+const samples = recordLive({
+  plot: byId("ident-live-plot"),
+  windowS: LIVE_WINDOW_S,
+  recording: () => liveRecording,
+  shown: () => !byId("ident-live").hidden,
+  onState: (state) => {
+    byId("ident-live-state").textContent = state;
+  },
+});
 
 function report(error) {
   message.classList.remove("ok");
@@ -259,30 +259,6 @@ async function listIdentifications() {
   return page.items;
 }
 
-// -- the experiment's signals, live --------------------------------------------------------
-
-
-function drawLive() {
-  if (byId("ident-live").hidden || samples.revision === drawnRevision) return;
-  const widthPx = livePlot.clientWidth - liveLayout.margin.l - liveLayout.margin.r;
-  const shown = samples.envelope(LIVE_WINDOW_S, Math.max(1, widthPx / PX_PER_SLICE));
-  liveLayout.xaxis.range = shown.range;
-  liveLayout.datarevision = samples.revision;
-  Plotly.react(livePlot, signalTraces((channel) => shown[channel], { color: "#1f6feb" }), liveLayout, PLOT_CONFIG);
-  drawnRevision = samples.revision;
-  livePlot.dataset.samplesShown = samples.length;
-  livePlot.dataset.latestT = shown.range[1];
-}
-
-connectLive({
-  onState: (state) => {
-    byId("ident-live-state").textContent = state;
-  },
-  onFrame: (frame) => {
-    if (frame.type === "samples" && liveRecording) samples.append(frame);
-  },
-});
-setInterval(drawLive, DRAW_EVERY_MS);
 
 kindSelect.addEventListener("change", showParams);
 byId("launch-form").addEventListener("submit", (e) => launch(e).catch(report));

@@ -1,6 +1,8 @@
 // Live page: the four signals of the stream in a scrolling window (paused: zoom and a
 // cursor), controller and gains applied live with their pre-flight verdict, presets, runs
-// started and stopped, Home, loop health and connection state.
+// started and stopped, Home, loop health and connection state. With a digital twin (issue
+// 13) its predictions of angle and strains dashed over the measured ones (a toggle, on
+// when a twin is present) and its state: a mismatch is a notice naming the signals, no trip.
 
 import { control, get, post } from "./api.js";
 import { GainSliders, choiceField } from "./gain-sliders.js";
@@ -9,11 +11,13 @@ import { connectLive } from "./live-socket.js";
 import { analysisText, preflight, sendConfirmingForce } from "./preflight.js";
 import { formatNumber } from "./run-format.js";
 import { SampleWindow } from "./sample-window.js";
-import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
+import { PLOT_CONFIG, predictedTraces, signalLayout, signalTraces } from "./signal-plots.js";
+import { mismatchText, mismatchedSignals, residualText } from "./twin.js";
 
 const LONGEST_WINDOW_S = 60;
 const SAMPLE_RATE_HZ = 1 / 0.003;
 const TRACE_COLOR = "#1f6feb";
+const TWIN_COLOR = "#e16f24";
 const PX_PER_SLICE = 2;
 const PREFLIGHT_DEBOUNCE_MS = 250;
 const END_RECORD_RETRY_MS = 250;
@@ -58,11 +62,21 @@ const LIVE_PLOT_CONFIG = { ...PLOT_CONFIG, staticPlot: true };
 const PAUSED_PLOT_CONFIG = { ...PLOT_CONFIG, scrollZoom: true };
 const windowInput = byId("window-seconds");
 const pauseButton = byId("plot-pause");
+const twinToggle = byId("twin-toggle");
 let windowSeconds = Number(windowInput.value);
 let drawnRevision = -1;
 let drawnWindow = windowSeconds;
 let redraws = 0;
 let paused = false;
+/** Whether the operator set the twin toggle (else it follows whether a twin is present). */
+let twinToggleSet = false;
+
+/** The measured traces, and the twin's predictions when shown; `series(channel)`. */
+function tracesOf(series) {
+  const traces = signalTraces(series, { color: TRACE_COLOR });
+  if (twinToggle.checked) traces.push(...predictedTraces(series, { color: TWIN_COLOR }));
+  return traces;
+}
 
 windowInput.addEventListener("change", () => {
   const seconds = Number(windowInput.value);
@@ -80,8 +94,7 @@ function draw() {
     layout.xaxis.autorange = false;
     layout.xaxis.range = shownSamples.range;
     layout.datarevision = samples.revision;
-    const traces = signalTraces((channel) => shownSamples[channel], { color: TRACE_COLOR });
-    Plotly.react(plot, traces, layout, LIVE_PLOT_CONFIG);
+    Plotly.react(plot, tracesOf((channel) => shownSamples[channel]), layout, LIVE_PLOT_CONFIG);
     drawnRevision = samples.revision;
     drawnWindow = windowSeconds;
     redraws += 1;
@@ -89,6 +102,7 @@ function draw() {
       latestT: shownSamples.range[1],
       samplesReceived: samples.received,
       nextIndex: samples.nextIndex,
+      twinShown: String(twinToggle.checked),
     });
   }
   requestAnimationFrame(draw);
@@ -99,9 +113,7 @@ requestAnimationFrame(draw);
 function drawPaused() {
   const { start, end, range } = samples.lastSeconds(windowSeconds);
   const t = samples.t.slice(start, end);
-  const traces = signalTraces((channel) => ({ x: t, y: samples.values[channel].slice(start, end) }), {
-    color: TRACE_COLOR,
-  });
+  const traces = tracesOf((channel) => ({ x: t, y: samples.values[channel].slice(start, end) }));
   const pausedLayout = signalLayout({ xTitle: "t [s] on the loop clock (paused)" });
   Object.assign(pausedLayout, {
     hovermode: "x unified",
@@ -135,6 +147,12 @@ pauseButton.addEventListener("click", () => {
     Plotly.react(plot, [], layout, LIVE_PLOT_CONFIG);
     drawnRevision = -1;
   }
+});
+
+twinToggle.addEventListener("change", () => {
+  twinToggleSet = true;
+  drawnRevision = -1;
+  if (paused) drawPaused();
 });
 
 setInterval(() => {
@@ -185,6 +203,26 @@ function onStatus(status) {
   showController(status.controller);
   showRun(status.active_run);
   showLoopState(status);
+  showTwin(status.twin);
+}
+
+/** The twin's state: its model and residuals, the toggle (on by default once a twin is
+ *  present), and a mismatch notice naming the signals that left the prediction. */
+function showTwin(twin) {
+  const present = Boolean(twin);
+  twinToggle.disabled = !present;
+  if (!twinToggleSet && twinToggle.checked !== present) {
+    twinToggle.checked = present;
+    drawnRevision = -1;
+  }
+  byId("health-twin").textContent = present
+    ? `${twin.model}${twin.residual_rms ? ` · residual ${residualText(twin.residual_rms)}` : ""}`
+    : "none";
+  const notice = byId("twin-notice");
+  const mismatch = present && Boolean(twin.mismatch);
+  notice.hidden = !mismatch;
+  notice.textContent = mismatch ? mismatchText(twin) : "";
+  notice.dataset.signals = mismatch ? mismatchedSignals(twin).join(",") : "";
 }
 
 connectLive({

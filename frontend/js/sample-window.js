@@ -3,12 +3,16 @@
 // front, so appending costs no allocation and no per-sample shifting.
 
 export const CHANNELS = ["reference", "angle", "speed", "base_strain", "second_strain", "effort"];
+/** The digital twin's predictions of angle and strains (issue 13): null in a frame (no twin,
+ *  or a backend without one) is kept as NaN, a gap in the plot. */
+export const PREDICTED = ["predicted_angle", "predicted_base_strain", "predicted_second_strain"];
+const STORED = [...CHANNELS, ...PREDICTED];
 
 export class SampleWindow {
   constructor(capacity) {
     this.capacity = capacity;
     this.t = new Float64Array(2 * capacity);
-    this.values = Object.fromEntries(CHANNELS.map((name) => [name, new Float64Array(2 * capacity)]));
+    this.values = Object.fromEntries(STORED.map((name) => [name, new Float64Array(2 * capacity)]));
     this.length = 0;
     this.received = 0;
     this.lost = 0;
@@ -37,6 +41,11 @@ export class SampleWindow {
     if (this.length + keep > this.t.length) this.compact(this.capacity - keep);
     this.t.set(frame.t.slice(skip), this.length);
     for (const name of CHANNELS) this.values[name].set(frame[name].slice(skip), this.length);
+    for (const name of PREDICTED) {
+      const values = this.values[name];
+      const sent = frame[name];
+      for (let i = 0; i < keep; i += 1) values[this.length + i] = sent?.[skip + i] ?? NaN;
+    }
     this.length += keep;
     this.received += count;
     this.revision += 1;
@@ -45,7 +54,7 @@ export class SampleWindow {
   compact(kept) {
     const from = this.length - kept;
     this.t.copyWithin(0, from, this.length);
-    for (const name of CHANNELS) this.values[name].copyWithin(0, from, this.length);
+    for (const name of STORED) this.values[name].copyWithin(0, from, this.length);
     this.length = kept;
   }
 
@@ -72,7 +81,7 @@ export class SampleWindow {
     const { start, end, range } = this.lastSeconds(seconds);
     const sliceS = seconds / slices;
     const result = { range };
-    for (const name of CHANNELS) {
+    for (const name of STORED) {
       const values = this.values[name];
       const x = [];
       const y = [];

@@ -4,19 +4,24 @@
 
 const DEG_PER_RAD = 180 / Math.PI;
 
+const ANGLES = new Set(["angle", "reference", "predicted_angle"]);
+
 const ROW_TITLES = ["angle [deg]", "effort [A]", "base strain [V]", "second strain [V]"];
 
 /** Plotted values of one channel: degrees for the angles, as sent otherwise. */
 function inDisplayUnits(name, values) {
-  if (name !== "angle" && name !== "reference") return values;
-  return Float64Array.from(values, (v) => v * DEG_PER_RAD);
+  if (!ANGLES.has(name)) return values;
+  return Float64Array.from(values, (v) => (v === null ? NaN : v * DEG_PER_RAD)); // null: a gap
 }
 
 /** The traces of one set of signals with a colour and a name; `series(channel)` gives a
- *  channel's {x, y} (times [s] and values in SI units). */
-export function signalTraces(series, { color, name = "" }) {
+ *  channel's {x, y} (times [s] and values in SI units), or nothing for a channel the set
+ *  lacks (no trace). `dash`: the line style of them all (a prediction's "dash"). */
+export function signalTraces(series, { color, name = "", dash = "solid" }) {
   const trace = (channel, yaxis, label, line = {}) => {
-    const { x, y } = series(channel);
+    const shown = series(channel);
+    if (!shown) return null;
+    const { x, y } = shown;
     return {
       type: "scatter",
       mode: "lines",
@@ -27,7 +32,7 @@ export function signalTraces(series, { color, name = "" }) {
       name: name ? `${name} ${label}` : label,
       legendgroup: name || label,
       showlegend: channel === "angle",
-      line: { color, width: 1.5, ...line },
+      line: { color, width: 1.5, dash, ...line },
       hoverinfo: "x+y+name",
     };
   };
@@ -37,7 +42,37 @@ export function signalTraces(series, { color, name = "" }) {
     trace("effort", "y2", "effort"),
     trace("base_strain", "y3", "base strain"),
     trace("second_strain", "y4", "second strain"),
-  ];
+  ].filter(Boolean);
+}
+
+/** The digital twin's predictions (issue 13) of one set of signals, dashed on the angle and
+ *  strain rows: `series(channel)` as for signalTraces, channels `predicted_angle`,
+ *  `predicted_base_strain`, `predicted_second_strain`; none for a set without them. */
+export function predictedTraces(series, { color, name = "" }) {
+  const trace = (channel, yaxis, label) => {
+    const shown = series(channel);
+    if (!shown) return null;
+    const title = name ? `${name} ${label}` : label;
+    return {
+      type: "scatter",
+      mode: "lines",
+      x: shown.x,
+      y: inDisplayUnits(channel, shown.y),
+      xaxis: "x",
+      yaxis,
+      name: title,
+      legendgroup: `${name} twin`,
+      showlegend: channel === "predicted_angle",
+      line: { color, width: 1.5, dash: "dash" },
+      hoverinfo: "x+y+name",
+      meta: { predicted: channel },
+    };
+  };
+  return [
+    trace("predicted_angle", "y", "predicted angle"),
+    trace("predicted_base_strain", "y3", "predicted base strain"),
+    trace("predicted_second_strain", "y4", "predicted second strain"),
+  ].filter(Boolean);
 }
 
 export function signalLayout({ xTitle = "t [s]", showLegend = false } = {}) {

@@ -62,12 +62,12 @@ def test_redoc_lists_the_operations_offline(
 
 
 @pytest.mark.parametrize(
-    "name", ["runs", "compare", "identification", "payloads", "design", "benchmark"]
+    "name", ["runs", "compare", "identification", "payloads", "design", "benchmark", "commission"]
 )
 def test_a_page_opens_under_its_bare_name(server: Server, viewer_page: Page, name: str) -> None:
     page = viewer_page
     page.goto(f"{server.url}/{name}")
-    expect(page.locator("header.app-header nav a")).to_have_count(7)  # its scripts ran
+    expect(page.locator("header.app-header nav a")).to_have_count(8)  # its scripts ran
     expected_title = page.evaluate(
         "async (name) => new DOMParser().parseFromString("
         "await (await fetch(`/${name}.html`)).text(), 'text/html').title",
