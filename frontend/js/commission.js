@@ -183,7 +183,7 @@ function stepStates(c) {
     const recorded = c.results?.steps?.[step.key]?.status;
     if (recorded) return recorded;
     if (c.status === "completed") return "completed";
-    if (at < 0 || index > at) return "pending";
+    if (at < 0 || index > at) return c.status === "running" ? "pending" : "not run";
     if (index < at) return "completed";
     return c.status;
   });
@@ -195,7 +195,7 @@ function showSteps(c) {
     const item = document.createElement("li");
     item.dataset.step = step.key;
     item.dataset.state = states[index];
-    item.className = `cm-step ${states[index]}`;
+    item.className = `cm-step ${states[index].replace(" ", "-")}`;
     const rigTime = c.results?.steps?.[step.key]?.rig_time_s;
     item.textContent = step.title;
     const state = document.createElement("span");
@@ -292,7 +292,7 @@ function table(head, rows, className = "") {
 function numberRows(result, skip = new Set(["identification_id", "rig_time_s", "run_id"])) {
   const rows = [];
   const walk = (value, path) => {
-    if (typeof value === "number") rows.push([path.join(" "), value]);
+    if (typeof value === "number") rows.push([path.join(" ").replaceAll(/_a\b/g, "").replaceAll("_", " "), value]);
     else if (value && typeof value === "object" && !Array.isArray(value)) {
       for (const [key, v] of Object.entries(value)) if (!skip.has(key)) walk(v, [...path, key]);
     }
