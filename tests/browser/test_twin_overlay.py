@@ -19,7 +19,7 @@ from playwright.sync_api import Browser, Page, expect
 
 RUN_TIMEOUT_S = 30.0
 PLANT_SWITCH_TIMEOUT_MS = 60_000
-"""A worker restarted on a new plant: 3-8 s at load 9-14 on this 2-core machine, more when loaded."""
+"""A worker restarted on a new plant: 3-8 s at load 9-14 on 2 cores, more when loaded."""
 TWIN_SIGNALS = {"angle", "base_strain", "second_strain"}
 
 PREDICTED_TRACES = """(plotId) => (document.getElementById(plotId).data ?? [])
