@@ -9,7 +9,7 @@ import { control, get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
 import { recordLive } from "./live-recorder.js";
 import { analysisText } from "./preflight.js";
-import { cell, formatGains, formatNumber, formatTime, statusBadge } from "./run-format.js";
+import { cell, fillTable, formatGains, formatNumber, formatTime, statusBadge } from "./run-format.js";
 import { PLOT_CONFIG, signalLayout, signalTraces } from "./signal-plots.js";
 
 const POLL_MS = 400;
@@ -268,24 +268,12 @@ function follow(id) {
 
 // -- each step's result -------------------------------------------------------------------
 
+/** A results table: numbers shown to four digits, a missing value as "–". */
 function table(head, rows, className = "") {
   const t = document.createElement("table");
   t.className = `data ${className}`;
-  const headRow = document.createElement("tr");
-  head.forEach((title, i) => {
-    const th = document.createElement("th");
-    th.textContent = title;
-    if (i > 0) th.className = "number";
-    headRow.append(th);
-  });
-  t.createTHead().append(headRow);
-  const body = t.createTBody();
-  for (const values of rows) {
-    const row = document.createElement("tr");
-    row.append(...values.map((v, i) => cell(typeof v === "number" ? formatNumber(v) : (v ?? "–"), i > 0 ? "number" : "")));
-    body.append(row);
-  }
-  return t;
+  const shown = rows.map((values) => values.map((v) => (typeof v === "number" ? formatNumber(v) : (v ?? "–"))));
+  return fillTable(t, head, shown);
 }
 
 /** The numbers of a result, nested keys joined ("positive breakaway_a"), bookkeeping left out. */
@@ -401,13 +389,7 @@ function showVerification(c) {
     formatNumber(predicted[key], scale),
     formatNumber(measured[key], scale),
   ]);
-  byId("cm-metrics").tBodies[0].replaceChildren(
-    ...rows.map((values) => {
-      const row = document.createElement("tr");
-      row.append(...values.map((v, i) => cell(v, i > 0 ? "number" : "")));
-      return row;
-    }),
-  );
+  fillTable(byId("cm-metrics"), ["metric", "predicted", "measured"], rows);
   if (drawnVerification === c.id || !predicted.signals || !measured.signals) return;
   drawnVerification = c.id;
   const series = (signals) => (channel) =>
@@ -424,12 +406,15 @@ function showVerification(c) {
   );
 }
 
+/** Use: a completed one's controller only. The report: of any that ended (a failed or
+ *  cancelled one's says what it reached). */
 function showActions(c) {
   const done = c.status === "completed";
-  byId("cm-actions").hidden = !done;
+  byId("cm-actions").hidden = c.status === "running";
+  byId("cm-use").hidden = !done;
   byId("cm-use").disabled = !done || !c.results?.controller;
   const link = byId("cm-report");
-  link.hidden = !done;
+  link.hidden = c.status === "running";
   link.href = `/api/commissioning/${c.id}/report`;
   link.setAttribute("download", `commissioning-${c.id}.html`);
 }

@@ -5,6 +5,7 @@
 import { control, get } from "./api.js";
 import { followEstop, mountHeader } from "./header.js";
 import { PLOT_CONFIG, bodeLayout, bodeTraces, logspace, secondOrder } from "./freq.js";
+import { fillTable } from "./run-format.js";
 
 const COLORS = ["#1d232b", "#1f6feb", "#1a7f37", "#cf222e", "#8250df", "#bf8700", "#0598bc", "#e16f24"];
 const byId = (id) => document.getElementById(id);
@@ -20,30 +21,7 @@ followEstop();
 
 const fmt = (v, digits = 4) => (v === null || v === undefined ? "–" : Number(v).toPrecision(digits));
 
-function fill(tableId, head, rows) {
-  const table = byId(tableId);
-  const headRow = document.createElement("tr");
-  head.forEach((h, i) => {
-    const th = document.createElement("th");
-    th.textContent = h;
-    if (i > 0) th.className = "number";
-    headRow.append(th);
-  });
-  table.tHead.replaceChildren(headRow);
-  table.tBodies[0].replaceChildren(
-    ...rows.map((cells) => {
-      const row = document.createElement("tr");
-      cells.forEach((value, i) => {
-        const td = document.createElement("td");
-        if (value instanceof Node) td.append(value);
-        else td.textContent = value;
-        if (i > 0) td.className = "number";
-        row.append(td);
-      });
-      return row;
-    }),
-  );
-}
+const fill = (tableId, head, rows) => fillTable(byId(tableId), head, rows);
 
 function modeCells(modes, n) {
   return Array.from({ length: n }, (_, i) => {

@@ -104,3 +104,30 @@ export function cell(text, className = "") {
   if (className) td.className = className;
   return td;
 }
+
+/** Fills `table` (its thead and first tbody) with a head row and rows of cells: text, or a
+ *  DOM node; every column after the first is a number column. */
+export function fillTable(table, head, rows) {
+  const headRow = document.createElement("tr");
+  head.forEach((h, i) => {
+    const th = document.createElement("th");
+    th.textContent = h;
+    if (i > 0) th.className = "number";
+    headRow.append(th);
+  });
+  (table.tHead ?? table.createTHead()).replaceChildren(headRow);
+  (table.tBodies[0] ?? table.createTBody()).replaceChildren(
+    ...rows.map((cells) => {
+      const row = document.createElement("tr");
+      cells.forEach((value, i) => {
+        const td = document.createElement("td");
+        if (value instanceof Node) td.append(value);
+        else td.textContent = value;
+        if (i > 0) td.className = "number";
+        row.append(td);
+      });
+      return row;
+    }),
+  );
+  return table;
+}

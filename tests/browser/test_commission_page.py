@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+import test_live_page
 from browser_harness import Server, open_as_operator, screenshot
-from playwright.sync_api import Browser, Page, expect
+from playwright.sync_api import Page, expect
 from sqlmodel import Session
 
 from backend.app.plant_models import thesis_models
@@ -38,6 +39,9 @@ from backend.storage.commissionings import (
 )
 from backend.storage.database import create_db_engine
 from hardware.plant import Plant, PlantOptions
+
+operator = test_live_page.operator
+"""The fixture: a fresh operator tab on the live page (token given, PD 2.9/1.4, the rig idle)."""
 
 HUMAN_KEY_DELAY_MS = 50
 VERIFY_STEP_DEG = 60.0
@@ -173,25 +177,6 @@ def completed(server: Server, tmp_path_factory: pytest.TempPathFactory) -> dict[
     return {"id": row_id, "results": results, "model": public}
 
 
-@pytest.fixture
-def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterator[Page]:
-    """A fresh operator tab (token given, no lease yet); the rig idle."""
-    if server.get("/api/status")["estop"]:
-        assert server.send("POST", "/api/estop/reset")[0] == 200
-    context = browser.new_context(viewport={"width": 1400, "height": 900})
-    context.add_init_script(
-        f"if (location.protocol === 'http:')"
-        f" sessionStorage.setItem('flexlab.operatorToken', {json.dumps(server.token)})"
-    )
-    page = context.new_page()
-    page.on("pageerror", lambda error: page_errors.append(str(error)))
-    page.set_default_timeout(15_000)
-    yield page
-    page.goto("about:blank")  # pagehide: the tab gives its control lease back
-    server.wait_for("/api/lease", lambda lease: not lease["held"])
-    context.close()
-
-
 def control(page: Page, method: str, path: str) -> int:
     """A control request of the tab (its api.js, under its lease): the answer's status."""
     return page.evaluate(
@@ -276,7 +261,8 @@ def test_a_commissioning_started_from_the_page_follows_its_steps_and_cancels(
     expect(page.locator("#cm-steps li[data-step=verification]")).to_have_attribute(
         "data-state", "not run"
     )
-    expect(page.locator("#cm-actions")).to_be_hidden()  # nothing offered
+    expect(page.locator("#cm-use")).to_be_hidden()  # nothing offered
+    expect(page.locator("#cm-report")).to_be_visible()  # what it reached
     expect(page.locator("#cm-start")).to_be_enabled()
     row = page.locator(f"#cm-table tr[data-commissioning-id='{commissioning_id}']")
     expect(row).to_contain_text("cancelled")

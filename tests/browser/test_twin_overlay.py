@@ -9,13 +9,16 @@ Screenshots: test-output/browser/twin-*.png.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
+import test_live_page
 from browser_harness import Server, screenshot
-from playwright.sync_api import Browser, Page, expect
+from playwright.sync_api import Page, expect
+
+operator = test_live_page.operator
+"""The fixture: a fresh operator tab on the live page (token given, PD 2.9/1.4)."""
 
 RUN_TIMEOUT_S = 30.0
 PLANT_SWITCH_TIMEOUT_MS = 60_000
@@ -47,27 +50,12 @@ def control(page: Page, method: str, path: str, body: Any = None) -> tuple[int, 
     )
 
 
-@pytest.fixture(scope="module")
-def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterator[Page]:
-    """One operator tab on the live page for the module (token given), PD 2.9/1.4, the
-    twin on thesis:0 and the plant thesis:0."""
-    status, body = server.send("PUT", "/api/controller", {"type": "pd", "kp": 2.9, "kd": 1.4})
-    assert status == 200, body
+@pytest.fixture(scope="module", autouse=True)
+def twin_on_thesis_0(server: Server) -> None:
+    """The twin models the thesis's 0 g arm, the plant the simulator starts with."""
+    assert server.get("/api/status")["plant"] == "thesis:0"
     status, body = server.send("PUT", "/api/twin", {"model": "thesis:0"})
     assert status == 200, body
-    context = browser.new_context(viewport={"width": 1400, "height": 900})
-    context.add_init_script(
-        f"if (location.protocol === 'http:')"
-        f" sessionStorage.setItem('flexlab.operatorToken', {json.dumps(server.token)})"
-    )
-    page = context.new_page()
-    page.on("pageerror", lambda error: page_errors.append(str(error)))
-    page.set_default_timeout(15_000)
-    page.goto(server.url + "/")
-    expect(page.locator("#connection")).to_have_text("open")
-    yield page
-    page.goto("about:blank")
-    context.close()
 
 
 def predicted_traces(page: Page, plot_id: str = "live-plot") -> list[dict]:
@@ -116,11 +104,6 @@ def test_the_twins_predictions_are_drawn_and_toggled(server: Server, operator: P
     assert all(t["dash"] == "dash" for t in traces)
     assert page.eval_on_selector("#live-plot", "(p) => p.dataset.twinShown") == "true"
 
-    # A step on the plant the twin models: predictions follow it, no notice.
-    start_run(page, "twin matched", amplitude="20", duration="1.5", home_first=False)
-    run = finished_run(server, "twin matched")
-    assert run["status"] == "completed", run
-    wait_for_predicted(page, shown=True)
     expect(page.locator("#twin-notice")).to_be_hidden()
     screenshot(page, "twin-overlay")
 
@@ -142,6 +125,13 @@ def test_a_plant_the_twin_does_not_model_raises_the_mismatch_notice(
     server: Server, operator: Page
 ) -> None:
     page = operator
+    # A step on the plant the twin models: no notice.
+    start_run(page, "twin matched", amplitude="20", duration="1.5", home_first=True)
+    matched = finished_run(server, "twin matched")
+    assert matched["status"] == "completed", matched
+    expect(page.locator("#twin-notice")).to_be_hidden()
+    assert matched["twin"]["mismatch"] is False
+
     status, body = control(page, "PUT", "/api/plant", {"model": "thesis:380"})
     assert status == 200, body
     server.wait_for(
@@ -171,7 +161,6 @@ def test_a_plant_the_twin_does_not_model_raises_the_mismatch_notice(
     assert run["twin"]["mismatch"] is True and run["twin"]["model"] == "thesis:0"
 
     # The comparison page: both runs' stored predictions, and which twin mismatched.
-    matched = finished_run(server, "twin matched")
     page.goto(f"{server.url}/compare.html?runs={matched['id']},{run['id']}")
     page.wait_for_function(
         f"() => document.getElementById('compare-plot').dataset.runsShown"
