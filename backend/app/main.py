@@ -45,6 +45,7 @@ from backend.app.routes import (
     plant,
     presets,
     runs,
+    twin,  # issue 13: PUT/GET /api/twin
 )
 from backend.app.settings import Settings
 from backend.storage.commissionings import mark_unfinished_commissionings_failed
@@ -79,6 +80,7 @@ ROUTERS = (
     home,  # issue 10 (part runs)
     benchmark,  # issue 12
     commissioning,  # issue 13
+    twin,  # issue 13
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
@@ -131,6 +133,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.commissionings = Commissionings(lab, app.state.identifications, engine)
         try:
             await run_in_threadpool(lab.start)
+            await run_in_threadpool(lab.set_default_twin)  # issue 13: the digital twin
             app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10
                 worker,
                 lab.status,

@@ -8,7 +8,7 @@
     batch = worker.read_samples(since_index)         # whole batches from the ring
     record = worker.wait_for_run(run_id, timeout_s=10.0)
     worker.set_twin(design)                          # the digital twin (kept across restarts)
-    worker.status()                                  # backend, E-stop, controller, run, timing, twin
+    worker.status()                                  # state, timing, twin
     worker.stop()
 
 A supervisor thread (every `poll_s`, and at once when the process ends) drains the
@@ -193,7 +193,6 @@ class HardwareWorker:
                 "twin_mismatch": None,
                 **kept,
             }
-            self._recorder.twin_model = None if twin is None else twin.model_id
         if not from_spare:
             process.start()
         deadline = time.monotonic() + timeout_s
@@ -398,6 +397,7 @@ class HardwareWorker:
             "recovery": state.get("recovery"),
             "worker_restarts": state.get("restarts", 0),
             "twin": _twin_status(state, recent),
+            "last_fault": state.get("last_fault"),
         }
 
     # -- supervision ---------------------------------------------------------------------
@@ -503,6 +503,9 @@ class HardwareWorker:
             elif kind == "rejected":
                 state["last_rejection"] = event
                 log.warning("hardware worker rejected %s: %s", event["command"], event["reason"])
+            elif kind == "fault_injected":
+                state["last_fault"] = event
+                log.warning("fault injected into the %s backend: %s", self.config.backend, event)
             elif kind == "twin":
                 state["twin_model"], state["twin_design"] = event["model"], event["design"]
                 state["twin_mismatch"] = None
@@ -601,9 +604,9 @@ def _twin_status(state: dict[str, Any], recent: SampleBatch) -> dict[str, Any] |
         return None
     newest = recent.data[-1] if len(recent.data) else None
     residual: dict[str, float | None] = {}
-    for signal, name in zip(TWIN_SIGNALS, TWIN_RMS_FIELDS, strict=True):
+    for signal_name, name in zip(TWIN_SIGNALS, TWIN_RMS_FIELDS, strict=True):
         value = None if newest is None else float(newest[FIELD[name]])
-        residual[signal] = value if value is not None and value == value else None
+        residual[signal_name] = value if value is not None and value == value else None
     mismatch = state.get("twin_mismatch")
     design = state.get("twin_design") or {}
     return {
