@@ -22,7 +22,8 @@ export function mismatchedSignals(twin) {
 /** One residual in its display unit: the angle in degrees, strains in volts. */
 function residual(signal, value) {
   if (value === null || value === undefined) return "–";
-  return signal === "angle" ? `${formatNumber(value * DEG_PER_RAD)}°` : `${formatNumber(value)} V`;
+  const shown = (v) => Number(v).toPrecision(2);
+  return signal === "angle" ? `${shown(value * DEG_PER_RAD)}°` : `${shown(value)} V`;
 }
 
 /** "angle 0.01°, base strain 0.002 V, …": a twin's residual RMS per signal. */
@@ -36,7 +37,8 @@ export function residualText(residuals) {
 export function mismatchText(twin) {
   const signals = mismatchedSignals(twin).map(signalTitle);
   const named = signals.length ? signals.join(", ") : "the measured signals";
-  return `Twin mismatch: ${named} no longer follow the model ${twin.model}${
+  const follow = signals.length === 1 ? "follows" : "follow";
+  return `Twin mismatch: ${named} no longer ${follow} the model ${twin.model}${
     twin.reason ? ` (${twin.reason})` : ""
   }. A notice only: the loop runs on.`;
 }
