@@ -269,8 +269,7 @@ def test_a_commissioning_started_from_the_page_follows_its_steps_and_cancels(
     stored = server.get(f"/api/commissioning/{commissioning_id}")
     assert stored["status"] == "cancelled" and stored["reason"]
     expect(page.locator("#cm-reason")).to_contain_text(stored["reason"])
-    status = server.get("/api/status")
-    assert status["active_run"] is None and status["experiment"] is None
+    server.wait_for("/api/status", lambda s: s["active_run"] is None and s["experiment"] is None)
     assert f"commissioned:{commissioning_id}" not in {m["id"] for m in server.get("/api/models")}
     screenshot(page, "commission-cancelled")
 

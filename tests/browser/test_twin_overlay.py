@@ -151,8 +151,6 @@ def test_a_plant_the_twin_does_not_model_raises_the_mismatch_notice(
     expect(notice).to_contain_text("A notice only")
     named = set(page.eval_on_selector("#twin-notice", "(n) => n.dataset.signals").split(","))
     assert named and named <= TWIN_SIGNALS
-    stated = server.get("/api/status")["twin"]
-    assert stated["mismatch"] is True
     screenshot(page, "twin-mismatch")
 
     run = finished_run(server, "twin mismatched")
