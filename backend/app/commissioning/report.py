@@ -28,6 +28,7 @@ h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.8em; border-bottom
 table { border-collapse: collapse; margin: 0.6em 0; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th:first-child, td:first-child { text-align: left; }
+.summary td { text-align: left; }
 .status-completed { color: #1a7f37; } .status-failed, .status-cancelled { color: #b42318; }
 .bad { color: #b42318; } .good { color: #1a7f37; } .note { color: #555; font-size: 0.9em; }
 .figure { width: 100%; height: 420px; }
@@ -125,7 +126,7 @@ def _summary(
         ("Ended", _e(c.get("ended_at") or "-")),
     ]
     table = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
-    return f"<h2>Summary</h2><table>{table}</table>", []
+    return f'<h2>Summary</h2><table class="summary">{table}</table>', []
 
 
 def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, list[Figure]]:
@@ -185,11 +186,11 @@ def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, lis
         )
         parts.append('<div id="figure-modes" class="figure"></div>')
     friction = results.get("friction") or {}
-    values = [
-        (name, value)
-        for name, value in friction.items()
-        if isinstance(value, int | float) and not isinstance(value, bool) and name.endswith("_a")
-    ]
+    values = [(name, friction.get(name)) for name in ("breakaway_a", "kinetic_a")]
+    for d in friction.get("directions") or []:
+        sign = "+" if d.get("direction", 0) > 0 else "-"
+        values += [(f"{name} ({sign})", d.get(name)) for name in ("breakaway_a", "kinetic_a")]
+    values = [(name, value) for name, value in values if _real(value)]
     if values:
         rows = [(name, value, _thesis_friction(name)) for name, value in values]
         parts.append("<h3>Friction (beside Eq 2-19)</h3>" + _compare(rows))
