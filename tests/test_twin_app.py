@@ -6,16 +6,16 @@ to 380 g under a 0 g twin is a mismatch within 1 s of the next 30 deg step, nami
 signals; a strain input stuck on the emulated card is a mismatch within 0.5 s naming it.
 Times are the samples' (the run's t, the ticks), not the wall clock; the waits on the worker
 are bounded polls. Also PUT /api/twin's bad input, status and WS fields, run.twin and the
-predicted channels of a stored run."""
+predicted channels of a stored run. The measured times go to test-output/twin-figures.json."""
 
 import json
 import math
-import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from test_api import AUTH, TOKEN, finished_run, start_run
+from test_api import AUTH, TOKEN, start_run, wait_for
 
 from backend.app.main import create_app
 from backend.app.settings import Settings
@@ -27,6 +27,15 @@ PERIOD_S = 0.003
 CHANNELS = ["t", "reference", "angle", "speed", "base_strain", "second_strain", "effort"]
 PD = {"type": "pd", "kp": 2.9, "kd": 1.4}
 BASE_STRAIN_INPUT = DaqConfig().das1600.channels.base_strain
+FIGURES: dict[str, dict] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def figures():
+    yield
+    out = Path("test-output")
+    out.mkdir(exist_ok=True)
+    (out / "twin-figures.json").write_text(json.dumps(FIGURES, indent=2) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -43,13 +52,16 @@ def client(tmp_path_factory):
         yield test_client
 
 
-def wait_for(predicate, timeout_s=20.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while not (value := predicate()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-    return value
+def finished_run(client, run_id, timeout_s=20.0):
+    """The stored run once it ended and the end hold is over."""
+
+    def ended():
+        run = client.get(f"/api/runs/{run_id}").json()
+        return run if run["status"] != "running" else None
+
+    run = wait_for(ended, timeout_s, f"run {run_id} to end")
+    wait_for(lambda: not client.get("/api/status").json()["holding"], what="the hold to end")
+    return run
 
 
 def twin_status(client):
@@ -112,12 +124,18 @@ def test_a_60_s_run_on_a_matching_plant_with_noise_is_no_mismatch(client):
         "duration_s": 60.0,
         "label": "twin 60 s",
     }
-    run = finished_run(client, start_run(client, body))
+    run = finished_run(client, start_run(client, body), timeout_s=120.0)
     assert run["status"] == "completed"
     twin = run["twin"]
     assert twin["model"] == "thesis:0"
     assert twin["mismatch"] is False and twin["events"] == [], twin
     thresholds = client.get("/api/twin").json()["thresholds"]
+    FIGURES["60 s matching run"] = {
+        "events": twin["events"],
+        "residual_over_threshold_max": {
+            s: twin["residual_rms_max"][s] / thresholds[s] for s in TWIN_SIGNALS
+        },
+    }
     for signal in TWIN_SIGNALS:
         assert 0.0 < twin["residual_rms_max"][signal] < thresholds[signal]
     signals = client.get(f"/api/runs/{run['id']}/signals").json()
@@ -151,6 +169,7 @@ def test_a_380_g_plant_under_a_0_g_twin_is_a_mismatch_within_1_s_of_a_30_deg_ste
     twin = finished_run(client, run_id)["twin"]
     assert twin["mismatch"] is True
     first = twin["events"][0]
+    FIGURES["380 g plant, 0 g twin, 30 deg step"] = {"mismatch_after_s": first["t"], **first}
     assert first["t"] <= 1.0, twin  # within 1 s of the step (the run's first tick)
     assert first["signals"] and set(first["signals"]) <= set(TWIN_SIGNALS)
     assert all(s in first["reason"] for s in first["signals"])
@@ -177,10 +196,14 @@ def test_a_stuck_strain_input_on_the_card_is_a_mismatch_within_half_a_second(cli
     first_tick = lab.worker.run(worker_run_id).first_tick
     twin = finished_run(client, run_id)["twin"]
     assert twin["mismatch"] is True and twin["events"][0]["signals"] == ["base_strain"]
-    stuck_t = (fault["tick"] - first_tick) * PERIOD_S
-    assert 0.0 < twin["events"][0]["t"] - stuck_t <= 0.5, (twin, stuck_t)
     signals = client.get(f"/api/runs/{run_id}/signals").json()
-    t = np.array(signals["t"])
-    strain = np.array(signals["base_strain"])[t > stuck_t + PERIOD_S]
-    assert np.ptp(strain) == 0.0  # the code last converted, forever
+    stuck = fault["tick"] - first_tick  # every tick of the run is stored: its index
+    stuck_t = signals["t"][stuck]  # the samples' time
+    FIGURES["base strain stuck"] = {
+        "mismatch_after_s": twin["events"][0]["t"] - stuck_t,
+        **twin["events"][0],
+    }
+    assert 0.0 < twin["events"][0]["t"] - stuck_t <= 0.5, (twin, stuck_t)
+    strain = np.array(signals["base_strain"][stuck:])
+    assert len(strain) > 100 and np.ptp(strain) == 0.0  # the code last converted, forever
     assert math.isfinite(signals["predicted_base_strain"][-1])

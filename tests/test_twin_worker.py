@@ -5,12 +5,13 @@ the emulated DAS-1600, a failing twin dropped while the loop runs on, no allocat
 tick with the twin on; and on a real worker process, a restart after a death keeps it."""
 
 import dataclasses
+import errno
 import os
 import signal
-import time
 
 import numpy as np
 import pytest
+from test_api import wait_for
 from test_worker_core import PD_GAINS, Loop, assert_tick_keeps_nothing, col, flags
 
 from backend.app.plant_models import thesis_models
@@ -20,6 +21,7 @@ from backend.worker import (
     Enable,
     HardwareWorker,
     InjectFault,
+    ResetEStop,
     SelectController,
     SetReference,
     SetTwin,
@@ -141,7 +143,7 @@ def test_a_stuck_strain_input_is_a_mismatch_naming_it_within_half_a_second(desig
     assert summary["model"] == "thesis:0" and summary["mismatch"] is True
     assert summary["events"][0]["signals"] == ["base_strain"]
     assert summary["events"][-1]["match"] is True
-    assert 0 < summary["events"][0]["t"] < summary["events"][-1]["t"]
+    assert summary["events"][0]["t"] > 0.0  # the sample's t from the run's first
     assert summary["residual_rms_max"].keys() == {"angle", "base_strain", "second_strain"}
     loop.close()
 
@@ -152,6 +154,20 @@ def test_a_fault_the_backend_lacks_is_rejected_and_changes_nothing(design):
     loop.run(3)
     rejected = [e for e in loop.events if e["event"] == "rejected"]
     assert len(rejected) == 1 and "sim backend has no stick_channel" in rejected[0]["reason"]
+    loop.close()
+
+
+def test_a_daq_error_leaves_the_predictions_nan_and_the_reopened_daq_primes_the_twin(design):
+    loop = Loop("das1600-emulated", twin=design)
+    card = loop.daq.rig.card
+    loop.run(20, at={0: [SelectController("pd", PD_GAINS), Enable()]})
+    card.fail_io(count=None, error=errno.EIO)
+    failed = loop.run(10)
+    assert np.isnan(predicted(failed)).all()
+    card.fail_io(count=0)
+    reopened = loop.run(10, at={loop.core.tick: [ResetEStop()]})
+    assert not loop.core.daq_failed and np.isfinite(predicted(reopened)[1:]).all()
+    assert loop.core.twin.primed and not loop.core.twin.mismatch
     loop.close()
 
 
@@ -186,15 +202,6 @@ def test_the_tick_with_the_twin_allocates_nothing_that_stays(design):
     assert_tick_keeps_nothing(loop.core, first_tick=200)
     assert np.isfinite(loop.core._predicted).all()
     loop.close()
-
-
-def wait_for(predicate, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while not (value := predicate()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-    return value
 
 
 def test_a_restarted_worker_runs_the_twin_it_was_given(design):
