@@ -3,40 +3,59 @@
 The twin is the model's linear part G_L (`hardware.linear.linear_plant`: 13 states, outputs
 angle, speed, base strain, second strain), discretised by zero-order hold at the loop's
 period as the LQG does (`backend.design.lqg`), driven by the applied current minus the
-model's friction, and corrected from the measurements as an observer:
+model's friction, and corrected from the measurements as an observer. Each tick:
 
-- Drive: u_d = u - kinetic_a sgn(omega) - viscous omega with omega the measured speed (A2 of
-  `hardware.plant`: friction acts at the drive input). At rest (|omega| below the speed
-  channel's noise band) and |u| <= breakaway_a the arm does not move (stiction): u_d = 0 and
-  the predicted rigid state is held (angle kept, speed and acceleration zero); at rest with
-  |u| above breakaway it breaks away, u_d = u - kinetic_a sgn(u).
-- Correction: only the rigid states (theta, omega, alpha) are corrected, from the angle and
-  the speed, by the steady-state Kalman gain of the rigid body (`kalman_update_gain`, a
-  white disturbance of `RIGID_INPUT_A` on the current, the simulator's sensor noise). The
-  strain states are the model's own response to the drive: their innovations measure the
-  model (a filter correcting them from the strains would follow a wrong model and hide it;
-  measured in the module's docs: the correcting filter's strain residuals under a 0 g twin
-  on a 380 g plant are a fraction of these).
 - Prediction: C x_pred of this tick, before its correction (`Twin.predicted`: angle, base
-  strain, second strain); innovation y - C x_pred.
-- Residual monitor: per signal the innovation RMS over a sliding window (`WINDOW_S`, running
-  sums of squares in a ring buffer, re-summed exactly once per window against drift).
-  A signal is over its threshold when its RMS exceeds factor x its level in normal
-  operation + a floor; a mismatch starts when a signal stays over for `HOLD_S` and clears
-  when every signal stayed below `CLEAR_FRACTION` of its threshold for `CLEAR_S`.
+  strain, second strain); innovation y - C x_pred (`Twin.innovation`, all four channels),
+  the prediction clipped to the A/D's range first (a saturated strain reads 10 V where the
+  model says 30: PIDP at 150 g, 380 g's gear impacts).
+- Correction: only the rigid states (theta, omega, alpha), from the angle only, by the
+  steady-state Kalman gain of the rigid body (`kalman_update_gain`; a white disturbance of
+  `RIGID_INPUT_A` on the current, the simulator's angle noise). The strain states are the
+  model's own response to the drive, so the predicted strains are what the model says the
+  beam does and their innovations measure the model. Why not the speed: the tachometer sits
+  on the motor (A5 of `hardware.plant`), which crosses the 3 deg gear gap on its own;
+  corrected from it the angle's normal residual is 0.033 rad rms (gear gap transients), from
+  the angle alone 0.0015 rad (0 g). Why not the strains (a full Kalman filter as the LQG's):
+  measured, its margins are mixed (0 g twin on 380 g / 75 g plants: 32x / 4x its
+  threshold vs 7x / 1.6x; 150 g or 380 g twins on 0 g: flagged later, by the angle, 0.87 /
+  0.95 s vs 0.47 / 0.56 s by the base strain), and its predicted strains follow the
+  measurement a tick ahead, which the live overlay would show as agreement.
+- Drive: u_d = u - kinetic_a sgn(omega) - viscous omega (A2 of `hardware.plant`: friction at
+  the drive input) with omega the corrected speed estimate (the tach reads the motor: in
+  the gear gap it drifts at a few 0.01 rad/s while the arm is stuck). At rest (|omega|
+  below REST_SPEED_SIGMAS speed-channel sigmas) with |u| <= breakaway_a the arm does not
+  move (stiction, A2): u_d = 0 and the predicted rigid state is held (angle kept, speed and
+  acceleration zero); at rest above breakaway it breaks away, u_d = u - kinetic_a sgn(u).
+- Residual monitor: per signal the innovation, low-passed (`LOWPASS_HZ`, 2nd-order
+  Butterworth), its RMS over a sliding window (`WINDOW_S`; running sums of squares in a
+  ring buffer, re-summed exactly once per window against drift). The low-pass because the
+  gear impacts (backlash, A4) ring the beam's modes, 8 Hz and up, far beyond anything the
+  linear model predicts: unfiltered, the normal strain levels are 1-2.4 V rms at 0 g (30x
+  the backlash-free ones) and a 380 g plant under the 0 g twin stays within 2x of them;
+  filtered, the normal levels are 0.18 / 0.08 V and the 380 g plant reaches 7-25x the
+  thresholds: a wrong payload shows in the strains' slow, quasi-static response to the
+  drive. A signal is over its threshold when its RMS exceeds THRESHOLD_FACTOR x its level
+  in normal operation + a floor (FLOOR_NOISE_MULTIPLE sensor sigmas); a mismatch starts
+  when a signal stays over for `HOLD_S` and clears when every signal stayed below
+  `CLEAR_FRACTION` of its threshold for `CLEAR_S`.
 - Stuck channel: the A/D of a stuck channel returns the code it last converted, so its
-  measured value repeats exactly; with the sensor noise above an LSB a live channel's code
-  repeats only by chance. A channel whose value stayed bit-identical for `frozen_ticks`
-  ticks (the run length a live channel reaches with probability < 1e-12 when the noise
-  holds it on one code as well as it can) is a mismatch too, moving or at rest. With noise
-  below an LSB (codes legitimately stable at rest) the check is off for that channel.
+  measured value repeats bit for bit; with the sensor noise above an LSB a live channel's
+  code repeats only by chance. A channel whose value stayed identical for `frozen_ticks`
+  ticks (the run a live channel reaches with probability < FROZEN_PROBABILITY when its mean
+  sits on a code's centre, its best case) is a mismatch too, moving or at rest (at rest its
+  innovation stays small: the stuck value is a noise sample). Values at the A/D's rails
+  repeat legitimately (saturation) and do not count. With noise below an LSB the check
+  cannot tell a stuck code from a quiet one and is off for that channel.
 
 "Level in normal operation" is measured, not assumed: `design_twin` runs the model itself
-(`hardware.plant.Plant`, the simulator's sensor noise, the model's friction, the default
-backlash) through a 30 deg and a 100 deg step under the lab's default PD and under the
-scheduled controller, with this twin beside it, and takes each signal's largest windowed RMS.
+(`hardware.plant.Plant`, the sensors' noise, the model's friction, the default backlash)
+through NORMAL_SEQUENCE (30 deg and 100 deg steps both ways) under the lab's default PD, the
+scheduled controller and the PIDP, this twin beside it, and takes each signal's largest
+windowed RMS (cached per model, friction, period and sensors).
 
-`Twin.step` allocates nothing: one compiled kernel (numba) over preallocated buffers.
+`Twin.step` allocates nothing: one compiled kernel (numba) over preallocated buffers, 2 us
+a tick (bench/bench_twin.py; the same step in numpy calls 14 us, p99 61 us).
 """
 
 from __future__ import annotations
@@ -52,6 +71,7 @@ from scipy import signal
 from backend.control.base import Controller, new_sample
 from backend.control.observer import kalman_update_gain
 from backend.control.registry import build_controller
+from backend.design.lqg import sensor_noise_std
 from hardware.linear import RIGID_STATES, linear_plant, zoh
 from hardware.params import SAMPLE_PERIOD_S, Friction, Mode, PayloadModel
 from hardware.plant import Plant, PlantOptions
@@ -80,12 +100,14 @@ LOWPASS_HZ = 2.0
 """Innovations pass a 2nd-order low-pass before their RMS: gear impacts ring the beam's
 modes (8 Hz and up) beyond anything the linear model predicts, while a wrong payload shows
 in the strains' slow, quasi-static response to the drive."""
-ESTIMATED_SPEED = True
-CORRECT_FROM_SPEED = False
+CORRECTIONS = ("rigid", "rigid+speed", "full")
+"""What the observer corrects (see the module docstring; "rigid" is the twin's, the others
+are kept for the measurements that chose it): the rigid states from the angle, from the
+angle and the speed, or every state from every channel (the LQG's filter)."""
 RIGID_INPUT_A = 1.0
 """RMS of the white disturbance on the current the rigid observer assumes [A]."""
 REST_SPEED_SIGMAS = 3.0
-"""|measured speed| below this many speed-noise sigmas counts as at rest."""
+"""|speed estimate| below this many sigmas of the speed channel counts as at rest."""
 FROZEN_PROBABILITY = 1e-12
 """A live channel's code repeats for frozen_ticks ticks with less than this probability."""
 SIMULATOR_SENSORS = PlantOptions()
@@ -97,10 +119,9 @@ def channel_noise_v(options: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
 
 
 def sensor_sigma(options: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
-    """Standard deviation of each measured channel in SI: the A/D input noise and the
-    quantisation (LSB / sqrt(12)), through the channel's calibration."""
-    volts = np.hypot(channel_noise_v(options), ADC_LSB_V / math.sqrt(12.0))
-    return volts / np.abs(options.calibration.gains)
+    """Standard deviation of each measured channel in SI (`backend.design.lqg`'s: the A/D
+    input noise and the quantisation), without the noise when the options switch it off."""
+    return sensor_noise_std(options if options.noise else replace(options, noise_std_v=(0.0,) * 4))
 
 
 def frozen_run_ticks(noise_v: float, max_ticks: int) -> int:
@@ -120,8 +141,9 @@ class TwinDesign:
     """Everything the worker needs to run a twin: built off the loop, picklable.
 
     Ad, Bd, C: the ZOH of G_L at dt (C rows angle, speed, base, second strain); M: the
-    update gain of the rigid states from (angle, speed) innovations, shape (n, 2), zero on
-    the strain rows. normal_rms, floor, thresholds: per TWIN_SIGNALS (SI: rad, V)."""
+    update gain, shape (n, 4), x = x_pred + M (y - C x_pred) (the twin's: the rigid rows'
+    angle column only, `twin_matrices`). normal_rms, floor, thresholds: per TWIN_SIGNALS
+    (SI: rad, V); threshold = factor x normal_rms + floor."""
 
     model_id: str
     dt: float
@@ -140,11 +162,10 @@ class TwinDesign:
     factor: float
     rails: np.ndarray
     """Per TWIN_SIGNALS (low, high) [SI]: values at or beyond them are the A/D at its rail
-    (a saturated channel repeats its code legitimately: not stuck)."""
+    (a saturated channel repeats its code legitimately: not stuck), and the prediction is
+    clipped to them before it is compared (the measurement cannot leave them)."""
     lowpass: tuple[float, float, float, float, float]
     """(b0, b1, b2, a1, a2): the low-pass of the innovations before their RMS."""
-    estimated_speed: bool
-    """Friction and rest from the observer's speed (True) or the measured one."""
     frozen_ticks: np.ndarray
     """Per TWIN_SIGNALS: run of identical values that counts as stuck (0: check off)."""
     thresholds: np.ndarray = field(init=False)
@@ -157,6 +178,7 @@ class TwinDesign:
         return self.window_ticks * self.dt
 
     def public(self) -> dict:
+        """{"model", "window_s", "normal_rms", "thresholds", "frozen_s"} (SI: rad, V, s)."""
         return {
             "model": self.model_id,
             "window_s": self.window_s,
@@ -188,9 +210,8 @@ N_STATE = 5
     P_B2,
     P_A1,
     P_A2,
-    P_EST_SPEED,
-) = range(14)
-N_PAR = 14
+) = range(13)
+N_PAR = 13
 
 
 @numba.njit(cache=True)
@@ -215,18 +236,19 @@ def _twin_step(
         acc = 0.0
         for i in range(n):
             acc += C[r, i] * xp[i]
-        e[r] = y[r] - acc
-        if r == 0:
-            pred[0] = acc
-        elif r >= 2:
-            pred[r - 1] = acc
+        if r == 1:
+            e[r] = y[r] - acc
+        else:  # the monitored signals, compared as the A/D would read the prediction
+            j = 0 if r == 0 else r - 1
+            pred[j] = acc
+            e[r] = y[r] - min(max(acc, rails[j, 0]), rails[j, 1])
     # correction of the rigid states
     for i in range(n):
         x[i] = xp[i]
-    for i in range(RIGID_STATES):
-        x[i] += M[i, 0] * e[0] + M[i, 1] * e[1]
+    for i in range(n):
+        x[i] += M[i, 0] * e[0] + M[i, 1] * e[1] + M[i, 2] * e[2] + M[i, 3] * e[3]
     # drive: applied current minus friction
-    speed = x[1] if par[P_EST_SPEED] != 0.0 else y[1]
+    speed = x[1]
     at_rest = abs(speed) < par[P_REST_SPEED]
     stuck = at_rest and abs(u) <= par[P_BREAKAWAY]
     if stuck:
@@ -337,7 +359,6 @@ class Twin:
                 d.clear_ticks,
                 d.clear_fraction,
                 *d.lowpass,
-                d.estimated_speed,
             ],
             dtype=float,
         )
@@ -389,11 +410,12 @@ class Twin:
     def step(self, measured: np.ndarray, applied_a: float) -> bool:
         """One tick: measured (angle, speed, base_strain, second_strain) of this tick, the
         current written this tick (DAQ-clamped). Fills predicted and residual_rms; True
-        when the mismatch state changed this tick."""
+        when the mismatch state changed this tick. `measured` must be a float64 array of
+        4 (the kernel is compiled for it; another dtype would compile in the loop)."""
         return bool(
             _twin_step(
                 measured,
-                applied_a,
+                float(applied_a),
                 self._Ad,
                 self._Bd,
                 self._C,
@@ -529,18 +551,26 @@ def check_model(model: object, friction: object) -> None:
 
 
 def twin_matrices(
-    model: PayloadModel, dt: float, sensors: PlantOptions = SIMULATOR_SENSORS
+    model: PayloadModel,
+    dt: float,
+    sensors: PlantOptions = SIMULATOR_SENSORS,
+    correction: str = CORRECTIONS[0],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(Ad, Bd, C, M): G_L's ZOH at dt and the rigid states' Kalman update gain from the
-    angle and speed innovations (zero rows for the strain states)."""
+    """(Ad, Bd, C, M): G_L's ZOH at dt and the update gain M (n x 4: x = x_pred + M (y -
+    C x_pred)) of `correction` (one of CORRECTIONS)."""
+    if correction not in CORRECTIONS:
+        raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {correction!r}")
     plant = linear_plant(model)
     Ad, Bd = zoh(plant.A, plant.B, dt)
     r = slice(0, RIGID_STATES)
     Ar, Br, Cr = Ad[r, r], Bd[r], plant.C[:2, r]
     RN = np.diag(np.square(sensor_sigma(sensors)[:2]))
-    M = np.zeros((plant.n_states, 2))
-    if CORRECT_FROM_SPEED:
-        M[r] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr, RN)
+    M = np.zeros((plant.n_states, 4))
+    if correction == "full":
+        RN = np.diag(np.square(sensor_sigma(sensors)))
+        M[:] = kalman_update_gain(Ad, Bd * RIGID_INPUT_A, plant.C, RN)
+    elif correction == "rigid+speed":
+        M[r, :2] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr, RN)
     else:
         M[r, :1] = kalman_update_gain(Ar, Br * RIGID_INPUT_A, Cr[:1], RN[:1, :1])
     return Ad, np.ascontiguousarray(Bd[:, 0]), np.ascontiguousarray(plant.C), M
@@ -617,7 +647,6 @@ def base_design(
         frozen_ticks=frozen,
         rails=adc_rails(sensors),
         lowpass=lowpass_coefficients(LOWPASS_HZ, dt),
-        estimated_speed=ESTIMATED_SPEED,
     )
 
 
@@ -651,8 +680,9 @@ NORMAL_SEQUENCE = ((30.0, 2.5), (130.0, 3.5), (30.0, 3.5), (-70.0, 3.5), (-40.0,
 """The standard sequence of `normal_levels`: (set point [deg], hold [s]) from rest at 0:
 30 deg steps and 100 deg steps in both directions (the gear impacts' strain, which sets the
 normal levels, depends on the direction and on the flank the motor starts on)."""
-NORMAL_CONTROLLERS = ("pd", "scheduled")
-"""The lab's default controller (PD, thesis gains) and the issue-12 scheduled controller."""
+NORMAL_CONTROLLERS = ("pd", "scheduled", "pidp")
+"""The lab's default controller (PD, thesis gains), the issue-12 scheduled controller and
+the thesis's PIDP (without it a PIDP 100 deg step at 380 g reached 1.24x the threshold)."""
 
 
 def run_beside(
@@ -686,7 +716,7 @@ def run_beside(
 @lru_cache(maxsize=8)
 def _controller(name: str, dt: float) -> Controller:
     """The controller `name` with its default gains, built once per period (reset before
-    each use): neither depends on the model (the scheduled one estimates the payload at the
+    each use): none depends on the model (the scheduled one estimates the payload at the
     start of every move; its prior only schedules the hold before the first)."""
     return build_controller(name, dt=dt)
 
