@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 import test_live_page
-from browser_harness import Server, open_as_operator, screenshot
+from browser_harness import Server, screenshot
 from playwright.sync_api import Page, expect
 from sqlmodel import Session
 
@@ -60,10 +61,9 @@ def no_page_errors(page_errors: list[str]) -> Iterator[None]:
 def database_of(server: Server, tmp_path_factory: pytest.TempPathFactory) -> str:
     """The URL of this module's server's SQLite database (conftest's `flexlab-data<N>`,
     the newest: the module's server was made last)."""
-    dirs = sorted(
-        tmp_path_factory.getbasetemp().glob("flexlab-data*"),
-        key=lambda d: int(d.name.removeprefix("flexlab-data") or 0),
-    )
+    made = [d for d in tmp_path_factory.getbasetemp().glob("flexlab-data*") if d.is_dir()]
+    numbered = [d for d in made if d.name.removeprefix("flexlab-data").isdigit()]
+    dirs = sorted(numbered, key=lambda d: int(d.name.removeprefix("flexlab-data")))
     database = dirs[-1] / "flexlab.db"
     assert database.exists(), database
     return f"sqlite:///{database}"
@@ -340,14 +340,12 @@ def test_a_completed_commissioning_shows_its_results_and_overlay_and_is_used(
     assert download.value.suggested_filename == f"commissioning-{completed['id']}.html"
     html = saved.read_text()
     assert html.lstrip().lower().startswith("<!doctype html") and "browser 150 g cup" in html
-    assert 'src="http' not in html and 'href="http' not in html
+    # Self-contained: no element of it loads from the network (Plotly is inlined).
+    assert re.search(r"<(script|link|img|iframe)\b[^>]*\b(src|href)=[\"']?https?:", html) is None
+    assert "plotly" in html.lower()
     screenshot(page, "commission-used")
 
-
-def test_a_reload_opens_the_commissioning_shown(
-    server: Server, operator: Page, completed: dict[str, Any]
-) -> None:
-    page = operator
-    open_as_operator(page, server, f"/commission.html?id={completed['id']}")
+    # A reload opens the commissioning shown (its id is in the address).
+    page.reload()
     expect(page.locator("#cm-title")).to_contain_text(f"commissioning {completed['id']} ")
     expect(page.locator("#cm-status")).to_have_text("completed")
