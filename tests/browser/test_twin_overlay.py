@@ -126,7 +126,7 @@ def test_a_plant_the_twin_does_not_model_raises_the_mismatch_notice(
 ) -> None:
     page = operator
     # A step on the plant the twin models: no notice.
-    start_run(page, "twin matched", amplitude="20", duration="1.5", home_first=True)
+    start_run(page, "twin matched", amplitude="20", duration="1", home_first=True)
     matched = finished_run(server, "twin matched")
     assert matched["status"] == "completed", matched
     expect(page.locator("#twin-notice")).to_be_hidden()
@@ -143,7 +143,7 @@ def test_a_plant_the_twin_does_not_model_raises_the_mismatch_notice(
     assert twin["model"] == "thesis:0"  # a plant switch keeps the twin
     expect(page.locator("#health-twin")).to_contain_text("thesis:0")
 
-    start_run(page, "twin mismatched", amplitude="30", duration="3", home_first=True)
+    start_run(page, "twin mismatched", amplitude="30", duration="2", home_first=True)
     notice = page.locator("#twin-notice")
     expect(notice).to_be_visible(timeout=RUN_TIMEOUT_S * 1000)
     expect(notice).to_contain_text("Twin mismatch")
