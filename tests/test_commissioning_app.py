@@ -11,33 +11,23 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlmodel import Session
 from test_api import AUTH, TOKEN, wait_for
 
-from backend.app.main import create_app
+from backend.app.main import create_app, prepare_database
+from backend.app.routes.commissioning import RESULT_KEYS
 from backend.app.settings import Settings
+from backend.storage.commissionings import Commissioning, create_commissioning
 from hardware.params import PAYLOADS
 
-PAYLOAD_G = 0
-"""The simulator's payload (not 150 g: the worker's homing hunts +-0.7 deg around 0 with a
-payload and times out, see the report)."""
+PAYLOAD_G = 150
 FAST = {
     "friction": {"rate_a_per_s": 0.3},  # the procedure's ramps 3x as fast: 10 s
-    "rigid": {"periods": 2},  # Algorithm I: two 10 s periods, one analysed (5 s: degenerate)
-    "multisine": {"periods": 3, "settle_periods": 1},  # 8 s
+    "rigid": {"periods": 1, "settle_periods": 0},  # Algorithm I: one 10 s period
 }
 """Shorter plans than the procedure's (its accuracy targets are cm-proc's offline tests):
-about 50 s of rig time for a whole commissioning instead of about 80."""
-RESULT_KEYS = {
-    "friction",
-    "rigid",
-    "strain",
-    "model_id",
-    "controller",
-    "predicted",
-    "measured",
-    "agreement",
-}
-START = {"payload_label": "bare arm", "verify_step_deg": 60.0}
+about 45 s of rig time for a whole commissioning instead of about 80."""
+START = {"payload_label": "150 g cup", "verify_step_deg": 60.0}
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +86,7 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
     fractions = [f for _, f in seen]
     assert fractions == sorted(fractions) and any(0.0 < f < 1.0 for f in fractions)
     results = body["results"]
-    assert set(results) >= RESULT_KEYS
+    assert set(results) >= set(RESULT_KEYS)
     assert all(results[key] is not None for key in RESULT_KEYS)
     model_id = f"commissioned:{commissioning_id}"
     assert results["model_id"] == model_id
@@ -202,13 +192,13 @@ def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
 
 
 def test_a_step_the_quality_gate_rejects_fails_the_commissioning_with_its_reason(client):
-    identifications = client.app.state.identifications
-    identifications.min_fit_percent = 99.99  # FLEXLAB_IDENTIFICATION_MIN_FIT_PERCENT
+    service = client.app.state.commissionings
+    service.overrides = {**FAST, "multisine": {"min_fit_percent": 99.99}}  # no fit is that good
     try:
         commissioning_id = start(client)
         body, _ = finished(client, commissioning_id)
     finally:
-        identifications.min_fit_percent = Settings().identification_min_fit_percent
+        service.overrides = FAST
     assert body["status"] == "failed"
     assert "rejected by the quality gate" in body["reason"], body["reason"]
     assert body["model"] is None and body["results"]["model_id"] is None
@@ -284,3 +274,18 @@ def test_the_list_is_newest_first_and_pages(client):
     assert client.get("/api/commissioning/999999").status_code == 404
     assert client.post("/api/commissioning/999999/cancel", headers=AUTH).status_code == 404
     assert client.get("/api/commissioning/999999/report").status_code == 404
+
+
+def test_a_commissioning_a_crash_left_running_is_failed_at_the_next_start(tmp_path):
+    url = f"sqlite:///{tmp_path / 'crashed.db'}"
+    engine = prepare_database(url)
+    with Session(engine) as session:
+        row = create_commissioning(session, Commissioning(payload_label="cup", verify_step_deg=100))
+        left_running = row.id
+    engine.dispose()
+    engine = prepare_database(url)  # what the lifespan does at start-up
+    with Session(engine) as session:
+        row = session.get(Commissioning, left_running)
+        assert row.status == "failed" and row.reason == "interrupted: flexlab restarted"
+        assert row.ended_at is not None and row.model is None
+    engine.dispose()
