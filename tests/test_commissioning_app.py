@@ -172,6 +172,17 @@ def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
         "the friction experiment",
     )
     identification_id = client.get("/api/status").json()["experiment"]["identification_id"]
+    # The rig is the commissioning's between and during its steps: another client's run,
+    # homing, experiment or plant switch is refused naming it.
+    held = f"commissioning {commissioning_id} is running"
+    for method, path, body in (
+        ("post", "/api/runs", {"controller": {"type": "pd"}, "duration_s": 1.0}),
+        ("post", "/api/home", None),
+        ("post", "/api/identifications", {"kind": "friction", "peak_a": 0.5, "rate_a_per_s": 0.1}),
+        ("put", "/api/plant", {"model": "thesis:380"}),
+    ):
+        refused = getattr(client, method)(path, json=body, headers=AUTH)
+        assert refused.status_code == 409 and held in refused.json()["detail"], (path, refused.text)
     response = client.post(f"/api/commissioning/{commissioning_id}/cancel", headers=AUTH)
     assert response.status_code == 200, response.text
     body = response.json()
@@ -194,6 +205,7 @@ def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
     assert use.status_code == 409
     report = client.get(f"/api/commissioning/{commissioning_id}/report")
     assert report.status_code == 200 and "cancelled" in report.text
+    assert client.post("/api/home", headers=AUTH).status_code == 200  # the rig is free again
 
 
 def test_a_step_the_quality_gate_rejects_fails_the_commissioning_with_its_reason(client):

@@ -70,6 +70,8 @@ class Lab:
         """The simulated plant's model id (PUT /api/plant); None on the real rig."""
         self._command_lock = threading.Lock()
         self._run_lock = threading.Lock()
+        self._reserved: tuple[str, str] | None = None
+        """(who, thread name): a procedure holding the rig between its steps (`reserve`)."""
 
     def start(self) -> None:
         self.persister.start()
@@ -226,8 +228,24 @@ class Lab:
             raise Conflict(verdict.detail, {"analysis": verdict.analysis})
         return verdict
 
+    def reserve(self, who: str, thread_name: str) -> None:
+        """Hold the rig for a procedure of several steps (a commissioning): until `release`,
+        runs, homing, experiments and plant switches are refused to every thread but
+        `thread_name`'s, so no other client's run lands between its steps."""
+        self._reserved = (who, thread_name)
+
+    def release(self) -> None:
+        self._reserved = None
+
+    def _check_reserved(self) -> None:
+        reserved = self._reserved
+        if reserved is not None and threading.current_thread().name != reserved[1]:
+            raise Conflict(f"{reserved[0]} is running: cancel it or wait for it to end")
+
     def _check_free(self) -> None:
-        """Conflict unless the worker is alive, the E-stop clear and no run active."""
+        """Conflict unless the worker is alive, the E-stop clear, no run active and the rig
+        not reserved by another thread's procedure."""
+        self._check_reserved()
         state = self.worker.status()
         self._check_alive(state)
         if state["estop"]:
@@ -354,6 +372,7 @@ class Lab:
         if not self.simulated:
             raise Conflict("the plant is the real rig: only a simulator's plant can be switched")
         with self._run_lock, self._command_lock:
+            self._check_reserved()
             state = self.worker.status()
             self._check_alive(state)
             if state["active_run"] is not None or self.persister.active() is not None:

@@ -91,6 +91,7 @@ class Commissionings:
                 daemon=True,
             )
             self._active[commissioning_id] = (rig, thread)
+            self.lab.reserve(f"commissioning {commissioning_id}", thread.name)
             thread.start()
         return commissioning_id
 
@@ -175,6 +176,7 @@ class Commissionings:
                 eta_s=None,
             )
         finally:
+            self.lab.release()
             with self._lock:
                 self._active.pop(commissioning_id, None)
 
