@@ -269,7 +269,10 @@ def test_the_runs_page_filters_deletes_downloads_and_the_comparison_shows_two_ru
     expect(page.locator("tr[data-run-id]")).to_have_count(2)
     csv_link = page.locator(f"tr[data-run-id='{ids[0]}'] a", has_text="csv")
     csv = page.request.get(server.url + csv_link.get_attribute("href")).text()
-    assert csv.splitlines()[0] == "t,reference,angle,speed,base_strain,second_strain,effort"
+    # The seven columns in their order; a run beside the digital twin appends its predictions.
+    header = csv.splitlines()[0].split(",")
+    assert header[:7] == "t,reference,angle,speed,base_strain,second_strain,effort".split(",")
+    assert header[7:] == ["predicted_angle", "predicted_base_strain", "predicted_second_strain"]
     for run_id in ids:
         page.check(f"input[aria-label='select run {run_id}']")
     page.click("#compare-selected")
