@@ -158,6 +158,13 @@ def test_the_heartbeat_renews_the_page_lease_well_inside_its_ttl(
             "window.fetchLog.filter((e) => e[0] === 'end' && e[1] === 'POST /api/lease')"
         )
         state = lease(server)
+        # Give the lease back as leaving the page does (pagehide), and see it answered: on
+        # this page's fake clock a close did not always get the release out, and the next
+        # test found the lease held for its TTL.
+        page.evaluate("window.dispatchEvent(new Event('pagehide'))")
+        page.wait_for_function(
+            "window.fetchLog.some((e) => e[0] === 'end' && e[1] === 'DELETE /api/lease')"
+        )
     finally:
         page.close()
     assert [entry[2] for entry in renewals] == [None, held, held, held]  # every 5 s: TTL / 3
@@ -172,7 +179,8 @@ def test_closing_a_page_releases_its_lease_at_once(
     server: Server, browser: Browser, page_errors: list[str]
 ) -> None:
     page = operator_tab(browser, server, page_errors)
-    assert attempt(page, 'control("PUT", "/api/controller", { type: "pd" })')[0] == "ok"
+    answer = attempt(page, 'control("PUT", "/api/controller", { type: "pd" })')
+    assert answer[0] == "ok", answer
     assert lease(server)["held"]
     closed = time.monotonic()
     page.close()
