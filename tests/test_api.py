@@ -119,7 +119,11 @@ def test_run_lifecycle_signals_in_three_formats_and_delete(client):
     signals = client.get(f"/api/runs/{run_id}/signals").json()
     assert list(signals)[: len(CHANNELS)] == CHANNELS  # then the twin's predicted channels
     assert {len(v) for v in signals.values()} == {101}
-    assert signals["t"][0] == 0.0 and signals["t"][1] == pytest.approx(0.003)
+    # t from the first sample, on the 3 ms grid (a loaded machine may skip a deadline: the
+    # loop never catches up, so a step of 6 ms is a skipped slot, counted as an overrun).
+    steps = np.diff(signals["t"]) / 0.003
+    assert signals["t"][0] == 0.0 and (steps >= 0.999).all()
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-4)
     assert signals["reference"][0] == pytest.approx(np.radians(20.0), rel=1e-6)
 
     csv = client.get(f"/api/runs/{run_id}/signals?format=csv")

@@ -65,11 +65,11 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
             process.wait()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
-    """One Chromium for the session (its start and Playwright's, ~1-3 s, once, not per
-    module): each test's tabs are in browser contexts of their own (new_context: no
-    cookies, storage or cache shared), which the modules' fixtures close."""
+    """One Chromium per module. Not per session: Playwright's sync API keeps an asyncio
+    loop running in the main thread while it is open, and the later tests that call
+    asyncio.run() (tests/test_ws.py) then fail."""
     with sync_playwright() as playwright:
         # launch() gives each run a fresh, empty user-data-dir of its own.
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)

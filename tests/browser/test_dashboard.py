@@ -271,7 +271,15 @@ def test_the_runs_page_filters_deletes_downloads_and_the_comparison_shows_two_ru
     csv = page.request.get(server.url + csv_link.get_attribute("href")).text()
     # The seven columns in their order; a run beside the digital twin appends its predictions.
     header = csv.splitlines()[0].split(",")
-    assert header[:7] == "t,reference,angle,speed,base_strain,second_strain,effort".split(",")
+    assert header[:7] == [
+        "t",
+        "reference",
+        "angle",
+        "speed",
+        "base_strain",
+        "second_strain",
+        "effort",
+    ]
     assert header[7:] == ["predicted_angle", "predicted_base_strain", "predicted_second_strain"]
     for run_id in ids:
         page.check(f"input[aria-label='select run {run_id}']")

@@ -14,7 +14,6 @@ import pytest
 from browser_harness import OUTPUT, Server
 from conftest import open_page
 from playwright.sync_api import Browser, Page, expect
-from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 FETCH_LOG = """
 window.fetchLog = [];
@@ -125,6 +124,14 @@ def test_enter_then_start_50_ms_later_go_out_in_order_under_one_lease(
     assert len(leases) == 1 and None not in leases  # both under the one lease
 
 
+def wait_answered(page: Page, condition: str, timeout_s: float = 30.0) -> None:
+    """Poll `condition` from here (on the real clock: the page's own timers, and with them
+    wait_for_function's polling, may be the fake clock's) until it holds or the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while not page.evaluate(condition) and time.monotonic() < deadline:
+        page.wait_for_timeout(20)  # Playwright's timer (the driver's real clock), a poll
+
+
 def test_the_heartbeat_renews_the_page_lease_well_inside_its_ttl(
     server: Server, browser: Browser, page_errors: list[str]
 ) -> None:
@@ -133,23 +140,21 @@ def test_the_heartbeat_renews_the_page_lease_well_inside_its_ttl(
         assert attempt(page, 'control("PUT", "/api/controller", { type: "pd" })')[0] == "ok"
         held = page.evaluate("window.fetchLog.find((e) => e[1] === 'PUT /api/controller')[2]")
         page.clock.run_for(16_000)  # the page's timers only: > one 15 s TTL
-        # The renewals' responses arrive in real time, and what the page does on each (its
-        # fetch log's 100 ms delay, the status poll's timers) runs on the fake clock, which
-        # stands still after run_for: let it move 100 ms at a time while waiting, up to
-        # 19.9 s (the next renewal is due at 20 s). Seen once in a full suite: the wait
-        # timed out with the clock stopped.
-        ended = (
-            "window.fetchLog.filter((e) => e[0] === 'end' && e[1] === 'POST /api/lease')"
-            ".length >= 4"
-        )
-        for _ in range(39):
-            if page.evaluate(ended):
-                break
-            page.clock.run_for(100)
-            try:
-                page.wait_for_function(ended, timeout=250)
-            except PlaywrightTimeout:
-                continue
+        # The renewals go out on the fake clock (every 5 s, each after the fetch log's 100 ms
+        # delay) but are answered in real time: wait for an answer in real time while a
+        # renewal is in flight, and move the fake clock on (100 ms at a time, at most to
+        # 19.9 s: the next renewal is due at 20 s) only while none is. (Moving it on a fixed
+        # real-time schedule timed out on a loaded machine, the answers not yet in.)
+        count = "window.fetchLog.filter((e) => e[0] === '{}' && e[1] === 'POST /api/lease').length"
+        started, answered = count.format("start"), count.format("end")
+        ended = f"{answered} >= 4"
+        advanced_ms = 0
+        while not page.evaluate(ended) and advanced_ms < 3_900:
+            if page.evaluate(f"{started} > {answered}"):
+                wait_answered(page, f"{answered} >= {started}")
+            else:
+                page.clock.run_for(100)
+                advanced_ms += 100
         assert page.evaluate(ended), page.evaluate("window.fetchLog")
         renewals = page.evaluate(
             "window.fetchLog.filter((e) => e[0] === 'start' && e[1] === 'POST /api/lease')"
@@ -162,9 +167,9 @@ def test_the_heartbeat_renews_the_page_lease_well_inside_its_ttl(
         # this page's fake clock a close did not always get the release out, and the next
         # test found the lease held for its TTL.
         page.evaluate("window.dispatchEvent(new Event('pagehide'))")
-        page.wait_for_function(
-            "window.fetchLog.some((e) => e[0] === 'end' && e[1] === 'DELETE /api/lease')"
-        )
+        released = "window.fetchLog.some((e) => e[0] === 'end' && e[1] === 'DELETE /api/lease')"
+        wait_answered(page, released)
+        assert page.evaluate(released)
     finally:
         page.close()
     assert [entry[2] for entry in renewals] == [None, held, held, held]  # every 5 s: TTL / 3
