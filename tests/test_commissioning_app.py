@@ -95,6 +95,7 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
     assert all(results[key] is not None for key in RESULT_KEYS)
     model_id = f"commissioned:{commissioning_id}"
     assert results["model_id"] == model_id
+    assert client.get("/api/twin").json()["model"] == model_id  # the twin follows it
     # The procedure found the payload it was not told: G_R's b1 near Table 2-1's.
     assert results["rigid"]["b1"] == pytest.approx(PAYLOADS[PAYLOAD_G].rigid.b1, rel=0.15)
     assert {"base_modes", "second_modes"} <= set(results["strain"])

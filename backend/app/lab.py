@@ -167,6 +167,10 @@ class Lab:
             model = resolve(session, model_id)
         return self._install_twin(model)
 
+    def set_twin_model(self, model: PlantModel) -> dict[str, Any]:
+        """The twin of `model` itself (a commissioning's, before it is offered by id)."""
+        return self._install_twin(model)
+
     def set_default_twin(self) -> dict[str, Any] | None:
         """The start-up twin: `default_twin_model` of the lab's payload (a model the twin
         cannot be designed for is logged, and the lab runs without one)."""

@@ -19,7 +19,7 @@ from backend.app.commissioning.procedure import CommissioningRequest, run_commis
 from backend.app.errors import Conflict, GatewayTimeout, InvalidInput, NotFound, Unavailable
 from backend.app.identify import Identifications
 from backend.app.lab import Lab
-from backend.app.plant_models import COMMISSIONED_PREFIX, model_from_public
+from backend.app.plant_models import COMMISSIONED_PREFIX, PlantModel, model_from_public
 from backend.app.tasks import number
 from backend.storage.commissionings import (
     Commissioning,
@@ -188,7 +188,9 @@ class Commissionings:
         model = None
         if status == CommissioningStatus.completed:
             model = snapshot(commissioning_id, request.payload_label, result["model"], results)
-            model_from_public(model)  # resolvable as stored (KeyError/TypeError: failed)
+            # Resolvable as stored (KeyError/TypeError: failed); the twin moves to it before
+            # the commissioning says completed.
+            self._follow_twin(model_from_public(model))
             results["model_id"] = model["id"]
         reason = result.get("reason")
         if status == CommissioningStatus.cancelled and not reason:
@@ -207,16 +209,14 @@ class Commissionings:
             reason=reason,
             rig_time_s=float(result.get("rig_time_s") or steps_rig_time(results)),
         )
-        if model is not None:
-            self._follow_twin(model["id"])
 
-    def _follow_twin(self, model_id: str) -> None:
+    def _follow_twin(self, model: PlantModel) -> None:
         """The digital twin moves to the new commissioned model (its default: the rig as it
         stands now); an operator's choice can be made again with PUT /api/twin."""
         try:
-            self.lab.set_twin(model_id)
+            self.lab.set_twin_model(model)
         except (InvalidInput, Unavailable, Conflict, GatewayTimeout) as exc:
-            log.warning("the twin stays on its model, not %s: %s", model_id, exc)
+            log.warning("the twin stays on its model, not %s: %s", model.id, exc)
 
     def _update(self, commissioning_id: int, **values: Any) -> None:
         with Session(self.engine) as session:
