@@ -1,8 +1,10 @@
 """Issue 13 on the real app (worker process on the simulator with a payload the procedure
 is not told, SQLite, the process pool): a commissioning over REST end to end -
 completed with every result, its model offered as commissioned:<id>, its controller used,
-its report self-contained; the cancel (zero current, nothing stored); a step the quality
-gate rejects; the 409s; bad input; the list.
+its report self-contained, its verification untouched by gain changes refused meanwhile;
+the rig it holds (every mutating route of the OpenAPI refused but the exempt ones); the
+cancel (zero current, nothing stored); a step the quality gate rejects; the 409s; bad
+input; the list.
 
 The plans are the procedure's, shorter (`FAST`, the service's `overrides`)."""
 
@@ -10,10 +12,12 @@ import re
 import time
 
 import pytest
+from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from sqlmodel import Session
 from test_api import AUTH, TOKEN, wait_for
 
+from backend.app.deps import RESERVATION_EXEMPT
 from backend.app.main import create_app, prepare_database
 from backend.app.routes.commissioning import RESULT_KEYS
 from backend.app.settings import Settings
@@ -28,6 +32,42 @@ FAST = {
 """Shorter plans than the procedure's (its accuracy targets are cm-proc's offline tests):
 about 45 s of rig time for a whole commissioning instead of about 80."""
 START = {"payload_label": "150 g cup", "verify_step_deg": 60.0}
+READING = {"GET", "HEAD", "OPTIONS"}
+HELD = {
+    ("PUT", "/api/controller"),
+    ("PATCH", "/api/controller/gains"),
+    ("POST", "/api/runs"),
+    ("POST", "/api/runs/{run_id}/stop"),
+    ("DELETE", "/api/runs/{run_id}"),
+    ("POST", "/api/estop/reset"),
+    ("POST", "/api/home"),
+    ("POST", "/api/identifications"),
+    ("POST", "/api/identifications/{identification_id}/cancel"),
+    ("POST", "/api/identifications/{identification_id}/accept"),
+    ("PUT", "/api/plant"),
+    ("PUT", "/api/twin"),
+    ("POST", "/api/commissioning"),
+    ("POST", "/api/commissioning/{commissioning_id}/use"),
+}
+"""The routes a commissioning holding the rig refuses: each could change what the rig does
+or what the commissioning works on (its runs, its identifications, the analysis model)."""
+EXEMPT = {
+    ("POST", "/api/estop"),
+    ("POST", "/api/commissioning/{commissioning_id}/cancel"),
+    ("POST", "/api/lease"),
+    ("DELETE", "/api/lease"),
+    ("POST", "/api/controller/preflight"),
+    ("POST", "/api/design/pd-surface"),
+    ("POST", "/api/design/lqr"),
+    ("POST", "/api/analysis/margins"),
+    ("POST", "/api/benchmark"),
+    ("POST", "/api/presets"),
+    ("DELETE", "/api/presets"),
+    ("DELETE", "/api/presets/{preset_id}"),
+    ("POST", "/api/runs/import"),
+}
+"""The mutating routes it lets through: the E-stop, its own cancel, the lease, computations
+on models, stored gain sets, imports."""
 
 
 @pytest.fixture(scope="module")
@@ -78,10 +118,63 @@ def model_ids(client):
     return {m["id"] for m in client.get("/api/models").json()}
 
 
+def routes(client, reading=False):
+    """(method, path) of every route of the app's OpenAPI: the mutating ones, or the reading."""
+    paths = client.app.openapi()["paths"]
+    found = {(m.upper(), path) for path, methods in paths.items() for m in methods}
+    return {(m, path) for m, path in found if (m in READING) == reading}
+
+
+def assert_the_rig_is_held(client, commissioning_id):
+    """While the commissioning holds the rig, every mutating route of the OpenAPI answers a
+    body no route takes (so an exempt one refuses it as bad input, changing nothing): the
+    HELD ones 409 naming the commissioning before they look at it, the EXEMPT ones not; each
+    401 without the token first; no reading route refuses."""
+    held = f"commissioning {commissioning_id} is running"
+    for method, path in sorted(routes(client)):
+        url = re.sub(r"\{\w+\}", "0", path)
+        response = client.request(method, url, json=[], headers=AUTH)
+        refused = response.status_code == 409 and held in response.json()["detail"]
+        assert refused == ((method, path) in HELD), (method, path, response.text)
+        assert refused or response.status_code in (204, 400, 422), (method, path, response.text)
+        assert client.request(method, url, json=[]).status_code == 401, (method, path)
+    for method, path in routes(client, reading=True):
+        response = client.request(method, re.sub(r"\{\w+\}", "0", path))
+        assert response.status_code != 409, (method, path, response.text)
+
+
+def test_every_mutating_route_is_classified_held_or_exempt(client):
+    """A new mutating route fails here until it is classified (HELD, or EXEMPT and in the
+    app's RESERVATION_EXEMPT); no route outside the OpenAPI mutates."""
+    assert routes(client) == HELD | EXEMPT
+    assert RESERVATION_EXEMPT == EXEMPT
+    hidden = [r for r in client.app.routes if isinstance(r, APIRoute) and not r.include_in_schema]
+    assert hidden and all(r.methods <= READING for r in hidden)
+
+
 def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_used(client):
     began = time.monotonic()
     commissioning_id = start(client)
+    # Gain and controller changes during its verification run are refused, naming it.
+    early = []
+
+    def verifying():
+        body = commissioning(client, commissioning_id)
+        assert body["status"] == "running", body["reason"]
+        early.append((body["step"], body["progress"]["fraction"]))
+        active = client.get("/api/status").json()["active_run"]
+        return active if active and "verification" in active["label"] else None
+
+    verification = wait_for(verifying, 300.0, "the verification run")
+    for method, path, change in (
+        ("patch", "/api/controller/gains", {"kp": 1.0}),
+        ("put", "/api/controller", {"type": "pd", "kp": 1.0, "kd": 0.5}),
+    ):
+        refused = getattr(client, method)(path, json=change, headers=AUTH)
+        assert refused.status_code == 409, refused.text
+        assert f"commissioning {commissioning_id} is running" in refused.json()["detail"]
     body, seen = finished(client, commissioning_id)
+    seen = early + seen
     wall_s = time.monotonic() - began
     assert body["status"] == "completed", body["reason"]
     assert body["reason"] is None and body["ended_at"] is not None
@@ -117,7 +210,9 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
         assert identification["status"] == "completed"
         assert identification["payload_label"] == START["payload_label"]
     run = client.get(f"/api/runs/{steps['verification']['run_id']}").json()
+    assert run["id"] == verification["id"]
     assert run["home_first"] and run["status"] == "completed"
+    assert run["gain_changes"] == []
     assert run["controller_type"] == results["controller"]["type"]
     print(
         f"commissioning over REST ({PAYLOAD_G} g, FAST plans): wall {wall_s:.1f} s,"
@@ -184,6 +279,7 @@ def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
     ):
         refused = getattr(client, method)(path, json=body, headers=AUTH)
         assert refused.status_code == 409 and held in refused.json()["detail"], (path, refused.text)
+    assert_the_rig_is_held(client, commissioning_id)
     response = client.post(f"/api/commissioning/{commissioning_id}/cancel", headers=AUTH)
     assert response.status_code == 200, response.text
     body = response.json()

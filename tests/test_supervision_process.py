@@ -1,7 +1,7 @@
 """The app recovers from its own faults, on real processes: a SIGKILLed hardware worker is
-replaced by a new one (E-stop latched, the live stream resumes, a run works after a
-reset), and a server stopped by SIGTERM during a run stores it `aborted` / `server shut
-down`."""
+replaced by a new one (E-stop latched, the live controller as it was, not the killed run's
+own, the live stream resumes, a run works after a reset), and a server stopped by SIGTERM
+during a run stores it `aborted` / `server shut down`."""
 
 import json
 import os
@@ -53,6 +53,9 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
         # Unbounded: frames the test does not read would stop the client reading, so the
         # server's close frame would only arrive after close_timeout (10 s).
         with connect(base_url.replace("http", "ws") + "/ws/live", max_queue=None) as websocket:
+            live = {"type": "pd", "kp": 2.7, "kd": 1.3}  # the long run has its own PD 2.9/1.4
+            assert client.put("/api/controller", json=live, headers=AUTH).status_code == 200
+            changed = client.patch("/api/controller/gains", json={"kd": 1.25}, headers=AUTH)
             run_id, _ = start_long_run(client)
             wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
             before = next_samples_frame(websocket)
@@ -76,6 +79,10 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
                 every_s=0.005,
             )
             restarted_ms = (time.monotonic() - killed) * 1e3
+            restored = wait_for(
+                lambda: (r := client.get("/api/controller")).status_code == 200 and r.json(),
+                what="the live controller selected again",
+            )
             refused = client.post("/api/runs", json=SHORT_RUN, headers=AUTH)
             resumed = wait_for(
                 lambda: (
@@ -96,6 +103,7 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
             )
             pid = app.state.lab.worker.pid
     assert run["status"] == "aborted" and "worker died" in run["reason"]
+    assert changed.status_code == 200 and restored == changed.json()  # the live PD, not the run's
     assert status["estop"] and status["estop_reason"].startswith("worker restarted after")
     assert "SIGKILL" in status["estop_reason"] and pid != killed_pid
     assert status["worker_death"]["outputs_zeroed_by_backend"] is True

@@ -1,12 +1,14 @@
 """The supervisor restarts a dead hardware worker (SIGKILL), on real processes on the
 simulator and the emulated DAS-1600: outputs zeroed by the backend as before, then a new
 worker on the same ring within 5 s with the E-stop latched (`worker restarted after ...`),
-the live controller selected again; more than 3 deaths in 60 s and it stops restarting.
+the live controller selected again as it was (not a run's own, its gain changes kept);
+more than 3 deaths in 60 s and it stops restarting.
 
 The time from the SIGKILL to the new worker's first sample is written to
 test-output/fault-figures-process.json (the fault tests' figures)."""
 
 import os
+import random
 import signal
 import time
 
@@ -15,9 +17,17 @@ from test_faults_process import FIGURES, figures, held_outputs, wait_for  # noqa
 from test_worker_core import Loop
 
 from backend.simulation.reference import Reference
-from backend.worker import Enable, HardwareWorker, ResetEStop, SelectController, WorkerConfig
+from backend.worker import (
+    Enable,
+    HardwareWorker,
+    ResetEStop,
+    SelectController,
+    StartRun,
+    UpdateGains,
+    WorkerConfig,
+)
 from backend.worker.ring import FIELD, FLAG_ESTOP
-from backend.worker.supervisor import RestartPolicy
+from backend.worker.supervisor import RESTART_TIMEOUT_S, RestartPolicy
 
 
 def test_the_policy_allows_three_deaths_in_a_window_and_refuses_the_fourth():
@@ -106,6 +116,85 @@ def test_a_killed_worker_is_restarted_latched_and_a_run_works_after_a_reset(back
         "restart_ms": round(restart_ms, 1)
     }
     assert restart_ms < 5000.0  # the issue's bar
+
+
+def live(worker, name, gains):
+    """The worker's status once its controller is `name` with exactly `gains`."""
+    return wait_for(
+        lambda: (s := worker.status())["controller"] == name and s["gains"] == gains and s,
+        what=f"{name} {gains}",
+    )
+
+
+@pytest.mark.parametrize(("backend", "seed"), [("sim", 1), ("das1600-emulated", 2)])
+def test_a_restart_restores_the_live_controller_as_it_was_not_a_runs_own(backend, seed):
+    """The live LQR with its K given outright, its gains changed (a retune, a structural
+    change: rebuilt), then a run with its own PD whose gains change during it: killed in
+    the run, the new worker runs the live LQR with every change and that K."""
+    rng = random.Random(seed)
+    worker, _ = worker_for(backend)
+    worker.start()
+    try:
+        worker.command(SelectController("lqr", {}))
+        designed = live(worker, "lqr", {})["K"]
+        lqr = {"K": [k * rng.uniform(0.9, 1.1) for k in designed], "observer": "difference"}
+        worker.command(SelectController("lqr", lqr))
+        lqr = {**lqr, "ki": rng.uniform(0.05, 0.3)}
+        worker.command(UpdateGains({"ki": lqr["ki"]}))  # a retune
+        lqr = {**lqr, "observer": "model", "e_window_rad": rng.uniform(0.02, 0.1)}
+        worker.command(UpdateGains({"observer": "model", "e_window_rad": lqr["e_window_rad"]}))
+        before = live(worker, "lqr", lqr)
+        own = SelectController("pd", {"kp": rng.uniform(2.0, 3.5), "kd": rng.uniform(1.0, 1.8)})
+        run_id = worker.start_run(Reference("step", rng.choice([-20.0, 20.0])), controller=own)
+        live(worker, "pd", own.gains)
+        wait_for(lambda: worker.status()["active_run"] == run_id, what="the run")
+        changed = {**own.gains, "kd": own.gains["kd"] + 0.1}
+        worker.command(UpdateGains({"kd": changed["kd"]}))  # the run's, not the live one's
+        live(worker, "pd", changed)
+        os.kill(worker.pid, signal.SIGKILL)
+        wait_for(
+            lambda: (s := worker.status())["worker_restarts"] == 1 and s["alive"],
+            timeout_s=RESTART_TIMEOUT_S,
+            what="a new worker",
+        )
+        after = live(worker, "lqr", lqr)
+    finally:
+        worker.stop()
+    assert worker.run(run_id).status == "aborted"
+    assert before["K"] == pytest.approx(lqr["K"]) and before["K"] != designed
+    assert after["K"] == pytest.approx(before["K"])
+
+
+def test_the_controller_events_say_which_controller_is_the_live_one():
+    """The supervisor takes every "controller" event but a run's own (`run_own`) as the
+    controller a restart selects again: a live selection and its gain changes, also during
+    a run that drives it, and the one a run's end restores; not a run's own or its changes."""
+    loop = Loop("sim", run_hold_s=0.03)
+    own = SelectController("pd", {"kp": 2.9, "kd": 1.4})
+    try:
+        loop.send(SelectController("pd", {"kp": 2.7, "kd": 1.3}), UpdateGains({"kd": 1.2}))
+        loop.run(2)
+        loop.send(StartRun(1, Reference("step", 10.0), duration_s=0.03, controller=own))
+        loop.run(2)
+        loop.send(UpdateGains({"kp": 3.0}))
+        loop.run(30)  # the run, its hold
+        restored = loop.events[-1]
+        loop.preparer.sync(restored["name"], restored["gains"])  # as the supervisor does
+        loop.send(StartRun(2, Reference("step", 10.0), duration_s=0.03))
+        loop.run(2)
+        loop.send(UpdateGains({"kp": 2.6}))
+        loop.run(2)
+    finally:
+        loop.close()
+    changes = [(e["gains"], e["run_own"]) for e in loop.events if e["event"] == "controller"]
+    assert changes == [
+        ({"kp": 2.7, "kd": 1.3}, False),
+        ({"kp": 2.7, "kd": 1.2}, False),
+        ({"kp": 2.9, "kd": 1.4}, True),
+        ({"kp": 3.0, "kd": 1.4}, True),
+        ({"kp": 2.7, "kd": 1.2}, False),  # restored at the run's end
+        ({"kp": 2.6, "kd": 1.2}, False),  # a change of the live one during a run on it
+    ]
 
 
 @pytest.mark.parametrize("backend", ["sim", "das1600-emulated"])

@@ -6,10 +6,12 @@ from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import Depends, Header, HTTPException, Path, Request, status
+from fastapi.requests import HTTPConnection
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlmodel import Session
 
 from backend.app.auth import ControlLease, token_matches
+from backend.app.errors import Conflict
 from backend.app.lab import Lab
 from backend.app.live import LiveFanout
 
@@ -64,6 +66,47 @@ def require_lease(_operator: OperatorDep, lease: LeaseDep, lease_id: LeaseIdHead
 
 ControlDep = Annotated[None, Depends(require_lease)]
 """Operator token and, if a lease is held, its id: the control routes."""
+
+READING_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+RESERVATION_EXEMPT = frozenset(
+    {
+        ("POST", "/api/estop"),  # stopping the rig never waits
+        ("POST", "/api/commissioning/{commissioning_id}/cancel"),  # the holder's own end
+        ("POST", "/api/lease"),  # who may send control requests, not what the rig does
+        ("DELETE", "/api/lease"),
+        ("POST", "/api/controller/preflight"),  # computations on a model
+        ("POST", "/api/design/pd-surface"),
+        ("POST", "/api/design/lqr"),
+        ("POST", "/api/analysis/margins"),
+        ("POST", "/api/benchmark"),
+        ("POST", "/api/presets"),  # stored gain sets (applying one is PUT /api/controller)
+        ("DELETE", "/api/presets"),
+        ("DELETE", "/api/presets/{preset_id}"),
+        ("POST", "/api/runs/import"),  # a run recorded elsewhere, stored
+    }
+)
+"""The (method, route path) pairs a procedure holding the rig (`Lab.reserve`) lets through:
+every other route but a reading one is refused while it holds it (`refuse_while_reserved`).
+Not the E-stop's reset: it would let the procedure go on after an operator stopped it (the
+E-stop ends a commissioning at its active or next step, which releases the rig)."""
+
+
+async def refuse_while_reserved(connection: HTTPConnection) -> None:
+    """409 naming the procedure holding the rig (a commissioning) for every request but a
+    reading one and `RESERVATION_EXEMPT`'s, before the route's own work and its body's
+    validation; a request without the operator token gets its 401 first. The app's
+    dependency: a new route is refused until it is classified."""
+    scope = connection.scope
+    if scope["type"] != "http" or scope["method"] in READING_METHODS:
+        return
+    if (scope["method"], scope["route"].path) in RESERVATION_EXEMPT:
+        return
+    try:
+        connection.app.state.lab.check_reserved()
+    except Conflict:
+        require_operator(connection, await bearer(connection))  # 401 before the 409
+        raise
+
 
 ROW_ID_MAX = 2**63 - 1
 RowId = Annotated[int, Path(ge=1, le=ROW_ID_MAX, description="a stored id (64-bit)")]

@@ -235,21 +235,25 @@ class Lab:
     def reserve(self, who: str, thread_name: str) -> None:
         """Hold the rig for a procedure of several steps (a commissioning): until `release`,
         runs, homing, experiments and plant switches are refused to every thread but
-        `thread_name`'s, so no other client's run lands between its steps."""
+        `thread_name`'s, so no other client's run lands between its steps, and every route
+        that could change what the rig does refuses (`deps.refuse_while_reserved`)."""
         self._reserved = (who, thread_name)
 
     def release(self) -> None:
         self._reserved = None
 
-    def _check_reserved(self) -> None:
+    def check_reserved(self) -> None:
+        """Conflict naming the procedure holding the rig, unless on its own thread."""
         reserved = self._reserved
         if reserved is not None and threading.current_thread().name != reserved[1]:
-            raise Conflict(f"{reserved[0]} is running: cancel it or wait for it to end")
+            raise Conflict(
+                f"{reserved[0]} is running and holds the rig: cancel it or wait for it to end"
+            )
 
     def _check_free(self) -> None:
         """Conflict unless the worker is alive, the E-stop clear, no run active and the rig
         not reserved by another thread's procedure."""
-        self._check_reserved()
+        self.check_reserved()
         state = self.worker.status()
         self._check_alive(state)
         if state["estop"]:
@@ -376,7 +380,7 @@ class Lab:
         if not self.simulated:
             raise Conflict("the plant is the real rig: only a simulator's plant can be switched")
         with self._run_lock, self._command_lock:
-            self._check_reserved()
+            self.check_reserved()
             state = self.worker.status()
             self._check_alive(state)
             if state["active_run"] is not None or self.persister.active() is not None:

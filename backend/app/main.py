@@ -12,7 +12,7 @@ from importlib.resources import files
 from pathlib import Path
 
 import plotly
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
@@ -23,6 +23,7 @@ from starlette.concurrency import run_in_threadpool
 from backend import shipped_dir
 from backend.app.auth import ControlLease, load_or_create_token
 from backend.app.commissioning.service import Commissionings
+from backend.app.deps import refuse_while_reserved
 from backend.app.errors import ERROR_RESPONSES, install_error_handlers
 from backend.app.identify import Identifications
 from backend.app.jobs import Jobs
@@ -161,6 +162,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Flexible-link manipulator lab: live control, runs, presets",
         lifespan=lifespan,
         responses=ERROR_RESPONSES,
+        dependencies=[Depends(refuse_while_reserved)],  # a commissioning holds the rig: 409
         docs_url=None,  # served below from local files
         redoc_url=None,
     )

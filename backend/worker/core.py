@@ -715,7 +715,8 @@ class LoopCore:
     def _install(
         self, controller: Controller, name: str, gains: dict[str, Any], restored: bool = False
     ) -> None:
-        """`controller` becomes the live one; a "controller" event says so."""
+        """`controller` becomes the live one; a "controller" event says so (`run_own`: it
+        is a run's own, which the run's end replaces by the controller the run found)."""
         self.controller = controller
         self.live = (name, gains)
         names = controller.term_names[:TERM_SLOTS]
@@ -728,6 +729,7 @@ class LoopCore:
             "gains": dict(gains),
             "term_names": list(names),
             "K": state_feedback(controller),
+            "run_own": self._found is not None,
         }
         if restored:
             event["restored"] = True

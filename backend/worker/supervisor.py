@@ -420,15 +420,20 @@ class HardwareWorker:
 
     def _restart(self, death: str) -> bool:
         """A new worker on the same ring (the live stream reads on), E-stop latched with
-        `worker restarted after <death>`, the live controller selected again; False when the
-        policy refuses or the new worker does not start (the status says why)."""
+        `worker restarted after <death>`, the live controller selected again with its gains
+        as they were (not a run's own controller); False when the policy refuses or the new
+        worker does not start (the status says why)."""
         refusal = self._restart_policy.refusal()
         with self._lock:
             old = dict(self._state)
         if refusal is None:
             self._close_queues()
             config = replace(self.config, start_estop_reason=f"worker restarted after {death}")
-            kept = {"worker_death": old["worker_death"], "restarts": old.get("restarts", 0) + 1}
+            kept = {
+                "worker_death": old["worker_death"],
+                "restarts": old.get("restarts", 0) + 1,
+                "live_controller": old.get("live_controller"),
+            }
             try:
                 self._spawn(config, RESTART_TIMEOUT_S, kept)
             except WorkerStartupError as exc:
@@ -441,9 +446,10 @@ class HardwareWorker:
             log.error("hardware worker not restarted: %s", refusal)
             return False
         log.warning("hardware worker restarted (pid %s), E-stop latched", self.pid)
-        if old["controller"] is not None:
+        name, gains = old.get("live_controller") or (None, {})
+        if name is not None:  # the live one as it was (not a run's own), its gains changed
             try:
-                self.command(SelectController(old["controller"], old["gains"]))
+                self.command(SelectController(name, gains))
             except (RuntimeError, ValueError) as exc:  # dead again: the next loop sees it
                 log.error("the live controller was not selected again: %s", exc)
         return True
@@ -481,6 +487,8 @@ class HardwareWorker:
             elif kind == "controller":
                 state["controller"], state["gains"] = event["name"], event["gains"]
                 state["K"] = event.get("K")
+                if not event.get("run_own"):  # the controller a restart selects again
+                    state["live_controller"] = (event["name"], event["gains"])
                 self._preparer.sync(event["name"], event["gains"])  # a run's end restores
             elif kind == "homing_started":
                 state["homing"] = True
