@@ -27,6 +27,7 @@ MODULES = (
     "identification",
     "load",
     "benchmark",
+    "chatter",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 

@@ -23,8 +23,9 @@ class WorkerConfig:
       Outside them the worker trips to the safe state (E-stop latched).
     - `watchdog_s`: the stall watchdog trips when no tick completed for this long while the
       loop drives the motor (a tick that merely overruns its deadline does not trip it).
-    - `oscillation_watchdog`: trip on a chattering effort (at the current limit on >= 90 %
-      of a 0.3 s window, >= 10 sign changes in it) or a strain at the A/D limit for 0.15 s.
+    - `oscillation_watchdog`: trip on a chattering effort (its feedback part above 20 Hz at
+      >= 0.4 of the current limit RMS over a 0.5 s window, reversing >= 10 times in it) or a
+      strain at the A/D limit for 0.15 s.
     - `run_hold_s`: the longest hold after a run's normal end (the run's controller keeps
       the final reference until the arm is still).
     - `spin_s`: the loop sleeps to `spin_s` before a deadline, then spins: at most

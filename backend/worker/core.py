@@ -38,6 +38,7 @@ Hot path: per tick nothing is allocated but Python floats, nothing is logged; ev
 from __future__ import annotations
 
 import math
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict
@@ -105,11 +106,21 @@ in a limit cycle (the issue's PD kp 11) never stills it, and cutting the current
 the arm coast."""
 BRAKE_A_PER_RAD_S = 2.0
 """The brake: effort = -BRAKE_A_PER_RAD_S * speed, within the homing current."""
-OSCILLATION_WINDOW_S = 0.3
-OSCILLATION_AT_LIMIT = 0.9
-"""Chatter: the effort at the current limit on this fraction of the window's ticks ..."""
-OSCILLATION_SIGN_CHANGES = 10
-"""... while changing sign at least this often in it (a time-optimal move: twice)."""
+CHATTER_HZ = 20.0
+"""Chatter is judged on the effort above this frequency (a second-order Butterworth
+high-pass): twice the 10 Hz low-pass of the designed loops and over twice the beam's first
+mode that they damp, so a designed controller puts little there and briefly (a step's
+edge, a gear impact's ring), while chatter of any duty cycle puts most of its power there."""
+CHATTER_WINDOW_S = 0.5
+CHATTER_RMS = 0.4
+"""Large: the high-passed effort's RMS over the window reaches this fraction of the current
+limit (a full-scale square wave's is about 1, a sine's at the limit 0.7) ..."""
+CHATTER_REVERSALS = 10
+"""... and fast: it reverses at least this often in the window (five cycles; each edge of a
+designed move, a step or a bang-bang reversal, reverses it once) ..."""
+CHATTER_HYSTERESIS = 0.1
+"""... a reversal being a swing past the opposite +-this fraction of the limit (noise is
+not one)."""
 STRAIN_SATURATED_S = 0.15
 SATURATED_CODES = 2
 """A strain within this many A/D counts of full scale is at the A/D limit."""
@@ -185,13 +196,16 @@ class LoopCore:
         self._hold_tick0 = self._hold_last_tick = self._hold_still = self._brake_tick = 0
         self._still_ticks = max(1, round(STILL_S / ticks))
         self._watchdog_s = config.watchdog_s
-        n = max(1, round(OSCILLATION_WINDOW_S / ticks))
+        n = max(1, round(CHATTER_WINDOW_S / ticks))
         self._osc_on = config.oscillation_watchdog
         self._osc_n = n
-        self._osc_limit_ticks = math.ceil(OSCILLATION_AT_LIMIT * n)
-        self._osc_at_limit = [0] * n  # preallocated windows; the counts run over them
-        self._osc_flipped = [0] * n
-        self._osc_i = self._osc_at_limit_count = self._osc_flip_count = self._osc_sign = 0
+        self._osc_gain, self._osc_a1, self._osc_a2 = _butterworth_high_pass(CHATTER_HZ, ticks)
+        self._osc_power = array("d", bytes(8 * n))  # preallocated windows (C doubles: the
+        # tick stores no float object); the sums run over them
+        self._osc_reversed = [0] * n
+        self._osc_at_limit = [0] * n
+        self._osc_i = 0
+        self._reset_chatter()
         self._strain_ticks = max(1, round(STRAIN_SATURATED_S / ticks))
         self._base_saturated = self._second_saturated = 0
         ranges = (
@@ -401,22 +415,35 @@ class LoopCore:
         self.tick += 1
 
     def _watch_oscillation(self) -> None:
-        """Running counts over the preallocated window: ticks with the effort at the limit,
-        sign changes; and how long each strain has been at the A/D limit."""
+        """The effort's feedback part (an open-loop plan's current is the plan, not
+        feedback) through the high-pass; running sums over the preallocated window of its
+        square, its reversals and the ticks at the limit; and how long each strain has been
+        at the A/D limit."""
         driving = self.enabled or self.homing
-        effort = self._command_a
+        experiment = self._experiment
+        x = self._command_a if driving and (experiment is None or experiment.closed_loop) else 0.0
+        y = (
+            self._osc_gain * (x - 2.0 * self._osc_x1 + self._osc_x2)
+            - self._osc_a1 * self._osc_y1
+            - self._osc_a2 * self._osc_y2
+        )
+        self._osc_x2, self._osc_x1, self._osc_y2, self._osc_y1 = self._osc_x1, x, self._osc_y1, y
         limit = self._home_limit_a if self.homing else self._limit_a
-        at_limit = 1 if driving and (effort >= limit or effort <= -limit) else 0
-        sign = 1 if effort > 0.0 else -1 if effort < 0.0 else 0
-        flipped = 1 if driving and sign != 0 and self._osc_sign == -sign else 0
-        if sign != 0:
-            self._osc_sign = sign
+        band = CHATTER_HYSTERESIS * limit
+        side = 1 if y > band else -1 if y < -band else self._osc_side
+        reversal = 1 if side * self._osc_side < 0 else 0
+        self._osc_side = side
+        at_limit = 1 if x >= limit or x <= -limit else 0
         i = self._osc_i
+        power = y * y
+        self._osc_power_sum += power - self._osc_power[i]
+        self._osc_reversals += reversal - self._osc_reversed[i]
         self._osc_at_limit_count += at_limit - self._osc_at_limit[i]
-        self._osc_flip_count += flipped - self._osc_flipped[i]
+        self._osc_power[i] = power
+        self._osc_reversed[i] = reversal
         self._osc_at_limit[i] = at_limit
-        self._osc_flipped[i] = flipped
         self._osc_i = i + 1 if i + 1 < self._osc_n else 0
+        self._osc_driven = self._osc_driven + 1 if driving else 0
         volts = self.daq.volts
         if driving and not self.daq_failed and abs(volts[2]) >= self._base_limit_v:
             self._base_saturated += 1
@@ -427,18 +454,48 @@ class LoopCore:
         else:
             self._second_saturated = 0
         if (
-            self._osc_at_limit_count >= self._osc_limit_ticks
-            and self._osc_flip_count >= OSCILLATION_SIGN_CHANGES
+            driving
+            and self._osc_reversals >= CHATTER_REVERSALS
+            and self._osc_power_sum >= (CHATTER_RMS * limit) ** 2 * self._osc_n
             and not self._switching_law_drives()
         ):
-            self.trip(
-                f"oscillation: effort at the {limit:g} A limit on {self._osc_at_limit_count}"
-                f" of the last {self._osc_n} ticks, {self._osc_flip_count} sign changes"
-            )
+            self.trip(self._chatter_reason(limit))
         elif self._base_saturated >= self._strain_ticks:
             self.trip(f"oscillation: base strain at the A/D limit for {STRAIN_SATURATED_S:g} s")
         elif self._second_saturated >= self._strain_ticks:
             self.trip(f"oscillation: second strain at the A/D limit for {STRAIN_SATURATED_S:g} s")
+
+    @property
+    def chatter_levels(self) -> tuple[float, float]:
+        """The chatter criterion's two parts now, each as a fraction of what trips (both
+        at 1 trip): the high-passed effort's RMS over the window, its reversals."""
+        limit = self._home_limit_a if self.homing else self._limit_a
+        rms = math.sqrt(max(self._osc_power_sum, 0.0) / self._osc_n)
+        return rms / (CHATTER_RMS * limit), self._osc_reversals / CHATTER_REVERSALS
+
+    def _reset_chatter(self) -> None:
+        """Empty windows and a resting filter."""
+        for k in range(self._osc_n):
+            self._osc_power[k] = 0.0
+            self._osc_reversed[k] = self._osc_at_limit[k] = 0
+        self._osc_power_sum = 0.0
+        self._osc_reversals = self._osc_at_limit_count = self._osc_side = self._osc_driven = 0
+        self._osc_x1 = self._osc_x2 = self._osc_y1 = self._osc_y2 = 0.0
+
+    def _chatter_reason(self, limit: float) -> str:
+        """What the chatter criterion saw (built only when it trips): the reversal rate and
+        the share of ticks at the limit since the drive began (at most the window), the
+        high-passed effort's RMS over the window."""
+        dt = self.config.period_s
+        ticks = min(self._osc_driven, self._osc_n)
+        rms = math.sqrt(self._osc_power_sum / self._osc_n)
+        return (
+            f"oscillation: effort chattering at {self._osc_reversals / (2 * ticks * dt):.0f} Hz"
+            f" for {ticks * dt:.2f} s, at the {limit:g} A limit on"
+            f" {100 * self._osc_at_limit_count / ticks:.0f} % of it; {rms:.2f} A RMS above"
+            f" {CHATTER_HZ:g} Hz over the last {CHATTER_WINDOW_S:g} s"
+            f" (trips at {CHATTER_RMS * limit:.2f} A)"
+        )
 
     def _switching_law_drives(self) -> bool:
         """Whether a sliding-mode law (or a wrapper around one) drives the motor now: its
@@ -579,9 +636,7 @@ class LoopCore:
         if first:
             self.emit({"event": "estop", "tick": self.tick, "reason": reason})
         self.recovery = None
-        for k in range(self._osc_n):  # the next drive starts its watch afresh
-            self._osc_at_limit[k] = self._osc_flipped[k] = 0
-        self._osc_at_limit_count = self._osc_flip_count = 0
+        self._reset_chatter()  # the next drive starts its watch afresh
         if self.homing:
             self._end_home(reason)
         if self._run_after_home is not None:
@@ -988,3 +1043,13 @@ def state_feedback(controller: Controller | None) -> list[float] | None:
             return [float(k) for k in K]
         controller = getattr(controller, "inner", None)
     return None
+
+
+def _butterworth_high_pass(cutoff_hz: float, dt: float) -> tuple[float, float, float]:
+    """A second-order Butterworth high-pass at `cutoff_hz` (at most a quarter of the
+    sampling rate) by the bilinear transform, prewarped: y = g (x - 2 x1 + x2) - a1 y1 - a2 y2;
+    returns (g, a1, a2)."""
+    c = 1.0 / math.tan(math.pi * min(cutoff_hz, 0.25 / dt) * dt)
+    q = math.sqrt(2.0) * c
+    norm = 1.0 + q + c * c
+    return c * c / norm, 2.0 * (1.0 - c * c) / norm, (1.0 - q + c * c) / norm
