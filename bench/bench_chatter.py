@@ -139,8 +139,9 @@ def run() -> dict:
             start = StartRun(1, Reference("step", step), duration_s=RUN_S)
             outcomes.append(drive([select, start], TICKS, payload, seed))
         key = f"{controller} {payload} g"
-        trips = [o.trip_s for o in outcomes if (o.reason or "").startswith("oscillation")]
-        others = sorted({o.reason.split(":")[0] for o in outcomes if o.reason and o.trip_s})
+        stops = [o.reason.split(":")[0] for o in outcomes if o.reason]
+        trips = [o.trip_s for o in outcomes if o.reason and o.reason.startswith("oscillation")]
+        others = sorted({stop for stop in stops if stop != "oscillation"})
         peak = max(o.peak for o in outcomes)
         is_stable = stable(controller, payload)
         figures[f"{key}: stable (linear)"] = "yes" if is_stable else "no"
