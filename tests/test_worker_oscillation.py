@@ -270,7 +270,11 @@ def test_chatter_of_any_duty_cycle_trips_within_1_s_and_says_what_it_saw(
 ):
     record = chatter_run(amplitude_a, frequency_hz, phase, ticks=1000)
     assert record.status == "aborted" and record.reason.startswith("oscillation: effort chattering")
-    assert (record.last_tick - record.first_tick + 1) * 0.003 <= 1.0
+    trip_s = (record.last_tick - record.first_tick + 1) * 0.003
+    FIGURES["synthetic_chatter_to_trip_max_s"] = max(
+        trip_s, FIGURES.get("synthetic_chatter_to_trip_max_s", 0.0)
+    )
+    assert trip_s <= 1.0
     seen_hz = float(record.reason.split("chattering at ")[1].split(" Hz")[0])
     assert abs(seen_hz - frequency_hz) <= 0.15 * frequency_hz + 2.0, record.reason
     duty = float(record.reason.split(" A limit on ")[1].split(" %")[0]) / 100

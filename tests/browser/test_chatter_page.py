@@ -28,7 +28,7 @@ def test_a_forced_chattering_lqr_trips_the_estop_and_the_page_says_why(
     page.select_option("#controller-type", "lqr")
     expect(page.locator("#message")).to_contain_text("controller lqr applied")
     dialog = page.locator("#force-dialog")
-    expect(dialog).to_contain_text("the oscillation watchdog still trips the E-stop")
+    expect(dialog).to_contain_text("The oscillation watchdog still trips the E-stop if it chatters")
     page.locator("#choices select[data-gain=observer]").select_option("kalman")
     expect(dialog).to_be_visible()
     expect(dialog).to_contain_text("observer kalman: predicted unstable")
