@@ -67,7 +67,8 @@ def operator(browser: Browser, server: Server, page_errors: list[str]) -> Iterat
     page = context.new_page()
     page.on("pageerror", lambda error: page_errors.append(str(error)))
     page.set_default_timeout(15_000)
-    page.goto(server.url + "/")
+    # The first load parses Plotly (3.5 MB): over 15 s on a 2-core machine at load 15.
+    page.goto(server.url + "/", timeout=90_000)
     expect(page.locator("#connection")).to_have_text("open")
     expect(page.locator(".gain[data-gain=kp] input[type=number]")).to_have_value("2.9")
     yield page
