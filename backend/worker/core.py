@@ -427,7 +427,10 @@ class LoopCore:
             - self._osc_a1 * self._osc_y1
             - self._osc_a2 * self._osc_y2
         )
-        self._osc_x2, self._osc_x1, self._osc_y2, self._osc_y1 = self._osc_x1, x, self._osc_y1, y
+        self._osc_x2 = self._osc_x1  # one by one: no tuple in the tick
+        self._osc_x1 = x
+        self._osc_y2 = self._osc_y1
+        self._osc_y1 = y
         limit = self._home_limit_a if self.homing else self._limit_a
         band = CHATTER_HYSTERESIS * limit
         side = 1 if y > band else -1 if y < -band else self._osc_side
