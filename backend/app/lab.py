@@ -265,9 +265,12 @@ class Lab:
         run_started event) and return its id. Pre-flighted (Conflict with the analysis for a
         predicted-unstable controller unless `force`); with `home_first` the worker homes
         the arm first (Conflict if homing fails). Conflict if a run is active or the E-stop
-        is latched."""
+        is latched; InvalidInput if the reference comes within 5 deg of a soft limit."""
         payload_g = self._payload(request.payload_g)
         reference = request.reference.reference()
+        refusal = reference.limit_refusal(self.worker.config.angle_limits_rad)
+        if refusal is not None:
+            raise InvalidInput("reference.amplitude_deg", refusal)
         with self._run_lock:
             self._check_free()
             with self._command_lock:  # no gain change between the pre-flight and the start

@@ -18,7 +18,7 @@ from backend.control.homing import HOME_TIMEOUT_S, homing_controller
 from backend.control.registry import build_controller
 from backend.control.twin import Twin, TwinDesign
 from backend.identification.plans import CLOSED_LOOP, OPEN_LOOP, ExcitationPlan
-from backend.simulation.reference import Reference
+from backend.simulation.reference import Reference, limit_refusal
 from hardware.params import PayloadModel
 
 MAX_EXPERIMENT_TICKS = 2_400_000
@@ -297,14 +297,20 @@ class CommandPreparer:
     Its view of the live controller (`name`, `gains`) follows the commands it prepares and
     is re-synchronised with the loop's truth by `sync` (a run's end restores the controller
     the run found, which no command says). `model` is the LQR's design model (None: the
-    registry's default, 0 g)."""
+    registry's default, 0 g). References (of runs, `SetReference`, closed-loop experiments)
+    within LIMIT_ROOM_DEG of `angle_limits_rad` (or beyond) are refused."""
 
     def __init__(
-        self, dt: float, current_limit_a: float, model: PayloadModel | None = None
+        self,
+        dt: float,
+        current_limit_a: float,
+        model: PayloadModel | None = None,
+        angle_limits_rad: tuple[float, float] | None = None,
     ) -> None:
         self.dt = dt
         self.current_limit_a = current_limit_a
         self.model = model
+        self.angle_limits_rad = angle_limits_rad
         self.name: str | None = None
         self.gains: dict[str, Any] = {}
 
@@ -332,6 +338,10 @@ class CommandPreparer:
             return PreparedTwin(twin, command.design)
         if not isinstance(command, Command):
             raise ValueError(f"not a loop command: {command!r}")
+        reference = getattr(command, "reference", None)
+        refusal = None if reference is None else reference.limit_refusal(self.angle_limits_rad)
+        if refusal is not None:
+            raise ValueError(refusal)
         if isinstance(command, StartRun):
             return self._run(command)
         if self.name is None and isinstance(command, Enable):
@@ -363,6 +373,10 @@ class CommandPreparer:
         if not all(math.isfinite(v) for v in values):
             raise ValueError("the plan has a value that is not finite")
         if plan.mode == CLOSED_LOOP:
+            extremes = (math.degrees(min(values)), math.degrees(max(values)))
+            refusal = limit_refusal("the plan's reference", *extremes, self.angle_limits_rad)
+            if refusal is not None:
+                raise ValueError(refusal)
             gains = dict(plan.gains)
             controller = build_controller(
                 plan.controller, gains, dt=self.dt, current_limit_a=self.current_limit_a

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from backend.control.twin import TwinDesign
 from backend.worker.commands import CommandPreparer, check_twin
 from hardware.daq import BACKENDS, DaqConfig
-from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, payload_model
+from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
 
 MAX_SPIN_S = 0.001
 """The longest busy wait before a deadline: the last fraction of a millisecond."""
@@ -101,11 +101,18 @@ class WorkerConfig:
     def period_ns(self) -> int:
         return round(self.period_s * 1e9)
 
-    def command_preparer(self) -> CommandPreparer:
-        """A preparer for this loop's period, clamp and (simulated) plant model."""
+    @property
+    def plant_model(self) -> PayloadModel:
+        """The plant model in use: the simulated plant's (an identified one, or the thesis
+        model of its payload)."""
         sim = self.daq.sim
-        model = sim.model if sim.model is not None else payload_model(sim.payload_g)
-        return CommandPreparer(self.period_s, self.current_limit_a, model)
+        return sim.model if sim.model is not None else payload_model(sim.payload_g)
+
+    def command_preparer(self) -> CommandPreparer:
+        """A preparer for this loop's period, clamp, soft limits and plant model."""
+        return CommandPreparer(
+            self.period_s, self.current_limit_a, self.plant_model, self.angle_limits_rad
+        )
 
 
 def _check_positive(name: str, value: object) -> None:

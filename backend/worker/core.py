@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from backend.control.base import ANGLE, REFERENCE, SPEED, Controller
+from backend.control.braking import BrakingTable
 from backend.control.base import SAMPLE_FIELDS as CONTROLLER_FIELDS
 from backend.control.homing import (
     HOME_ANGLE_RAD,
@@ -105,6 +106,22 @@ in a limit cycle (the issue's PD kp 11) never stills it, and cutting the current
 the arm coast."""
 BRAKE_A_PER_RAD_S = 2.0
 """The brake: effort = -BRAKE_A_PER_RAD_S * speed, within the homing current."""
+STOP_MARGIN_RAD = math.radians(2.0)
+"""A controlled stop starts when braking from the next tick on could carry the arm within
+this of a soft limit (the braking bound of backend/control/braking.py)."""
+APPROACH_RAD = math.radians(1.0)
+"""... and the arm could still travel more than this toward it (an arm at rest in that
+margin, its speed reading noise, is not approaching: the current cut at the limit stays)."""
+LIMIT_BRAKE_A_PER_RAD_S = 5.0
+"""The controlled stop's brake: effort = -LIMIT_BRAKE_A_PER_RAD_S * speed, within the
+current limit (the limit itself above 1 rad/s at 5 A)."""
+LIMIT_STOP_S = 3.0
+"""The longest controlled stop: still by then, or the current is cut."""
+LIMIT_STOPPING = "a controlled stop before a soft limit is braking the arm: wait for it"
+POT_SPEED_TICKS = 10
+"""The arm's speed from the pot over this many ticks (and the model's acceleration over
+half of them): the tachometer measures the motor, which crosses the gears' backlash ahead
+of the arm or falls behind a coasting one."""
 OSCILLATION_WINDOW_S = 0.3
 OSCILLATION_AT_LIMIT = 0.9
 """Chatter: the effort at the current limit on this fraction of the window's ticks ..."""
@@ -184,6 +201,13 @@ class LoopCore:
         self._hold_reference = 0.0
         self._hold_tick0 = self._hold_last_tick = self._hold_still = self._brake_tick = 0
         self._still_ticks = max(1, round(STILL_S / ticks))
+        self._braking = BrakingTable(config.plant_model.rigid, config.current_limit_a)
+        self._accel = 0.0
+        self._angles = [0.0] * POT_SPEED_TICKS  # preallocated: the last readings of the pot
+        self._angle_i = 0
+        self._angles_primed = False
+        self._limit_stopping = False
+        self._brake_gain, self._brake_limit_a = BRAKE_A_PER_RAD_S, HOMING_CURRENT_A
         self._watchdog_s = config.watchdog_s
         n = max(1, round(OSCILLATION_WINDOW_S / ticks))
         self._osc_on = config.oscillation_watchdog
@@ -284,6 +308,7 @@ class LoopCore:
         ):
             self.recovery = None
             self.emit({"event": "recovery_ended", "tick": self.tick})
+        self._approach()
         effort = 0.0
         if self.homing:
             effort = self._home_step()
@@ -534,12 +559,71 @@ class LoopCore:
         return effort
 
     def _brake(self) -> float:
-        """A braking tick of the hold: speed feedback only, within the homing current."""
+        """A braking tick of the hold or of a controlled stop: speed feedback only, within
+        the brake's current."""
         if not self._within_limits():
             return 0.0
-        effort = -BRAKE_A_PER_RAD_S * self._measured[SPEED - ANGLE]
-        limit = HOMING_CURRENT_A
+        effort = -self._brake_gain * self._measured[SPEED - ANGLE]
+        limit = self._brake_limit_a
         return limit if effort > limit else -limit if effort < -limit else effort
+
+    def _approach(self) -> None:
+        """Each read tick: the arm's speed and the model's acceleration; while the motor is
+        driven, a controlled stop if braking from now on could carry the arm within
+        STOP_MARGIN_RAD of a soft limit (the current cut at the limit is the last resort)."""
+        angle = self._measured[0]
+        angles, i = self._angles, self._angle_i
+        if not self._angles_primed:
+            for k in range(POT_SPEED_TICKS):
+                angles[k] = angle
+            self._angles_primed = True
+        window_s = POT_SPEED_TICKS * self.config.period_s
+        braking = self._braking
+        accel = self._accel
+        speed = (angle - angles[i]) / window_s + 0.5 * window_s * accel
+        self._accel = accel = braking.accel_step(accel, speed, self._effort, self.config.period_s)
+        angles[i] = angle
+        self._angle_i = i + 1 if i + 1 < POT_SPEED_TICKS else 0
+        if not (self.enabled or self.homing) or self.recovery is not None:
+            return
+        if self._limit_stopping or not self._low_rad <= angle <= self._high_rad:
+            return  # braking already, or outside: the last resort's
+        up = braking.travel(speed, accel)
+        if up > APPROACH_RAD and angle + up > self._high_rad - STOP_MARGIN_RAD:
+            self._limit_stop(self._high_rad, speed, up)
+            return
+        down = braking.travel(-speed, -accel)
+        if down > APPROACH_RAD and angle - down < self._low_rad + STOP_MARGIN_RAD:
+            self._limit_stop(self._low_rad, speed, down)
+
+    def _limit_stop(self, limit_rad: float, speed: float, travel_rad: float) -> None:
+        """A controlled stop (category 1) from this tick: the run, experiment, homing or
+        hold ends, the brake stills the arm (at most LIMIT_STOP_S), then the current is cut."""
+        angle = float(self._measured[0])
+        reason = (
+            f"soft limit approach: braked at {math.degrees(angle):.1f} deg, {speed:+.2f} rad/s"
+            f" toward the {math.degrees(limit_rad):+.0f} deg limit (braking bound"
+            f" {math.degrees(travel_rad):.1f} deg)"
+        )
+        self.emit(
+            {
+                "event": "limit_stop",
+                "tick": self.tick,
+                "reason": reason,
+                "angle_deg": math.degrees(angle),
+                "speed_rad_s": speed,
+                "limit_deg": math.degrees(limit_rad),
+                "travel_bound_deg": math.degrees(travel_rad),
+            }
+        )
+        if self.homing:
+            self._end_home(reason)
+        if self.run_id:
+            self._end_run("stopped", reason, limit_stop=True)
+        else:
+            if self.holding:
+                self._end_hold(still=False, last_tick=self.tick - 1)
+            self._start_hold(self.tick - 1, limit_stop=True)
 
     def _within_limits(self) -> bool:
         angle = self._measured[0]
@@ -594,7 +678,8 @@ class LoopCore:
 
     def _daq_fault(self, exc: DaqError) -> None:
         self.daq_failed = True
-        self._effort = 0.0
+        self._effort = self._accel = 0.0
+        self._angles_primed = False  # the pot's speed starts afresh when it reads again
         try:
             self.daq.close()
         except DaqError as close_exc:  # it says the outputs may still be driven
@@ -642,9 +727,11 @@ class LoopCore:
         elif isinstance(command, ResetEStop):
             self._reset_estop()
         elif isinstance(command, ControllerChange):
-            if self.holding:
+            if self.holding and not self._limit_stopping:
                 self._end_hold(still=False, last_tick=self.tick - 1)
             self._change_controller(command)
+        elif self._limit_stopping and (moves or isinstance(command, StopRun)):
+            self._reject(command, LIMIT_STOPPING)
         elif isinstance(command, SetReference):
             self._set_reference(command.reference)
         elif isinstance(command, PreparedHome):
@@ -788,6 +875,8 @@ class LoopCore:
             refusal = f"run {self.run_id} is active: stop it or wait for it to end"
         elif self.homing:
             refusal = "homing already in progress"
+        elif self._limit_stopping:
+            refusal = LIMIT_STOPPING
         if refusal is not None:
             self._home_failed(refusal, elapsed_s=0.0, run=run)
             return
@@ -891,12 +980,18 @@ class LoopCore:
         self.daq.close()
 
     def _end_run(
-        self, status: str, reason: str, last_tick: int | None = None, hold: bool = True
+        self,
+        status: str,
+        reason: str,
+        last_tick: int | None = None,
+        hold: bool = True,
+        limit_stop: bool = False,
     ) -> None:
         """A run holds the ticks whose `run_id` column is its id: a command ends it before
         the tick (the run was not active in it), a fault or its duration within the tick.
-        A normal end (completed, stopped) with the motor driven starts the hold; otherwise
-        the state the run found is restored at once."""
+        A normal end (completed, stopped) with the motor driven starts the hold (a
+        `limit_stop` the controlled stop's); otherwise the state the run found is restored
+        at once."""
         run_id, self.run_id = self.run_id, 0
         if last_tick is None:
             last_tick = self.tick if self._row[_RUN] == run_id else self.tick - 1
@@ -904,7 +999,7 @@ class LoopCore:
         if experiment:
             self._experiment = None
             self._experiment_values = ()
-        hold = (
+        hold = limit_stop or (
             hold
             and not experiment
             and status in ("completed", "stopped")
@@ -927,19 +1022,35 @@ class LoopCore:
             }
         )
         if hold:
-            self.holding = True
-            self._hold_reference = float(self._sample[REFERENCE])
-            self._hold_tick0 = last_tick + 1
-            hold_ticks = round(self.config.run_hold_s / self.config.period_s)
-            self._hold_last_tick = last_tick + hold_ticks
-            self._brake_tick = self._hold_tick0 + round(hold_ticks * (1.0 - HOLD_BRAKE_FRACTION))
-            self._hold_still = 0
+            self._start_hold(last_tick, limit_stop)
         else:
             self._restore_found()
+
+    def _start_hold(self, last_tick: int, limit_stop: bool = False) -> None:
+        """A hold from the tick after `last_tick`: the run's controller on its final
+        reference, braking in its last part; a controlled stop brakes from its first tick at
+        the current limit and ends with the current cut."""
+        self.holding = True
+        self.enabled = True
+        self._limit_stopping = limit_stop
+        self._hold_reference = float(self._sample[REFERENCE])
+        self._hold_tick0 = last_tick + 1
+        hold_s = LIMIT_STOP_S if limit_stop else self.config.run_hold_s
+        hold_ticks = round(hold_s / self.config.period_s)
+        self._hold_last_tick = last_tick + hold_ticks
+        if limit_stop:
+            self._enabled_before_run = False
+            self._brake_tick = self.tick  # from this tick on
+            self._brake_gain, self._brake_limit_a = LIMIT_BRAKE_A_PER_RAD_S, self._limit_a
+        else:
+            self._brake_tick = self._hold_tick0 + round(hold_ticks * (1.0 - HOLD_BRAKE_FRACTION))
+            self._brake_gain, self._brake_limit_a = BRAKE_A_PER_RAD_S, HOMING_CURRENT_A
+        self._hold_still = 0
 
     def _end_hold(self, still: bool, last_tick: int) -> None:
         """The hold is over (after tick `last_tick`): report it, restore the state found."""
         self.holding = False
+        limit_stop, self._limit_stopping = self._limit_stopping, False
         hold_s = (last_tick - self._hold_tick0 + 1) * self.config.period_s
         self.enabled = self._enabled_before_run and self.estop_reason is None
         self.emit(
@@ -950,6 +1061,7 @@ class LoopCore:
                 "still": still,
                 "last_tick": last_tick,
                 "enabled_after": self.enabled,
+                "limit_stop": limit_stop,
             }
         )
         self._restore_found()
