@@ -3,7 +3,7 @@ plan.value(k) at every tick, progress, cancel, E-stop, the safe state after."""
 
 import numpy as np
 import pytest
-from test_worker_core import PD_GAINS, Loop, assert_tick_keeps_nothing, col, flags
+from test_worker_core import PD_GAINS, Loop, assert_tick_keeps_nothing, col, flags, place
 
 from backend.identification.plans import (
     MultisinePlan,
@@ -126,11 +126,15 @@ def test_an_estop_during_an_experiment_aborts_it_and_refuses_a_new_one():
 
 
 def test_the_angle_soft_limit_trips_an_open_loop_experiment():
-    loop = Loop(angle_limits_rad=(-0.05, 0.05))
-    push = RampPlan(peak_a=3.0, rate_a_per_s=3.0, rest_s=0.0)
-    samples = loop.run(push.n_ticks, at={0: [StartExperiment(1, push)]})
+    """The last resort (the controlled stop before the limit: tests/test_worker_limit_stop.py),
+    for an arm put past the limit mid-experiment."""
+    loop = Loop(angle_limits_rad=(-0.5, 0.5))
+    push = RampPlan(peak_a=0.3, rate_a_per_s=3.0, rest_s=0.0)
+    loop.run(50, at={0: [StartExperiment(1, push)]})
+    place(loop, 30.0)
+    samples = loop.run(push.n_ticks - 50)
     record = loop.recorder.runs[1]
-    assert record.status == "aborted" and "soft limit" in record.reason
+    assert record.status == "aborted" and record.reason.startswith("angle soft limit")
     trip = record.last_tick
     assert np.all(col(samples, "effort")[trip + 1 :] == 0.0)
     loop.close()

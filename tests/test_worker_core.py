@@ -48,6 +48,15 @@ STEP = Reference("step", 100.0)
 PD_GAINS = {"kp": 2.9, "kd": 1.4}
 
 
+def place(loop: "Loop", angle_deg: float) -> None:
+    """The arm at rest at `angle_deg` (the plant behind either backend)."""
+    if loop.config.backend == "sim":
+        loop.daq.plant.reset(math.radians(angle_deg))
+    else:
+        loop.daq.rig.plant.reset(math.radians(angle_deg))
+        loop.daq.rig.refresh_inputs()
+
+
 class FakeClock:
     """Time moves only in the loop's own calls: each read of the clock advances `step_ns`
     (lateness and compute time), a wait jumps to the deadline plus `delays_ns[k]`."""
@@ -280,8 +289,12 @@ def test_the_software_clamp_limits_the_current():
 
 
 def test_angle_soft_limit_trips_to_the_safe_state_and_keeps_the_faulting_tick(loop):
+    """The last resort, for an arm the controlled stop could not keep inside (here: put
+    past the limit mid-run)."""
     loop = Loop(loop.config.backend, angle_limits_rad=(-0.3, 0.3))
-    samples = loop.run(400, at={0: [SelectController("pd", PD_GAINS), StartRun(1, STEP)]})
+    loop.run(100, at={0: [SelectController("pd", PD_GAINS), StartRun(1, Reference("step", 5.0))]})
+    place(loop, math.degrees(0.32))
+    samples = loop.run(300)
     record = loop.recorder.runs[1]
     assert record.status == "aborted" and record.reason.startswith("angle soft limit")
     assert record.signal("angle")[-1] > 0.3 and np.all(record.signal("angle")[:-1] <= 0.3)

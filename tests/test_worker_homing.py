@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_worker_core import PD_GAINS, Loop, col
+from test_worker_core import PD_GAINS, Loop, col, place
 
 from backend.control.homing import HOME_SPEED_RAD_S
 from backend.simulation.reference import Reference
@@ -24,15 +24,6 @@ START_READING_DEG = 0.5 + math.degrees(
 """Where a homed run's recorded start may read: homing leaves the arm at rest with its mean
 reading over 0.1 s within 0.5 deg; the run's first sample is one more reading, off by up
 to one A/D step of the pot (0.14 deg) and three sigma of its noise (0.17 deg)."""
-
-
-def place(loop: Loop, angle_deg: float) -> None:
-    """The arm at rest at `angle_deg` (the plant behind either backend)."""
-    if loop.config.backend == "sim":
-        loop.daq.plant.reset(math.radians(angle_deg))
-    else:
-        loop.daq.rig.plant.reset(math.radians(angle_deg))
-        loop.daq.rig.refresh_inputs()
 
 
 def run_until(loop: Loop, kinds: set[str], max_ticks: int, at=None) -> np.ndarray:

@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_worker_core import PD_GAINS, Loop, col
-from test_worker_homing import place
+from test_worker_core import PD_GAINS, Loop, col, place
 from test_worker_process import config, wait_for
 
 from backend.control.braking import BrakingTable
@@ -229,9 +228,7 @@ def test_ordinary_moves_are_not_braked():
         (Reference("square", -177.0, 2.0), "the square reference's extreme -177.0 deg is with"),
     ],
 )
-def test_references_without_room_before_a_limit_are_refused_and_change_nothing(
-    reference, message
-):
+def test_references_without_room_before_a_limit_are_refused_and_change_nothing(reference, message):
     loop = loop_for()
     loop.run(2, at={0: [SelectController("pd", PD_GAINS)]})
     for command in (StartRun(1, reference), SetReference(reference)):
@@ -261,3 +258,16 @@ def test_the_braking_bound_grows_with_speed_and_acceleration_and_holds_on_the_mo
         accels = [table.travel(3.0, a) for a in np.linspace(-30.0, 30.0, 31)]
         assert np.all(np.diff(speeds) >= 0.0) and np.all(np.diff(accels) >= 0.0)
         assert table.travel(25.0, 0.0) == math.inf and table.travel(1.0, 50.0) == math.inf
+
+
+def test_the_real_worker_process_brakes_the_issues_run_inside_the_limit():
+    with HardwareWorker(config()) as worker:
+        first = worker.write_index
+        run_id = worker.start_run(ISSUE_RUN, duration_s=1.0, controller=KP11, home_first=True)
+        record = worker.wait_for_run(run_id, timeout_s=30.0)
+        wait_for(lambda: not worker.status()["holding"], what="the controlled stop's end")
+        wait_for(lambda: not worker.status()["enabled"], what="the current cut")
+        status = worker.status()
+        angle = np.degrees(worker.read_samples(first).data[:, FIELD["angle"]])
+    assert record.status == "stopped" and record.reason.startswith("soft limit approach")
+    assert status["estop_reason"] is None and angle.max() < LIMIT_DEG

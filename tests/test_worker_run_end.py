@@ -14,8 +14,10 @@ from backend.worker import EStop, SelectController, StartRun, StopRun, UpdateGai
 from hardware.daq import DaqConfig, SimConfig
 
 FIGURES: dict[str, float] = {}
-ISSUE_RUN = StartRun(1, Reference("step", 100.0), duration_s=1.0)
-"""The issue's run: 1 s, PD kp 11 (kd 1.4): the arm at 2.9 rad/s when it ends."""
+ISSUE_RUN = StartRun(1, Reference("step", 80.0), duration_s=1.0)
+"""A run in a limit cycle: 1 s, PD kp 11 (kd 1.4), 80 deg: the arm at 1.7 rad/s when it
+ends. (At 100 deg and more, the controlled stop before the soft limit brakes it first:
+tests/test_worker_limit_stop.py.)"""
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -30,13 +32,14 @@ def ended(loop, kind):
     return next(e for e in loop.events if e["event"] == kind)
 
 
-def test_without_the_hold_the_issues_run_coasts_past_the_soft_limit():
-    """The scenario as it was (run_hold_s 0: the current cut at once), on the thesis's rigid
-    gears it was found on (with the gear film of issue 11 it coasts to 178 deg)."""
+def test_without_the_hold_the_100_deg_kp11_run_is_braked_inside_the_soft_limit():
+    """The scenario that coasted past 180 deg (run_hold_s 0: the current cut at the run's
+    end, the thesis's rigid gears): the controlled stop brakes it inside during the run."""
     loop = Loop(run_hold_s=0.0, daq_config=DaqConfig(sim=SimConfig(gear_model="rigid")))
-    samples = loop.run(1000, at={0: [SelectController("pd", {"kp": 11.0, "kd": 1.4}), ISSUE_RUN]})
-    assert col(samples, "speed")[333] > 2.5
-    assert np.degrees(col(samples, "angle")).max() > 180.0
+    run = StartRun(1, Reference("step", 100.0), duration_s=1.0)
+    samples = loop.run(1000, at={0: [SelectController("pd", {"kp": 11.0, "kd": 1.4}), run]})
+    assert loop.recorder.runs[1].reason.startswith("soft limit approach")
+    assert np.degrees(col(samples, "angle")).max() < 178.0 and not loop.core.estopped
     loop.close()
 
 

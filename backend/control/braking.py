@@ -5,11 +5,14 @@ a3 omega. `BrakingTable` simulates that model braking at -U against the motion f
 (speed, acceleration) of a grid, with b1 derated by `GAIN_MARGIN` (a real rig's motor,
 amplifier and inertia differ from the model; its a3 omega is the identified friction that
 helps) and the Coulomb friction dropped (it helps too): the travel until the arm stops,
-looked up at the grid point above a state (the travel grows with both). Built off the loop; a lookup allocates nothing but floats.
+looked up at the grid point above a state (the travel grows with both). Built off the
+loop (~0.1 s of CPU, once per model: `braking_table`); a lookup allocates nothing but
+floats.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -23,9 +26,15 @@ counts on."""
 SPEED_STEP_RAD_S, SPEEDS = 0.1, 201
 ACCEL_STEP_RAD_S2, ACCELS = 0.5, 161
 """The grid: speeds 0 ... 20 rad/s, accelerations -40 ... 40 rad/s^2 (toward the limit)."""
-STEP_S = 0.005
+STEP_S = 0.01
 HORIZON_S = 5.0
 """The braking simulation's step and horizon (a state not stopped by then: infinite travel)."""
+
+
+@functools.cache
+def braking_table(rigid: RigidBody, brake_a: float) -> BrakingTable:
+    """The table of `rigid` at `brake_a`, built once per process."""
+    return BrakingTable(rigid, brake_a)
 
 
 class BrakingTable:
@@ -37,9 +46,7 @@ class BrakingTable:
         self.rigid, self.brake_a = rigid, brake_a
         b1, a3 = GAIN_MARGIN * rigid.b1, rigid.a3
         # x = (theta, omega, alpha, 1): the constant input -b1 U rides in the last state.
-        A = np.array(
-            [[0, 1, 0, 0], [0, 0, 1, 0], [0, -a3, -rigid.a2, -b1 * brake_a], [0, 0, 0, 0]]
-        )
+        A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, -a3, -rigid.a2, -b1 * brake_a], [0, 0, 0, 0]])
         step = expm(A * STEP_S)
         speed, accel = np.meshgrid(
             SPEED_STEP_RAD_S * np.arange(SPEEDS),

@@ -46,8 +46,8 @@ from typing import Any
 import numpy as np
 
 from backend.control.base import ANGLE, REFERENCE, SPEED, Controller
-from backend.control.braking import BrakingTable
 from backend.control.base import SAMPLE_FIELDS as CONTROLLER_FIELDS
+from backend.control.braking import braking_table
 from backend.control.homing import (
     HOME_ANGLE_RAD,
     HOME_SETTLE_S,
@@ -201,7 +201,7 @@ class LoopCore:
         self._hold_reference = 0.0
         self._hold_tick0 = self._hold_last_tick = self._hold_still = self._brake_tick = 0
         self._still_ticks = max(1, round(STILL_S / ticks))
-        self._braking = BrakingTable(config.plant_model.rigid, config.current_limit_a)
+        self._braking = braking_table(config.plant_model.rigid, config.current_limit_a)
         self._accel = 0.0
         self._angles = [0.0] * POT_SPEED_TICKS  # preallocated: the last readings of the pot
         self._angle_i = 0
