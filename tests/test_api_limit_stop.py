@@ -41,7 +41,7 @@ def test_a_reference_within_5_deg_of_a_soft_limit_is_refused_and_changes_nothing
     body = {"reference": reference, "duration_s": 1.0, "controller": {"type": "pd", "kp": 2.0}}
     response = client.post("/api/runs", json=body, headers=AUTH)
     assert response.status_code == 422, response.text
-    assert response.json()["detail"] == detail
+    assert response.json()["detail"] == f"reference.amplitude_deg: {detail}"
     assert response.json()["field"] == "reference.amplitude_deg"
     after = client.get("/api/runs").json()["total"], client.get("/api/status").json()
     assert after[0] == before[0] and after[1]["controller"] == before[1]["controller"]

@@ -52,16 +52,26 @@ def test_loop_takes_the_daq_settings_of_the_server(monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out)["status"] == "completed"
 
 
-def test_a_safety_trip_aborts_the_run_and_exits_1(capsys):
-    """250 deg is beyond the worker's +-180 deg soft limit: the run is aborted on the way,
-    the report says why, and the command fails (the gains in effect are reported)."""
-    argv = ["loop", "--step-deg", "250", "--duration", "3", "--json", "--no-noise"]
+def test_a_step_without_room_before_the_soft_limit_is_refused_before_the_worker_starts(capsys):
+    assert main(["loop", "--step-deg", "250", "--duration", "3", "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.strip() == (
+        "flexlab loop: error: --step-deg: target 250.0 deg is beyond the soft limit +180 deg"
+    )
+
+
+def test_a_controlled_stop_before_the_soft_limit_stops_the_run_and_exits_1(capsys):
+    """PD kp 11 toward 170 deg would overshoot past the +-180 deg soft limit: the worker
+    brakes it inside, the report says why, and the command fails (the gains in effect are
+    reported)."""
+    argv = ["loop", "--step-deg", "170", "--kp", "11", "--duration", "3", "--json", "--no-noise"]
     assert main(argv) == 1
     captured = capsys.readouterr()
     data = json.loads(captured.out)
-    assert data["status"] == "aborted" and "angle soft limit" in data["reason"]
-    assert data["gains"] == vars(PDGains())
-    assert captured.err.startswith("flexlab loop: error: the run was aborted: angle soft limit")
+    assert data["status"] == "stopped" and data["reason"].startswith("soft limit approach")
+    assert data["gains"] == {**vars(PDGains()), "kp": 11.0}
+    assert captured.err.startswith("flexlab loop: error: the run was stopped: soft limit approach")
 
 
 def test_das1600_without_dev_port_is_one_clear_line(capsys, monkeypatch):

@@ -29,6 +29,7 @@ from backend.worker import (
 from backend.worker.ring import FIELD
 from hardware.daq import DaqConfig, SimConfig
 from hardware.params import PAYLOADS
+from hardware.plant import PlantOptions
 
 FIGURES: dict[str, float] = {}
 LIMIT_DEG = 180.0
@@ -271,3 +272,15 @@ def test_the_real_worker_process_brakes_the_issues_run_inside_the_limit():
         angle = np.degrees(worker.read_samples(first).data[:, FIELD["angle"]])
     assert record.status == "stopped" and record.reason.startswith("soft limit approach")
     assert status["estop_reason"] is None and angle.max() < LIMIT_DEG
+
+
+@pytest.mark.parametrize("payload", list(PAYLOADS))
+def test_a_rig_weaker_than_its_model_is_still_braked_inside_the_limit(payload):
+    """The amplifier gives 4 A where the worker commands 5 (the bound counts on 70 % of the
+    model's b1 at 5 A): the live kp 11 controller toward 175 deg from -150 deg."""
+    weak = PlantOptions(current_limit_a=4.0)
+    loop = Loop(daq_config=DaqConfig(sim=SimConfig(payload_g=payload, plant_options=weak)))
+    place(loop, -150.0)
+    samples = until_stopped(loop, {0: [KP11, SetReference(Reference("step", 175.0)), Enable()]})
+    check_stopped_inside(loop, samples, f"weak_rig_4a_{payload}g")
+    loop.close()

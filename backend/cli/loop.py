@@ -78,6 +78,10 @@ def report(args: argparse.Namespace, controller: Controller, record: RunRecord) 
 
 def run(args: argparse.Namespace) -> int:
     config = worker_config(args)
+    refusal = Reference("step", args.step_deg).limit_refusal(config.angle_limits_rad)
+    if refusal is not None:
+        print(f"flexlab loop: error: --step-deg: {refusal}", file=sys.stderr)
+        return 2
     controller = controller_from_args(args, payload_model(args.payload))  # bad gain: its flag
     gains = gains_from_args(args)
     if gains.get("shaper", "none") != "none":  # shaped on --payload's modes, as simulate
