@@ -26,6 +26,7 @@ counts on."""
 SPEED_STEP_RAD_S, SPEEDS = 0.1, 201
 ACCEL_STEP_RAD_S2, ACCELS = 0.5, 161
 """The grid: speeds 0 ... 20 rad/s, accelerations -40 ... 40 rad/s^2 (toward the limit)."""
+_ZERO_ACCEL = (ACCELS - 1) // 2
 STEP_S = 0.01
 HORIZON_S = 5.0
 """The braking simulation's step and horizon (a state not stopped by then: infinite travel)."""
@@ -44,13 +45,17 @@ class BrakingTable:
         if not (rigid.b1 > 0.0 and rigid.a2 > 0.0 and rigid.a3 >= 0.0 and brake_a > 0.0):
             raise ValueError(f"braking needs b1, a2, brake_a > 0 and a3 >= 0: {rigid}, {brake_a}")
         self.rigid, self.brake_a = rigid, brake_a
+        self._b1, self._a2, self._a3 = rigid.b1, rigid.a2, rigid.a3
+        self._speed_max = SPEED_STEP_RAD_S * (SPEEDS - 1)
+        self._accel_min = -ACCEL_STEP_RAD_S2 * _ZERO_ACCEL
+        self._accel_max = ACCEL_STEP_RAD_S2 * (ACCELS - 1 - _ZERO_ACCEL)
         b1, a3 = GAIN_MARGIN * rigid.b1, rigid.a3
         # x = (theta, omega, alpha, 1): the constant input -b1 U rides in the last state.
         A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, -a3, -rigid.a2, -b1 * brake_a], [0, 0, 0, 0]])
         step = expm(A * STEP_S)
         speed, accel = np.meshgrid(
             SPEED_STEP_RAD_S * np.arange(SPEEDS),
-            ACCEL_STEP_RAD_S2 * (np.arange(ACCELS) - (ACCELS - 1) // 2),
+            ACCEL_STEP_RAD_S2 * (np.arange(ACCELS) - _ZERO_ACCEL),
             indexing="ij",
         )
         x = np.stack([np.zeros(speed.size), speed.ravel(), accel.ravel(), np.ones(speed.size)])
@@ -70,14 +75,13 @@ class BrakingTable:
     def travel(self, speed: float, accel: float) -> float:
         """The travel bound [rad] toward + of an arm at `speed` [rad/s], `accel` [rad/s^2]
         (toward + when positive) braked from now on."""
-        i = math.ceil(speed / SPEED_STEP_RAD_S) if speed > 0.0 else 0
-        j = math.ceil(accel / ACCEL_STEP_RAD_S2) + (ACCELS - 1) // 2
-        if i >= SPEEDS or j >= ACCELS:
+        if not (speed < self._speed_max and accel < self._accel_max):  # beyond it, or NaN
             return math.inf
-        return self._travel[i][j if j > 0 else 0]
+        i = math.ceil(speed / SPEED_STEP_RAD_S) if speed > 0.0 else 0
+        j = math.ceil(accel / ACCEL_STEP_RAD_S2) + _ZERO_ACCEL if accel > self._accel_min else 0
+        return self._travel[i][j]
 
     def accel_step(self, accel: float, speed: float, current_a: float, dt: float) -> float:
         """The model's acceleration one tick on, driven by the arm's speed and the applied
         current (an estimate: friction makes the arm's lower while driven)."""
-        rigid = self.rigid
-        return accel + dt * (rigid.b1 * current_a - rigid.a2 * accel - rigid.a3 * speed)
+        return accel + dt * (self._b1 * current_a - self._a2 * accel - self._a3 * speed)
