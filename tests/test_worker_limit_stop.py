@@ -284,3 +284,16 @@ def test_a_rig_weaker_than_its_model_is_still_braked_inside_the_limit(payload):
     samples = until_stopped(loop, {0: [KP11, SetReference(Reference("step", 175.0)), Enable()]})
     check_stopped_inside(loop, samples, f"weak_rig_4a_{payload}g")
     loop.close()
+
+
+def test_homing_toward_a_near_limit_is_braked_inside_it_and_fails_with_the_reason():
+    """Limits -3 ... 20 deg, the arm at 19 deg: homing's approach to 0 deg could carry it
+    within 2 deg of the lower limit."""
+    loop = Loop(angle_limits_rad=(math.radians(-3.0), 0.35))
+    place(loop, 19.0)
+    samples = until_stopped(loop, {0: [Home()]})
+    failed = next(e for e in loop.events if e["event"] == "home_failed")
+    stop, _ = check_stopped_inside(loop, samples, "homing_near_limit")
+    assert failed["reason"] == stop["reason"] and "toward the -3 deg limit" in stop["reason"]
+    assert np.degrees(col(samples, "angle")).min() > -3.0
+    loop.close()
