@@ -72,14 +72,15 @@ def check_stopped_inside(loop, samples, name):
     effort = col(samples, "effort")
     ticks = col(samples, "tick").astype(int)
     assert not loop.core.estopped, loop.core.estop_reason
-    assert np.abs(angle).max() < LIMIT_DEG
+    low, high = np.degrees(loop.config.angle_limits_rad)
+    assert low < angle.min() and angle.max() < high
     assert end["still"] and not loop.core.enabled and not loop.core.holding
     after = ticks > end["tick"]
     assert np.all(effort[after] == 0.0)
     assert np.ptp(angle[after]) < 0.5  # it stays where it stopped
     side = math.copysign(1.0, stop["limit_deg"])
     reached = (side * angle[ticks >= stop["tick"]]).max()
-    inside = LIMIT_DEG - reached
+    inside = side * stop["limit_deg"] - reached
     travel = reached - side * stop["angle_deg"]
     FIGURES[f"{name}_inside_deg"] = round(inside, 2)
     FIGURES[f"{name}_travel_deg"] = round(travel, 2)
