@@ -456,17 +456,30 @@ def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
 
 def test_in_recovery_the_page_says_only_home_is_allowed(server: Server, operator: Page) -> None:
     page = operator
-    for gain, value in (("kp", "8"), ("kd", "1.4")):
-        entry = page.locator(f".gain[data-gain={gain}] input[type=number]")
-        entry.fill(value)
-        entry.press("Enter")
-    server.wait_for("/api/status", lambda s: s["controller"]["gains"]["kp"] == 8.0)
-    # A stiff step to near the soft limit overshoots it: the trip cuts the current and the
-    # arm coasts on past 180°.
-    set_run_fields(page, "past the soft limit", amplitude="178", duration="5")
+    # The controlled stop keeps a driven arm inside the soft limits; the E-stop (the current
+    # cut at once) while the PD carries the arm from 100° toward 170° lets it coast on past
+    # 180° (on the simulator from anywhere in 135 ... 150°).
+    set_run_fields(page, "to 100 deg", amplitude="100", duration="2")
+    page.click("#run-start")
+    expect(page.locator("#run-state")).to_contain_text("completed", timeout=RUN_TIMEOUT_MS)
+    server.wait_for("/api/status", lambda s: not s["holding"])
+    set_run_fields(page, "past the soft limit", amplitude="170", duration="5")
     page.uncheck("#home-first")
     page.click("#run-start")
+    page.wait_for_function(
+        """() => {
+            const y = document.getElementById('live-plot').data[0]?.y;
+            return y && y.length && y[y.length - 1] > 130;
+        }""",
+        timeout=RUN_TIMEOUT_MS,
+        polling=10,
+    )
+    page.click("button.estop")
     expect(page.locator(".estop-state")).to_contain_text("LATCHED", timeout=RUN_TIMEOUT_MS)
+    page.wait_for_function(
+        "() => document.getElementById('live-plot').data[0]?.y.slice(-1)[0] > 180",
+        timeout=RUN_TIMEOUT_MS,
+    )
     page.click("button.estop-reset")
     loop_state = page.locator("#loop-state")
     expect(loop_state).to_have_attribute("data-state", "recovery")
