@@ -107,7 +107,7 @@ the arm coast."""
 BRAKE_A_PER_RAD_S = 2.0
 """The brake: effort = -BRAKE_A_PER_RAD_S * speed, within the homing current."""
 STOP_MARGIN_RAD = math.radians(2.0)
-"""A controlled stop starts when braking from the next tick on could carry the arm within
+"""A controlled stop starts when braking from this tick on could carry the arm within
 this of a soft limit (the braking bound of backend/control/braking.py)."""
 APPROACH_RAD = math.radians(1.0)
 """... and the arm could still travel more than this toward it (an arm at rest in that
