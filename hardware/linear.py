@@ -29,11 +29,15 @@ open-loop damping (0.062), seen on the base strain only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
+import scipy.linalg
 
 from hardware.params import PayloadModel
+
+if TYPE_CHECKING:
+    import control
 
 THETA, OMEGA, ALPHA = 0, 1, 2
 """Indices of the rigid-body states."""
@@ -58,6 +62,8 @@ class LinearPlant:
 
     def sys(self) -> control.StateSpace:
         """The plant as a python-control system (for analysis and cross-checks)."""
+        import control
+
         return control.ss(
             self.A,
             self.B,
@@ -98,9 +104,12 @@ def linear_plant(model: PayloadModel) -> LinearPlant:
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation (Ad, Bd) at period dt (python-control c2d)."""
+    """Exact zero-order-hold discretisation (Ad, Bd) at period dt: expm of the augmented
+    matrix [[A, B], [0, 0]] dt, as python-control's c2d (scipy's cont2discrete) computes it."""
     if not dt > 0.0:
         raise ValueError(f"period must be positive, got {dt!r}")
-    n = A.shape[0]
-    sysd = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, B.shape[1]))), dt, "zoh")
-    return np.ascontiguousarray(sysd.A), np.ascontiguousarray(sysd.B)
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    n, m = B.shape
+    augmented = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))
+    phi = scipy.linalg.expm(dt * augmented)[:n, :]
+    return np.ascontiguousarray(phi[:, :n]), np.ascontiguousarray(phi[:, n:])

@@ -14,13 +14,15 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import fields
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-import control
 import numba
 import numpy as np
 
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
+
+if TYPE_CHECKING:
+    import control
 
 REFERENCE, ANGLE, SPEED, BASE_STRAIN, SECOND_STRAIN = range(5)
 SAMPLE_FIELDS = ("reference", "angle", "speed", "base_strain", "second_strain")

@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from backend.control.base import Controller
+
+if TYPE_CHECKING:
+    import control
 
 
 @dataclass(frozen=True)

@@ -11,12 +11,15 @@ gives for an input starting at zero.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from hardware.linear import zoh
 from hardware.params import SAMPLE_PERIOD_S
+
+if TYPE_CHECKING:
+    import control
 
 NOISE_ALPHA = 0.5
 """Updating coefficient of the noise pre-filter, Eq 3-2 ("typically 0.5")."""
@@ -50,6 +53,8 @@ class NoiseFilter:
 
     def ss(self) -> control.StateSpace:
         """State x(k-1); output x(k) = (1 - alpha) x(k-1) + alpha x_meas(k)."""
+        import control
+
         a = 1.0 - self.alpha
         return control.ss([[a]], [[self.alpha]], [[a]], [[self.alpha]], self.dt)
 
@@ -73,6 +78,8 @@ class BackwardDifference:
 def append_difference(sys: control.StateSpace, output: int) -> control.StateSpace:
     """`sys` with one more output: the `BackwardDifference` of its output `output`
     (one more state, that output's previous value)."""
+    import control
+
     n, dt = sys.nstates, sys.dt
     c, d = sys.C[output : output + 1], sys.D[output : output + 1]
     A = np.block([[sys.A, np.zeros((n, 1))], [c, np.zeros((1, 1))]])
@@ -131,6 +138,8 @@ class LowPass2:
 
     def ss(self) -> control.StateSpace:
         """State (f, f') before the step; outputs (f, f', f'') after it."""
+        import control
+
         C = np.vstack([np.eye(2), self.A[1]])
         Dd = np.vstack([np.zeros((2, 1)), self.B[1]])
         return control.ss(self._phi, self._gamma, C @ self._phi, C @ self._gamma + Dd, self.dt)

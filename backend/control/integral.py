@@ -8,8 +8,6 @@ saturated in the direction the error would push it.
 
 from __future__ import annotations
 
-import control
-
 from backend.control.lti import Path, error_row
 
 
@@ -55,6 +53,8 @@ class ConditionalIntegral:
 def integrator_paths(ki: float, e_window_rad: float, dt: float) -> list[Path]:
     """The integrator, as active inside its window, as a path from the error (none when
     ki or the window is zero): I(k) = I(k-1) + ki dt e(k)."""
+    import control
+
     if ki == 0.0 or e_window_rad == 0.0:
         return []
     k = ki * dt

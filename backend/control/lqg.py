@@ -23,8 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from backend.control.base import ANGLE, BASE_STRAIN, REFERENCE, SECOND_STRAIN, SPEED, Controller
@@ -34,6 +34,9 @@ from backend.design.lqg import LQGDesign, LQGWeights, check_weight, design_lqg
 from hardware.linear import OMEGA, RIGID_STATES, THETA
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
 from hardware.sensors import ADC_LSB_V, ADC_RANGE_V
+
+if TYPE_CHECKING:
+    import control
 
 ADC_LIMIT_V = ADC_RANGE_V - 1.5 * ADC_LSB_V
 """A strain reading at or beyond this [V] is the A/D's end code (9.995 / -10 V): clipped."""
@@ -153,6 +156,8 @@ class LQG(Controller):
     def linear_system(self) -> control.StateSpace:
         """Observer + feedback + the integral (as running inside its window) of the five
         sample channels; the measurements enter unfiltered."""
+        import control
+
         dt = self.dt
         pre = control.ss([], [], [], np.eye(5), dt)
         g = self._gains

@@ -54,10 +54,10 @@ the arm jumps past, about 3 deg for this loop's soft rest stiffness (a 45 deg st
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-import control
 import numpy as np
+import scipy.linalg
 
 from backend.control.base import (
     ANGLE,
@@ -81,6 +81,9 @@ from backend.control.lti import channel, channel_system, error_row
 from backend.control.observer import StateObserver, kalman_update_gain, observer_system
 from hardware.linear import zoh
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
+
+if TYPE_CHECKING:
+    import control
 
 N_STATES = 9
 STATE_NAMES = (
@@ -158,6 +161,16 @@ class LQRDesign:
     closed_loop_poles: np.ndarray
 
 
+def dlqr(
+    Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The gain K of u = -K x minimising the sum of x'Q x + u'R u on x+ = Ad x + Bd u, and
+    the closed loop's poles: python-control's dlqr, by scipy's Riccati solver."""
+    X = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    K = scipy.linalg.solve(Bd.T @ X @ Bd + R, Bd.T @ X @ Ad)
+    return K, scipy.linalg.eigvals(Ad - Bd @ K)
+
+
 def design_lqr(
     model: PayloadModel | None = None,
     Q: np.ndarray = THESIS_Q,
@@ -166,7 +179,7 @@ def design_lqr(
     lpf_hz: float = LPF_HZ,
     lpf_damping: float = LPF_DAMPING,
 ) -> LQRDesign:
-    """K by python-control's dlqr on the ZOH-discretised Eq 4-3 model (0 g by default)."""
+    """K by discrete LQR (`dlqr`) on the ZOH-discretised Eq 4-3 model (0 g by default)."""
     model = payload_model(0) if model is None else model
     Q = np.asarray(Q, dtype=float)
     R = np.atleast_2d(np.asarray(R, dtype=float))
@@ -178,7 +191,7 @@ def design_lqr(
         raise ValueError("Q must be symmetric positive semidefinite")
     A, B = state_model(model, lpf_hz, lpf_damping)
     Ad, Bd = zoh(A, B, dt)
-    K, _, poles = control.dlqr(Ad, Bd, Q, R)
+    K, poles = dlqr(Ad, Bd, Q, R)
     return LQRDesign(K[0], A, B, Ad, Bd, Q, R, dt, lpf_hz, lpf_damping, poles)
 
 
@@ -311,6 +324,8 @@ class LQR(Controller):
         self._observer.correct(self._x, sample[REFERENCE])
 
     def linear_system(self) -> control.StateSpace:
+        import control
+
         dt = self.dt
         identity = control.ss([], [], [], [[1.0]], dt)
         base, second = (f.ss() for f in self._noise) if self._noise else (identity, identity)
@@ -336,6 +351,8 @@ class LQR(Controller):
     ) -> control.StateSpace:
         """Observer + feedback as one system of the measurement (r, theta, omega, base_f,
         X6, and the integral I when it runs), in series with the strain filters."""
+        import control
+
         identity = control.ss([], [], [], np.eye(3), self.dt)
         pre = control.append(identity, base, -f)
         return observer_system(self._observer, self._K, self.dt, pre, self._integrator_paths())

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from backend.control.base import ANGLE, REFERENCE, SAMPLE_FIELDS, SPEED
 
-Path = tuple[np.ndarray, control.StateSpace, Sequence[float]]
+if TYPE_CHECKING:
+    import control
+
+Path = tuple[np.ndarray, "control.StateSpace", Sequence[float]]
 """(input row over the sample channels, a one-input system driven by row . sample,
 weights of its outputs)."""
 
@@ -34,6 +37,8 @@ def rigid_row(kp: float, kd: float) -> np.ndarray:
 def channel_system(dt: float, static: np.ndarray, paths: Sequence[Path] = ()) -> control.StateSpace:
     """u = static . sample + sum over paths of weights . H(row . sample), one state
     block per path; inputs named by `SAMPLE_FIELDS`, output `effort`."""
+    import control
+
     n = sum(sys.nstates for _, sys, _ in paths)
     A = np.zeros((n, n))
     B = np.zeros((n, len(SAMPLE_FIELDS)))

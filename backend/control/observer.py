@@ -11,18 +11,24 @@ the measurement, for the analyses.
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
+import scipy.linalg
 
 from backend.control.base import SAMPLE_FIELDS
 from backend.control.lti import Path, channel_system
 
+if TYPE_CHECKING:
+    import control
+
 
 def kalman_update_gain(Ad: np.ndarray, G: np.ndarray, C: np.ndarray, RN: np.ndarray) -> np.ndarray:
     """The steady-state Kalman filter's measurement-update gain M (x = x_pred + M (y -
-    C x_pred)) of x+ = Ad x + G w, y = C x + v, w and v white with covariances I and RN."""
+    C x_pred)) of x+ = Ad x + G w, y = C x + v, w and v white with covariances I and RN
+    (P as python-control's dlqe finds it, by scipy's Riccati solver)."""
     QN = 0.5 * (G @ G.T + (G @ G.T).T)  # exactly symmetric, as dare insists
-    _, P, _ = control.dlqe(Ad, np.eye(len(Ad)), C, QN, RN)
+    P = scipy.linalg.solve_discrete_are(Ad.T, C.T, QN, RN)
     return P @ C.T @ np.linalg.inv(C @ P @ C.T + RN)
 
 
@@ -91,6 +97,8 @@ def observer_system(
     `pre` maps them to (r, y) (filters of the measurement, identity where none), and the
     conditional integral I of `integrator_paths` (as running inside its window), when
     there is one, enters the effort and, through it, the observer's prediction."""
+    import control
+
     Ad, Bd, C, M = observer.Ad, observer.Bd.reshape(-1, 1), observer.C, observer.M
     K = np.asarray(K).reshape(1, -1)
     n = Ad.shape[0]

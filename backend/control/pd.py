@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from backend.control.base import ANGLE, REFERENCE, SPEED, Controller
 from backend.control.lti import channel_system, rigid_row
+
+if TYPE_CHECKING:
+    import control
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,8 @@ other three sign pairs makes the thesis's loop unstable (tests/test_analysis_*.p
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from backend.control.base import (
@@ -38,6 +38,9 @@ from backend.control.filters import LPF_DAMPING, LPF_HZ, NOISE_ALPHA, LowPass2, 
 from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
 from backend.control.lti import channel, channel_system, rigid_row
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
+
+if TYPE_CHECKING:
+    import control
 
 
 @dataclass(frozen=True)
@@ -163,6 +166,8 @@ class PIDP(PID):
         return self.saturate(self._rigid(g, sample, ub + us))
 
     def linear_system(self) -> control.StateSpace:
+        import control
+
         g = self._gains
         identity = control.ss([], [], [], [[1.0]], self.dt)
         base = second = identity

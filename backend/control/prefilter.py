@@ -6,11 +6,15 @@ the strains themselves. `Prefiltered` lets any controller see any channels filte
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from backend.control.base import SAMPLE_FIELDS, Controller, Wrapper
 from backend.control.filters import NOISE_ALPHA, NoiseFilter
+
+if TYPE_CHECKING:
+    import control
 
 
 class Prefiltered(Wrapper):
@@ -46,6 +50,8 @@ class Prefiltered(Wrapper):
 
     def linear_system(self) -> control.StateSpace:
         """The filters (identity on the other channels) in series with `inner`'s system."""
+        import control
+
         parts = []
         for k in range(len(SAMPLE_FIELDS)):
             if k in self._index:

@@ -47,8 +47,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numba
 import numpy as np
 
@@ -57,6 +57,7 @@ from backend.control.integral import ConditionalIntegral, check_window, integrat
 from backend.control.lti import channel_system, rigid_row
 from backend.design.shaping import design_shaper
 from backend.design.time_optimal import bang_bang_durations, first_guess, rigid_state_space
+from hardware.linear import zoh
 from hardware.params import (
     MOTOR_CURRENT_LIMIT_A,
     PAYLOADS,
@@ -64,6 +65,9 @@ from hardware.params import (
     PayloadModel,
     RigidBody,
 )
+
+if TYPE_CHECKING:
+    import control
 
 MASS_STEP_G = 5
 SHAPED_MODE_HZ = 8.0
@@ -251,8 +255,8 @@ class Scheduled(Controller):
 
     @staticmethod
     def _discrete(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        sysd = control.c2d(control.ss(A, B[:, None], np.eye(3), np.zeros((3, 1))), dt)
-        return np.asarray(sysd.A), np.asarray(sysd.B)[:, 0]
+        Ad, Bd = zoh(A, B[:, None], dt)
+        return Ad, Bd[:, 0]
 
     def set_gains(self, gains: ScheduledGains) -> None:
         """A new gain set; a new estimate window takes views of the precomputed responses

@@ -15,12 +15,16 @@ instead would leave such a step unshaped: the ring would hold its final value.)
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numba
 import numpy as np
 
 from backend.control.base import ANGLE, REFERENCE, SAMPLE_FIELDS, Controller, Wrapper
 from backend.design.shaping import Shaper
+
+if TYPE_CHECKING:
+    import control
 
 
 @numba.njit("float64(float64[:], float64[:], int64)", cache=True)
@@ -89,6 +93,8 @@ class Shaped(Wrapper):
         """The FIR on the reference channel (identity on the others) in series with
         `inner`'s system, discrete at the same dt. The FIR's states are a delay line (its
         poles at z = 0): the closed loop's poles are `inner`'s."""
+        import control
+
         taps = self._taps
         n = len(taps) - 1
         n_in = len(SAMPLE_FIELDS)

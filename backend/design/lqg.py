@@ -32,9 +32,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-import control
 import numpy as np
 
+from backend.control.lqr import dlqr
 from backend.control.observer import kalman_update_gain
 from hardware.linear import linear_plant, zoh
 from hardware.params import SAMPLE_PERIOD_S, PayloadModel
@@ -136,7 +136,7 @@ def design_lqg(
     w = weights
     Q = C.T @ np.diag([w.q_angle, w.q_speed, w.q_strain, w.q_strain]) @ C
     R = np.array([[float(w.r)]])
-    K, _, regulator_poles = control.dlqr(Ad, Bd, Q, R)
+    K, regulator_poles = dlqr(Ad, Bd, Q, R)
     G = Bd * w.kalman_input_a
     RN = np.diag(np.square(sensor_noise_std(noise)))
     L = np.ascontiguousarray(kalman_update_gain(Ad, G, C, RN))
