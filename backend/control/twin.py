@@ -66,7 +66,6 @@ from functools import lru_cache
 
 import numba
 import numpy as np
-from scipy import signal
 
 from backend.control.base import Controller, new_sample
 from backend.control.observer import kalman_update_gain
@@ -663,9 +662,12 @@ def adc_rails(sensors: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
 
 
 def lowpass_coefficients(hz: float, dt: float) -> tuple[float, float, float, float, float]:
-    """The second-order Butterworth low-pass at hz (scipy, bilinear) as (b0, b1, b2, a1, a2)."""
-    b, a = signal.butter(2, hz, fs=1.0 / dt)
-    return (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
+    """The second-order Butterworth low-pass at hz (bilinear, prewarped at hz: scipy's
+    butter(2, hz, fs=1/dt)) as (b0, b1, b2, a1, a2)."""
+    k = math.tan(math.pi * hz * dt)
+    norm = 1.0 / (1.0 + math.sqrt(2.0) * k + k * k)
+    b0 = k * k * norm
+    return (b0, 2.0 * b0, b0, 2.0 * (k * k - 1.0) * norm, (1.0 - math.sqrt(2.0) * k + k * k) * norm)
 
 
 @lru_cache(maxsize=32)

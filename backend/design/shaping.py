@@ -40,7 +40,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.optimize
 
 from hardware.params import SAMPLE_PERIOD_S, PayloadModel
 
@@ -92,6 +91,7 @@ def _rows(t: np.ndarray, omega: float, damping: float, derivative: bool) -> list
 def _ei_amplitudes(t: np.ndarray, omega: float, damping: float, vtol: float) -> np.ndarray:
     """EI on the ticks `t` [s]: sum 1 and V = 0 at w0 (1 - a), w0 (1 + b), with (a, b) such
     that V(w0) = vtol and dV/dw(w0) = 0."""
+    import scipy.optimize
 
     def amplitudes(spread: np.ndarray) -> np.ndarray:
         low, high = omega * (1.0 - spread[0]), omega * (1.0 + spread[1])

@@ -20,7 +20,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import signal
 
 SETTLING_BAND = 0.02
 STRAIN_SETTLING_FRACTION = 0.05
@@ -135,6 +134,8 @@ def step_metrics(
 def band_rms(x: np.ndarray, dt: float, low_hz: float, high_hz: float) -> float:
     """RMS of the part of `x` (sampled every dt, mean removed) between low_hz and high_hz,
     from its periodogram (Parseval): how strong one mode is in a record (Figure 4-3)."""
+    from scipy import signal
+
     if len(x) < 2:
         raise ValueError(f"band RMS needs at least two samples, got {len(x)}")
     f, power = signal.periodogram(np.asarray(x, dtype=float), fs=1.0 / dt, detrend="constant")
