@@ -8,7 +8,6 @@ import math
 from typing import Any
 
 from backend.cli.gains import add_gain_arguments, controller_from_args
-from backend.design.frequency import analyse_loop
 from hardware.params import PAYLOADS, payload_model
 
 CONTROLLERS = ("pd", "pidp", "lqr", "lqg")
@@ -29,6 +28,8 @@ def _number(x: float) -> float | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.design.frequency import analyse_loop
+
     model = payload_model(args.payload)
     result = analyse_loop(controller_from_args(args, model), model)
     data = {

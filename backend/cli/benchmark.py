@@ -9,12 +9,7 @@ from typing import Any
 
 from backend.cli.args import at_most, non_negative_int, non_zero_float, positive_float, positive_int
 from backend.cli.simulate import MAX_DURATION_S
-from backend.control.registry import CONTROLLERS
-from backend.simulation.benchmark import (
-    BENCHMARK_PAYLOADS,
-    BENCHMARK_STEPS_DEG,
-    run_benchmark,
-)
+from backend.control.names import CONTROLLERS
 from backend.simulation.executor import SCHEDULER_ENV, executor_from, scheduler_address
 from hardware.params import PAYLOADS
 
@@ -33,7 +28,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         type=int,
         nargs="+",
         choices=sorted(PAYLOADS),
-        default=list(BENCHMARK_PAYLOADS),
+        default=None,
         metavar="P",
         help="tip payloads [g] (default: 0 75 150 380)",
     )
@@ -41,7 +36,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--step-deg",
         type=non_zero_float,
         nargs="+",
-        default=list(BENCHMARK_STEPS_DEG),
+        default=None,
         metavar="S",
         help="step sizes [deg] (default: 30 100)",
     )
@@ -143,6 +138,8 @@ def print_table(data: dict[str, Any], out: Any = None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.simulation.benchmark import BENCHMARK_PAYLOADS, BENCHMARK_STEPS_DEG, run_benchmark
+
     address = scheduler_address(args.scheduler)
     try:
         executor = executor_from(address, args.workers)
@@ -151,8 +148,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         data = run_benchmark(
-            payloads=args.payload,
-            steps_deg=args.step_deg,
+            payloads=args.payload or BENCHMARK_PAYLOADS,
+            steps_deg=args.step_deg or BENCHMARK_STEPS_DEG,
             seeds=args.seeds,
             controllers=args.controller,
             executor=executor,

@@ -17,12 +17,6 @@ import math
 import sys
 from typing import Any
 
-from backend.app.commissioning.procedure import (
-    STEPS,
-    CommissioningRequest,
-    run_commissioning,
-)
-from backend.app.commissioning.simulated_rig import SimulatedRig
 from backend.cli.args import non_negative_int
 from hardware.params import PAYLOADS
 
@@ -104,6 +98,8 @@ def cli_result(outcome: dict[str, Any]) -> dict[str, Any]:
 
 
 def _summary(result: dict[str, Any]) -> str:
+    from backend.app.commissioning.procedure import STEPS
+
     lines = [f"commissioning {result['status']} (rig time {result['rig_time_s']:.1f} s)"]
     for step in STEPS:
         entry = (result["steps"] or {}).get(step)
@@ -153,6 +149,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.simulate:
         print(f"flexlab commission: error: {NO_RIG}", file=sys.stderr)
         return 2
+    from backend.app.commissioning.procedure import CommissioningRequest, run_commissioning
+    from backend.app.commissioning.simulated_rig import SimulatedRig
+
     request = CommissioningRequest(args.label, args.verify_step_deg)
     rig = SimulatedRig(args.payload, args.seed)
     result = cli_result(run_commissioning(rig, request, lambda *_: None))

@@ -5,15 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from backend.cli.args import at_most, finite_float, non_negative_int, non_zero_float, positive_float
-from backend.control.lqr import N_STATES, THESIS_Q, THESIS_R, design_lqr
-from backend.design.pd_gains import LINEAR, NONLINEAR, gain_axis, optimise_pd
 from backend.simulation.executor import SCHEDULER_ENV, executor_from, scheduler_address
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PAYLOADS, SAMPLE_PERIOD_S, payload_model
+
+if TYPE_CHECKING:
+    import numpy as np
 
 MAX_GRID = 100
 """Points per gain axis at most (as the API's pd-surface): 10 000 runs, ~12 s linear."""
@@ -59,11 +58,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     lqr.add_argument(
         "--q", type=_numbers, help="Q: 9 diagonal or 81 row-major numbers (default Eq 4-4)"
     )
-    lqr.add_argument("--r", type=positive_float, default=float(THESIS_R[0, 0]), help="R")
+    lqr.add_argument("--r", type=positive_float, help="R (default Eq 4-4)")
     return p
 
 
 def _q_matrix(values: list[float] | None) -> np.ndarray:
+    import numpy as np
+
+    from backend.control.lqr import N_STATES, THESIS_Q
+
     if values is None:
         return THESIS_Q
     if len(values) == N_STATES:
@@ -74,14 +77,19 @@ def _q_matrix(values: list[float] | None) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.control.lqr import THESIS_R, design_lqr
+    from backend.design.pd_gains import LINEAR, NONLINEAR, gain_axis, optimise_pd
+
     model = payload_model(args.payload)
     if args.kind == "lqr":
         Q = _q_matrix(args.q)
+        R = THESIS_R if args.r is None else [[args.r]]
         try:
-            design = design_lqr(model, Q, [[args.r]], args.ts)
+            design = design_lqr(model, Q, R, args.ts)
         except ValueError as exc:
             raise ValueError(f"--q: {exc}") from None
-        data: dict = {"K": design.K.tolist(), "dt": args.ts, "Q": design.Q.tolist(), "R": args.r}
+        R_value = float(design.R[0, 0])
+        data: dict = {"K": design.K.tolist(), "dt": args.ts, "Q": design.Q.tolist(), "R": R_value}
     else:
         address = scheduler_address(args.scheduler)
         try:

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import argparse
 import re
+from typing import TYPE_CHECKING
 
 from backend.cli.args import finite_float, non_negative_float, positive_float
-from backend.control.base import SAMPLE_FIELDS, Controller
-from backend.control.lqr import OBSERVERS
-from backend.control.registry import SHAPER_CHOICES, build_controller
+from backend.control.names import OBSERVERS, SAMPLE_FIELDS, SHAPER_CHOICES
 from hardware.params import PAYLOADS, PayloadModel
+
+if TYPE_CHECKING:
+    from backend.control.base import Controller
 
 GAIN_FLAGS = (
     ("kp", finite_float, "P gain [A/rad]"),
@@ -102,6 +104,8 @@ def gains_from_args(args: argparse.Namespace) -> dict[str, float | None]:
 
 def controller_from_args(args: argparse.Namespace, model: PayloadModel) -> Controller:
     """The controller the flags describe; a bad combination names its flag."""
+    from backend.control.registry import build_controller
+
     gains = gains_from_args(args)
     try:
         return build_controller(args.controller, gains, model=model)

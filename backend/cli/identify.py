@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,14 +29,6 @@ from backend.cli.args import (
     positive_float,
 )
 from backend.cli.simulate import add_plant_arguments, plant_options, print_report
-from backend.identification.analysis import (
-    RigidIdentification,
-    StrainIdentification,
-    identify_friction,
-    identify_rigid,
-    identify_strain,
-)
-from backend.identification.driver import run_plan
 from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT, strain_reasons
 from backend.identification.plans import (
     MultisinePlan,
@@ -45,9 +37,11 @@ from backend.identification.plans import (
     SteppedSinePlan,
     algorithm_ii_plan,
 )
-from backend.simulation.runner import COLUMNS, Signals
 from hardware.params import FRICTION, SAMPLE_PERIOD_S, Friction
-from hardware.plant import Plant
+
+if TYPE_CHECKING:
+    from backend.identification.analysis import RigidIdentification, StrainIdentification
+    from backend.simulation.runner import Signals
 
 KINDS = ("rigid", "strain", "multisine", "friction")
 MAX_SINE_HZ = 0.25 / SAMPLE_PERIOD_S
@@ -181,6 +175,8 @@ def plan_of(args: argparse.Namespace):
 
 def read_csv(path: str) -> Signals:
     """A run in `COLUMNS` order with its header line; a clear error for anything else."""
+    from backend.simulation.runner import COLUMNS, Signals
+
     with open(path, encoding="utf-8") as f:
         header = f.readline().strip().split(",")
     if header != list(COLUMNS):
@@ -192,6 +188,8 @@ def read_csv(path: str) -> Signals:
 
 
 def write_csv(path: str, s: Signals) -> None:
+    from backend.simulation.runner import COLUMNS
+
     table = np.column_stack([getattr(s, c) for c in COLUMNS])
     np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
 
@@ -246,6 +244,10 @@ def _source(flag: float | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
+    from backend.identification.driver import run_plan
+    from hardware.plant import Plant
+
     if args.save and not args.simulate:
         raise ValueError("--save needs --simulate")
     plan = plan_of(args)

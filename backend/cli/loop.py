@@ -5,26 +5,24 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from backend.cli.gains import controller_from_args, gains_from_args
-from backend.cli.serve import load_settings
+from backend.cli.serve import HARDWARE, load_settings
 from backend.cli.simulate import (
     add_controller_arguments,
     add_plant_arguments,
     add_run_arguments,
-    gains_of,
     plant_options,
     print_report,
     write_csv,
 )
-from backend.control.base import Controller
-from backend.simulation.metrics import step_metrics
-from backend.simulation.reference import Reference
-from backend.worker import HardwareWorker, SelectController, WorkerConfig, WorkerStartupError
-from backend.worker.recorder import RunRecord
-from hardware.daq import BACKENDS, SimConfig
 from hardware.params import payload_model
+
+if TYPE_CHECKING:
+    from backend.control.base import Controller
+    from backend.worker import WorkerConfig
+    from backend.worker.recorder import RunRecord
 
 TIMING_KEYS = ("lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns", "ticks")
 RUN_MARGIN_S = 30.0
@@ -34,7 +32,7 @@ the command gives up."""
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("loop", help="run a step response on the real-time loop")
-    p.add_argument("--backend", choices=BACKENDS, default="sim", help="DAQ backend")
+    p.add_argument("--backend", choices=HARDWARE, default="sim", help="DAQ backend")
     add_plant_arguments(p)
     add_controller_arguments(p)
     add_run_arguments(p)
@@ -44,6 +42,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def worker_config(args: argparse.Namespace) -> WorkerConfig:
     """The DAQ as the server configures it (`FLEXLAB_*` settings, `--backend` as
     FLEXLAB_HARDWARE); the plant flags apply to the simulated backends."""
+    from hardware.daq import SimConfig
+
     settings = load_settings({"hardware": args.backend})
     daq = settings.daq_config()
     options = dataclasses.replace(plant_options(args), calibration=daq.calibration)
@@ -53,6 +53,10 @@ def worker_config(args: argparse.Namespace) -> WorkerConfig:
 
 
 def report(args: argparse.Namespace, controller: Controller, record: RunRecord) -> dict:
+    from backend.simulation.benchmark import gains_of
+    from backend.simulation.metrics import step_metrics
+    from backend.worker import WorkerConfig
+
     dt = WorkerConfig().period_s
     metrics = step_metrics(
         dt,
@@ -77,6 +81,9 @@ def report(args: argparse.Namespace, controller: Controller, record: RunRecord) 
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.simulation.reference import Reference
+    from backend.worker import HardwareWorker, SelectController, WorkerStartupError
+
     config = worker_config(args)
     controller = controller_from_args(args, payload_model(args.payload))  # bad gain: its flag
     gains = gains_from_args(args)

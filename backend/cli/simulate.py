@@ -6,19 +6,19 @@ import argparse
 import contextlib
 import json
 import math
-from typing import Any, TextIO
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, TextIO
 
 from backend.cli.args import at_most, non_negative_int, non_zero_float, positive_float
 from backend.cli.gains import add_gain_arguments, controller_from_args
-from backend.control.base import Controller
-from backend.control.registry import CONTROLLERS
-from backend.simulation.benchmark import benchmark_metrics, gains_of
-from backend.simulation.reference import Reference
-from backend.simulation.runner import COLUMNS, SimulationResult, simulate
+from backend.control.names import CONTROLLERS
 from hardware.params import GEAR_MODELS, PAYLOADS, payload_model
-from hardware.plant import Plant, PlantOptions
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from backend.control.base import Controller
+    from backend.simulation.runner import SimulationResult
+    from hardware.plant import PlantOptions
 
 
 def add_plant_arguments(p: argparse.ArgumentParser) -> None:
@@ -70,6 +70,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def plant_options(args: argparse.Namespace) -> PlantOptions:
+    from hardware.plant import PlantOptions
+
     return PlantOptions(
         friction=not args.no_friction,
         backlash=not args.no_backlash,
@@ -99,6 +101,10 @@ def open_csv(path: str | None) -> contextlib.AbstractContextManager[TextIO | Non
 def write_csv(target: str | TextIO, table: np.ndarray) -> None:
     """A run's (T, 7) signals in `COLUMNS` order, SI units, one row per tick, to a path or
     an open file; a write error is an OSError naming --csv."""
+    import numpy as np
+
+    from backend.simulation.runner import COLUMNS
+
     try:
         np.savetxt(target, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
     except OSError as exc:
@@ -108,6 +114,8 @@ def write_csv(target: str | TextIO, table: np.ndarray) -> None:
 def report(args: argparse.Namespace, controller: Controller, result: SimulationResult) -> dict:
     """The run's options, the step metrics and the benchmark's (`benchmark_metrics`: a
     `flexlab benchmark` row of the same options has the same numbers)."""
+    from backend.simulation.benchmark import benchmark_metrics, gains_of
+
     model = payload_model(args.payload)
     calibration = plant_options(args).calibration
     return {
@@ -137,6 +145,10 @@ def print_report(data: dict, as_json: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.simulation.reference import Reference
+    from backend.simulation.runner import simulate
+    from hardware.plant import Plant
+
     plant = Plant(args.payload, options=plant_options(args), seed=args.seed)
     controller = build_controller(args)
     with open_csv(args.csv) as csv_file:

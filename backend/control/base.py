@@ -19,13 +19,13 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numba
 import numpy as np
 
+from backend.control.names import SAMPLE_FIELDS
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
 
 if TYPE_CHECKING:
     import control
 
 REFERENCE, ANGLE, SPEED, BASE_STRAIN, SECOND_STRAIN = range(5)
-SAMPLE_FIELDS = ("reference", "angle", "speed", "base_strain", "second_strain")
 MEASUREMENT_BOUND = 1e6
 """Far beyond any reading (the A/D spans +-10 V, the arm a few rad), and small enough that
 no gain, filter or observer term can overflow to inf (where inf - inf would give NaN)."""

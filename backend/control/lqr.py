@@ -78,6 +78,7 @@ from backend.control.filters import (
 )
 from backend.control.integral import ConditionalIntegral, check_window, integrator_paths
 from backend.control.lti import channel, channel_system, error_row
+from backend.control.names import OBSERVERS
 from backend.control.observer import StateObserver, kalman_update_gain, observer_system
 from hardware.linear import zoh
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel, payload_model
@@ -119,7 +120,6 @@ MEASURED = (0, 1, 3, 5)
 observers' measurement."""
 
 Observer = Literal["model", "difference", "kalman"]
-OBSERVERS: tuple[Observer, ...] = ("model", "difference", "kalman")
 
 
 def state_model(

@@ -35,13 +35,13 @@ from backend.control.dither import Dithered, DitherGains
 from backend.control.filters import LPF_HZ
 from backend.control.lqg import LQG, WEIGHT_KEYS, LQGGains
 from backend.control.lqr import LQR, N_STATES, OBSERVERS
+from backend.control.names import CONTROLLERS, NO_SHAPER, SHAPER_CHOICES
 from backend.control.pd import PD, PDGains
 from backend.control.pid import PID, PIDP, PIDGains, PIDPGains
 from backend.control.prefilter import Prefiltered
 from backend.control.scheduled import MODEL_GAINS, Scheduled, ScheduledGains
 from backend.control.shaped import Shaped
 from backend.control.vssmc import VSSMC, VSSMCGains
-from backend.design.shaping import KINDS as SHAPER_KINDS
 from backend.design.shaping import Shaper, shaper_for_model
 from hardware.params import (
     MOTOR_CURRENT_LIMIT_A,
@@ -51,7 +51,6 @@ from hardware.params import (
     payload_model,
 )
 
-CONTROLLERS = ("pd", "pid", "pidp", "lqr", "vssmc", "lqg", "scheduled")
 DITHER_KEYS = ("dither_a", "dither_hz")
 VECTOR_GAINS = {"lqr": {"K": N_STATES}}
 """Gains that are a list of numbers (not sliders): their length, per controller."""
@@ -62,9 +61,6 @@ NULLABLE_GAINS = {"scheduled": MODEL_GAINS}
 controller: the scheduled move's fixed model (None: estimate the payload)."""
 CHOICE_GAINS = {"lqr": {"observer": OBSERVERS}}
 """Gains that are one of a few names (not sliders): the names, per controller."""
-NO_SHAPER = "none"
-SHAPER_CHOICES = (NO_SHAPER, *SHAPER_KINDS)
-"""The `shaper` gain's names (None means "none" too)."""
 SHAPER_KEYS = ("shaper", "shaper_payload")
 """Gains every controller takes: the reference shaper in front of it."""
 COMMON_CHOICE_GAINS = {"shaper": SHAPER_CHOICES}

@@ -41,10 +41,10 @@ from typing import Literal
 
 import numpy as np
 
+from backend.control.names import SHAPER_KINDS as KINDS
 from hardware.params import SAMPLE_PERIOD_S, PayloadModel
 
 Kind = Literal["zv", "zvd", "ei"]
-KINDS: tuple[Kind, ...] = ("zv", "zvd", "ei")
 EI_VTOL = 0.05
 """The EI shaper's residual vibration at the design frequency (Singhose's usual 5 %)."""
 MERGE_TOLERANCE = 0.05

@@ -33,11 +33,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from backend.identification.analysis import StrainIdentification
-from backend.identification.fitting import ModesFit
+if TYPE_CHECKING:
+    from backend.identification.analysis import StrainIdentification
+    from backend.identification.fitting import ModesFit
 
 DEFAULT_MIN_FIT_PERCENT = 90.0
 """The lowest median-point fit of an output that passes [%]."""
