@@ -27,6 +27,7 @@ MODULES = (
     "identification",
     "load",
     "benchmark",
+    "startup",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 

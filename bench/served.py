@@ -17,6 +17,7 @@ TOKEN = "bench-operator-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SERVE = "from backend.cli import main; raise SystemExit(main())"
 HEALTHY_WITHIN_S = 60.0
+POLL_S = 0.2
 
 
 def free_port() -> int:
@@ -26,8 +27,8 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def served_app() -> Iterator[str]:
-    """Yield the base URL of a healthy server; stop it afterwards."""
+def served_app(poll_s: float = POLL_S) -> Iterator[str]:
+    """Yield the base URL of a healthy server (asked every `poll_s`); stop it afterwards."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as data_dir:
@@ -54,7 +55,7 @@ def served_app() -> Iterator[str]:
                     pass
                 if time.monotonic() > deadline or server.poll() is not None:
                     raise RuntimeError("flexlab serve did not become healthy")
-                time.sleep(0.2)
+                time.sleep(poll_s)
             yield base
         finally:
             server.terminate()

@@ -1,0 +1,66 @@
+"""Start-up: `flexlab --help`, a hardware worker's start, `flexlab serve` to /api/health.
+
+Wall times, the median of TRIES each (targets on an idle 2-core machine: --help <= 0.3 s,
+worker <= 0.5 s, serve <= 3 s). `python_s` (an interpreter that imports nothing) and
+`worker_floor_s` (one that imports what the worker cannot do without: numpy, numba and the
+simulator's compiled kernels, from numba's cache) say what of it is not flexlab's own.
+"""
+
+from __future__ import annotations
+
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+
+from backend.worker import HardwareWorker, WorkerConfig
+from bench.served import SERVE, served_app
+
+TRIES = 5
+HEALTH_POLL_S = 0.01
+
+
+def median_s(once: Callable[[], float], tries: int = TRIES) -> float:
+    """The median of `tries` calls of `once`, which returns the seconds it measured."""
+    return statistics.median(once() for _ in range(tries))
+
+
+def python(*args: str) -> Callable[[], float]:
+    """A fresh interpreter running `args` (output discarded), timed to its exit."""
+
+    def once() -> float:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, *args], check=True, capture_output=True)
+        return time.perf_counter() - start
+
+    return once
+
+
+def worker_start() -> float:
+    """`HardwareWorker.start()` to ready (spawn), on the simulator; stopped untimed."""
+    worker = HardwareWorker(WorkerConfig(backend="sim"))
+    start = time.perf_counter()
+    worker.start()
+    elapsed = time.perf_counter() - start
+    worker.stop()
+    return elapsed
+
+
+def serve_health() -> float:
+    """`flexlab serve` started to its first 200 from /api/health; stopped untimed."""
+    start = time.perf_counter()
+    with served_app(HEALTH_POLL_S):
+        return time.perf_counter() - start
+
+
+def run() -> dict:
+    return {
+        "python_s": median_s(python("-c", "pass")),
+        "help_s": median_s(python("-c", SERVE, "--help")),
+        "worker_floor_s": median_s(
+            python("-c", "import numpy, numba, hardware.plant; hardware.plant.Plant(0)")
+        ),
+        "worker_start_s": median_s(worker_start),
+        "serve_health_s": median_s(serve_health, 3),
+    }
