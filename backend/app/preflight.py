@@ -21,7 +21,6 @@ import numpy as np
 
 from backend.control.base import Controller, NoLinearForm
 from backend.control.registry import DITHER_KEYS, LQR_TUNING, build_controller
-from backend.design.frequency import analyse_loop, closed_loop_poles, frequency_grid
 from hardware.params import PayloadModel
 
 PREFLIGHT_POINTS = 40
@@ -74,6 +73,8 @@ def _preflight(
     dt: float | None,
     margins: bool,
 ) -> Verdict:
+    from backend.design.frequency import analyse_loop, closed_loop_poles, frequency_grid
+
     gains = json.loads(gains_json)
     built = _built(controller_type, gains, design_model, dt)
     try:

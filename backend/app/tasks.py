@@ -14,9 +14,7 @@ from typing import Any
 import numpy as np
 
 from backend.control.registry import build_controller
-from backend.design.frequency import analyse_loop
 from backend.design.pd_gains import LINEAR, NONLINEAR, PDSurface, optimise_pd
-from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
 from backend.identification.gate import strain_reasons
 from backend.simulation.runner import COLUMNS, Signals
 from hardware.params import FRICTION, Friction, PayloadModel
@@ -64,6 +62,8 @@ def analyse_identification(
     """The analysis of one identification run: `frequency_response`, `parameters`,
     `residuals`, `goodness`, `rejection_reasons` (the quality gate's, strain and multisine;
     empty: it passed), `analysis_s` (the ValueError of the analysis if it fails)."""
+    from backend.identification.analysis import identify_friction, identify_rigid, identify_strain
+
     start = time.perf_counter()
     s = _signals(columns)
     given = config.get("delay_samples")
@@ -257,7 +257,7 @@ def loop_margins(
     controller: str, gains: dict[str, Any], model: PayloadModel, points: int
 ) -> dict[str, Any]:
     """Margins, Nyquist / Bode data, closed-loop poles and mode damping of controller + model."""
-    from backend.design.frequency import frequency_grid
+    from backend.design.frequency import analyse_loop, frequency_grid
 
     built = build_controller(controller, gains, model=model)
     result = analyse_loop(built, model, frequency_grid(model, built.dt, points))

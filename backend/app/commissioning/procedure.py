@@ -33,7 +33,6 @@ from backend.app.identify import FAST, IdentificationRequest, build_plan, config
 from backend.app.plant_models import COMMISSIONED_PREFIX, PlantModel, model_from_parameters
 from backend.control.registry import build_controller
 from backend.design.time_optimal import time_optimal_move
-from backend.simulation.benchmark import benchmark_metrics
 from backend.simulation.metrics import step_metrics
 from backend.simulation.runner import Signals, SimulationResult
 from hardware.params import PAYLOADS
@@ -231,6 +230,8 @@ def run_commissioning(rig: Rig, request: CommissioningRequest, report: Report) -
     """The procedure on `rig` (see the module); report(step, fraction, eta_s, results)
     after every change. Returns {"status", "step", "reason", "results", "model"
     (PlantModel.public() or None), "rig_time_s"}."""
+    from backend.simulation.benchmark import benchmark_metrics
+
     results: dict[str, Any] = {"steps": {}, "model_id": None}
     progress = _Progress(rig.dt, report, results)
     spent = [0.0]
