@@ -1,8 +1,8 @@
 """The light entry points import none of the heavy modules: python-control (and matplotlib
 through it), scipy's signal/optimize/stats, Dask, the web and storage layers; the command
-line's parser not even numba or scipy; the app, up and healthy, no analysis library (the
-designs and analyses import them when first asked). Checked by module list in a fresh
-interpreter each, never by timing (the start-up times are `python -m bench startup`)."""
+line's parser not even numba or scipy; the app no analysis library (it loads them in the
+background once it serves). Checked by module list in a fresh interpreter each, never by
+timing (the start-up times are `python -m bench startup`)."""
 
 from __future__ import annotations
 
@@ -41,15 +41,10 @@ PATHS = {
         WEB + ANALYSIS,
     ),
     "controller base": ("import backend.control.base", WEB + ANALYSIS),
-    "the app started to /api/health": (
-        "import pathlib, tempfile\n"
-        "from fastapi.testclient import TestClient\n"
+    "the app": (
         "from backend.app.main import create_app\n"
         "from backend.app.settings import Settings\n"
-        "d = pathlib.Path(tempfile.mkdtemp())\n"
-        "s = Settings(database_url=f'sqlite:///{d}/f.db', data_dir=d, realtime=False)\n"
-        "with TestClient(create_app(s)) as client:\n"
-        "    assert client.get('/api/health').status_code == 200",
+        "create_app(Settings(database_url='sqlite://'))",
         ANALYSIS,
     ),
     "hardware": (

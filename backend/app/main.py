@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib
 import logging
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
 from importlib.resources import files
 from pathlib import Path
@@ -83,6 +85,22 @@ ROUTERS = (
     commissioning,  # issue 13
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
+ANALYSIS_MODULES = ("backend.design.frequency",)
+"""The loop analysis (python-control, scipy.signal: seconds of CPU to import), loaded in the
+background once the app serves: /api/health does not wait for it, a pre-flight seldom does."""
+
+
+def import_in_background(names: tuple[str, ...]) -> threading.Thread:
+    """Import the modules `names` in a daemon thread (started; returned)."""
+    thread = threading.Thread(
+        target=lambda: [importlib.import_module(name) for name in names],
+        name="analysis-imports",
+        daemon=True,
+    )
+    thread.start()
+    return thread
+
+
 """Configuration problems the lifespan reports as `app.state.startup_error` (one line)."""
 
 
@@ -140,6 +158,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 stored_runs=lambda: {r.worker_run_id: r.run_id for r in lab.persister.pending()},
             )
             fanout_task = asyncio.create_task(app.state.fanout.run(), name="live-fanout")
+            import_in_background(ANALYSIS_MODULES)
             log.info(
                 "flexlab on %s hardware, database %s",
                 settings.hardware,
