@@ -3,11 +3,13 @@
 Wall times, the median of TRIES each (targets on an idle 2-core machine: --help <= 0.3 s,
 worker <= 0.5 s, serve <= 3 s). `python_s` (an interpreter that imports nothing) and
 `worker_floor_s` (one that imports what the worker cannot do without: numpy, numba and the
-simulator's compiled kernels, from numba's cache) say what of it is not flexlab's own.
+simulator's compiled kernels, from numba's cache) say what of it is not flexlab's own; the
+`_cpu_s` figures are those interpreters' CPU time, little changed by a loaded machine.
 """
 
 from __future__ import annotations
 
+import resource
 import statistics
 import subprocess
 import sys
@@ -37,6 +39,19 @@ def python(*args: str) -> Callable[[], float]:
     return once
 
 
+def cpu(*args: str) -> Callable[[], float]:
+    """A fresh interpreter running `args`: its CPU time (user + system), which a loaded
+    machine inflates far less than the wall time."""
+
+    def once() -> float:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run([sys.executable, *args], check=True, capture_output=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+    return once
+
+
 def worker_start() -> float:
     """`HardwareWorker.start()` to ready (spawn), on the simulator; stopped untimed."""
     worker = HardwareWorker(WorkerConfig(backend="sim"))
@@ -54,13 +69,16 @@ def serve_health() -> float:
         return time.perf_counter() - start
 
 
+WORKER_FLOOR = "import numpy, numba, hardware.plant; hardware.plant.Plant(0)"
+
+
 def run() -> dict:
     return {
         "python_s": median_s(python("-c", "pass")),
         "help_s": median_s(python("-c", SERVE, "--help")),
-        "worker_floor_s": median_s(
-            python("-c", "import numpy, numba, hardware.plant; hardware.plant.Plant(0)")
-        ),
+        "help_cpu_s": median_s(cpu("-c", SERVE, "--help")),
+        "worker_floor_s": median_s(python("-c", WORKER_FLOOR)),
+        "worker_floor_cpu_s": median_s(cpu("-c", WORKER_FLOOR)),
         "worker_start_s": median_s(worker_start),
         "serve_health_s": median_s(serve_health, 3),
     }
