@@ -28,6 +28,7 @@ MODULES = (
     "load",
     "benchmark",
     "chatter",
+    "startup",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
