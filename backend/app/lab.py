@@ -112,6 +112,7 @@ class Lab:
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
+            "last_stall": state["last_stall"],
             "worker_restarts": state["worker_restarts"],  # part "super" (issue 10)
             "homing": state["homing"],
             "holding": state["holding"],

@@ -246,6 +246,7 @@ class LoopCore:
             self._start_run(run, homed=True)
         if self.submitted != self._applied:
             self._apply_pending()
+        self.ring.set_driving(self.enabled or self.homing)
         row[_RUN] = self.run_id
         experiment = self._experiment
         if experiment is not None:

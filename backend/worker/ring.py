@@ -1,10 +1,15 @@
 """A single-writer shared-memory ring of samples with a monotonically increasing write index.
 
-Layout: an int64 header (`write_index` = samples written so far) followed by `capacity`
-rows of `SAMPLE_FIELDS` float64. The writer fills row `i % capacity`, then publishes
-`write_index = i + 1`; a reader copies whole batches since an index it keeps and learns
-how many samples it lost if it fell more than `capacity` behind. Stores are ordered on
-x86 (TSO), so a published index never exposes a half-written row.
+Layout: an int64 header (`write_index` = samples written so far, then the loop's
+heartbeat) followed by `capacity` rows of `SAMPLE_FIELDS` float64. The writer fills row
+`i % capacity`, then publishes `write_index = i + 1`; a reader copies whole batches since an
+index it keeps and learns how many samples it lost if it fell more than `capacity` behind.
+Stores are ordered on x86 (TSO), so a published index never exposes a half-written row.
+
+The heartbeat (`beat`, `set_driving`, read by `heartbeat`) lets the backend see a tick that
+does not complete: the next tick's deadline and the last tick's completion (monotonic ns,
+CLOCK_MONOTONIC: one clock for every process), and whether the tick in progress drives the
+motor.
 """
 
 from __future__ import annotations
@@ -53,6 +58,21 @@ FLAG_TWIN_MISMATCH = 32
 """The digital twin's residual monitor reports a mismatch (a notice, not a trip)."""
 
 _HEADER_BYTES = 64
+_WRITE_INDEX, _DEADLINE, _COMPLETED, _DRIVING = range(4)
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """The loop's progress as the ring header holds it (all 0 before the loop's first beat)."""
+
+    deadline_ns: int
+    """The deadline of the tick in progress (the next one) [monotonic ns]."""
+    completed_ns: int
+    """When the last tick completed [monotonic ns]."""
+    driving: bool
+    """Whether the tick in progress drives the motor (set once its commands applied)."""
+
+
 _ROW_BYTES = 8 * len(SAMPLE_FIELDS)
 
 
@@ -76,7 +96,7 @@ class SampleRing:
         self.shm = shm
         self.capacity = capacity
         self._owner = owner
-        self._header = np.ndarray((1,), dtype=np.int64, buffer=shm.buf)
+        self._header = np.ndarray((4,), dtype=np.int64, buffer=shm.buf)
         self._rows = np.ndarray(
             (capacity, len(SAMPLE_FIELDS)), dtype=np.float64, buffer=shm.buf, offset=_HEADER_BYTES
         )
@@ -87,7 +107,7 @@ class SampleRing:
             raise ValueError(f"ring capacity must be at least 2 samples, got {capacity!r}")
         shm = shared_memory.SharedMemory(create=True, size=_HEADER_BYTES + capacity * _ROW_BYTES)
         ring = cls(shm, capacity, owner=True)
-        ring._header[0] = 0
+        ring._header[:] = 0
         return ring
 
     @classmethod
@@ -100,16 +120,38 @@ class SampleRing:
 
     @property
     def write_index(self) -> int:
-        return int(self._header[0])
+        return int(self._header[_WRITE_INDEX])
 
     # -- writer (the loop thread): no allocation ---------------------------------------------
 
     def write(self, row: np.ndarray) -> None:
-        index = self._header[0]
+        index = self._header[_WRITE_INDEX]
         self._rows[index % self.capacity] = row
-        self._header[0] = index + 1
+        self._header[_WRITE_INDEX] = index + 1
+
+    def beat(self, completed_ns: int, deadline_ns: int) -> None:
+        """A tick completed at `completed_ns`; the next one's deadline is `deadline_ns`
+        (stored first: a reader never sees a new completion with the old deadline)."""
+        self._header[_DEADLINE] = deadline_ns
+        self._header[_COMPLETED] = completed_ns
+
+    def set_driving(self, driving: bool) -> None:
+        self._header[_DRIVING] = driving
 
     # -- reader (the backend) ----------------------------------------------------------------
+
+    def heartbeat(self) -> Heartbeat:
+        header = self._header
+        return Heartbeat(int(header[_DEADLINE]), int(header[_COMPLETED]), bool(header[_DRIVING]))
+
+    def clear_heartbeat(self) -> None:
+        """Forget the heartbeat of a worker that is gone (its successor beats afresh)."""
+        self._header[_DEADLINE:] = 0
+
+    def newest_flags(self) -> int:
+        """The flags of the newest published sample (0 before the first)."""
+        index = self.write_index
+        return 0 if index == 0 else int(self._rows[(index - 1) % self.capacity, FIELD["flags"]])
 
     def read_since(self, index: int) -> SampleBatch:
         """Every sample from `index` on that is still in the ring, copied."""

@@ -17,10 +17,18 @@ died, the backend opens the DAQ's safe path itself (open zeroes the outputs, clo
 them again), aborts the active run with the data that arrived, reports it in `status()`,
 and starts a new worker on the same ring with the E-stop latched (`worker restarted after
 <cause>`), unless more than `MAX_DEATHS` deaths came within `DEATH_WINDOW_S`.
+
+A stall watch thread (every `STALL_POLL_S`) reads the loop's heartbeat from the ring and
+takes no lock: a tick not completed `watchdog_s` after its deadline is a stall. While the
+motor is driven, the worker is killed (SIGKILL: a stopped process dies too), the outputs are
+zeroed through the same safe path, and the death path above follows with the reason
+`worker stalled: no tick for N ms ...`; otherwise the stall is only reported
+(`status()["last_stall"]`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import multiprocessing
@@ -71,6 +79,8 @@ RESTART_TIMEOUT_S = 30.0
 """How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
 MAX_DEATHS = 3
 DEATH_WINDOW_S = 60.0
+STALL_POLL_S = 0.002
+"""How often the stall watch reads the heartbeat."""
 
 
 class RestartPolicy:
@@ -143,6 +153,10 @@ class HardwareWorker:
         self._stopping = False
         self._read_index = 0
         self._state: dict[str, Any] = {}
+        self._safe_lock = threading.Lock()  # the two zeroing paths; nothing else takes it
+        self._watch: threading.Thread | None = None
+        self._stall_reason: str | None = None
+        self._last_stall: dict[str, Any] | None = None
 
     # -- life cycle ----------------------------------------------------------------------
 
@@ -160,6 +174,9 @@ class HardwareWorker:
         self._thread = threading.Thread(target=self._supervise, name="worker-supervisor")
         self._thread.daemon = True
         self._thread.start()
+        self._watch = threading.Thread(target=self._watch_ticks, name="worker-stall-watch")
+        self._watch.daemon = True
+        self._watch.start()
 
     def _spawn(self, config: WorkerConfig, timeout_s: float, kept: dict[str, Any]) -> None:
         """Start a worker process on the ring with new queues and wait for its "ready";
@@ -248,8 +265,9 @@ class HardwareWorker:
         if self._process is None:
             return
         self._stopping = True
-        if self._thread is not None:  # it ends at its next poll (or mid-restart)
-            self._thread.join(timeout_s)
+        for thread in (self._thread, self._watch):  # they end at their next poll
+            if thread is not None:
+                thread.join(timeout_s)
         self._commands.put(SHUTDOWN)
         self._process.join(timeout_s)
         if self._process.is_alive():
@@ -363,23 +381,28 @@ class HardwareWorker:
     def status(self) -> dict[str, Any]:
         """Backend, liveness, E-stop, enabled, controller and gains, reference, active run,
         timing of the last `STATUS_TIMING_WINDOW_S`, notices, the last worker death if any
-        (`restarts_stopped` says why no new worker was started) and the restarts so far."""
+        (`restarts_stopped` says why no new worker was started), the restarts so far and
+        the last stall (`_watch_ticks`)."""
         if self._ring is None:
             raise RuntimeError("the hardware worker is not started")
         alive = self._process.is_alive() and "ready" in self._state  # a restart: not yet
         recent = self._ring.latest(round(STATUS_TIMING_WINDOW_S / self.config.period_s))
         flags = int(recent.data[-1, FIELD["flags"]]) if len(recent.data) else 0
         newest = int(recent.data[-1, FIELD["tick"]]) if len(recent.data) else -1
+        stall = self._stall_reason  # a stalled worker killed, before the death path runs
         with self._lock:
             state = dict(self._state)
             active = self._recorder.active
-        enabled = outputs_enabled(flags, newest, active is not None, state.get("after_run"))
+        enabled = stall is None and outputs_enabled(
+            flags, newest, active is not None, state.get("after_run")
+        )
+        estop_reason = stall or state["estop_reason"]
         return {
             "backend": self.config.backend,
             "alive": alive,
             "pid": self.pid,
-            "estop": bool(flags & FLAG_ESTOP) or state["estop_reason"] is not None,
-            "estop_reason": state["estop_reason"],
+            "estop": bool(flags & FLAG_ESTOP) or estop_reason is not None,
+            "estop_reason": estop_reason,
             "enabled": enabled,
             "controller": state["controller"],
             "gains": state["gains"],
@@ -398,6 +421,7 @@ class HardwareWorker:
             "worker_restarts": state.get("restarts", 0),
             "twin": _twin_status(state, recent),
             "last_fault": state.get("last_fault"),
+            "last_stall": self._last_stall,
         }
 
     # -- supervision ---------------------------------------------------------------------
@@ -447,6 +471,70 @@ class HardwareWorker:
             except (RuntimeError, ValueError) as exc:  # dead again: the next loop sees it
                 log.error("the live controller was not selected again: %s", exc)
         return True
+
+    def _watch_ticks(self) -> None:
+        """Every `STALL_POLL_S`, the heartbeat of the worker that is ready: a tick not
+        completed `watchdog_s` after its deadline is a stall. While the motor is driven (the
+        tick in progress or the newest published one), `_stalled` kills and zeroes; otherwise
+        `last_stall` reports it, until the ticks resume. Reads shared memory and attributes
+        only: no lock, nothing the request path or the worker can hold."""
+        limit_ns = round(self.config.watchdog_s * 1e9)
+        stalled_since: int | None = None  # the stall's last completion, while it lasts
+        killed = None
+        while not self._stopping:
+            time.sleep(STALL_POLL_S)
+            process, ring = self._process, self._ring
+            if process is None or ring is None or "ready" not in self._state:
+                stalled_since = None
+                continue
+            beat = ring.heartbeat()
+            now = time.monotonic_ns()
+            if beat.deadline_ns == 0 or now - beat.deadline_ns <= limit_ns:
+                if stalled_since is not None:  # the ticks resumed
+                    gap_ms = (beat.completed_ns - stalled_since) * 1e-6
+                    resumed = {"no_tick_ms": round(gap_ms, 1), "outcome": "resumed"}
+                    self._last_stall = {**self._last_stall, **resumed}
+                    stalled_since = None
+                continue
+            if process is killed or multiprocessing.connection.wait([process.sentinel], 0):
+                continue  # it died (or dies): the death path has it
+            gap_ms = (now - beat.completed_ns) * 1e-6
+            driven = beat.driving or bool(ring.newest_flags() & FLAG_ENABLED)
+            stall = {
+                "no_tick_ms": round(gap_ms, 1),
+                "tick": int(ring.latest(1).column("tick")[0]) if ring.write_index else None,
+                "driven": driven,
+                "outcome": None,
+            }
+            stalled_since = beat.completed_ns
+            if driven:
+                self._stalled(process, gap_ms, stall)
+                stalled_since, killed = None, process
+            else:
+                self._last_stall = stall
+
+    def _stalled(self, process: Any, gap_ms: float, stall: dict[str, Any]) -> None:
+        """Kill the stuck worker and zero at once, not after its exit (tens of ms on a busy
+        host); the status says the stall's reason from now, the death path reports it."""
+        limit_ms = self.config.watchdog_s * 1e3
+        self._stall_reason = (
+            f"worker stalled: no tick for {gap_ms:.0f} ms while driving the motor"
+            f" (watchdog {limit_ms:g} ms past a deadline); killed"
+        )
+        with contextlib.suppress(ProcessLookupError):  # gone already
+            os.kill(process.pid, signal.SIGKILL)
+        self._zero_outputs()
+        self._last_stall = {**stall, "outcome": "killed"}
+
+    def _zero_outputs(self) -> tuple[bool, str | None]:
+        """Open and close the backend's own DAQ (both zero the outputs): (zeroed, error)."""
+        with self._safe_lock:
+            try:
+                with self._safe:
+                    pass
+            except DaqError as exc:
+                return False, str(exc)
+        return True, None
 
     def _drain(self) -> None:
         """Events, then every new sample, into the recorder and the state."""
@@ -526,19 +614,16 @@ class HardwareWorker:
         """Zero the outputs through the DAQ ourselves; abort the run; report; the death's
         reason."""
         code = self._process.exitcode
-        try:
-            with self._safe:
-                pass
-            zeroed, error = True, None
-        except DaqError as exc:
-            zeroed, error = False, str(exc)
+        zeroed, error = self._zero_outputs()
+        self._ring.clear_heartbeat()  # the next worker's beats start afresh
         self._drain()
         cause = f"exit code {code}"
         if code is not None and code < 0:
             cause += f", {signal.Signals(-code).name}"
-        reason = f"hardware worker died ({cause})"
+        reason = self._stall_reason or f"hardware worker died ({cause})"
         with self._changed:
             self._recorder.abort_active(reason)
+            self._state["estop_reason"] = reason  # the outputs are cut: until the restart's
             self._state["worker_death"] = {
                 "reason": reason,
                 "exit_code": code,
@@ -546,6 +631,7 @@ class HardwareWorker:
                 "zeroing_error": error,
             }
             self._changed.notify_all()
+        self._stall_reason = None  # after the state has it: `status` reads it first
         log.error(
             "%s; outputs %s", reason, "zeroed by the backend" if zeroed else f"NOT zeroed: {error}"
         )

@@ -51,10 +51,14 @@ class MonotonicClock:
 def run_loop(core: LoopCore, clock: Clock, period_ns: int, should_stop: Callable[[], bool]) -> None:
     """Tick k at start + k * period until `should_stop()`; a tick that ends after the next
     deadline is an overrun, and deadlines already past are skipped (never caught up). Each
-    tick is told how long it has been since the previous one completed (the stall watchdog)."""
+    tick is told how long it has been since the previous one completed (the stall watchdog);
+    after each the ring's heartbeat gets its completion and the next deadline (the backend's
+    stall watch)."""
     period_s = period_ns * 1e-9
+    ring = core.ring
     ended = clock.now_ns()
     start = ended + period_ns
+    ring.beat(ended, start)
     slot = 0
     while not should_stop():
         deadline = start + slot * period_ns
@@ -66,6 +70,7 @@ def run_loop(core: LoopCore, clock: Clock, period_ns: int, should_stop: Callable
         slot += 1
         if ended > start + slot * period_ns:
             slot = (ended - start) // period_ns + 1
+        ring.beat(ended, start + slot * period_ns)
 
 
 def apply_realtime(config: WorkerConfig) -> list[str]:
