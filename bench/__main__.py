@@ -27,6 +27,7 @@ MODULES = (
     "identification",
     "load",
     "benchmark",
+    "stall",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 

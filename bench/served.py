@@ -28,19 +28,28 @@ def free_port() -> int:
 @contextlib.contextmanager
 def served_app() -> Iterator[str]:
     """Yield the base URL of a healthy server; stop it afterwards."""
+    with serve() as (base, _):
+        yield base
+
+
+@contextlib.contextmanager
+def serve(**env: str) -> Iterator[tuple[str, subprocess.Popen]]:
+    """Yield (the base URL, the server's process) of a healthy server with `env` added to
+    its environment (FLEXLAB_* settings); stop it afterwards."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as data_dir:
-        env = {
+        environment = {
             **os.environ,
             "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir}/flexlab.db",
             "FLEXLAB_DATA_DIR": data_dir,
             "FLEXLAB_OPERATOR_TOKEN": TOKEN,
             "FLEXLAB_HOST": "127.0.0.1",
+            **env,
         }
         server = subprocess.Popen(
             [sys.executable, "-c", SERVE, "serve", "--port", str(port)],
-            env=env,
+            env=environment,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -55,7 +64,7 @@ def served_app() -> Iterator[str]:
                 if time.monotonic() > deadline or server.poll() is not None:
                     raise RuntimeError("flexlab serve did not become healthy")
                 time.sleep(0.2)
-            yield base
+            yield base, server
         finally:
             server.terminate()
             server.wait(30)

@@ -73,6 +73,10 @@ def stop_and_wait_for_the_restart(worker, zero):
     return zeroed_ms, status
 
 
+def status_of(client):
+    return client.get("/api/status").json()
+
+
 def assert_stall_reported(status):
     """The stall's reason in the status: the death's, and the restart's latched E-stop."""
     death = status["worker_death"]
@@ -140,8 +144,9 @@ def test_a_stall_while_nothing_is_driven_is_reported_not_tripped():
                 what="the stall reported",
             )
             during = wait_for(  # it goes on growing, still no trip
-                lambda: (s := worker.status())["last_stall"]["no_tick_ms"] > 3 * WATCHDOG_S * 1e3
-                and s,
+                lambda: (
+                    (s := worker.status())["last_stall"]["no_tick_ms"] > 3 * WATCHDOG_S * 1e3 and s
+                ),
                 what="a longer stall",
             )
         finally:
@@ -174,17 +179,18 @@ def test_the_app_says_the_stall_in_its_status_and_stores_the_run_aborted(tmp_pat
         os.kill(pid, signal.SIGSTOP)
         try:
             stalled = wait_for(
-                lambda: STALLED.search((s := client.get("/api/status").json())["estop_reason"] or "")
-                and s,
+                lambda: STALLED.search((s := status_of(client))["estop_reason"] or "") and s,
                 what="the stall in /api/status",
                 every_s=0.005,
             )
             run = wait_for(
-                lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r,
+                lambda: (
+                    (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r
+                ),
                 what="the run to be stored",
             )
             status = wait_for(
-                lambda: (s := client.get("/api/status").json())["worker_alive"] and s,
+                lambda: (s := status_of(client))["worker_alive"] and s,
                 what="the new worker",
             )
         finally:

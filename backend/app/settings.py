@@ -63,7 +63,9 @@ class Settings(BaseSettings):
     """The simulator's gear model (`PlantOptions.gear_model`): lubricated (default) or rigid."""
     realtime: bool = True
     watchdog_ms: float = Field(default=30.0, gt=0.0)
-    """The worker's stall watchdog: no completed tick for this long trips the safe state."""
+    """The worker's stall watchdog: no completed tick for this long trips the safe state;
+    a tick not completed this long after its deadline while the motor is driven has the
+    backend kill the worker (zeroed, E-stop latched, replaced)."""
     oscillation_watchdog: bool = True
     """The worker's oscillation watchdog (a chattering effort or a saturated strain trips)."""
     run_hold_s: float = Field(default=3.0, ge=0.0, le=60.0)

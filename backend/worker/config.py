@@ -22,7 +22,9 @@ class WorkerConfig:
     - `angle_limits_rad`: (low, high) soft limits of the measured angle; None: none.
       Outside them the worker trips to the safe state (E-stop latched).
     - `watchdog_s`: the stall watchdog trips when no tick completed for this long while the
-      loop drives the motor (a tick that merely overruns its deadline does not trip it).
+      loop drives the motor (a tick that merely overruns its deadline does not trip it);
+      the backend's stall watch kills a worker whose tick is not completed this long after
+      its deadline while it drives the motor (HardwareWorker).
     - `oscillation_watchdog`: trip on a chattering effort (at the current limit on >= 90 %
       of a 0.3 s window, >= 10 sign changes in it) or a strain at the A/D limit for 0.15 s.
     - `run_hold_s`: the longest hold after a run's normal end (the run's controller keeps

@@ -1,0 +1,202 @@
+"""Stall supervision: the worker SIGSTOPped mid-run, time to zero output and to the reason.
+
+On the simulator and the emulated DAS-1600, FLEXLAB_BENCH_STALL_TRIES times each (default
+10): a run drives the motor, the worker process is SIGSTOPped, and the backend's stall watch
+(the default watchdog, 30 ms past a deadline) kills it, zeroes the outputs and restarts it
+with the E-stop latched. Figures (p50 / max):
+
+- `HardwareWorker` (real-time settings where permitted, a spare worker as the app keeps):
+  from the SIGSTOP to zero output, read back from the backend's safe DAQ (the stopped
+  worker's DAQ lives in its process: the safe path's DAQ is one of this process that holds
+  a mid-run output until zeroed), to the reason in `status()` (read after the zero), the
+  gap the reason names, and to the new worker's first sample;
+- `flexlab serve` (a process of its own, as deployed): from the SIGSTOP to `estop_reason`
+  `worker stalled: ...` in GET /api/status, polled back to back (3 tries per server: the
+  restart policy allows 3 deaths a minute).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from backend.simulation.reference import Reference
+from backend.worker import HardwareWorker, ResetEStop, SelectController, WorkerConfig
+from backend.worker.ring import FIELD, FLAG_ENABLED
+from backend.worker.supervisor import MAX_DEATHS, RestartPolicy
+from bench.bench_web import RUN
+from bench.served import AUTH, serve
+from hardware.daq import DaqConfig, EmulatedDas1600, EmulatedDas1600Daq, EmulatedRig
+from hardware.daq.sim import SimDaq, build_plant
+
+TRIES = int(os.environ.get("FLEXLAB_BENCH_STALL_TRIES", "10"))
+BACKENDS = ("sim", "das1600-emulated")
+HELD_A = 1.5
+HELD_CODES = [3000, 4095]
+STALLED = re.compile(r"worker stalled: no tick for (\d+) ms")
+WAIT_S = 30.0
+LONG_RUN = {**RUN, "duration_s": 120.0}
+
+
+class HeldOutputs:
+    """The backend's safe-path DAQ, holding a mid-run output (`hold`) until it is zeroed."""
+
+    def __init__(self, backend: str) -> None:
+        config = DaqConfig()
+        plant = build_plant(config.sim, config.calibration)
+        if backend == "sim":
+            self.daq = SimDaq(config, plant)
+        else:
+            self.card = EmulatedDas1600(dac_range_v=config.das1600.dac_range_v)
+            self.daq = EmulatedDas1600Daq(config, EmulatedRig(self.card, plant, config))
+        self.backend = backend
+
+    def hold(self) -> None:
+        if self.backend == "sim":
+            self.daq.commanded_current_a = HELD_A
+        else:
+            self.card.dac_codes = list(HELD_CODES)
+
+    def zero(self) -> bool:
+        if self.backend == "sim":
+            return self.daq.commanded_current_a == 0.0 and not self.daq.is_open
+        return self.card.dac_codes == [0, 0]
+
+
+def _wait(predicate, what: str, every_s: float = 0.001):
+    deadline = time.monotonic() + WAIT_S
+    while not (value := predicate()):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"timed out waiting for {what}")
+        time.sleep(every_s)
+    return value
+
+
+def _worker_tries(backend: str) -> dict[str, list[float]]:
+    held = HeldOutputs(backend)
+    config = WorkerConfig(backend=backend, spare_worker=True, spare_delay_s=0.0)
+    worker = HardwareWorker(
+        config, safe_daq=lambda: held.daq, restart_policy=RestartPolicy(max_deaths=TRIES)
+    )
+    figures: dict[str, list[float]] = {"zero": [], "reason": [], "gap": [], "restart": []}
+    with worker:
+        worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
+        for _ in range(TRIES):
+            _worker_try(worker, held, figures)
+    return figures
+
+
+def _worker_try(worker: HardwareWorker, held: HeldOutputs, figures: dict[str, list[float]]) -> None:
+    if worker.status()["estop"]:
+        worker.command(ResetEStop())
+        _wait(lambda: not worker.status()["estop"], "the reset")
+    _wait(lambda: worker.spare_ready, "the spare worker", every_s=0.05)
+    worker.start_run(Reference("sine", 30.0, 2.0))
+    _wait(
+        lambda: (
+            int(worker.read_samples(worker.write_index - 1).data[-1, FIELD["flags"]]) & FLAG_ENABLED
+        ),
+        "a driving tick",
+    )
+    held.hold()
+    pid, index = worker.pid, worker.write_index
+    with _stopped(pid) as stopped:
+        while not held.zero():
+            if time.monotonic() - stopped > WAIT_S:
+                raise RuntimeError("the outputs were not zeroed")
+        figures["zero"].append(time.monotonic() - stopped)
+        reason = _wait(lambda: STALLED.search(worker.status()["estop_reason"] or ""), "the reason")
+        figures["reason"].append(time.monotonic() - stopped)
+        figures["gap"].append(float(reason.group(1)) * 1e-3)
+        _wait(lambda: worker.pid != pid and worker.write_index > index + 1, "a new worker")
+        figures["restart"].append(time.monotonic() - stopped)
+
+
+@contextlib.contextmanager
+def _stopped(pid: int) -> Iterator[float]:
+    """SIGSTOP `pid`; the monotonic time it was sent. A process the stall watch did not
+    kill is let go on afterwards."""
+    stopped = time.monotonic()
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield stopped
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+
+
+def _worker_pid(server_pid: int) -> int | None:
+    """The server's one live hardware worker process (a spawned child), or None."""
+    pids = []
+    for children in Path(f"/proc/{server_pid}/task").glob("*/children"):
+        pids += [int(pid) for pid in children.read_text().split()]
+    workers = []
+    for pid in pids:
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if b"spawn_main" in cmdline and state not in "ZX":
+            workers.append(pid)
+    return workers[0] if len(workers) == 1 else None
+
+
+def _api_tries(backend: str) -> list[float]:
+    """Seconds from the SIGSTOP to the stall's reason in GET /api/status."""
+    times: list[float] = []
+    while len(times) < TRIES:
+        env = {"FLEXLAB_HARDWARE": backend, "FLEXLAB_WORKER_SPARE": "0"}  # one child
+        with serve(**env) as (base, server), httpx.Client(base_url=base, timeout=30.0) as client:
+            for _ in range(min(MAX_DEATHS, TRIES - len(times))):
+                times.append(_api_try(client, server.pid))
+    return times
+
+
+def _api_try(client: httpx.Client, server_pid: int) -> float:
+    if client.get("/api/status").json()["estop"]:
+        client.post("/api/estop/reset", headers=AUTH).raise_for_status()
+    client.post("/api/runs", json=LONG_RUN, headers=AUTH).raise_for_status()
+    _wait(lambda: client.get("/api/status").json()["enabled"], "the run", 0.01)
+    pid = _wait(lambda: _worker_pid(server_pid), "the worker's pid", 0.01)
+    with _stopped(pid) as stopped:
+        _wait(
+            lambda: STALLED.search(client.get("/api/status").json()["estop_reason"] or ""),
+            "the reason in /api/status",
+            every_s=0.0,
+        )
+        seconds = time.monotonic() - stopped
+        _wait(
+            lambda: (
+                client.get("/api/status").json()["worker_alive"]
+                and _worker_pid(server_pid) not in (None, pid)
+            ),
+            "the new worker",
+            0.01,
+        )
+    return seconds
+
+
+def _ms(name: str, seconds: list[float]) -> dict[str, float]:
+    values = np.asarray(seconds) * 1e3
+    return {f"{name}_p50_ms": float(np.median(values)), f"{name}_max_ms": float(values.max())}
+
+
+def run() -> dict:
+    figures: dict = {"tries": TRIES, "watchdog_ms": WorkerConfig().watchdog_s * 1e3}
+    for backend in BACKENDS:
+        tries = _worker_tries(backend)
+        figures |= _ms(f"{backend}_sigstop_to_zero", tries["zero"])
+        figures |= _ms(f"{backend}_sigstop_to_reason_in_status", tries["reason"])
+        figures |= _ms(f"{backend}_reason_no_tick", tries["gap"])
+        figures |= _ms(f"{backend}_sigstop_to_new_worker_sample", tries["restart"])
+        figures |= _ms(f"{backend}_sigstop_to_reason_in_api_status", _api_tries(backend))
+    return figures
