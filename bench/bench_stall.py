@@ -43,6 +43,7 @@ HELD_A = 1.5
 HELD_CODES = [3000, 4095]
 STALLED = re.compile(r"worker stalled: no tick for (\d+) ms")
 WAIT_S = 30.0
+POLL_S = 0.0002
 LONG_RUN = {**RUN, "duration_s": 120.0}
 
 
@@ -109,11 +110,14 @@ def _worker_try(worker: HardwareWorker, held: HeldOutputs, figures: dict[str, li
     held.hold()
     pid, index = worker.pid, worker.write_index
     with _stopped(pid) as stopped:
-        while not held.zero():
+        while not held.zero():  # sleeping: a spin here would hold the backend's GIL
             if time.monotonic() - stopped > WAIT_S:
                 raise RuntimeError("the outputs were not zeroed")
+            time.sleep(POLL_S)
         figures["zero"].append(time.monotonic() - stopped)
-        reason = _wait(lambda: STALLED.search(worker.status()["estop_reason"] or ""), "the reason")
+        reason = _wait(
+            lambda: STALLED.search(worker.status()["estop_reason"] or ""), "the reason", POLL_S
+        )
         figures["reason"].append(time.monotonic() - stopped)
         figures["gap"].append(float(reason.group(1)) * 1e-3)
         _wait(lambda: worker.pid != pid and worker.write_index > index + 1, "a new worker")
@@ -153,11 +157,20 @@ def _worker_pid(server_pid: int) -> int | None:
 def _api_tries(backend: str) -> list[float]:
     """Seconds from the SIGSTOP to the stall's reason in GET /api/status."""
     times: list[float] = []
+    failed_starts = 0
     while len(times) < TRIES:
         env = {"FLEXLAB_HARDWARE": backend, "FLEXLAB_WORKER_SPARE": "0"}  # one child
-        with serve(**env) as (base, server), httpx.Client(base_url=base, timeout=30.0) as client:
-            for _ in range(min(MAX_DEATHS, TRIES - len(times))):
-                times.append(_api_try(client, server.pid))
+        try:
+            with (
+                serve(**env) as (base, server),
+                httpx.Client(base_url=base, timeout=30.0) as client,
+            ):
+                for _ in range(min(MAX_DEATHS, TRIES - len(times))):
+                    times.append(_api_try(client, server.pid))
+        except RuntimeError:  # a start slower than serve's limit on a loaded machine
+            failed_starts += 1
+            if failed_starts > MAX_DEATHS:
+                raise
     return times
 
 
@@ -198,5 +211,7 @@ def run() -> dict:
         figures |= _ms(f"{backend}_sigstop_to_reason_in_status", tries["reason"])
         figures |= _ms(f"{backend}_reason_no_tick", tries["gap"])
         figures |= _ms(f"{backend}_sigstop_to_new_worker_sample", tries["restart"])
+        print(f"  {backend}: {figures}", flush=True)  # kept if the served part fails
+    for backend in BACKENDS:
         figures |= _ms(f"{backend}_sigstop_to_reason_in_api_status", _api_tries(backend))
     return figures
