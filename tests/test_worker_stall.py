@@ -176,6 +176,7 @@ def test_the_app_says_the_stall_in_its_status_and_stores_the_run_aborted(tmp_pat
         wait_for(lambda: stored_samples(client, run_id) > 0, what="a first flush")
         worker = app.state.lab.worker
         pid = worker.pid
+        stopped = time.monotonic()
         os.kill(pid, signal.SIGSTOP)
         try:
             stalled = wait_for(
@@ -183,6 +184,7 @@ def test_the_app_says_the_stall_in_its_status_and_stores_the_run_aborted(tmp_pat
                 what="the stall in /api/status",
                 every_s=0.005,
             )
+            reported_ms = (time.monotonic() - stopped) * 1e3
             run = wait_for(
                 lambda: (
                     (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r
@@ -207,3 +209,7 @@ def test_the_app_says_the_stall_in_its_status_and_stores_the_run_aborted(tmp_pat
     assert status["estop"] and status["estop_reason"] == f"worker restarted after {reason}"
     assert status["last_stall"]["driven"] and status["last_stall"]["outcome"] == "killed"
     assert refused.status_code == 409 and reason in refused.json()["detail"]
+    FIGURES["worker SIGSTOP mid-run (sim): app, the reason in /api/status"] = {
+        "watchdog_ms": WATCHDOG_S * 1e3,
+        "time_to_reason_ms": round(reported_ms, 1),
+    }
