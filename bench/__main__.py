@@ -29,6 +29,7 @@ MODULES = (
     "benchmark",
     "chatter",
     "startup",
+    "stall",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 

@@ -22,7 +22,9 @@ class WorkerConfig:
     - `angle_limits_rad`: (low, high) soft limits of the measured angle; None: none.
       Outside them the worker trips to the safe state (E-stop latched).
     - `watchdog_s`: the stall watchdog trips when no tick completed for this long while the
-      loop drives the motor (a tick that merely overruns its deadline does not trip it).
+      loop drives the motor (a tick that merely overruns its deadline does not trip it);
+      the backend's stall watch kills a worker whose tick is not completed this long after
+      its deadline while it drives the motor (HardwareWorker).
     - `oscillation_watchdog`: trip on a chattering effort (its feedback part above 20 Hz at
       >= 0.4 of the current limit RMS over a 0.5 s window, reversing >= 10 times in it) or a
       strain at the A/D limit for 0.15 s.
