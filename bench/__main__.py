@@ -1,8 +1,10 @@
 """Run every benchmark module, print its figures and write them to bench-output/results.json.
 
-`python -m bench [name ...] [--ticks N]` runs only the named modules (e.g. `plant`); their
-figures replace those modules' in results.json, the others' stay. `--ticks` is the loop
-and twin-loop benchmarks' tick count per mode (default 20 000).
+`python -m bench [name ...] [--ticks N] [--seconds S] [--no-realtime]` runs only the named
+modules (e.g. `plant`); their figures replace those modules' in results.json, the others'
+stay. `--ticks` is the loop and twin-loop benchmarks' tick count per mode (default 20 000);
+`--seconds` the busy benchmark's duration per backend (default 60; the target is stated
+over 600) and `--no-realtime` runs its worker without SCHED_FIFO.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ MODULES = (
     "identification",
     "load",
     "benchmark",
+    "busy",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
@@ -43,6 +46,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", type=module_name, metavar="name")
     parser.add_argument("--ticks", type=positive_int, default=None, help="loop: ticks per mode")
+    parser.add_argument("--seconds", type=positive_int, default=None, help="busy: duration")
+    parser.add_argument("--no-realtime", action="store_true", help="busy: no SCHED_FIFO")
     args = parser.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     results["machine"] = {"python": platform.python_version(), "cpus": len(os.sched_getaffinity(0))}
@@ -50,6 +55,10 @@ def main(argv: list[str]) -> int:
         module = importlib.import_module(f"bench.bench_{name}")
         print(f"== {name}: {module.__doc__.strip().splitlines()[0]}", flush=True)
         options = {"ticks": args.ticks} if name in ("loop", "twin_loop") and args.ticks else {}
+        if name == "busy":
+            options = {"realtime": not args.no_realtime}
+            if args.seconds:
+                options["seconds"] = float(args.seconds)
         figures = module.run(**options)
         for key, value in figures.items():
             print(

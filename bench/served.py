@@ -26,8 +26,9 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def served_app() -> Iterator[str]:
-    """Yield the base URL of a healthy server; stop it afterwards."""
+def served_app(settings: dict[str, str] | None = None) -> Iterator[str]:
+    """Yield the base URL of a healthy server (`settings`: more FLEXLAB_* variables); stop
+    it afterwards."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as data_dir:
@@ -37,6 +38,7 @@ def served_app() -> Iterator[str]:
             "FLEXLAB_DATA_DIR": data_dir,
             "FLEXLAB_OPERATOR_TOKEN": TOKEN,
             "FLEXLAB_HOST": "127.0.0.1",
+            **(settings or {}),
         }
         server = subprocess.Popen(
             [sys.executable, "-c", SERVE, "serve", "--port", str(port)],

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import control
 import numba
@@ -57,6 +58,7 @@ from backend.control.integral import ConditionalIntegral, check_window, integrat
 from backend.control.lti import channel_system, rigid_row
 from backend.design.shaping import design_shaper
 from backend.design.time_optimal import bang_bang_durations, first_guess, rigid_state_space
+from hardware.linear import zoh
 from hardware.params import (
     MOTOR_CURRENT_LIMIT_A,
     PAYLOADS,
@@ -217,6 +219,23 @@ def _shaped_move(t1, t2, tf, current_a, dt, taps, Ad, Bd, raw, ff, ref) -> int:
     return n
 
 
+@numba.njit(cache=True)
+def _best_fit(omega, direction, current_a, responses) -> int:
+    """The candidate j whose speed response (row j of `responses`, per unit current) under
+    `current_a` fits the speed gained in the window, omega - omega[0] in the move's
+    `direction`, best in least squares (0 when no cost is a number). Compiled: no array is
+    built in the tick."""
+    best, j_best = math.inf, 0
+    for j in range(responses.shape[0]):
+        cost = 0.0
+        for k in range(omega.shape[0]):
+            d = (omega[k] - omega[0]) * direction - current_a * responses[j, k]
+            cost += d * d
+        if cost < best:
+            best, j_best = cost, j
+    return j_best
+
+
 def _gain_scale(b1: float) -> float:
     """The factor on kp and kd for a G_R of gain b1 (`GAIN_REFERENCE_B1`)."""
     return min(1.0, GAIN_REFERENCE_B1 / b1)
@@ -224,6 +243,23 @@ def _gain_scale(b1: float) -> float:
 
 def _model_of(rigid: RigidBody) -> PayloadModel:
     return PayloadModel(-1, rigid, (), ())
+
+
+@lru_cache(maxsize=1)
+def _interpolated_candidates() -> tuple[RigidBody, ...]:
+    """G_R every `MASS_STEP_G` from 0 to the heaviest thesis payload."""
+    return tuple(interpolated_rigid(m) for m in range(0, max(PAYLOADS) + 1, MASS_STEP_G))
+
+
+@lru_cache(maxsize=16)
+def _state_tables(rigids: tuple[RigidBody, ...], dt: float) -> tuple[np.ndarray, ...]:
+    """A (n, 3, 3), B (n, 3) of each G_R in the states (theta, omega, alpha) and their ZOH
+    at dt, Ad, Bd (built once per process: 77 discretisations)."""
+    continuous = [rigid_state_space(_model_of(r)) for r in rigids]
+    discrete = [zoh(A, B[:, None], dt) for A, B in continuous]
+    A, B = (np.stack([c[i] for c in continuous]) for i in range(2))
+    Ad, Bd = np.stack([d[0] for d in discrete]), np.stack([d[1][:, 0] for d in discrete])
+    return A, B, Ad, Bd
 
 
 class Scheduled(Controller):
@@ -249,11 +285,6 @@ class Scheduled(Controller):
         self.dt = dt
         super().__init__(gains, dt, current_limit_a)
 
-    @staticmethod
-    def _discrete(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        sysd = control.c2d(control.ss(A, B[:, None], np.eye(3), np.zeros((3, 1))), dt)
-        return np.asarray(sysd.A), np.asarray(sysd.B)[:, 0]
-
     def set_gains(self, gains: ScheduledGains) -> None:
         """A new gain set; a new estimate window takes views of the precomputed responses
         (no computation at the tick the worker applies it). A new fixed model or shaper mode
@@ -261,7 +292,8 @@ class Scheduled(Controller):
         controller for those) and a move under way ends in the hold law."""
         super().set_gains(gains)
         structure = (gains.shaper_hz, gains.shaper_damping, gains.fixed_rigid)
-        if structure != self._structure:
+        rebuilt = structure != self._structure
+        if rebuilt:
             self._build(gains)
             self._structure = structure
             if getattr(self, "phase", HOLD) != HOLD:
@@ -273,6 +305,8 @@ class Scheduled(Controller):
         self._omega = self._omega_all[:n_est]
         self._responses = self._responses_all[:, :n_est]
         self._shaped_step = self._shaped_step_all[:n_est]
+        if rebuilt:
+            self._warm()
 
     def _build(self, gains: ScheduledGains) -> None:
         """The shaper, the candidate models (the one fixed model, or every `MASS_STEP_G`),
@@ -292,14 +326,17 @@ class Scheduled(Controller):
         self.fixed_model = None if fixed is None else _model_of(fixed)
         if self.fixed_model is None:
             self._masses = np.arange(0, max(PAYLOADS) + 1, MASS_STEP_G, dtype=float)
-            self._candidates = [_model_of(interpolated_rigid(m)) for m in self._masses]
+            self._rigids = _interpolated_candidates()
             self._prior_scale = 1.0 if self._prior is None else _gain_scale(self._prior.rigid.b1)
         else:
             self._masses = np.array([math.nan])
-            self._candidates = [self.fixed_model]
+            self._rigids = (fixed,)
             self._prior_scale = _gain_scale(fixed.b1)
-        self._rigid = [rigid_state_space(model) for model in self._candidates]
-        self._zoh = [self._discrete(A, B, dt) for A, B in self._rigid]
+        # Stacked (one array per matrix, copies of the cache's): a prepared controller
+        # pickles into a few buffers, quick to load in the worker.
+        self._A, self._B, self._Ad, self._Bd = (
+            np.array(a) for a in _state_tables(self._rigids, dt)
+        )
         n_max = round(MAX_MOVE_S / dt) + len(self._taps)
         self._ff = np.zeros(n_max)
         self._ref = np.zeros((n_max, 3))
@@ -313,11 +350,10 @@ class Scheduled(Controller):
         u = np.ones(n)
         u[: min(n, len(step))] = step[:n]
         responses = np.zeros((len(self._masses), n))
-        for j, (Ad, Bd) in enumerate(self._zoh):
-            x = np.zeros(3)
-            for k in range(n):
-                responses[j, k] = x[1]
-                x = Ad @ x + Bd * u[k]
+        x = np.zeros((len(self._masses), 3))
+        for k in range(n):  # every candidate at once
+            responses[:, k] = x[:, 1]
+            x = np.einsum("jab,jb->ja", self._Ad, x) + self._Bd * u[k]
         self._responses_all, self._shaped_step_all, self._omega_all = responses, u, np.zeros(n)
 
     def reset(self) -> None:
@@ -346,38 +382,54 @@ class Scheduled(Controller):
         the whole move."""
         g = self._gains
         if self.fixed_model is None:
-            measured = (self._omega - self._omega[0]) * self._direction  # the speed gained
-            costs = ((measured[None, :] - g.move_current_a * self._responses) ** 2).sum(axis=1)
-            j = int(np.argmin(costs))
+            j = _best_fit(self._omega, self._direction, float(g.move_current_a), self._responses)
             self.payload_estimate_g = float(self._masses[j])
             estimated = math.isfinite(self.payload_estimate_g)
         else:
             j, estimated = 0, bool(np.all(np.isfinite(self._omega)))  # a reading an arm gives
-        self._gain_scale = _gain_scale(self._candidates[j].rigid.b1)
-        model = self._candidates[j]
-        A, B = self._rigid[j]  # built once, not in the planning tick
+        self._gain_scale = _gain_scale(self._rigids[j].b1)
         step = abs(self.target - self._start) - math.radians(g.coast_deg)
         if not (estimated and step <= MAX_STEP_RAD):
             self._n_move = 0  # a reading no arm gives: the hold law takes over
             return
-        guess = first_guess(model, step, g.move_current_a)
-        durations, error = bang_bang_durations(A, B, step, g.move_current_a, guess)
-        t1, t2, tf = np.cumsum(durations)
+        self._plan_move(j, step)
+
+    def _plan_move(self, j: int, step: float) -> None:
+        """The move of `step` [rad] on candidate j into the preallocated buffers (`_n_move`
+        ticks; 0: no clean plan, the hold law takes over). Compiled kernels only: it runs in
+        the tick that ends the estimate window."""
+        g = self._gains
+        current_a = float(g.move_current_a)
+        guess = first_guess(self._rigids[j], step, current_a)
+        durations, error = bang_bang_durations(self._A[j], self._B[j], step, current_a, guess)
+        t1 = durations[0]
+        t2 = t1 + durations[1]
+        tf = t2 + durations[2]
         if error > 1e-6 or t1 < g.estimate_s or tf > MAX_MOVE_S:
-            self._n_move = 0  # no clean plan: the hold law takes over
+            self._n_move = 0
             return
         self._n_move = _shaped_move(
             t1,
             t2,
             tf,
-            g.move_current_a,
+            current_a,
             self.dt,
             self._taps,
-            *self._zoh[j],
+            self._Ad[j],
+            self._Bd[j],
             self._raw,
             self._ff,
             self._ref,
         )
+
+    def _warm(self) -> None:
+        """Run the planning tick's kernels once on the buffers (a move of the prior's size on
+        the first candidate), so the first move's tick compiles and loads nothing: numba
+        loads a cached kernel at its first call (tens of ms; seconds to compile it when the
+        cache is stale)."""
+        _best_fit(self._omega, 1.0, float(self._gains.move_current_a), self._responses)
+        self._plan_move(0, math.radians(30.0))
+        self._n_move = 0
 
     def _hold(self, sample: np.ndarray) -> float:
         g = self._gains

@@ -343,10 +343,14 @@ class Twin:
         d = design
         self.design = d
         n = d.Ad.shape[0]
-        self._Ad = np.ascontiguousarray(d.Ad, dtype=float)
-        self._Bd = np.ascontiguousarray(np.asarray(d.Bd, dtype=float).reshape(-1))
-        self._C = np.ascontiguousarray(d.C, dtype=float)
-        self._M = np.ascontiguousarray(d.M, dtype=float)
+        # Copies, never the design's arrays (read-only where cached): the kernel is
+        # compiled per array type, and a read-only array is another type than the
+        # writable one an unpickled design has; loaded at start-up for one of them only,
+        # the other would load in the command thread, holding up the loop.
+        self._Ad = np.array(d.Ad, dtype=float, order="C")
+        self._Bd = np.array(d.Bd, dtype=float).reshape(-1)
+        self._C = np.array(d.C, dtype=float, order="C")
+        self._M = np.array(d.M, dtype=float, order="C")
         f = d.friction
         self._par = np.array(
             [
@@ -362,9 +366,9 @@ class Twin:
             ],
             dtype=float,
         )
-        self._thresholds = np.ascontiguousarray(d.thresholds, dtype=float)
-        self._frozen = np.ascontiguousarray(d.frozen_ticks, dtype=np.int64)
-        self._rails = np.ascontiguousarray(d.rails, dtype=float)
+        self._thresholds = np.array(d.thresholds, dtype=float)
+        self._frozen = np.array(d.frozen_ticks, dtype=np.int64)
+        self._rails = np.array(d.rails, dtype=float, order="C")
         self.x = np.zeros(n)
         self.x_pred = np.zeros(n)
         self.innovation = np.zeros(4)

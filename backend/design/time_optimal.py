@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from hardware.linear import RIGID_STATES, linear_plant
-from hardware.params import MOTOR_CURRENT_LIMIT_A, PayloadModel, payload_model
+from hardware.params import MOTOR_CURRENT_LIMIT_A, PayloadModel, RigidBody, payload_model
 
 RESIDUAL_TOL = 1e-9
 """Largest end-state error [rad, rad/s, rad/s^2] a solution may leave."""
@@ -180,10 +180,10 @@ def bang_bang_durations(
     return z, error
 
 
-def first_guess(model: PayloadModel, step_rad: float, current_a: float) -> np.ndarray:
+def first_guess(rigid: RigidBody, step_rad: float, current_a: float) -> np.ndarray:
     """Durations to start the solver from: accelerate, brake, push, each a share of the time
     to coast the step at the rigid body's final speed b1 U / a3."""
-    coast = abs(step_rad) / (model.rigid.b1 * current_a / model.rigid.a3)
+    coast = abs(step_rad) / (rigid.b1 * current_a / rigid.a3)
     return np.array([0.45, 0.45, 0.1]) * max(coast, 0.1)
 
 
@@ -199,7 +199,7 @@ def time_optimal_move(
         raise ValueError(f"current_limit_a must be positive and finite, got {current_limit_a!r}")
     model = model if isinstance(model, PayloadModel) else payload_model(model)
     A, B = rigid_state_space(model)
-    guess = first_guess(model, step_rad, current_limit_a)
+    guess = first_guess(model.rigid, step_rad, current_limit_a)
     durations, error = bang_bang_durations(A, B, abs(step_rad), current_limit_a, guess)
     if error > RESIDUAL_TOL or np.any(durations <= 0.0):
         raise RuntimeError(f"no bang-bang move found (end-state error {error:.3g})")

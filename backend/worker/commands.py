@@ -4,7 +4,10 @@ The backend sends the plain dataclasses below. `CommandPreparer` turns each into
 loop applies at a tick boundary - a controller built from the registry, a reference -
 so nothing expensive runs inside a tick; it raises ValueError for a command that cannot
 apply (unknown controller, bad gain). The backend runs a preparer too, to reject bad
-commands synchronously; both see the same commands in the same order.
+commands synchronously; both see the same commands in the same order. The backend sends
+each command with its own preparation (`Prebuilt`): the worker's preparer takes the
+controllers, homing, excitation and twin built there instead of building them again, so
+the worker process builds nothing while its loop runs.
 """
 
 from __future__ import annotations
@@ -195,6 +198,20 @@ Command = (
 
 
 @dataclass(frozen=True)
+class Prebuilt:
+    """A command as the backend sends it to the worker, with the backend's preparation of it.
+
+    Building a controller holds the interpreter lock in C for up to tens of ms at a time
+    (scipy's matrix exponential, LAPACK; numba loading a kernel), and the loop needs the
+    lock every tick: in the worker's process such a build stalls the loop, however the
+    threads are scheduled. The worker's preparer takes what was built here (`prepare`'s
+    `prebuilt`) and does the bookkeeping itself, on its own view of the live controller."""
+
+    command: Command
+    prepared: object
+
+
+@dataclass(frozen=True)
 class ControllerChange:
     """A prepared SelectController / UpdateGains: the new controller and its gain values.
 
@@ -312,45 +329,62 @@ class CommandPreparer:
         """Take the loop's live controller as the view the next commands build on."""
         self.name, self.gains = name, dict(gains)
 
-    def prepare(self, command: Command) -> Command | ControllerChange | PreparedRun | PreparedTwin:
+    def prepare(
+        self, command: Command, prebuilt: object = None
+    ) -> Command | ControllerChange | PreparedRun | PreparedTwin:
+        """What the loop applies for `command`. `prebuilt`: another preparer's result for
+        the same command (the backend's); its controllers, homing, excitation and twin are
+        taken instead of built again where they are the ones this preparer would build (an
+        UpdateGains's controller only when it has the gains this view gives it)."""
         if isinstance(command, SelectController):
-            return self._change(command.name, dict(command.gains), retune=False)
+            return self._change(command.name, dict(command.gains), False, prebuilt=prebuilt)
         if isinstance(command, UpdateGains):
             if self.name is None:
                 raise ValueError("no controller selected: select one before changing gains")
             gains = {**self.gains, **command.gains}
             same = all(gains.get(k) == self.gains.get(k) for k in STRUCTURAL_GAINS)
             base = (self.name, dict(self.gains))
-            return self._change(self.name, gains, retune=same, base=base)
+            return self._change(self.name, gains, retune=same, base=base, prebuilt=prebuilt)
         if isinstance(command, StartExperiment):
+            if isinstance(prebuilt, PreparedExperiment):
+                return prebuilt
             return self._experiment(command)
         if isinstance(command, Home):
+            if isinstance(prebuilt, PreparedHome):
+                return prebuilt
             return PreparedHome(command.timeout_s, homing_controller(self.dt))
         if isinstance(command, SetTwin):
             check_twin(command.design, self.dt)
+            if isinstance(prebuilt, PreparedTwin):
+                return prebuilt
             twin = None if command.design is None else Twin(command.design)
             return PreparedTwin(twin, command.design)
         if not isinstance(command, Command):
             raise ValueError(f"not a loop command: {command!r}")
         if isinstance(command, StartRun):
-            return self._run(command)
+            return self._run(command, prebuilt if isinstance(prebuilt, PreparedRun) else None)
         if self.name is None and isinstance(command, Enable):
             raise ValueError("no controller selected: select one before enabling or a run")
         return command
 
-    def _run(self, command: StartRun) -> PreparedRun:
+    def _run(self, command: StartRun, prebuilt: PreparedRun | None) -> PreparedRun:
         selected = command.controller
         if selected is None and self.name is None:
             raise ValueError("no controller selected: select one before enabling or a run")
         change = (
             None
             if selected is None
-            else self._change(selected.name, dict(selected.gains), retune=False)
+            else self._change(
+                selected.name,
+                dict(selected.gains),
+                False,
+                prebuilt=None if prebuilt is None else prebuilt.change,
+            )
         )
-        home = (
-            PreparedHome(HOME_TIMEOUT_S, homing_controller(self.dt)) if command.home_first else None
-        )
-        return PreparedRun(command, change, home)
+        home = None if prebuilt is None else prebuilt.home
+        if command.home_first and home is None:
+            home = PreparedHome(HOME_TIMEOUT_S, homing_controller(self.dt))
+        return PreparedRun(command, change, home if command.home_first else None)
 
     def _experiment(self, command: StartExperiment) -> PreparedExperiment:
         plan = command.plan
@@ -380,9 +414,17 @@ class CommandPreparer:
         gains: dict[str, Any],
         retune: bool,
         base: tuple[str, dict[str, Any]] | None = None,
+        prebuilt: object = None,
     ) -> ControllerChange:
-        controller = build_controller(
-            name, gains, model=self.model, dt=self.dt, current_limit_a=self.current_limit_a
-        )
+        if (
+            isinstance(prebuilt, ControllerChange)
+            and prebuilt.name == name
+            and prebuilt.gains == gains
+        ):
+            controller = prebuilt.controller
+        else:
+            controller = build_controller(
+                name, gains, model=self.model, dt=self.dt, current_limit_a=self.current_limit_a
+            )
         self.name, self.gains = name, gains
         return ControllerChange(controller, name, gains, retune, base)

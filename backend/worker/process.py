@@ -2,9 +2,14 @@
 commands and watches the backend.
 
 The main thread blocks on the command queue (at most `parent_check_s`), prepares each
-command (builds controllers off the tick) and submits it to the core; it returns when
+command - taking the controllers and twins the backend built (`Prebuilt`): nothing heavy
+runs in this process while the loop does - and submits it to the core; it returns when
 asked to, when the loop thread ends, or when the backend is gone (the worker's parent
 changed). Then the outputs are zeroed and the DAQ released before the process exits.
+Where SCHED_FIFO is permitted the main thread (and the threads it starts: the events
+queue's feeder) runs real-time below the loop (`apply_helper_priority`): holding the
+interpreter lock, it is never preempted by the host's normal processes while the loop waits
+for the lock.
 
 The backend's death is noticed at once, not at the next parent check: the kernel sends
 the worker `BACKEND_DEATH_SIGNAL` when its parent dies (prctl PR_SET_PDEATHSIG), and the
@@ -27,12 +32,13 @@ import time
 import traceback
 from multiprocessing.queues import Queue
 
+from backend.control.registry import build_controller
 from backend.control.twin import Twin, base_design
 from backend.worker.commands import rejection
 from backend.worker.config import WorkerConfig
 from backend.worker.core import LoopCore
 from backend.worker.ring import SampleRing
-from backend.worker.timing import MonotonicClock, apply_realtime, run_loop
+from backend.worker.timing import MonotonicClock, apply_helper_priority, apply_realtime, run_loop
 from hardware.daq import DaqError, open_daq
 from hardware.params import FRICTION, payload_model
 
@@ -55,6 +61,7 @@ def worker_main(
 ) -> None:
     """Entry point of the worker process (spawned by `HardwareWorker.start`)."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    notices = apply_helper_priority(config) if config.realtime else []
     ring = SampleRing.attach(ring_name, config.ring_capacity)
     try:
         daq = open_daq(config.backend, config.daq)
@@ -63,9 +70,8 @@ def worker_main(
         ring.close()
         return
     core = LoopCore(config, daq, ring, events.put)
-    warm_twin_kernel(config.period_s)
+    warm_kernels(config.period_s)
     stop = threading.Event()
-    notices: list[str] = []
     started = threading.Event()
     thread = threading.Thread(
         target=_loop_thread,
@@ -103,11 +109,18 @@ def worker_main(
         ring.close()
 
 
-def warm_twin_kernel(period_s: float) -> None:
-    """Load the digital twin's compiled kernel before the loop starts (compiling it, if its
-    cache is stale, takes seconds of CPU): a later SetTwin's Twin is then built in the
-    command thread in milliseconds, never competing with the loop for that long."""
-    Twin(base_design("warm-up", payload_model(0), FRICTION, period_s))
+def warm_kernels(period_s: float) -> None:
+    """Load every compiled kernel a tick can call before the loop starts: the digital
+    twin's and the scheduled move's planning kernels (each by building one: a twin, a
+    scheduled controller on a fixed model, one candidate). numba loads a cached kernel at
+    its first call in a process (tens of ms holding the interpreter; seconds of CPU to
+    compile it when its cache is stale): done later, in the command thread, it would hold
+    the loop up; in a tick, stop it. The other kernels (the plant's, the controllers'
+    clamp and FIR) load at import or when their owner is built."""
+    model = payload_model(0)
+    Twin(base_design("warm-up", model, FRICTION, period_s))
+    fixed = {f"model_{k}": getattr(model.rigid, k) for k in ("b1", "a2", "a3")}
+    build_controller("scheduled", fixed, dt=period_s)
 
 
 def watch_parent(parent_pid: int) -> None:
@@ -162,7 +175,8 @@ def _loop_thread(
 def _serve(
     core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, parent_pid: int
 ) -> str:
-    """Feed commands to the loop until told to stop; the reason it stopped."""
+    """Feed commands (`Prebuilt`: built in the backend) to the loop until told to stop; the
+    reason it stopped."""
     preparer = core.config.command_preparer()
     while True:
         try:
@@ -179,6 +193,6 @@ def _serve(
             return "shutdown requested"
         core.sync(preparer)
         try:
-            core.submit(preparer.prepare(message))
+            core.submit(preparer.prepare(message.command, message.prepared))
         except ValueError as exc:
-            events.put(rejection(message, str(exc)))
+            events.put(rejection(message.command, str(exc)))

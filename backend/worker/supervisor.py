@@ -42,6 +42,7 @@ from backend.simulation.reference import Reference
 from backend.worker.commands import (
     Command,
     Home,
+    Prebuilt,
     SelectController,
     SetTwin,
     StartExperiment,
@@ -282,8 +283,7 @@ class HardwareWorker:
         with self._lock:
             if self._process is None or not self._process.is_alive():
                 raise RuntimeError("the hardware worker is not running")
-            self._preparer.prepare(command)
-            self._commands.put(command)
+            self._commands.put(Prebuilt(command, self._preparer.prepare(command)))
             if isinstance(command, SetTwin):
                 self.config = replace(self.config, twin=command.design)
 

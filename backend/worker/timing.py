@@ -20,6 +20,9 @@ from backend.worker.ring import FIELD, FLAG_OVERRUN
 log = logging.getLogger(__name__)
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+HELPER_FIFO_PRIORITY = 1
+"""The worker's threads beside the loop: real-time, below the loop (and any other
+real-time task), above every normal process."""
 
 
 class Clock(Protocol):
@@ -94,6 +97,27 @@ def apply_realtime(config: WorkerConfig) -> list[str]:
     for notice in notices:
         log.info("hardware worker: %s", notice)
     return notices
+
+
+def apply_helper_priority(config: WorkerConfig) -> list[str]:
+    """SCHED_FIFO at `HELPER_FIFO_PRIORITY`, below the loop's, for the calling thread (the
+    worker's main thread, before it starts any other: they inherit it, the events queue's
+    feeder among them), where permitted; a notice saying which.
+
+    Why: these threads hold the interpreter lock while they run Python, and the loop needs
+    it every tick. At normal priority a busy host preempts them while they hold it, and the
+    real-time loop then waits for the lock until the scheduler runs them again (priority
+    inversion: 70 ms on a 2-core machine beside two CPU-bound processes). Real-time above
+    every normal process, they run until they hand the lock over (within the switch
+    interval), and the loop preempts them."""
+    priority = min(HELPER_FIFO_PRIORITY, config.fifo_priority - 1)
+    if priority < 1:
+        return [f"the worker's other threads at normal priority (loop at {config.fifo_priority})"]
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return [f"the worker's other threads at normal priority: SCHED_FIFO not permitted: {exc}"]
+    return [f"the worker's other threads SCHED_FIFO priority {priority}"]
 
 
 def timing_summary(samples: np.ndarray, period_s: float) -> dict[str, float | int]:

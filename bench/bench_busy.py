@@ -1,0 +1,164 @@
+"""Busy host: the served app's loop beside two CPU-bound processes, 20 viewers and commands.
+
+For each backend (the simulator, the emulated DAS-1600) starts `flexlab serve` (SQLite in
+a temporary folder), two processes that spin in pure Python (each holds a core of its
+own), 20 /ws/live viewers, and a script that keeps commanding the rig: controller changes
+(PD, the scheduled move, LQR, LQG, PIDP), gain changes, runs with their own controller (the
+scheduled 30 deg step first, after the worker's start, then PD and LQR steps) and twin
+switches, for `seconds` (`python -m bench busy --seconds 600`; default 60). The status's
+10 s timing window is read every 5 s, so every tick is in one. Figures per backend: the
+loop's lateness max and p99 (target: max <= 5 ms), overruns, E-stops (any trip: target
+none; the script resets one and goes on), commands sent and refused, and the first run's
+lateness max (the scheduled move after the start) against the later runs' largest.
+`realtime=False` (`--no-realtime`) runs the worker without SCHED_FIFO, as where the system
+does not permit it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import multiprocessing
+import time
+
+import httpx
+
+from bench.bench_web import _client
+from bench.served import AUTH, served_app
+
+BACKENDS = ("sim", "das1600-emulated")
+HOGS = 2
+VIEWERS = 20
+DURATION_S = 60.0
+COMMAND_INTERVAL_S = 0.5
+TIMING_POLL_S = 5.0
+STEP_DEG = 30.0
+CONTROLLERS = (
+    {"type": "scheduled"},
+    {"type": "pd", "kp": 2.9, "kd": 1.4},
+    {"type": "lqr"},
+    {"type": "lqg"},
+    {"type": "pidp"},
+)
+RUN_CONTROLLERS = (
+    {"type": "scheduled"},
+    {"type": "pd", "kp": 2.9, "kd": 1.4},
+    {"type": "lqr", "ki": 2.0},
+)
+TWINS = ("thesis:75", "thesis:0")
+
+
+def _spin(until: float) -> None:
+    x = 0
+    while time.time() < until:
+        x = (x * 1103515245 + 12345) % 2147483648
+
+
+def _run_body(controller: dict, k: int) -> dict:
+    return {
+        "controller": controller,
+        "reference": {"type": "step", "amplitude_deg": STEP_DEG if k % 2 == 0 else 0.0},
+        "duration_s": 2.5,
+        "label": "bench busy",
+    }
+
+
+async def _commands(http: httpx.AsyncClient, stop_at: float) -> dict:
+    """Commands every COMMAND_INTERVAL_S until `stop_at`: a run, a controller change, a gain
+    change, a twin switch, in turn (a run's first: the scheduled move right after the
+    start). Counts sent and refused (4xx: a run still active, a pre-flight refusal)."""
+    sent = refused = 0
+    errors: list[str] = []
+    run_ids: list[int] = []
+    runs = itertools.count()
+    controllers = itertools.cycle(CONTROLLERS)
+    twins = itertools.cycle(TWINS)
+    kinds = itertools.cycle(("run", "controller", "gains", "run", "twin", "controller"))
+    while time.monotonic() < stop_at:
+        kind = next(kinds)
+        if kind == "run":
+            k = next(runs)
+            body = _run_body(RUN_CONTROLLERS[k // 2 % len(RUN_CONTROLLERS)], k)
+            response = await http.post("/api/runs", json=body)
+            if response.status_code < 300:
+                run_ids.append(response.json()["id"])
+        elif kind == "controller":
+            response = await http.put("/api/controller", json=next(controllers))
+        elif kind == "gains":
+            response = await http.patch("/api/controller/gains", json={"dither_a": 0.0})
+        else:
+            response = await http.put("/api/twin", json={"model": next(twins)})
+        sent += 1
+        if response.status_code >= 500:
+            errors.append(f"{kind}: {response.status_code} {response.text[:200]}")
+        refused += 400 <= response.status_code < 500
+        await asyncio.sleep(COMMAND_INTERVAL_S)
+    return {"sent": sent, "refused": refused, "errors": errors, "run_ids": run_ids}
+
+
+async def _watch(http: httpx.AsyncClient, stop_at: float) -> dict:
+    """The status every TIMING_POLL_S: its timing windows, and every E-stop (reset so the
+    script goes on)."""
+    windows, trips = [], []
+    while time.monotonic() < stop_at:
+        await asyncio.sleep(min(TIMING_POLL_S, max(stop_at - time.monotonic(), 0.0)))
+        status = (await http.get("/api/status")).json()
+        windows.append(status["timing"])
+        if status["estop"]:
+            trips.append(status["estop_reason"])
+            await http.post("/api/estop/reset")
+    return {"windows": windows, "trips": trips}
+
+
+async def _measure(base: str, seconds: float) -> dict:
+    stop_at = time.monotonic() + seconds
+    ws_url = base.replace("http", "ws") + "/ws/live"
+    async with httpx.AsyncClient(base_url=base, headers=AUTH, timeout=30.0) as http:
+        results = await asyncio.gather(
+            _commands(http, stop_at),
+            _watch(http, stop_at),
+            *(_client(ws_url, stop_at) for _ in range(VIEWERS)),
+        )
+        commands, watch = results[:2]
+        run_timing = []
+        for run_id in commands["run_ids"]:
+            run = (await http.get(f"/api/runs/{run_id}")).json()
+            if run["timing"] is not None:
+                run_timing.append(run["timing"]["lateness_max_ms"])
+    windows = [w for w in watch["windows"] if w.get("ticks")]
+    return {
+        "lateness_max_ms": max(w["lateness_max_ms"] for w in windows),
+        "lateness_p99_ms_worst_10s": max(w["lateness_p99_ms"] for w in windows),
+        "overruns_worst_10s": max(w["overruns"] for w in windows),
+        "estops": len(watch["trips"]),
+        "estop_reasons": sorted(set(watch["trips"])),
+        "commands_sent": commands["sent"],
+        "commands_refused": commands["refused"],
+        "command_errors": commands["errors"][:5],
+        "viewer_samples_min": int(min(r[0] for r in results[2:])),
+        "runs": len(run_timing),
+        "first_run_lateness_max_ms": run_timing[0] if run_timing else None,
+        "later_runs_lateness_max_ms": max(run_timing[1:]) if len(run_timing) > 1 else None,
+    }
+
+
+def run(seconds: float = DURATION_S, realtime: bool = True) -> dict:
+    figures: dict = {"seconds": seconds, "realtime": realtime, "cpu_hogs": HOGS}
+    for backend in BACKENDS:
+        env = {"FLEXLAB_HARDWARE": backend, "FLEXLAB_REALTIME": str(realtime).lower()}
+        with served_app(env) as base:
+            until = time.time() + seconds + 5.0
+            context = multiprocessing.get_context("spawn")
+            hogs = [context.Process(target=_spin, args=(until,), daemon=True) for _ in range(HOGS)]
+            for hog in hogs:
+                hog.start()
+            try:
+                result = asyncio.run(_measure(base, seconds))
+            finally:
+                for hog in hogs:
+                    hog.kill()
+                    hog.join()
+        for key, value in result.items():
+            figures[f"{backend}_{key}"] = value
+        print(f"  {backend}: {result}", flush=True)
+    return figures
