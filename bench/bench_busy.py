@@ -11,7 +11,9 @@ loop's lateness max and p99 (target: max <= 5 ms), overruns, E-stops (any trip: 
 none; the script resets one and goes on), commands sent and refused, and the first run's
 lateness max (the scheduled move after the start) against the later runs' largest.
 `realtime=False` (`--no-realtime`) runs the worker without SCHED_FIFO, as where the system
-does not permit it.
+does not permit it. The loop is pinned to `LOOP_CPU` (FLEXLAB_WORKER_CPU): on a machine
+shared with other flexlab workers, each pins its loop to the last CPU at the same
+priority, and real-time loops queued behind each other on one CPU are not what this measures.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ RUN_CONTROLLERS = (
     {"type": "lqr", "ki": 2.0},
 )
 TWINS = ("thesis:75", "thesis:0")
+LOOP_CPU = 0
 
 
 def _spin(until: float) -> None:
@@ -145,7 +148,11 @@ async def _measure(base: str, seconds: float) -> dict:
 def run(seconds: float = DURATION_S, realtime: bool = True) -> dict:
     figures: dict = {"seconds": seconds, "realtime": realtime, "cpu_hogs": HOGS}
     for backend in BACKENDS:
-        env = {"FLEXLAB_HARDWARE": backend, "FLEXLAB_REALTIME": str(realtime).lower()}
+        env = {
+            "FLEXLAB_HARDWARE": backend,
+            "FLEXLAB_REALTIME": str(realtime).lower(),
+            "FLEXLAB_WORKER_CPU": str(LOOP_CPU),
+        }
         with served_app(env) as base:
             until = time.time() + seconds + 5.0
             context = multiprocessing.get_context("spawn")

@@ -16,7 +16,8 @@ import httpx
 TOKEN = "bench-operator-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SERVE = "from backend.cli import main; raise SystemExit(main())"
-HEALTHY_WITHIN_S = 60.0
+HEALTHY_WITHIN_S = 180.0
+"""Generous: the imports of a start take a minute on a loaded 2-core machine."""
 
 
 def free_port() -> int:

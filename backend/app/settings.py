@@ -62,6 +62,8 @@ class Settings(BaseSettings):
     sim_gear_model: str = GEAR_MODELS[0]
     """The simulator's gear model (`PlantOptions.gear_model`): lubricated (default) or rigid."""
     realtime: bool = True
+    worker_cpu: int | None = Field(default=None, ge=0)
+    """The CPU the worker's loop thread is pinned to (None: the last one allowed)."""
     watchdog_ms: float = Field(default=30.0, gt=0.0)
     """The worker's stall watchdog: no completed tick for this long trips the safe state."""
     oscillation_watchdog: bool = True
@@ -177,6 +179,7 @@ class Settings(BaseSettings):
             backend=self.hardware,
             daq=self.daq_config(),
             realtime=self.realtime,
+            cpu=self.worker_cpu,
             watchdog_s=self.watchdog_ms / 1000.0,
             oscillation_watchdog=self.oscillation_watchdog,
             run_hold_s=self.run_hold_s,
