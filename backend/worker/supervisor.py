@@ -279,7 +279,9 @@ class HardwareWorker:
 
     def command(self, command: Command) -> None:
         """Send a command (applied at a tick boundary, in order); ValueError if it cannot apply.
-        A SetTwin's design becomes the config's `twin`: a restarted worker runs it too."""
+        It is prepared here and sent with its preparation (`Prebuilt`): the worker's process
+        builds no controller or twin while its loop runs. A SetTwin's design becomes the
+        config's `twin`: a restarted worker runs it too."""
         with self._lock:
             if self._process is None or not self._process.is_alive():
                 raise RuntimeError("the hardware worker is not running")
