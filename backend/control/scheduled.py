@@ -423,7 +423,7 @@ class Scheduled(Controller):
         )
 
     def _warm(self) -> None:
-        """Run the planning tick's kernels once on the buffers (a move of the prior's size on
+        """Run the planning tick's kernels once on the buffers (a 30 deg move on
         the first candidate), so the first move's tick compiles and loads nothing: numba
         loads a cached kernel at its first call (tens of ms; seconds to compile it when the
         cache is stale)."""
