@@ -16,7 +16,8 @@ import httpx
 TOKEN = "bench-operator-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SERVE = "from backend.cli import main; raise SystemExit(main())"
-HEALTHY_WITHIN_S = 60.0
+HEALTHY_WITHIN_S = 180.0
+"""Generous: the imports of a start take a minute on a loaded 2-core machine."""
 POLL_S = 0.2
 
 
@@ -27,9 +28,10 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def served_app(poll_s: float = POLL_S) -> Iterator[str]:
-    """Yield the base URL of a healthy server (asked every `poll_s`); stop it afterwards."""
-    with serve(poll_s) as (base, _):
+def served_app(poll_s: float = POLL_S, settings: dict[str, str] | None = None) -> Iterator[str]:
+    """Yield the base URL of a healthy server (asked every `poll_s`; `settings`: more FLEXLAB_*
+    variables); stop it afterwards."""
+    with serve(poll_s, **(settings or {})) as (base, _):
         yield base
 
 
