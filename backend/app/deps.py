@@ -16,7 +16,7 @@ from backend.app.live import LiveFanout
 bearer = HTTPBearer(auto_error=False, description="The operator token")
 
 
-def get_lab(request: Request) -> Lab:
+async def get_lab(request: Request) -> Lab:  # async: no thread (the E-stop uses it)
     return request.app.state.lab
 
 
@@ -29,7 +29,7 @@ def get_fanout(request: Request) -> LiveFanout:
     return request.app.state.fanout
 
 
-def require_operator(
+async def require_operator(  # async: no thread of the pool (the E-stop needs it)
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
 ) -> None:

@@ -27,6 +27,7 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorBody, "description": "Missing or wrong operator token"},
     404: {"model": ErrorBody, "description": "No such run or preset"},
     409: {"model": ErrorBody, "description": "Run active, E-stop latched, lease held, name taken"},
+    413: {"model": ErrorBody, "description": "The body is larger than FLEXLAB_MAX_UPLOAD_MB"},
     422: {"model": ValidationErrorBody, "description": "A bad value; `field` names it"},
     503: {"model": ErrorBody, "description": "The hardware worker is gone"},
 }
@@ -62,11 +63,28 @@ class InvalidInput(ValueError):
         super().__init__(message)
         self.field = field
 
+    def __reduce__(self) -> tuple:  # raised in the process pool too
+        return type(self), (self.field, str(self))
+
+
+QUOTE_CHARS = 200
+"""The most characters of a 422's message (and of each part of its field's path): beyond,
+cut with a marker, so no error body quotes more than this of the request's input."""
+MAX_ERRORS = 20
+"""The most entries of a 422's `errors` (a huge body may have a million bad values)."""
+
+
+def excerpt(text: str, limit: int = QUOTE_CHARS) -> str:
+    """`text` if it has at most `limit` characters; else its start, marked as cut."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}… [cut: {len(text)} characters]"
+
 
 def _field_of(location: tuple | list) -> str:
     """('body', 'controller', 'kp') -> 'controller.kp'; ('query', 'limit') -> 'limit'."""
     parts = [str(part) for part in location[1:]] if len(location) > 1 else list(map(str, location))
-    return ".".join(parts)
+    return ".".join(excerpt(part) for part in parts)
 
 
 async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -77,25 +95,36 @@ async def _validation_error(_request: Request, exc: RequestValidationError) -> J
         field = "body"
     else:
         field = _field_of(first.get("loc", ()))
+    message = excerpt(first["msg"])
+    more = f" (and {len(errors) - MAX_ERRORS} more errors)" if len(errors) > MAX_ERRORS else ""
     return JSONResponse(
         status_code=422,
         content={
-            "detail": f"{field}: {first['msg']}" if field else first["msg"],
+            "detail": (f"{field}: {message}" if field else message) + more,
             "field": field,
-            "errors": jsonable_errors(errors),
+            "errors": jsonable_errors(errors[:MAX_ERRORS]),
         },
     )
 
 
 def jsonable_errors(errors: list[dict]) -> list[dict]:
-    """FastAPI's error list without the non-JSON `ctx` / `input` values."""
-    return [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in errors]
+    """FastAPI's error list without the non-JSON `ctx` / `input` values, each message and
+    path part at most QUOTE_CHARS long."""
+    return [
+        {
+            "loc": [p if isinstance(p, int) else excerpt(str(p)) for p in e["loc"]],
+            "msg": excerpt(e["msg"]),
+            "type": e["type"],
+        }
+        for e in errors
+    ]
 
 
 async def _invalid_input(_request: Request, exc: InvalidInput) -> JSONResponse:
+    field = excerpt(exc.field)
     return JSONResponse(
         status_code=422,
-        content={"detail": f"{exc.field}: {exc}", "field": exc.field, "errors": []},
+        content={"detail": f"{field}: {excerpt(str(exc))}", "field": field, "errors": []},
     )
 
 

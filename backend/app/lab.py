@@ -6,6 +6,7 @@ first tick): call them from sync routes, which FastAPI runs in its thread pool.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import threading
 import time
@@ -41,6 +42,7 @@ log = logging.getLogger(__name__)
 
 CONFIRM_TIMEOUT_S = 2.0
 """How long a command may take to show in the worker's state (it applies within a tick)."""
+POLL_S = 0.005
 INITIAL_CONTROLLER = ControllerSpec(type="pd")
 TWIN_CONFIRM_TIMEOUT_S = 10.0
 """How long a twin change may take to show: the worker builds the twin off the tick (ms,
@@ -414,9 +416,16 @@ class Lab:
         self._send(StopRun())
         run.done.wait(CONFIRM_TIMEOUT_S + 2 * self.persister.poll_s)
 
-    def estop(self, reason: str) -> dict[str, Any]:
-        self._send(EStop(reason))
-        self._await(lambda state: state["estop_reason"] is not None, "the E-stop to latch")
+    async def estop(self, reason: str) -> dict[str, Any]:
+        """Latch the E-stop, from the event loop: the command goes to the worker first (no
+        thread of the pool, no lock another request holds), then the wait for its latch."""
+        try:
+            self.worker.estop(reason)
+        except RuntimeError as exc:
+            raise Unavailable(str(exc)) from None
+        deadline = time.monotonic() + CONFIRM_TIMEOUT_S
+        while self._settled(_estop_latched, "the E-stop to latch", deadline) is None:
+            await asyncio.sleep(POLL_S)
         return self.status()
 
     def reset_estop(self) -> dict[str, Any]:
@@ -462,14 +471,22 @@ class Lab:
     ) -> dict[str, Any]:
         """The worker's state once `predicate` holds (bounded poll of a real process)."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            state = self.worker.status()
-            if predicate(state):
-                return state
-            self._check_alive(state)
-            if time.monotonic() > deadline:
-                raise Unavailable(f"the hardware worker did not confirm {what} in time")
-            time.sleep(0.005)
+        while (state := self._settled(predicate, what, deadline)) is None:
+            time.sleep(POLL_S)
+        return state
+
+    def _settled(
+        self, predicate: Callable[[dict[str, Any]], bool], what: str, deadline: float
+    ) -> dict[str, Any] | None:
+        """The worker's state if `predicate` holds, None to poll again; Unavailable if the
+        worker is dead or `deadline` passed."""
+        state = self.worker.status()
+        if predicate(state):
+            return state
+        self._check_alive(state)
+        if time.monotonic() > deadline:
+            raise Unavailable(f"the hardware worker did not confirm {what} in time")
+        return None
 
     def _confirm_controller(self, controller_type: str, gains: dict[str, Any]) -> ControllerState:
         self._await(
@@ -495,6 +512,10 @@ class Lab:
         if record is None:
             raise Conflict(f"the worker refused the run: {state['last_rejection']['reason']}")
         return record
+
+
+def _estop_latched(state: dict[str, Any]) -> bool:
+    return state["estop_reason"] is not None
 
 
 def twin_design(model: PlantModel, period_s: float) -> TwinDesign:

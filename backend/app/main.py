@@ -22,6 +22,7 @@ from starlette.concurrency import run_in_threadpool
 
 from backend import shipped_dir
 from backend.app.auth import ControlLease, load_or_create_token
+from backend.app.body_limit import MB, BodyLimit
 from backend.app.commissioning.service import Commissionings
 from backend.app.errors import ERROR_RESPONSES, install_error_handlers
 from backend.app.identify import Identifications
@@ -165,6 +166,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
     install_error_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=round(settings.max_upload_mb * MB))
     app.state.benchmarks = benchmark.BenchmarkRecord()  # issue 12: the newest benchmark
     for module in ROUTERS:
         app.include_router(module.router)

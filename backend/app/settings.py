@@ -71,6 +71,8 @@ class Settings(BaseSettings):
     home_timeout_s: float = Field(default=15.0, gt=0.0, le=120.0)
     """How long `POST /api/home` may take before a 504 (part runs, issue 10)."""
     lease_ttl_s: float = Field(default=15.0, gt=0.0)
+    max_upload_mb: float = Field(default=20.0, gt=0.0)
+    """The largest request body [MB, 10^6 bytes]: a larger one gets 413 before any parsing."""
     """The control lease expires this long after its last use (the page renews it)."""
     worker_spare: bool = True
     """Keep a spare worker process ready, so a restart after a worker death is quick."""

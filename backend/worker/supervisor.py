@@ -41,6 +41,7 @@ from backend.identification.plans import ExcitationPlan
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
     Command,
+    EStop,
     Home,
     SelectController,
     SetTwin,
@@ -286,6 +287,17 @@ class HardwareWorker:
             self._commands.put(command)
             if isinstance(command, SetTwin):
                 self.config = replace(self.config, twin=command.design)
+
+    def estop(self, reason: str) -> None:
+        """Send an E-stop at once: unprepared and without the lock, so it never waits behind
+        another thread's command being prepared (a controller or a twin built under it)."""
+        process, commands = self._process, self._commands
+        if process is None or commands is None or not process.is_alive():
+            raise RuntimeError("the hardware worker is not running")
+        try:
+            commands.put(EStop(reason))
+        except (OSError, ValueError) as exc:  # its queue closed by a restart just now
+            raise RuntimeError(f"the hardware worker is being restarted: {exc}") from None
 
     def set_twin(self, design: TwinDesign | None) -> None:
         """Run the digital twin `design` beside the loop (None: none), from the next tick."""

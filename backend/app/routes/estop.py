@@ -12,9 +12,10 @@ router = APIRouter(prefix="/api/estop", tags=["estop"])
 
 
 @router.post("")
-def estop(lab: LabDep, _: OperatorDep, request: EStopRequest | None = None) -> dict[str, Any]:
-    """Zero the output and latch the E-stop; an active run aborts."""
-    return lab.estop((request or EStopRequest()).reason)
+async def estop(lab: LabDep, _: OperatorDep, request: EStopRequest | None = None) -> dict[str, Any]:
+    """Zero the output and latch the E-stop; an active run aborts. Served on the event
+    loop, dependencies included: it never waits for a thread of the pool."""
+    return await lab.estop((request or EStopRequest()).reason)
 
 
 @router.post("/reset")

@@ -1,6 +1,7 @@
 """Importing a run file (CSV or MAT, the columns the signals endpoint writes) as a stored
 run: listed, analysed (POST /api/identifications with `run_id`) and compared like any run."""
 
+import asyncio
 import io
 from typing import Annotated, Any
 
@@ -19,7 +20,6 @@ from backend.storage.signals import CHANNELS, EXTRA_CHANNELS
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
-MAX_IMPORT_BYTES = 64 * 1024 * 1024
 MAT_MAGIC = b"MATLAB"
 IMPORT_BODY = {
     "requestBody": {
@@ -90,10 +90,11 @@ def check_samples(data: np.ndarray) -> float:
     return float(np.median(dt))
 
 
-def store_import(lab: Any, data: np.ndarray, run: RunCreate) -> int:
+def parse_import(content: bytes, file_format: str | None) -> tuple[np.ndarray, dict[str, Any]]:
+    """The file's samples and their step metrics (in the app's process pool: parsing a
+    large file is seconds of CPU that would hold the web process's interpreter)."""
+    data = parse_run_file(content, file_format)
     dt = check_samples(data)
-    stored = RunRecorder(lab.engine, run)
-    stored.append(data)
     column = {name: data[:, i] for i, name in enumerate(CHANNELS)}
     metrics = step_metrics(
         dt,
@@ -102,10 +103,17 @@ def store_import(lab: Any, data: np.ndarray, run: RunCreate) -> int:
         column["effort"],
         column["base_strain"],
         column["second_strain"],
-        t=column["t"],  # issue 10: over the file's own times
+        t=column["t"],  # over the file's own times
     )[0]
+    return data, metrics.as_dict()
+
+
+def store_import(lab: Any, data: np.ndarray, metrics: dict[str, Any], run: RunCreate) -> RunPublic:
+    stored = RunRecorder(lab.engine, run)
+    stored.append(data)
     stored.finish(RunStatus.completed, "imported", metrics=metrics)
-    return stored.run_id
+    with Session(lab.engine) as session:
+        return RunPublic.model_validate(session.get(Run, stored.run_id))
 
 
 @router.post("/import", status_code=status.HTTP_201_CREATED, openapi_extra=IMPORT_BODY)
@@ -120,13 +128,12 @@ async def import_run(
 ) -> RunPublic:
     """The body is the file itself (`text/csv` or a MAT file); 201 the stored run
     (`backend: "import"`, status completed, metrics computed, `t` from 0)."""
-    content = await request.body()
-    if len(content) > MAX_IMPORT_BYTES:
-        raise InvalidInput("file", f"larger than {MAX_IMPORT_BYTES // 2**20} MiB")
+    content = await request.body()  # at most FLEXLAB_MAX_UPLOAD_MB (413 beyond)
     media = request.headers.get("content-type", "")
     if file_format is None and "matlab" in media:
         file_format = "mat"
-    data = await run_in_threadpool(parse_run_file, content, file_format)
+    jobs = request.app.state.jobs
+    data, metrics = await asyncio.wrap_future(jobs.submit_one(parse_import, content, file_format))
     run = RunCreate(
         label=label,
         tags=["imported"],
@@ -135,10 +142,4 @@ async def import_run(
         controller_type=controller,
         reference={"type": "imported", "format": file_format or "csv"},
     )
-    run_id = await run_in_threadpool(store_import, lab, data, run)
-
-    def read() -> RunPublic:
-        with Session(lab.engine) as session:
-            return RunPublic.model_validate(session.get(Run, run_id))
-
-    return await run_in_threadpool(read)
+    return await run_in_threadpool(store_import, lab, data, metrics, run)
