@@ -27,6 +27,7 @@ MODULES = (
     "identification",
     "load",
     "benchmark",
+    "estop",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 

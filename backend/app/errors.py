@@ -78,7 +78,7 @@ def excerpt(text: str, limit: int = QUOTE_CHARS) -> str:
     """`text` if it has at most `limit` characters; else its start, marked as cut."""
     if len(text) <= limit:
         return text
-    return f"{text[:limit]}… [cut: {len(text)} characters]"
+    return f"{text[:limit]}… [cut at {limit} of {len(text)} characters]"
 
 
 def _field_of(location: tuple | list) -> str:

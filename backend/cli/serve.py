@@ -10,6 +10,10 @@ import socket
 from typing import Any
 
 HARDWARE = ("sim", "das1600-emulated", "das1600")
+WS_DEFLATE = False
+"""No permessage-deflate on /ws/live: it compresses every frame once per viewer on the event
+loop (with 50 viewers most of the loop's time, ahead of an E-stop); a frame is ~7 kB, 50 a
+second, on the lab's network."""
 
 
 def port_number(text: str) -> int:
@@ -46,7 +50,13 @@ def run(args: argparse.Namespace) -> int:
     quiet = _QuietStartupFailure(app)
     uvicorn_log = logging.getLogger("uvicorn.error")
     server = uvicorn.Server(
-        uvicorn.Config(app, host=settings.host, port=settings.port, log_level="info")
+        uvicorn.Config(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level="info",
+            ws_per_message_deflate=WS_DEFLATE,
+        )
     )
     try:
         uvicorn_log.addFilter(quiet)  # uvicorn sets its loggers up in Config: filter after
