@@ -7,6 +7,7 @@ import errno
 import ipaddress
 import logging
 import socket
+import sys
 from typing import Any
 
 HARDWARE = ("sim", "das1600-emulated", "das1600")
@@ -14,6 +15,9 @@ WS_DEFLATE = False
 """No permessage-deflate on /ws/live: it compresses every frame once per viewer on the event
 loop (with 50 viewers most of the loop's time, ahead of an E-stop); a frame is ~7 kB, 50 a
 second, on the lab's network."""
+GIL_SWITCH_INTERVAL_S = 0.001
+"""The event loop gets the interpreter back within this from a thread computing in Python
+(Python's default is 5 ms, waited at each step of a request such as an E-stop)."""
 
 
 def port_number(text: str) -> int:
@@ -58,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
             ws_per_message_deflate=WS_DEFLATE,
         )
     )
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
         uvicorn_log.addFilter(quiet)  # uvicorn sets its loggers up in Config: filter after
         server.run(sockets=[sock])
