@@ -33,6 +33,7 @@ MODULES = (
     "startup",
     "stall",
     "busy",
+    "estop",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 
