@@ -315,7 +315,7 @@ class HardwareWorker:
         if process is None or commands is None or not process.is_alive():
             raise RuntimeError("the hardware worker is not running")
         try:
-            commands.put(EStop(reason))
+            commands.put(Prebuilt(EStop(reason), None))  # nothing to build
         except (OSError, ValueError) as exc:  # its queue closed by a restart just now
             raise RuntimeError(f"the hardware worker is being restarted: {exc}") from None
 
