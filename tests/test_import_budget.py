@@ -34,8 +34,8 @@ PATHS = {
     "worker start and every controller": (
         "from backend.control.names import CONTROLLERS\n"
         "from backend.control.registry import build_controller\n"
-        "from backend.worker.process import warm_twin_kernel\n"
-        "warm_twin_kernel(0.003)\n"
+        "from backend.worker.process import warm_kernels\n"
+        "warm_kernels(0.003)\n"
         "for name in CONTROLLERS:\n"
         "    build_controller(name, {'shaper': 'zvd', 'prefilter': ['angle']})",
         WEB + ANALYSIS,

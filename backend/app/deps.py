@@ -104,7 +104,7 @@ async def refuse_while_reserved(connection: HTTPConnection) -> None:
     try:
         connection.app.state.lab.check_reserved()
     except Conflict:
-        require_operator(connection, await bearer(connection))  # 401 before the 409
+        await require_operator(connection, await bearer(connection))  # 401 before the 409
         raise
 
 
