@@ -175,8 +175,12 @@ def _api_tries(backend: str) -> list[float]:
 
 
 def _api_try(client: httpx.Client, server_pid: int) -> float:
-    if client.get("/api/status").json()["estop"]:
-        client.post("/api/estop/reset", headers=AUTH).raise_for_status()
+    if client.get("/api/status").json()["estop"]:  # the last try's: reset once the new
+        _wait(  # worker takes commands (503 while the restart selects its controller)
+            lambda: client.post("/api/estop/reset", headers=AUTH).status_code != 503,
+            "the reset",
+            0.05,
+        )
     client.post("/api/runs", json=LONG_RUN, headers=AUTH).raise_for_status()
     _wait(lambda: client.get("/api/status").json()["enabled"], "the run", 0.01)
     pid = _wait(lambda: _worker_pid(server_pid), "the worker's pid", 0.01)
