@@ -37,13 +37,13 @@ class WorkerConfig:
       system refuses it.
     - `ring_capacity`: samples the shared-memory ring holds (65536 = 196 s at 3 ms).
     - `parent_check_s`: how often the worker checks that the backend is alive (the
-      fallback: the kernel signals the backend's death at once, PR_SET_PDEATHSIG).
+      fallback: a thread waiting on the backend's pidfd signals its death at once).
     - `start_estop_reason`: the loop starts with the E-stop latched for this reason (the
       supervisor's restart after a worker death); None: it starts clear.
-    - `spare_worker`: the supervisor keeps a spare worker process imported and waiting,
-      so a restart after a death takes a DAQ open, not a spawn (~2 s, more under load);
-      it is started `spare_delay_s` after a worker is ready, so its imports (~2 s of CPU)
-      never compete with a start-up or a plant switch's on a loaded 2-core machine.
+    - `spare_worker`: the supervisor keeps a spare worker process started and waiting,
+      so a restart after a death takes a DAQ open, not a process start (a fork of the
+      workers' forkserver, or with spawn ~2 s of imports); it is started `spare_delay_s`
+      after a worker is ready, never competing with a start-up or a plant switch's.
     - `twin`: the digital twin the loop runs beside the controller (backend.control.twin,
       designed for `period_s`); None: none (the predicted fields are NaN).
     """

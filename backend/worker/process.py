@@ -4,27 +4,28 @@ commands and watches the backend.
 The main thread blocks on the command queue (at most `parent_check_s`), prepares each
 command - taking the controllers and twins the backend built (`Prebuilt`): nothing heavy
 runs in this process while the loop does - and submits it to the core; it returns when
-asked to, when the loop thread ends, or when the backend is gone (the worker's parent
-changed). Then the outputs are zeroed and the DAQ released before the process exits.
+asked to, when the loop thread ends, or when the backend is gone. Then the outputs are
+zeroed and the DAQ released before the process exits.
 Where SCHED_FIFO is permitted the main thread (and the threads it starts: the events
 queue's feeder) runs real-time below the loop (`apply_helper_priority`): holding the
 interpreter lock, it is never preempted by the host's normal processes while the loop waits
 for the lock.
 
-The backend's death is noticed at once, not at the next parent check: the kernel sends
-the worker `BACKEND_DEATH_SIGNAL` when its parent dies (prctl PR_SET_PDEATHSIG), and the
-handler ends the command wait. It acts only if the parent really changed (the kernel also
-sends it when the backend *thread* that spawned the worker ends). The parent check stays
-as the fallback. After zeroing for a dead backend the worker says so on stderr, with the
-monotonic time the outputs were zero (the fault tests measure from it).
+The backend's death is noticed at once, not at the next check: a thread of the worker waits
+on a pidfd of the backend process (`BackendWatch`: the backend itself, whoever the worker's
+parent is - the workers' forkserver, see forkserver.py) and sends the main thread
+`BACKEND_DEATH_SIGNAL`, whose handler ends the command wait. The main thread's check of the
+pidfd after each wait stays as the fallback. After zeroing for a dead backend the worker
+says so on stderr, with the monotonic time the outputs were zero (the fault tests measure
+from it).
 """
 
 from __future__ import annotations
 
-import ctypes
 import gc
 import os
 import queue
+import select
 import signal
 import sys
 import threading
@@ -47,7 +48,6 @@ BACKEND_DIED = "backend died"
 GIL_SWITCH_INTERVAL_S = 0.0005
 """The loop thread gets the GIL back within this when another thread of the worker holds it."""
 BACKEND_DEATH_SIGNAL = signal.SIGUSR1
-PR_SET_PDEATHSIG = 1
 ZEROED_MARK = "outputs zeroed at monotonic"
 """In the line the worker writes to stderr after zeroing for a dead backend."""
 
@@ -57,9 +57,9 @@ class BackendDied(Exception):
 
 
 def worker_main(
-    config: WorkerConfig, ring_name: str, commands: Queue, events: Queue, parent_pid: int
+    config: WorkerConfig, ring_name: str, commands: Queue, events: Queue, backend_pid: int
 ) -> None:
-    """Entry point of the worker process (spawned by `HardwareWorker.start`)."""
+    """Entry point of the worker process (started by `HardwareWorker.start`)."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     notices = apply_helper_priority(config) if config.realtime else []
     ring = SampleRing.attach(ring_name, config.ring_capacity)
@@ -88,8 +88,8 @@ def worker_main(
     reason = "worker error"
     try:
         try:
-            watch_parent(parent_pid)
-            reason = _serve(core, commands, events, thread, parent_pid)
+            backend = watch_backend(backend_pid)
+            reason = _serve(core, commands, events, thread, backend)
         except BackendDied:
             reason = BACKEND_DIED
         if reason == BACKEND_DIED:
@@ -104,7 +104,7 @@ def worker_main(
             events.put({"event": "exited", "reason": reason, "error": str(exc)})
             raise
         if reason == BACKEND_DIED:
-            _report_zeroed(core, parent_pid)
+            _report_zeroed(core, backend_pid)
         events.put({"event": "exited", "reason": reason, "error": None})
         ring.close()
 
@@ -123,28 +123,54 @@ def warm_kernels(period_s: float) -> None:
     build_controller("scheduled", fixed, dt=period_s)
 
 
-def watch_parent(parent_pid: int) -> None:
-    """Have the kernel signal this process when its parent dies; the handler raises
-    BackendDied (in the main thread) if the parent is no longer `parent_pid`."""
+class BackendWatch:
+    """The backend process, by a pidfd opened while it lives: a later process with its pid
+    never passes for it, and the watch holds whoever this process's parent is."""
 
-    def parent_died(signum: int, frame: object) -> None:
-        if os.getppid() != parent_pid:
+    def __init__(self, backend_pid: int) -> None:
+        try:
+            self._pidfd: int | None = os.pidfd_open(backend_pid)
+        except ProcessLookupError:
+            self._pidfd = None
+
+    def gone(self) -> bool:
+        """Whether the backend has ended (its pidfd is readable once it exits)."""
+        return self._pidfd is None or bool(select.select([self._pidfd], [], [], 0.0)[0])
+
+    def wait(self) -> None:
+        """Block until the backend has ended."""
+        if self._pidfd is not None:
+            select.select([self._pidfd], [], [])
+
+
+def watch_backend(backend_pid: int) -> BackendWatch:
+    """Raise BackendDied in the calling (main) thread when the backend ends: a daemon
+    thread waits for it and sends this thread `BACKEND_DEATH_SIGNAL` (the handler raises
+    once; a stray signal while the backend lives is ignored). The watch, for the checks."""
+    backend = BackendWatch(backend_pid)
+
+    def backend_died(signum: int, frame: object) -> None:
+        if backend.gone():
             signal.signal(BACKEND_DEATH_SIGNAL, signal.SIG_IGN)  # raised once, never again
             raise BackendDied
 
-    signal.signal(BACKEND_DEATH_SIGNAL, parent_died)
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_PDEATHSIG, int(BACKEND_DEATH_SIGNAL), 0, 0, 0) != 0:
-        errno_ = ctypes.get_errno()
-        print(f"flexlab worker: PR_SET_PDEATHSIG failed: {os.strerror(errno_)}", file=sys.stderr)
-    if os.getppid() != parent_pid:  # it died before the request: no signal will come
+    main = threading.get_ident()
+
+    def interrupt_main() -> None:
+        backend.wait()
+        signal.pthread_kill(main, BACKEND_DEATH_SIGNAL)
+
+    signal.signal(BACKEND_DEATH_SIGNAL, backend_died)
+    threading.Thread(target=interrupt_main, name="backend-watch", daemon=True).start()
+    if backend.gone():  # it died before the watch began
         raise BackendDied
+    return backend
 
 
-def _report_zeroed(core: LoopCore, parent_pid: int) -> None:
+def _report_zeroed(core: LoopCore, backend_pid: int) -> None:
     zeroed_at = time.monotonic()
     print(
-        f"flexlab worker {os.getpid()}: the backend (pid {parent_pid}) died; {ZEROED_MARK}"
+        f"flexlab worker {os.getpid()}: the backend (pid {backend_pid}) died; {ZEROED_MARK}"
         f" {zeroed_at:.6f} s ({core.daq.describe_outputs()})",
         file=sys.stderr,
         flush=True,
@@ -173,7 +199,7 @@ def _loop_thread(
 
 
 def _serve(
-    core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, parent_pid: int
+    core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, backend: BackendWatch
 ) -> str:
     """Feed commands (`Prebuilt`: built in the backend) to the loop until told to stop; the
     reason it stopped."""
@@ -183,7 +209,7 @@ def _serve(
             message = commands.get(timeout=core.config.parent_check_s)
         except queue.Empty:
             message = None
-        if os.getppid() != parent_pid:
+        if backend.gone():
             return BACKEND_DIED
         if not thread.is_alive():
             return "loop thread ended"

@@ -1,7 +1,7 @@
 """The backend's side of the hardware worker: the API the web layer and the CLI use.
 
     worker = HardwareWorker(WorkerConfig(backend="sim"))
-    worker.start()                                   # spawns the process, waits for ready
+    worker.start()                                   # starts the process, waits for ready
     worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
     worker.home()                                    # blocks: the "homed" / "home_failed" event
     run_id = worker.start_run(Reference("step", 100.0), duration_s=5.0)  # controller=, home_first=
@@ -59,7 +59,8 @@ from backend.worker.commands import (
     StopRun,
 )
 from backend.worker.config import WorkerConfig
-from backend.worker.process import SHUTDOWN, worker_main
+from backend.worker.forkserver import START_METHOD, worker_context
+from backend.worker.process import SHUTDOWN, BackendWatch, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
 from backend.worker.ring import (
     FIELD,
@@ -78,7 +79,8 @@ STATUS_TIMING_WINDOW_S = 10.0
 HOME_REPORT_MARGIN_S = 5.0
 """How long past a Home's timeout `home` waits for the worker's report."""
 RESTART_TIMEOUT_S = 30.0
-"""How long a restarted worker may take to be ready (typically 1-2 s: a spawn and imports)."""
+"""How long a restarted worker may take to be ready (typically a fraction of a second: a fork
+of the forkserver; the first start also waits for the forkserver's imports)."""
 MAX_DEATHS = 3
 DEATH_WINDOW_S = 60.0
 STALL_POLL_S = 0.002
@@ -133,13 +135,13 @@ class HardwareWorker:
         self,
         config: WorkerConfig,
         safe_daq: Callable[[], Daq] | None = None,
-        start_method: str = "spawn",
+        start_method: str = START_METHOD,
         poll_s: float = 0.02,
         restart_policy: RestartPolicy | None = None,
     ) -> None:
         self.config = config
         self._safe_daq = safe_daq or (lambda: create_daq(config.backend, config.daq))
-        self._context = multiprocessing.get_context(start_method)
+        self._context = worker_context(start_method)
         self._poll_s = poll_s
         self._restart_policy = restart_policy or RestartPolicy()
         self._preparer = config.command_preparer()
@@ -163,7 +165,8 @@ class HardwareWorker:
     # -- life cycle ----------------------------------------------------------------------
 
     def start(self, timeout_s: float = 30.0) -> None:
-        """Spawn the worker and wait until its loop runs; WorkerStartupError if it cannot."""
+        """Start the worker (a fork of the workers' forkserver, forkserver.py) and wait until
+        its loop runs; WorkerStartupError if it cannot."""
         if self._process is not None:
             raise RuntimeError("the hardware worker is already started")
         self._safe = self._safe_daq()  # built now (touches nothing): the death path only opens
@@ -235,9 +238,8 @@ class HardwareWorker:
             self._spare_due = time.monotonic() + self.config.spare_delay_s
 
     def _start_spare(self) -> tuple[Any, Any, Any, Any]:
-        """A spare worker process (its queues, and the event it sets once imported): it
-        waits for the config of a restart, so a restart does not wait for a spawn and its
-        imports."""
+        """A spare worker process (its queues, and the event it sets once started): it
+        waits for the config of a restart, so a restart does not wait for a process start."""
         commands, events = self._context.Queue(), self._context.Queue()
         ready = self._context.Event()
         process = self._context.Process(
@@ -683,7 +685,7 @@ def spare_main(
     ring_name: str,
     commands: Any,
     events: Any,
-    parent_pid: int,
+    backend_pid: int,
     parent_check_s: float,
     ready: Any,
 ) -> None:
@@ -691,7 +693,8 @@ def spare_main(
     is the WorkerConfig to run the worker with (`worker_main`); the backend's death ends it
     (it never opened the DAQ)."""
     ready.set()
-    while os.getppid() == parent_pid:
+    backend = BackendWatch(backend_pid)
+    while not backend.gone():
         try:
             message = commands.get(timeout=parent_check_s)
         except queue.Empty:
@@ -699,7 +702,7 @@ def spare_main(
         except KeyboardInterrupt:  # the terminal's Ctrl-C: the backend stops it
             continue
         if isinstance(message, WorkerConfig):
-            worker_main(message, ring_name, commands, events, parent_pid)
+            worker_main(message, ring_name, commands, events, backend_pid)
         return
 
 
