@@ -74,14 +74,23 @@ class Lab:
         self._run_lock = threading.Lock()
         self._reserved: tuple[str, str] | None = None
         """(who, thread name): a procedure holding the rig between its steps (`reserve`)."""
+        self._default_twin: threading.Thread | None = None
 
     def start(self) -> None:
+        """Store runs, select the initial controller, and design the start-up twin in a
+        thread (`set_default_twin`: a second of CPU the app does not wait for to serve)."""
         self.persister.start()
         self.select_controller(INITIAL_CONTROLLER)
+        self._default_twin = threading.Thread(
+            target=self.set_default_twin, name="default-twin", daemon=True
+        )
+        self._default_twin.start()
 
     def shutdown(self) -> None:
         """Abort an active run at once (E-stop, current cut: stored `aborted`, reason
         `server shut down`), store what arrived, stop the worker (outputs zeroed)."""
+        if self._default_twin is not None:  # it sends a command: before the worker stops
+            self._default_twin.join()
         active = self.persister.active()
         if active is not None and self.worker.status()["alive"]:
             self.worker.command(EStop("server shut down"))
@@ -175,22 +184,25 @@ class Lab:
         return self._install_twin(model)
 
     def set_default_twin(self) -> dict[str, Any] | None:
-        """The start-up twin: `default_twin_model` of the lab's payload (a model the twin
-        cannot be designed for is logged, and the lab runs without one)."""
+        """The start-up twin: `default_twin_model` of the lab's payload, unless a twin was
+        set while it was designed (a model the twin cannot be designed for is logged, and
+        the lab runs without one)."""
         with Session(self.engine) as session:
             model = default_twin_model(session, self.payload_g)
         try:
-            return self._install_twin(model)
+            return self._install_twin(model, unless_set=True)
         except (InvalidInput, Unavailable) as exc:
             log.error("no digital twin at start-up (model %s): %s", model.id, exc)
             return None
 
-    def _install_twin(self, model: PlantModel) -> dict[str, Any]:
+    def _install_twin(self, model: PlantModel, unless_set: bool = False) -> dict[str, Any]:
         try:
             design = twin_design(model, self.worker.config.period_s)
         except ValueError as exc:
             raise InvalidInput("model", f"no twin for {model.id}: {exc}") from None
         with self._command_lock:
+            if unless_set and (twin := self.twin()) is not None:
+                return twin
             self._send_twin(design)
             state = self._await(
                 lambda s: (s["twin"] or {}).get("model") == model.id,

@@ -152,8 +152,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         app.state.commissionings = Commissionings(lab, app.state.identifications, engine)
         try:
-            await run_in_threadpool(lab.start)
-            await run_in_threadpool(lab.set_default_twin)  # issue 13: the digital twin
+            await run_in_threadpool(lab.start)  # the start-up twin follows in a thread
             app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10
                 worker,
                 lab.status,

@@ -41,7 +41,21 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Settings, the listening socket, then the app: every configuration problem (a bad
     variable, a port in use, an exposed address without a token, a database or DAQ that
-    cannot open) ends in one line and exit status 1, with no worker left running."""
+    cannot open) ends in one line and exit status 1, with no worker left running.
+
+    The workers' forkserver starts first: its imports (numpy, numba, the worker's modules)
+    run on the other core while this process imports the app, so the worker's start is a
+    fork by the time the app asks for it."""
+    from backend.worker.forkserver import start_forkserver, stop_forkserver
+
+    start_forkserver()
+    try:
+        return _serve(args)
+    finally:
+        stop_forkserver()
+
+
+def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from backend.app.main import create_app
