@@ -119,7 +119,7 @@ def test_when_the_worker_dies_the_backend_zeroes_the_outputs_and_aborts_the_run(
         worker.stop()
     assert record.status == "aborted" and "worker died" in record.reason
     assert len(record.samples) > 0
-    assert not status["alive"]
+    assert status["worker_death"]["exit_code"] == -signal.SIGKILL  # then restarted, at once
     assert status["worker_death"]["outputs_zeroed_by_backend"]
     assert card.dac_codes == [0, 0]
 

@@ -9,7 +9,7 @@ and exit code as spawn does, and forks from a single-threaded server (a fork cop
 the calling thread: no lock is held by a thread that does not exist in the child; numba and
 LLVM are initialised but idle). What it changes: a worker's parent is the forkserver, not
 the backend, and the forkserver outlives the backend while any worker lives (each holds its
-"alive" pipe), so a worker watches the backend itself by a pidfd (`process.BackendWatch`),
+"alive" pipe), so a worker watches the backend itself by a pidfd (`process.ProcessWatch`),
 not its parent; the forkserver exits once the backend and its workers have.
 """
 

@@ -12,7 +12,7 @@ interpreter lock, it is never preempted by the host's normal processes while the
 for the lock.
 
 The backend's death is noticed at once, not at the next check: a thread of the worker waits
-on a pidfd of the backend process (`BackendWatch`: the backend itself, whoever the worker's
+on a pidfd of the backend process (`ProcessWatch`: the backend itself, whoever the worker's
 parent is - the workers' forkserver, see forkserver.py) and sends the main thread
 `BACKEND_DEATH_SIGNAL`, whose handler ends the command wait. The main thread's check of the
 pidfd after each wait stays as the fallback. After zeroing for a dead backend the worker
@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 import traceback
+import weakref
 from multiprocessing.queues import Queue
 
 from backend.control.registry import build_controller
@@ -123,31 +124,39 @@ def warm_kernels(period_s: float) -> None:
     build_controller("scheduled", fixed, dt=period_s)
 
 
-class BackendWatch:
-    """The backend process, by a pidfd opened while it lives: a later process with its pid
-    never passes for it, and the watch holds whoever this process's parent is."""
+class ProcessWatch:
+    """A process by a pidfd opened while it lives (readable once it exits, the kernel's own
+    notice): a later process with its pid never passes for it, and whose child the watcher
+    is does not matter (a worker's parent is the workers' forkserver)."""
 
-    def __init__(self, backend_pid: int) -> None:
+    def __init__(self, pid: int) -> None:
         try:
-            self._pidfd: int | None = os.pidfd_open(backend_pid)
+            self._pidfd: int | None = os.pidfd_open(pid)
         except ProcessLookupError:
             self._pidfd = None
+        else:
+            weakref.finalize(self, os.close, self._pidfd)
 
     def gone(self) -> bool:
-        """Whether the backend has ended (its pidfd is readable once it exits)."""
+        """Whether the process has ended."""
         return self._pidfd is None or bool(select.select([self._pidfd], [], [], 0.0)[0])
 
     def wait(self) -> None:
-        """Block until the backend has ended."""
+        """Block until the process has ended."""
         if self._pidfd is not None:
             select.select([self._pidfd], [], [])
 
+    def fileno(self) -> int | None:
+        """The pidfd, for multiprocessing.connection.wait (None: the process had ended when
+        the watch began, `gone()` says so)."""
+        return self._pidfd
 
-def watch_backend(backend_pid: int) -> BackendWatch:
+
+def watch_backend(backend_pid: int) -> ProcessWatch:
     """Raise BackendDied in the calling (main) thread when the backend ends: a daemon
     thread waits for it and sends this thread `BACKEND_DEATH_SIGNAL` (the handler raises
     once; a stray signal while the backend lives is ignored). The watch, for the checks."""
-    backend = BackendWatch(backend_pid)
+    backend = ProcessWatch(backend_pid)
 
     def backend_died(signum: int, frame: object) -> None:
         if backend.gone():
@@ -199,7 +208,7 @@ def _loop_thread(
 
 
 def _serve(
-    core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, backend: BackendWatch
+    core: LoopCore, commands: Queue, events: Queue, thread: threading.Thread, backend: ProcessWatch
 ) -> str:
     """Feed commands (`Prebuilt`: built in the backend) to the loop until told to stop; the
     reason it stopped."""

@@ -60,7 +60,7 @@ from backend.worker.commands import (
 )
 from backend.worker.config import WorkerConfig
 from backend.worker.forkserver import START_METHOD, worker_context
-from backend.worker.process import SHUTDOWN, BackendWatch, worker_main
+from backend.worker.process import SHUTDOWN, ProcessWatch, worker_main
 from backend.worker.recorder import RunRecord, RunRecorder
 from backend.worker.ring import (
     FIELD,
@@ -83,6 +83,8 @@ RESTART_TIMEOUT_S = 30.0
 of the forkserver; the first start also waits for the forkserver's imports)."""
 MAX_DEATHS = 3
 DEATH_WINDOW_S = 60.0
+EXIT_REPORT_S = 1.0
+"""How long the death path waits for a dead worker's exit code (after zeroing)."""
 STALL_POLL_S = 0.002
 """How often the stall watch reads the heartbeat."""
 
@@ -114,6 +116,39 @@ class RestartPolicy:
             f"{len(self._deaths)} worker deaths within {self.window_s:g} s (more than"
             f" {self.max_deaths}): not restarted again; restart flexlab"
         )
+
+
+class WorkerProcess:
+    """A worker process whose death the kernel reports at once, by a pidfd (`exit`):
+    multiprocessing's `is_alive` and sentinel of a forkserver's child wait until the
+    forkserver has reaped it and sent its exit code, which on a busy host is tens of ms of
+    the zeroing's 100. `exitcode` waits up to `EXIT_REPORT_S` for that report."""
+
+    def __init__(self, process: multiprocessing.process.BaseProcess) -> None:
+        self._process = process
+        self.exit: ProcessWatch | None = None
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def start(self) -> None:
+        self._process.start()
+        self.exit = ProcessWatch(self._process.pid)
+
+    def is_alive(self) -> bool:
+        return self.exit is not None and not self.exit.gone()
+
+    @property
+    def exitcode(self) -> int | None:
+        self._process.join(EXIT_REPORT_S)
+        return self._process.exitcode
+
+    def join(self, timeout_s: float | None = None) -> None:
+        self._process.join(timeout_s)
+
+    def kill(self) -> None:
+        self._process.kill()
 
 
 class WorkerStartupError(RuntimeError):
@@ -196,11 +231,13 @@ class HardwareWorker:
             if spare is not None:
                 _close(spare[1:3])
             commands, events = self._context.Queue(), self._context.Queue()
-            process = self._context.Process(
-                target=worker_main,
-                args=(config, self._ring.name, commands, events, os.getpid()),
-                name="flexlab-hardware-worker",
-                daemon=True,
+            process = WorkerProcess(
+                self._context.Process(
+                    target=worker_main,
+                    args=(config, self._ring.name, commands, events, os.getpid()),
+                    name="flexlab-hardware-worker",
+                    daemon=True,
+                )
             )
         with self._lock:
             self._commands, self._events, self._process = commands, events, process
@@ -242,18 +279,20 @@ class HardwareWorker:
         waits for the config of a restart, so a restart does not wait for a process start."""
         commands, events = self._context.Queue(), self._context.Queue()
         ready = self._context.Event()
-        process = self._context.Process(
-            target=spare_main,
-            args=(
-                self._ring.name,
-                commands,
-                events,
-                os.getpid(),
-                self.config.parent_check_s,
-                ready,
-            ),
-            name="flexlab-hardware-worker-spare",
-            daemon=True,
+        process = WorkerProcess(
+            self._context.Process(
+                target=spare_main,
+                args=(
+                    self._ring.name,
+                    commands,
+                    events,
+                    os.getpid(),
+                    self.config.parent_check_s,
+                    ready,
+                ),
+                name="flexlab-hardware-worker-spare",
+                daemon=True,
+            )
         )
         process.start()
         return process, commands, events, ready
@@ -443,7 +482,7 @@ class HardwareWorker:
     # -- supervision ---------------------------------------------------------------------
 
     def _supervise(self) -> None:
-        """Drain every `poll_s`; the process's sentinel wakes it at once when it dies. After a
+        """Drain every `poll_s`; the process's pidfd wakes it at once when it dies. After a
         death: zero, abort the run, and restart the worker while the policy allows it."""
         while not self._stopping:
             if not self._process.is_alive():
@@ -456,7 +495,7 @@ class HardwareWorker:
             self._drain()
             if self._spare_due is not None and time.monotonic() >= self._spare_due:
                 self._spare, self._spare_due = self._start_spare(), None
-            multiprocessing.connection.wait([self._process.sentinel], self._poll_s)
+            multiprocessing.connection.wait([self._process.exit], self._poll_s)
 
     def _restart(self, death: str) -> bool:
         """A new worker on the same ring (the live stream reads on), E-stop latched with
@@ -518,7 +557,7 @@ class HardwareWorker:
                     self._last_stall = {**self._last_stall, **resumed}
                     stalled_since = None
                 continue
-            if process is killed or multiprocessing.connection.wait([process.sentinel], 0):
+            if process is killed or process.exit.gone():
                 continue  # it died (or dies): the death path has it
             gap_ms = (now - beat.completed_ns) * 1e-6
             driven = beat.driving or bool(ring.newest_flags() & FLAG_ENABLED)
@@ -637,8 +676,8 @@ class HardwareWorker:
     def _worker_died(self) -> str:
         """Zero the outputs through the DAQ ourselves; abort the run; report; the death's
         reason."""
-        code = self._process.exitcode
         zeroed, error = self._zero_outputs()
+        code = self._process.exitcode
         self._ring.clear_heartbeat()  # the next worker's beats start afresh
         self._drain()
         cause = f"exit code {code}"
@@ -693,7 +732,7 @@ def spare_main(
     is the WorkerConfig to run the worker with (`worker_main`); the backend's death ends it
     (it never opened the DAQ)."""
     ready.set()
-    backend = BackendWatch(backend_pid)
+    backend = ProcessWatch(backend_pid)
     while not backend.gone():
         try:
             message = commands.get(timeout=parent_check_s)
