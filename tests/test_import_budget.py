@@ -1,6 +1,7 @@
 """The light entry points import none of the heavy modules: python-control (and matplotlib
 through it), scipy's signal/optimize/stats, Dask, the web and storage layers; the command
-line's parser not even numba or scipy; the app no analysis library (it loads them in the
+line's parser not even numba or scipy, nor `flexlab serve` as it starts the workers'
+forkserver (its imports run beside the app's); the app no analysis library (it loads them in the
 background once it serves). Checked by module list in a fresh interpreter each, never by
 timing (the start-up times are `python -m bench startup`)."""
 
@@ -31,7 +32,14 @@ PATHS = {
         "    main(['--help'])",
         WEB + ANALYSIS + COMPILED,
     ),
-    "worker start and every controller": (
+    "serve starting the workers' forkserver": (
+        "from backend.worker.forkserver import start_forkserver, stop_forkserver\n"
+        "start_forkserver()\n"
+        "stop_forkserver()",
+        WEB + ANALYSIS + ("numpy", "numba", "scipy", "backend.control", "backend.worker.core"),
+    ),
+    "worker start (the forkserver's preload) and every controller": (
+        "import backend.worker.preload\n"
         "from backend.control.names import CONTROLLERS\n"
         "from backend.control.registry import build_controller\n"
         "from backend.worker.process import warm_kernels\n"

@@ -80,7 +80,7 @@ def use(client, plant, twin):
 
 
 def test_the_twin_starts_as_the_default_model_and_shows_in_status_and_ws(client):
-    twin = twin_status(client)
+    twin = wait_for(lambda: twin_status(client), what="the start-up twin (designed once serving)")
     assert twin["model"] == "thesis:0"  # no commissioning, no identification: the thesis's
     assert twin["residual_rms"].keys() == set(TWIN_SIGNALS) and twin["mismatch"] is False
     assert twin["reason"] is None
@@ -101,6 +101,13 @@ def test_the_twin_starts_as_the_default_model_and_shows_in_status_and_ws(client)
         assert all(isinstance(v, float) for v in values)  # a twin runs: no nulls
     assert len(samples["flags"]) == len(samples["t"])
     assert status["twin"]["model"] == "thesis:0"
+
+
+def test_the_start_up_twin_never_replaces_a_twin_set_meanwhile(client):
+    response = client.put("/api/twin", json={"model": "thesis:150"}, headers=AUTH)
+    assert response.status_code == 200, response.text
+    assert client.app.state.lab.set_default_twin()["model"] == "thesis:150"
+    assert twin_status(client)["model"] == "thesis:150"
 
 
 def test_put_twin_refuses_bad_input_and_changes_nothing(client):
