@@ -138,20 +138,29 @@ def _stopped(pid: int) -> Iterator[float]:
 
 
 def _worker_pid(server_pid: int) -> int | None:
-    """The server's one live hardware worker process (a spawned child), or None."""
-    pids = []
-    for children in Path(f"/proc/{server_pid}/task").glob("*/children"):
-        pids += [int(pid) for pid in children.read_text().split()]
+    """The server's one live hardware worker process (a fork of the server's workers'
+    forkserver), or None."""
     workers = []
-    for pid in pids:
-        try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if b"spawn_main" in cmdline and state not in "ZX":
-            workers.append(pid)
+    for server_child in _children(server_pid):
+        if b"multiprocessing.forkserver" in _cmdline(server_child):
+            workers += [pid for pid in _children(server_child) if _cmdline(pid)]
     return workers[0] if len(workers) == 1 else None
+
+
+def _children(pid: int) -> list[int]:
+    pids = []
+    for children in Path(f"/proc/{pid}/task").glob("*/children"):
+        with contextlib.suppress(OSError):
+            pids += [int(child) for child in children.read_text().split()]
+    return pids
+
+
+def _cmdline(pid: int) -> bytes:
+    """Its command line; empty once it has exited (a zombie's too)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
 
 
 def _api_tries(backend: str) -> list[float]:

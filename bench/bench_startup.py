@@ -1,7 +1,11 @@
 """Start-up: `flexlab --help`, a hardware worker's start, `flexlab serve` to /api/health.
 
-Wall times, the median of TRIES each (targets on an idle 2-core machine: --help <= 0.3 s,
-worker <= 0.5 s, serve <= 3 s). `python_s` (an interpreter that imports nothing) and
+Wall times, the median and the min of TRIES each (targets on an idle 2-core machine:
+--help <= 0.3 s, worker <= 0.5 s, serve <= 3 s). `worker_start_s` is a worker forked from
+the running workers' forkserver (every start but a process's first: a restart, the spare,
+the next test); `worker_first_start_s` includes starting the forkserver (its imports), as a
+process's first worker does when nothing started the forkserver early (`flexlab serve` does,
+beside its own imports). `python_s` (an interpreter that imports nothing) and
 `worker_floor_s` (one that imports what the worker cannot do without: numpy, numba and the
 simulator's compiled kernels, from numba's cache) say what of it is not flexlab's own; the
 `_cpu_s` figures are those interpreters' CPU time, little changed by a loaded machine.
@@ -17,15 +21,18 @@ import time
 from collections.abc import Callable
 
 from backend.worker import HardwareWorker, WorkerConfig
+from backend.worker.forkserver import start_forkserver, stop_forkserver
 from bench.served import SERVE, served_app
 
 TRIES = 5
 HEALTH_POLL_S = 0.01
 
 
-def median_s(once: Callable[[], float], tries: int = TRIES) -> float:
-    """The median of `tries` calls of `once`, which returns the seconds it measured."""
-    return statistics.median(once() for _ in range(tries))
+def median_s(once: Callable[[], float], tries: int = TRIES) -> dict[str, float]:
+    """The median and the min of `tries` calls of `once`, which returns the seconds it
+    measured (the min: the figure least disturbed by other work on the machine)."""
+    times = [once() for _ in range(tries)]
+    return {"median": statistics.median(times), "min": min(times)}
 
 
 def python(*args: str) -> Callable[[], float]:
@@ -52,8 +59,18 @@ def cpu(*args: str) -> Callable[[], float]:
     return once
 
 
-def worker_start() -> float:
-    """`HardwareWorker.start()` to ready (spawn), on the simulator; stopped untimed."""
+def worker_start(first: bool) -> Callable[[], float]:
+    """`HardwareWorker.start()` to ready on the simulator (stopped untimed): a fork of the
+    running forkserver, or (`first`) with a forkserver of its own started first."""
+
+    def once() -> float:
+        (stop_forkserver if first else start_forkserver)()
+        return timed_worker_start()
+
+    return once
+
+
+def timed_worker_start() -> float:
     worker = HardwareWorker(WorkerConfig(backend="sim"))
     start = time.perf_counter()
     worker.start()
@@ -79,6 +96,7 @@ def run() -> dict:
         "help_cpu_s": median_s(cpu("-c", SERVE, "--help")),
         "worker_floor_s": median_s(python("-c", WORKER_FLOOR)),
         "worker_floor_cpu_s": median_s(cpu("-c", WORKER_FLOOR)),
-        "worker_start_s": median_s(worker_start),
-        "serve_health_s": median_s(serve_health, 3),
+        "worker_first_start_s": median_s(worker_start(first=True)),
+        "worker_start_s": median_s(worker_start(first=False)),
+        "serve_health_s": median_s(serve_health),
     }
