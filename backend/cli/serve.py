@@ -43,27 +43,28 @@ def run(args: argparse.Namespace) -> int:
     variable, a port in use, an exposed address without a token, a database or DAQ that
     cannot open) ends in one line and exit status 1, with no worker left running.
 
-    The workers' forkserver starts first: its imports (numpy, numba, the worker's modules)
-    run on the other core while this process imports the app, so the worker's start is a
-    fork by the time the app asks for it."""
+    Once the settings are valid and the socket bound, the workers' forkserver starts: its
+    imports (numpy, numba, the worker's modules) run on the other core while this process
+    imports the app and migrates the database, so the worker's start is a fork by the time
+    the app asks for it."""
     from backend.worker.forkserver import start_forkserver, stop_forkserver
-
-    start_forkserver()
-    try:
-        return _serve(args)
-    finally:
-        stop_forkserver()
-
-
-def _serve(args: argparse.Namespace) -> int:
-    import uvicorn
-
-    from backend.app.main import create_app
 
     overrides = {k: v for k in ("host", "port", "hardware") if (v := getattr(args, k)) is not None}
     settings = load_settings(overrides)
     check_exposure(settings)
     sock = listening_socket(settings.host, settings.port)
+    start_forkserver()
+    try:
+        return _serve(settings, sock)
+    finally:
+        stop_forkserver()
+
+
+def _serve(settings: Any, sock: socket.socket) -> int:
+    import uvicorn
+
+    from backend.app.main import create_app
+
     app = create_app(settings)
     quiet = _QuietStartupFailure(app)
     uvicorn_log = logging.getLogger("uvicorn.error")
