@@ -265,7 +265,7 @@ def test_backend_killed_the_worker_zeroes_within_100_ms_and_a_restart_marks_the_
         "samples_stored": stored,
         "data_lost_s (upper bound)": max(round(lost_s, 2), 0.0),
     }
-    assert stored > 0 and 0.0 < zeroed_ms < 100.0  # the bar (PR_SET_PDEATHSIG)
+    assert stored > 0 and 0.0 < zeroed_ms < 100.0  # the worker watches the backend's pidfd
     assert exited_ms < 2000.0
     assert lost_s < 3.0  # flush every 1 s + persister poll 0.2 s, on a loaded machine
 

@@ -136,7 +136,7 @@ def _backend(pids, backend, stderr_path):
     """A backend process: starts a worker (its stderr into `stderr_path`), runs a step with
     current flowing, reports the worker's pid, then idles."""
     with open(stderr_path, "wb") as f:
-        os.dup2(f.fileno(), 2)  # the spawned worker inherits it
+        os.dup2(f.fileno(), 2)  # the forkserver, started after, and its forks inherit it
     worker = HardwareWorker(config(backend))
     worker.start()
     worker.command(SelectController("pd", PD_GAINS))
