@@ -61,6 +61,7 @@ def worker_main(
     config: WorkerConfig, ring_name: str, commands: Queue, events: Queue, backend_pid: int
 ) -> None:
     """Entry point of the worker process (started by `HardwareWorker.start`)."""
+    backend = ProcessWatch(backend_pid)  # at once: the backend waits for this start
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     notices = apply_helper_priority(config) if config.realtime else []
     ring = SampleRing.attach(ring_name, config.ring_capacity)
@@ -89,7 +90,7 @@ def worker_main(
     reason = "worker error"
     try:
         try:
-            backend = watch_backend(backend_pid)
+            watch_backend(backend)
             reason = _serve(core, commands, events, thread, backend)
         except BackendDied:
             reason = BACKEND_DIED
@@ -152,11 +153,10 @@ class ProcessWatch:
         return self._pidfd
 
 
-def watch_backend(backend_pid: int) -> ProcessWatch:
+def watch_backend(backend: ProcessWatch) -> None:
     """Raise BackendDied in the calling (main) thread when the backend ends: a daemon
     thread waits for it and sends this thread `BACKEND_DEATH_SIGNAL` (the handler raises
-    once; a stray signal while the backend lives is ignored). The watch, for the checks."""
-    backend = ProcessWatch(backend_pid)
+    once; a stray signal while the backend lives is ignored)."""
 
     def backend_died(signum: int, frame: object) -> None:
         if backend.gone():
@@ -173,7 +173,6 @@ def watch_backend(backend_pid: int) -> ProcessWatch:
     threading.Thread(target=interrupt_main, name="backend-watch", daemon=True).start()
     if backend.gone():  # it died before the watch began
         raise BackendDied
-    return backend
 
 
 def _report_zeroed(core: LoopCore, backend_pid: int) -> None:
