@@ -3,12 +3,18 @@ payload or an identified model (the live controller kept, reported in /api/statu
 GET /api/plant); refused during a run (409), for an unknown model (422) and without the
 token (401). Also the SimConfig's explicit model reaches the plant."""
 
+import json
+import math
+
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sqlmodel import Session
 from test_api import AUTH, finished_run, make_client, start_run
 
 from backend.storage.identifications import Identification, IdentificationStatus
 from hardware.daq import DaqConfig, SimConfig
+from hardware.daq.config import MAX_START_DEG
 from hardware.daq.sim import build_plant
 from hardware.params import PAYLOADS, RigidBody, payload_model
 from hardware.sensors import SensorCalibration
@@ -100,4 +106,53 @@ def test_a_forced_controller_stays_live_across_a_plant_switch(client):
     refused = client.post("/api/runs", json={"duration_s": 0.2}, headers=AUTH)
     assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
+    client.put("/api/plant", json={"model": "thesis:0"}, headers=AUTH)
+
+
+@settings(max_examples=25, deadline=None)
+@given(start_deg=st.floats(-MAX_START_DEG, MAX_START_DEG))
+def test_the_simulated_arm_rests_where_the_plant_starts_it(start_deg):
+    calibration = SensorCalibration()
+    plant = build_plant(SimConfig(start_deg=start_deg), calibration)
+    angle_v = plant.volts[0]
+    assert angle_v == pytest.approx(calibration.angle_v_per_rad * math.radians(start_deg), abs=0.05)
+
+
+@pytest.mark.parametrize("start_deg", [True, "5", 270.5, -300.0, math.nan])
+def test_a_start_angle_the_pot_cannot_read_is_refused(client, start_deg):
+    before = client.get("/api/status").json()["samples_written"]
+    body = {"model": "thesis:0", "start_deg": start_deg}
+    headers = {**AUTH, "Content-Type": "application/json"}
+    response = client.put("/api/plant", content=json.dumps(body), headers=headers)
+    assert response.status_code == 422 and response.json()["field"] == "start_deg", response.text
+    assert client.get("/api/status").json()["samples_written"] > before  # the same worker
+    with pytest.raises(ValueError, match=r"sim\.start_deg"):
+        SimConfig(start_deg=start_deg)
+
+
+def test_an_arm_started_beyond_a_soft_limit_trips_then_only_home_brings_it_back(client):
+    """Both sides: the first drive trips the soft limit, the reset enters recovery, Home
+    ends it inside the limits, and a plant started inside them runs from there."""
+    for start_deg in (-200.0, 185.0):
+        response = client.put(
+            "/api/plant", json={"model": "thesis:0", "start_deg": start_deg}, headers=AUTH
+        )
+        assert response.status_code == 200, response.text
+        run_id = start_run(client, {"controller": {"type": "pd"}, "duration_s": 0.5})
+        tripped = finished_run(client, run_id)
+        assert tripped["status"] == "aborted" and "soft limit" in tripped["reason"], tripped
+        assert client.post("/api/estop/reset", headers=AUTH).status_code == 200
+        recovery = client.get("/api/status").json()["recovery"]
+        assert recovery.startswith("the arm is at "), recovery
+        assert float(recovery.split()[4]) == pytest.approx(start_deg, abs=1.0), recovery
+        home = client.post("/api/home", headers=AUTH)
+        assert home.status_code == 200, home.text
+        assert abs(home.json()["angle_deg"]) < 1.0
+        assert client.get("/api/status").json()["recovery"] is None
+    inside = {"model": "thesis:0", "start_deg": -40.0}
+    response = client.put("/api/plant", json=inside, headers=AUTH)
+    assert response.status_code == 200, response.text
+    run_id = start_run(client, {"controller": {"type": "pd"}, "duration_s": 0.3})
+    run = finished_run(client, run_id)
+    assert run["status"] == "completed" and run["start_angle_deg"] == pytest.approx(-40.0, abs=0.5)
     client.put("/api/plant", json={"model": "thesis:0"}, headers=AUTH)

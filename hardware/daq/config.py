@@ -29,6 +29,10 @@ GAIN_RANGES_V = {
 DAC_RANGES_V = ((0.0, 5.0), (0.0, 10.0), (-5.0, 5.0), (-10.0, 10.0))
 """Output ranges the DAS-1600's D/A jumpers can select."""
 
+MAX_START_DEG = 270.0
+"""The farthest a simulated arm may start from 0 (inside the pot's ±286 deg at its default
+2 V/rad on the ±10 V input)."""
+
 ISA_IO_FIRST, ISA_IO_LAST = 0x100, 0x3F0
 """Base addresses an add-in ISA card can decode (16-byte aligned, above the motherboard's)."""
 
@@ -173,8 +177,20 @@ class SimConfig:
     model: PayloadModel | None = None
     gear_model: str = GEAR_MODELS[0]
     """The plant's gear model (`PlantOptions.gear_model`) when `plant_options` is not given."""
+    start_deg: float = 0.0
+    """Where the arm rests when the plant is built (beyond the soft limits too: a rehearsal
+    of the recovery after the arm was pushed or coasted out)."""
 
     def __post_init__(self) -> None:
+        if not (
+            isinstance(self.start_deg, int | float)
+            and not isinstance(self.start_deg, bool)
+            and abs(self.start_deg) <= MAX_START_DEG
+        ):
+            raise ValueError(
+                f"sim.start_deg must be a number within ±{MAX_START_DEG:g} deg,"
+                f" got {self.start_deg!r}"
+            )
         if self.gear_model not in GEAR_MODELS:
             raise ValueError(
                 f"sim.gear_model must be one of {', '.join(GEAR_MODELS)}, got {self.gear_model!r}"

@@ -6,6 +6,8 @@ DAS-1600 driver's stuck busy poll would."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hardware.daq.base import Daq
@@ -24,10 +26,14 @@ def sim_plant_options(sim: SimConfig, calibration: SensorCalibration) -> PlantOp
 
 
 def build_plant(sim: SimConfig, calibration: SensorCalibration) -> Plant:
-    """The plant `sim` describes (options: `sim_plant_options`)."""
+    """The plant `sim` describes (options: `sim_plant_options`), the arm at rest at
+    `sim.start_deg`."""
     options = sim_plant_options(sim, calibration)
     model = sim.model if sim.model is not None else sim.payload_g
-    return Plant(model, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
+    plant = Plant(model, dt=SAMPLE_PERIOD_S, options=options, seed=sim.seed)
+    if sim.start_deg:
+        plant.reset(math.radians(sim.start_deg))
+    return plant
 
 
 class SimDaq(InjectedFaults, Daq):

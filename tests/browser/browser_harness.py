@@ -70,6 +70,18 @@ class Server:
             time.sleep(0.1)
 
 
+def page_control(page: Any, method: str, path: str, body: Any = None) -> tuple[int, Any]:
+    """A control request of the tab (its api.js, under its lease): (status, body or message)."""
+    return page.evaluate(
+        """async ([method, path, body]) => {
+            const api = await import("/js/api.js");
+            try { return [200, await api.control(method, path, body ?? undefined)]; }
+            catch (error) { return [error.status, error.message]; }
+        }""",
+        [method, path, body],
+    )
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 import test_live_page
-from browser_harness import Server, screenshot
+from browser_harness import Server, page_control, screenshot
 from playwright.sync_api import Page, expect
 from sqlmodel import Session
 
@@ -177,18 +177,6 @@ def completed(server: Server, tmp_path_factory: pytest.TempPathFactory) -> dict[
     return {"id": row_id, "results": results, "model": public}
 
 
-def control(page: Page, method: str, path: str) -> int:
-    """A control request of the tab (its api.js, under its lease): the answer's status."""
-    return page.evaluate(
-        """async ([method, path]) => {
-            const api = await import("/js/api.js");
-            try { await api.control(method, path); return 200; }
-            catch (error) { return error.status; }
-        }""",
-        [method, path],
-    )
-
-
 def listed(server: Server) -> list[dict]:
     page = server.get("/api/commissioning")
     return page["items"] if isinstance(page, dict) else page
@@ -221,7 +209,7 @@ def test_a_commissioning_started_from_the_page_follows_its_steps_and_cancels(
     page.click("#cm-start")
     expect(page.locator("#message")).to_contain_text("Start refused:")
     assert len(listed(server)) == before
-    assert control(page, "POST", f"/api/runs/{run['id']}/stop") == 200
+    assert page_control(page, "POST", f"/api/runs/{run['id']}/stop")[0] == 200
     server.wait_for("/api/status", lambda s: s["active_run"] is None)
 
     # Typed at a human's pace, started: its steps, progress and live signals.

@@ -14,13 +14,14 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from browser_harness import Server, screenshot
+from browser_harness import Server, page_control, screenshot
 from playwright.sync_api import Browser, Page, expect
 from test_worker_homing import START_READING_DEG
 
 from backend.control.homing import HOME_TIMEOUT_S
 
 RUN_TIMEOUT_MS = 30_000
+OUTSIDE_LIMIT_DEG = 185.0
 HUMAN_KEY_DELAY_MS = 50
 
 
@@ -35,17 +36,7 @@ def send(server: Server, method: str, path: str, body: Any = None, page: Page | 
     """A REST request with the operator token: (status, body). With `page`, a control
     request of that tab (its api.js, under its control lease)."""
     if page is not None:
-        return page.evaluate(
-            """async ([method, path, body]) => {
-                const api = await import("/js/api.js");
-                try {
-                    return [200, await api.control(method, path, body ?? undefined)];
-                } catch (error) {
-                    return [error.status, error.message];
-                }
-            }""",
-            [method, path, body],
-        )
+        return page_control(page, method, path, body)
     return server.send(method, path, body)
 
 
@@ -455,32 +446,26 @@ def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
     screenshot(page, "live-unstable-verdict")
 
 
-def test_in_recovery_the_page_says_only_home_is_allowed(server: Server, operator: Page) -> None:
-    page = operator
-    # The controlled stop keeps a driven arm inside the soft limits; the E-stop (the current
-    # cut at once) while the PD carries the arm from 100° toward 170° lets it coast on past
-    # 180° (on the simulator from anywhere in 135 ... 150°).
-    set_run_fields(page, "to 100 deg", amplitude="100", duration="2")
-    page.click("#run-start")
-    expect(page.locator("#run-state")).to_contain_text("completed", timeout=RUN_TIMEOUT_MS)
-    server.wait_for("/api/status", lambda s: not s["holding"])
-    set_run_fields(page, "past the soft limit", amplitude="170", duration="5")
-    page.uncheck("#home-first")
-    page.click("#run-start")
-    page.wait_for_function(
-        """() => {
-            const y = document.getElementById('live-plot').data[0]?.y;
-            return y && y.length && y[y.length - 1] > 130;
-        }""",
-        timeout=RUN_TIMEOUT_MS,
-        polling=10,
+@pytest.fixture
+def arm_outside_the_limits(server: Server) -> None:
+    """The simulator's plant restarted with the arm at rest at 185° (pushed or coasted there
+    with the motor off: the controlled stop keeps a driven arm inside the soft limits)."""
+    status, body = send(
+        server, "PUT", "/api/plant", {"model": "thesis:0", "start_deg": OUTSIDE_LIMIT_DEG}
     )
-    page.click("button.estop")
-    expect(page.locator(".estop-state")).to_contain_text("LATCHED", timeout=RUN_TIMEOUT_MS)
+    assert status == 200, body
+
+
+def test_in_recovery_the_page_says_only_home_is_allowed(
+    server: Server, arm_outside_the_limits: None, operator: Page
+) -> None:
+    page = operator
     page.wait_for_function(
         "() => document.getElementById('live-plot').data[0]?.y.slice(-1)[0] > 180",
         timeout=RUN_TIMEOUT_MS,
     )
+    page.click("button.estop")
+    expect(page.locator(".estop-state")).to_contain_text("LATCHED", timeout=RUN_TIMEOUT_MS)
     page.click("button.estop-reset")
     loop_state = page.locator("#loop-state")
     expect(loop_state).to_have_attribute("data-state", "recovery")

@@ -10,11 +10,10 @@ Screenshots: test-output/browser/twin-*.png.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
 
 import pytest
 import test_live_page
-from browser_harness import Server, screenshot
+from browser_harness import Server, page_control, screenshot
 from playwright.sync_api import Page, expect
 
 operator = test_live_page.operator
@@ -36,18 +35,6 @@ def no_page_errors(page_errors: list[str]) -> Iterator[None]:
     page_errors.clear()
     yield
     assert page_errors == [], "uncaught errors in the page"
-
-
-def control(page: Page, method: str, path: str, body: Any = None) -> tuple[int, Any]:
-    """A control request of the tab (its api.js, under its lease): (status, body)."""
-    return page.evaluate(
-        """async ([method, path, body]) => {
-            const api = await import("/js/api.js");
-            try { return [200, await api.control(method, path, body ?? undefined)]; }
-            catch (error) { return [error.status, error.message]; }
-        }""",
-        [method, path, body],
-    )
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -132,7 +119,7 @@ def test_a_plant_the_twin_does_not_model_raises_the_mismatch_notice(
     expect(page.locator("#twin-notice")).to_be_hidden()
     assert matched["twin"]["mismatch"] is False
 
-    status, body = control(page, "PUT", "/api/plant", {"model": "thesis:380"})
+    status, body = page_control(page, "PUT", "/api/plant", {"model": "thesis:380"})
     assert status == 200, body
     server.wait_for(
         "/api/status",

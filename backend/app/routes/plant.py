@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from backend.app.deps import ControlDep, LabDep, SessionDep
 from backend.app.errors import Conflict
 from backend.app.plant_models import resolve
+from hardware.daq.config import MAX_START_DEG
 from hardware.daq.sim import sim_plant_options
 from hardware.params import PAYLOADS
 
@@ -24,6 +25,13 @@ class PlantRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     model: str = Field(examples=["thesis:380", "identified:0 g"], max_length=200)
+    start_deg: float = Field(
+        0.0,
+        ge=-MAX_START_DEG,
+        le=MAX_START_DEG,
+        strict=True,
+        description="where the simulated arm rests when the new plant starts",
+    )
 
 
 @router.get("")
@@ -38,8 +46,9 @@ def get_plant(lab: LabDep, session: SessionDep) -> dict[str, Any]:
 def put_plant(
     body: PlantRequest, request: Request, lab: LabDep, session: SessionDep, _: ControlDep
 ) -> dict[str, Any]:
-    """Run the simulator on `model`: the worker restarts with it (the live controller kept);
-    409 on the real rig, during a run or an identification, or with the E-stop latched."""
+    """Run the simulator on `model`, the arm at rest at `start_deg`: the worker restarts
+    with it (the live controller kept); 409 on the real rig, during a run or an
+    identification, or with the E-stop latched."""
     if not lab.simulated:
         raise Conflict("the plant is the real rig: only a simulator's plant can be switched")
     plant = resolve(session, body.model)
@@ -49,7 +58,11 @@ def put_plant(
     options = sim_plant_options(sim, config.daq.calibration)
     options = dataclasses.replace(options, friction_params=plant.friction)
     new_sim = dataclasses.replace(
-        sim, payload_g=payload_g or 0, model=plant.model, plant_options=options
+        sim,
+        payload_g=payload_g or 0,
+        model=plant.model,
+        plant_options=options,
+        start_deg=body.start_deg,
     )
     new_config = dataclasses.replace(config, daq=dataclasses.replace(config.daq, sim=new_sim))
     fanout = request.app.state.fanout
