@@ -447,12 +447,17 @@ def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
 
 
 @pytest.fixture
-def arm_outside_the_limits(server: Server) -> None:
+def arm_outside_the_limits(server: Server) -> Iterator[None]:
     """The simulator's plant restarted with the arm at rest at 185° (pushed or coasted there
-    with the motor off: the controlled stop keeps a driven arm inside the soft limits)."""
+    with the motor off: the controlled stop keeps a driven arm inside the soft limits); after
+    the test, the plant as the other tests know it (a later worker restart starts at 0°)."""
     status, body = send(
         server, "PUT", "/api/plant", {"model": "thesis:0", "start_deg": OUTSIDE_LIMIT_DEG}
     )
+    assert status == 200, body
+    yield
+    server.wait_for("/api/lease", lambda lease: not lease["held"])
+    status, body = send(server, "PUT", "/api/plant", {"model": "thesis:0"})
     assert status == 200, body
 
 
