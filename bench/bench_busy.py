@@ -11,19 +11,34 @@ loop's lateness max and p99 (target: max <= 5 ms), overruns, E-stops (any trip: 
 none; the script resets one and goes on), commands sent and refused, and the first run's
 lateness max (the scheduled move after the start) against the later runs' largest.
 `realtime=False` (`--no-realtime`) runs the worker without SCHED_FIFO, as where the system
-does not permit it. The loop is pinned to `LOOP_CPU` (FLEXLAB_WORKER_CPU): on a machine
-shared with other flexlab workers, each pins its loop to the last CPU at the same
-priority, and real-time loops queued behind each other on one CPU are not what this measures.
+does not permit it.
+
+Each late tick is attributed: a probe process (a bare 3 ms SCHED_FIFO sleep-then-spin
+loop, nothing else in it, on the other CPU) logs its own late wake-ups, the bench samples
+each CPU's steal time (/proc/stat: time the hypervisor ran something else), and one viewer
+finds the loop's late ticks as gaps in the streamed tick times (a tick late by more than a
+period skips deadlines). A loop gap the probe shared (within `COINCIDENT_S`) or with steal
+on the loop's CPU is the VM's; the others are ours.
+
+The loop is pinned to `LOOP_CPU` (FLEXLAB_WORKER_CPU): on a machine shared with other
+flexlab workers, each pins its loop to the last CPU at the same priority, and real-time
+loops queued behind each other on one CPU are not what this measures.
 """
 
 from __future__ import annotations
 
 import asyncio
+import functools
 import itertools
+import json
 import multiprocessing
+import os
 import time
+from collections.abc import Callable
 
 import httpx
+import numpy as np
+from websockets.asyncio.client import connect
 
 from bench.bench_web import _client
 from bench.served import AUTH, served_app
@@ -49,6 +64,99 @@ RUN_CONTROLLERS = (
 )
 TWINS = ("thesis:75", "thesis:0")
 LOOP_CPU = 0
+PROBE_CPU = 1
+PERIOD_S = 0.003
+PROBE_SPIN_S = 0.0002
+LATE_S = 0.005
+"""A tick (or a probe wake-up) later than this is late: the loop's target."""
+COINCIDENT_S = 0.1
+"""A loop gap and a probe wake-up this close are one event (the stream's timing is
+estimated from arrivals to within a frame)."""
+STEAL_POLL_S = 0.05
+
+
+def _probe(until: float, out: multiprocessing.Queue) -> None:
+    """A bare real-time periodic loop on PROBE_CPU: (monotonic, lateness) of each late wake."""
+    try:
+        os.sched_setaffinity(0, {PROBE_CPU})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        realtime = True
+    except (OSError, AttributeError):
+        realtime = False
+    late = []
+    deadline = time.monotonic() + PERIOD_S
+    while time.time() < until:
+        pause = deadline - PROBE_SPIN_S - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+        while time.monotonic() < deadline:
+            pass
+        lateness = time.monotonic() - deadline
+        if lateness > LATE_S:
+            late.append((deadline, lateness))
+        deadline += PERIOD_S
+        if time.monotonic() > deadline:
+            deadline = time.monotonic() + PERIOD_S
+    out.put({"realtime": realtime, "late": late})
+
+
+def _probe_result(out: multiprocessing.Queue) -> list:
+    return out.get(timeout=30.0)["late"]
+
+
+def _steal_jiffies() -> dict[int, int]:
+    steal = {}
+    with open("/proc/stat") as stat:
+        for line in stat:
+            name, *fields = line.split()
+            if name.startswith("cpu") and name != "cpu":
+                steal[int(name[3:])] = int(fields[7])
+    return steal
+
+
+async def _steal(stop_at: float) -> list[tuple[float, int, int]]:
+    """(monotonic, cpu, jiffies) each time a CPU's steal time grew."""
+    grown, last = [], _steal_jiffies()
+    while time.monotonic() < stop_at:
+        await asyncio.sleep(STEAL_POLL_S)
+        now, steal = time.monotonic(), _steal_jiffies()
+        grown.extend((now, cpu, steal[cpu] - last[cpu]) for cpu in steal if steal[cpu] > last[cpu])
+        last = steal
+    return grown
+
+
+async def _tick_gaps(url: str, stop_at: float) -> list[tuple[float, float]]:
+    """(estimated monotonic, ms) of each gap in the streamed tick times longer than LATE_S:
+    a tick's monotonic time is its loop time plus the smallest arrival - loop time seen."""
+    times, arrivals = [], []
+    async with connect(url, max_size=None) as websocket:
+        while time.monotonic() < stop_at:
+            frame = json.loads(await websocket.recv())
+            if frame["type"] == "samples" and frame["t"]:
+                arrivals.append((time.monotonic(), frame["t"][-1]))
+                times.extend(frame["t"])
+    offset = min(arrived - t for arrived, t in arrivals)
+    t = np.asarray(times)
+    gaps = np.flatnonzero(np.diff(t) > PERIOD_S + LATE_S)
+    return [(float(t[i] + offset), float((t[i + 1] - t[i] - PERIOD_S) * 1e3)) for i in gaps]
+
+
+def _attribute(gaps: list, probe_late: list, steal: list) -> dict:
+    """Each loop gap as the VM's (the probe was late with it, or the loop's CPU had steal
+    time within COINCIDENT_S) or ours."""
+    vm, ours = [], []
+    for at, ms in gaps:
+        shared = any(abs(p - at) < COINCIDENT_S for p, _ in probe_late)
+        stolen = any(cpu == LOOP_CPU and abs(s - at) < COINCIDENT_S for s, cpu, _ in steal)
+        (vm if shared or stolen else ours).append(round(ms, 1))
+    return {
+        "late_ticks": len(gaps),
+        "late_ticks_vm": vm,
+        "late_ticks_ours": ours,
+        "probe_late_wakes": len(probe_late),
+        "probe_lateness_max_ms": round(max((x for _, x in probe_late), default=0.0) * 1e3, 1),
+        "steal_jiffies": {cpu: sum(j for _, c, j in steal if c == cpu) for cpu in (0, 1)},
+    }
 
 
 def _spin(until: float) -> None:
@@ -113,16 +221,18 @@ async def _watch(http: httpx.AsyncClient, stop_at: float) -> dict:
     return {"windows": windows, "trips": trips}
 
 
-async def _measure(base: str, seconds: float) -> dict:
+async def _measure(base: str, seconds: float, probe_late: Callable[[], list]) -> dict:
     stop_at = time.monotonic() + seconds
     ws_url = base.replace("http", "ws") + "/ws/live"
     async with httpx.AsyncClient(base_url=base, headers=AUTH, timeout=30.0) as http:
         results = await asyncio.gather(
             _commands(http, stop_at),
             _watch(http, stop_at),
-            *(_client(ws_url, stop_at) for _ in range(VIEWERS)),
+            _tick_gaps(ws_url, stop_at),
+            _steal(stop_at),
+            *(_client(ws_url, stop_at) for _ in range(VIEWERS - 1)),
         )
-        commands, watch = results[:2]
+        commands, watch, gaps, steal = results[:4]
         run_timing = []
         for run_id in commands["run_ids"]:
             run = (await http.get(f"/api/runs/{run_id}")).json()
@@ -138,10 +248,11 @@ async def _measure(base: str, seconds: float) -> dict:
         "commands_sent": commands["sent"],
         "commands_refused": commands["refused"],
         "command_errors": commands["errors"][:5],
-        "viewer_samples_min": int(min(r[0] for r in results[2:])),
+        "viewer_samples_min": int(min(r[0] for r in results[4:])),
         "runs": len(run_timing),
         "first_run_lateness_max_ms": run_timing[0] if run_timing else None,
         "later_runs_lateness_max_ms": max(run_timing[1:]) if len(run_timing) > 1 else None,
+        **_attribute(gaps, probe_late(), steal),
     }
 
 
@@ -157,10 +268,13 @@ def run(seconds: float = DURATION_S, realtime: bool = True) -> dict:
             until = time.time() + seconds + 5.0
             context = multiprocessing.get_context("spawn")
             hogs = [context.Process(target=_spin, args=(until,), daemon=True) for _ in range(HOGS)]
+            probed = context.Queue()
+            hogs.append(context.Process(target=_probe, args=(until, probed), daemon=True))
             for hog in hogs:
                 hog.start()
             try:
-                result = asyncio.run(_measure(base, seconds))
+                late = functools.partial(_probe_result, probed)
+                result = asyncio.run(_measure(base, seconds, late))
             finally:
                 for hog in hogs:
                     hog.kill()
