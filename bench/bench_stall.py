@@ -1,4 +1,5 @@
-"""Stall supervision: the worker SIGSTOPped mid-run, time to zero output and to the reason.
+"""Stall and death supervision: the worker SIGSTOPped or SIGKILLed mid-run, or its backend
+SIGKILLed: time to zero output (and to the reason).
 
 On the simulator and the emulated DAS-1600, FLEXLAB_BENCH_STALL_TRIES times each (default
 10): a run drives the motor, the worker process is SIGSTOPped, and the backend's stall watch
@@ -12,24 +13,33 @@ with the E-stop latched. Figures (p50 / max):
   gap the reason names, and to the new worker's first sample;
 - `flexlab serve` (a process of its own, as deployed): from the SIGSTOP to `estop_reason`
   `worker stalled: ...` in GET /api/status, polled back to back (3 tries per server: the
-  restart policy allows 3 deaths a minute).
+  restart policy allows 3 deaths a minute);
+- the worker SIGKILLed (`HardwareWorker`, as above): from the kill to zero output through
+  the backend's safe path (target <= 100 ms);
+- the backend SIGKILLed (a process of its own running a `HardwareWorker` with current
+  flowing): from the kill to the monotonic time the worker reports its DAQ zeroed on its
+  stderr (target <= 100 ms), BACKEND_TRIES times.
 """
 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import re
 import signal
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
 
 from backend.simulation.reference import Reference
 from backend.worker import HardwareWorker, ResetEStop, SelectController, WorkerConfig
+from backend.worker.process import ZEROED_MARK
 from backend.worker.ring import FIELD, FLAG_ENABLED
 from backend.worker.supervisor import MAX_DEATHS, RestartPolicy
 from bench.bench_web import RUN
@@ -38,6 +48,7 @@ from hardware.daq import DaqConfig, EmulatedDas1600, EmulatedDas1600Daq, Emulate
 from hardware.daq.sim import SimDaq, build_plant
 
 TRIES = int(os.environ.get("FLEXLAB_BENCH_STALL_TRIES", "10"))
+BACKEND_TRIES = 5
 BACKENDS = ("sim", "das1600-emulated")
 HELD_A = 1.5
 HELD_CODES = [3000, 4095]
@@ -85,17 +96,26 @@ def _worker_tries(backend: str) -> dict[str, list[float]]:
     held = HeldOutputs(backend)
     config = WorkerConfig(backend=backend, spare_worker=True, spare_delay_s=0.0)
     worker = HardwareWorker(
-        config, safe_daq=lambda: held.daq, restart_policy=RestartPolicy(max_deaths=TRIES)
+        config, safe_daq=lambda: held.daq, restart_policy=RestartPolicy(max_deaths=2 * TRIES)
     )
-    figures: dict[str, list[float]] = {"zero": [], "reason": [], "gap": [], "restart": []}
+    figures: dict[str, list[float]] = {
+        "zero": [],
+        "reason": [],
+        "gap": [],
+        "restart": [],
+        "killed_zero": [],
+    }
     with worker:
         worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
         for _ in range(TRIES):
             _worker_try(worker, held, figures)
+            _kill_try(worker, held, figures)
     return figures
 
 
-def _worker_try(worker: HardwareWorker, held: HeldOutputs, figures: dict[str, list[float]]) -> None:
+def _driving(worker: HardwareWorker, held: HeldOutputs) -> tuple[int, int]:
+    """A run driving the motor (the E-stop reset first, a spare ready), the safe path's
+    DAQ holding its output: the worker's (pid, write index)."""
     if worker.status()["estop"]:
         worker.command(ResetEStop())
         _wait(lambda: not worker.status()["estop"], "the reset")
@@ -108,7 +128,61 @@ def _worker_try(worker: HardwareWorker, held: HeldOutputs, figures: dict[str, li
         "a driving tick",
     )
     held.hold()
-    pid, index = worker.pid, worker.write_index
+    return worker.pid, worker.write_index
+
+
+def _kill_try(worker: HardwareWorker, held: HeldOutputs, figures: dict[str, list[float]]) -> None:
+    pid, index = _driving(worker, held)
+    killed = time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    _wait(held.zero, "the outputs zeroed", POLL_S)
+    figures["killed_zero"].append(time.monotonic() - killed)
+    _wait(lambda: worker.pid != pid and worker.write_index > index + 1, "a new worker")
+
+
+def _backend(pids: Any, backend: str, stderr_path: str) -> None:
+    """A backend process: a worker (its stderr into `stderr_path`) driving a run; reports
+    the worker's pid, then idles until killed."""
+    with open(stderr_path, "wb") as stderr:
+        os.dup2(stderr.fileno(), 2)  # the spawned worker inherits it
+    worker = HardwareWorker(WorkerConfig(backend=backend))
+    worker.start()
+    worker.command(SelectController("pd", {"kp": 2.9, "kd": 1.4}))
+    worker.start_run(Reference("sine", 30.0, 2.0))
+    _wait(lambda: worker.status()["enabled"], "the run")
+    pids.put(worker.pid)
+    while True:
+        time.sleep(1.0)
+
+
+def _backend_death_tries(backend: str) -> list[float]:
+    """Seconds from the backend's SIGKILL to the worker's report of its outputs zeroed."""
+    context = multiprocessing.get_context("spawn")
+    seconds = []
+    with tempfile.TemporaryDirectory() as folder:
+        for k in range(BACKEND_TRIES):
+            stderr_path = f"{folder}/stderr-{k}"
+            pids = context.Queue()
+            process = context.Process(target=_backend, args=(pids, backend, stderr_path))
+            process.start()
+            try:
+                worker_pid = pids.get(timeout=WAIT_S)
+                killed = time.monotonic()
+                os.kill(process.pid, signal.SIGKILL)
+                _wait(lambda pid=worker_pid: not Path(f"/proc/{pid}").exists(), "the exit")
+            finally:
+                process.kill()
+                process.join(5.0)
+            text = Path(stderr_path).read_text(errors="replace")
+            zeroed = [line for line in text.splitlines() if ZEROED_MARK in line]
+            if not zeroed:
+                raise RuntimeError(f"the worker did not report its outputs zeroed:\n{text}")
+            seconds.append(float(zeroed[0].split(ZEROED_MARK)[1].split()[0]) - killed)
+    return seconds
+
+
+def _worker_try(worker: HardwareWorker, held: HeldOutputs, figures: dict[str, list[float]]) -> None:
+    pid, index = _driving(worker, held)
     with _stopped(pid) as stopped:
         while not held.zero():  # sleeping: a spin here would hold the backend's GIL
             if time.monotonic() - stopped > WAIT_S:
@@ -215,6 +289,8 @@ def run() -> dict:
         figures |= _ms(f"{backend}_sigstop_to_reason_in_status", tries["reason"])
         figures |= _ms(f"{backend}_reason_no_tick", tries["gap"])
         figures |= _ms(f"{backend}_sigstop_to_new_worker_sample", tries["restart"])
+        figures |= _ms(f"{backend}_worker_sigkill_to_zero", tries["killed_zero"])
+        figures |= _ms(f"{backend}_backend_sigkill_to_zero", _backend_death_tries(backend))
         print(f"  {backend}: {figures}", flush=True)  # kept if the served part fails
     for backend in BACKENDS:
         figures |= _ms(f"{backend}_sigstop_to_reason_in_api_status", _api_tries(backend))

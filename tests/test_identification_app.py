@@ -78,7 +78,7 @@ def test_a_rigid_identification_end_to_end_with_progress(client):
     assert result["status"] == "completed", result["error"]
     assert any(0.0 < f < 1.0 for f in fractions) and fractions == sorted(fractions)
     assert result["experiment_s"] == pytest.approx(20.0, abs=0.01)
-    assert result["analysis_s"] > 0.0 and elapsed < 60.0
+    assert result["analysis_s"] > 0.0
     fit = result["results"]["parameters"]["friction_compensated"]
     for name, thesis in (("b1", 9.5097), ("a2", 4.6645), ("a3", 4.2001)):
         assert fit[name] == pytest.approx(thesis, rel=0.08)

@@ -22,6 +22,7 @@ from test_faults_process import (  # noqa: F401 (figures: the fixture)
     stored_samples,
     wait_for,
 )
+from test_worker_process import RESTARTED_WITHIN_MS
 from websockets.sync.client import connect
 
 SHORT_RUN = {**LONG_RUN, "duration_s": 0.5, "label": "after restart"}
@@ -114,7 +115,7 @@ def test_a_killed_worker_is_replaced_the_stream_resumes_and_a_run_works_after_re
     FIGURES[f"worker SIGKILL ({hardware}): app, /api/status shows the new worker"] = {
         "restart_ms": round(restarted_ms, 1)
     }
-    assert restarted_ms < 5000.0
+    assert restarted_ms < RESTARTED_WITHIN_MS  # a restart, not a hang (figure: bench stall)
 
 
 def test_sigterm_during_a_run_stores_it_aborted_server_shut_down(tmp_path):

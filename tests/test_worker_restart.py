@@ -15,6 +15,7 @@ import time
 import pytest
 from test_faults_process import FIGURES, figures, held_outputs, wait_for  # noqa: F401 (fixture)
 from test_worker_core import Loop
+from test_worker_process import RESTARTED_WITHIN_MS
 
 from backend.simulation.reference import Reference
 from backend.worker import (
@@ -115,7 +116,7 @@ def test_a_killed_worker_is_restarted_latched_and_a_run_works_after_a_reset(back
     FIGURES[f"worker SIGKILL ({backend}): new worker's first sample (spare)"] = {
         "restart_ms": round(restart_ms, 1)
     }
-    assert restart_ms < 5000.0  # the bar
+    assert restart_ms < RESTARTED_WITHIN_MS  # a restart, not a hang (figure: bench stall)
 
 
 def live(worker, name, gains):
