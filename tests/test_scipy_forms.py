@@ -1,6 +1,6 @@
 """The loop's designs computed without python-control or scipy.signal (so the worker never
 imports them) equal theirs: zoh as c2d, dlqr, the Kalman gain as dlqe (bit for bit: the same
-scipy calls), the twin's Butterworth low-pass as butter (closed form, to rounding)."""
+scipy calls), the Butterworth low- and high-pass as butter (closed form, to rounding)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
+from backend.control.filters import butterworth2
 from backend.control.lqr import dlqr, state_model
 from backend.control.observer import kalman_update_gain
-from backend.control.twin import lowpass_coefficients
 from hardware.linear import linear_plant, zoh
 from hardware.params import PAYLOADS, payload_model
 
@@ -65,10 +65,12 @@ def test_dlqr_and_kalman_gain_are_python_controls(dt: float) -> None:
 @given(
     st.floats(0.01, 0.45),  # the cut-off as a fraction of the sampling rate (below Nyquist)
     st.sampled_from(DTS),
+    st.booleans(),
 )
-def test_twin_lowpass_is_scipys_butterworth(fraction: float, dt: float) -> None:
+def test_the_butterworth_filters_are_scipys(fraction: float, dt: float, high_pass: bool) -> None:
+    """The twin's low-pass and the chatter watch's high-pass."""
     hz = fraction / dt
-    b, a = signal.butter(2, hz, fs=1.0 / dt)
+    b, a = signal.butter(2, hz, btype="highpass" if high_pass else "lowpass", fs=1.0 / dt)
     np.testing.assert_allclose(
-        lowpass_coefficients(hz, dt), (b[0], b[1], b[2], a[1], a[2]), rtol=1e-12, atol=1e-15
+        butterworth2(hz, dt, high_pass), (b[0], b[1], b[2], a[1], a[2]), rtol=1e-12, atol=1e-15
     )

@@ -31,6 +31,20 @@ s^4 + 98 s^3 + 7614 s^2 + 289681 s + 11259125 = (s^2 + 9.154 s + 2852.3)(G_3 fir
 x (s^2 + 88.85 s + 3948.4), i.e. w_n = 62.84 rad/s (10.0 Hz), zeta = 0.707."""
 
 
+def butterworth2(hz: float, dt: float, high_pass: bool = False) -> tuple[float, ...]:
+    """The second-order Butterworth low- (or high-) pass at `hz` below Nyquist, bilinear and
+    prewarped at `hz` - scipy's `butter(2, hz, btype, fs=1/dt)` - as (b0, b1, b2, a1, a2).
+    Written out (checked against scipy in the tests): the worker builds one without
+    importing scipy.signal."""
+    k = math.tan(math.pi * hz * dt)
+    norm = 1.0 / (1.0 + math.sqrt(2.0) * k + k * k)
+    a1, a2 = 2.0 * (k * k - 1.0) * norm, (1.0 - math.sqrt(2.0) * k + k * k) * norm
+    if high_pass:
+        return norm, -2.0 * norm, norm, a1, a2
+    b0 = k * k * norm
+    return b0, 2.0 * b0, b0, a1, a2
+
+
 class NoiseFilter:
     """Eq 3-2: x(k) = x(k-1) + alpha (x_meas(k) - x(k-1)), a first-order low-pass."""
 

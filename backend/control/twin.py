@@ -68,6 +68,7 @@ import numba
 import numpy as np
 
 from backend.control.base import Controller, new_sample
+from backend.control.filters import butterworth2
 from backend.control.observer import kalman_update_gain
 from backend.control.registry import build_controller
 from backend.design.lqg import sensor_noise_std
@@ -649,7 +650,7 @@ def base_design(
         factor=THRESHOLD_FACTOR,
         frozen_ticks=frozen,
         rails=adc_rails(sensors),
-        lowpass=lowpass_coefficients(LOWPASS_HZ, dt),
+        lowpass=butterworth2(LOWPASS_HZ, dt),
     )
 
 
@@ -663,15 +664,6 @@ def adc_rails(sensors: PlantOptions = SIMULATOR_SENSORS) -> np.ndarray:
         ends = ((-edge - offsets[c]) / gains[c], (edge - offsets[c]) / gains[c])
         rails[j] = min(ends), max(ends)
     return rails
-
-
-def lowpass_coefficients(hz: float, dt: float) -> tuple[float, float, float, float, float]:
-    """The second-order Butterworth low-pass at hz (bilinear, prewarped at hz: scipy's
-    butter(2, hz, fs=1/dt)) as (b0, b1, b2, a1, a2)."""
-    k = math.tan(math.pi * hz * dt)
-    norm = 1.0 / (1.0 + math.sqrt(2.0) * k + k * k)
-    b0 = k * k * norm
-    return (b0, 2.0 * b0, b0, 2.0 * (k * k - 1.0) * norm, (1.0 - math.sqrt(2.0) * k + k * k) * norm)
 
 
 @lru_cache(maxsize=32)

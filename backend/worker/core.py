@@ -49,6 +49,7 @@ import numpy as np
 from backend.control.base import ANGLE, REFERENCE, SPEED, Controller
 from backend.control.base import SAMPLE_FIELDS as CONTROLLER_FIELDS
 from backend.control.braking import braking_table
+from backend.control.filters import butterworth2
 from backend.control.homing import (
     HOME_ANGLE_RAD,
     HOME_SETTLE_S,
@@ -223,7 +224,9 @@ class LoopCore:
         n = max(1, round(CHATTER_WINDOW_S / ticks))
         self._osc_on = config.oscillation_watchdog
         self._osc_n = n
-        self._osc_gain, self._osc_a1, self._osc_a2 = _butterworth_high_pass(CHATTER_HZ, ticks)
+        # y = g (x - 2 x1 + x2) - a1 y1 - a2 y2, the cut-off at most a quarter of the rate
+        high_pass = butterworth2(min(CHATTER_HZ, 0.25 / ticks), ticks, high_pass=True)
+        self._osc_gain, _, _, self._osc_a1, self._osc_a2 = high_pass
         self._osc_power = array("d", bytes(8 * n))  # preallocated windows (C doubles: the
         # tick stores no float object); the sums run over them
         self._osc_reversed = [0] * n
@@ -1161,13 +1164,3 @@ def state_feedback(controller: Controller | None) -> list[float] | None:
             return [float(k) for k in K]
         controller = getattr(controller, "inner", None)
     return None
-
-
-def _butterworth_high_pass(cutoff_hz: float, dt: float) -> tuple[float, float, float]:
-    """A second-order Butterworth high-pass at `cutoff_hz` (at most a quarter of the
-    sampling rate) by the bilinear transform, prewarped: y = g (x - 2 x1 + x2) - a1 y1 - a2 y2;
-    returns (g, a1, a2)."""
-    c = 1.0 / math.tan(math.pi * min(cutoff_hz, 0.25 / dt) * dt)
-    q = math.sqrt(2.0) * c
-    norm = 1.0 + q + c * c
-    return c * c / norm, 2.0 * (1.0 - c * c) / norm, (1.0 - q + c * c) / norm
