@@ -71,7 +71,7 @@ def kill_and_wait_for_restart(worker, restarts):
             and worker.status()["alive"]
             and worker.write_index > index + 1
         ),
-        timeout_s=10.0,
+        timeout_s=RESTARTED_WITHIN_MS / 1e3,
         what="a new worker's samples",
         every_s=0.005,
     )
