@@ -51,6 +51,12 @@ class LoopAsWorker:
     def read_samples(self, since):
         return self.loop.ring.read_since(since)
 
+    def hold(self, reader, index):
+        """The in-process loop ticks only when told to: it never writes over a reader."""
+
+    def release(self, reader):
+        """As `hold`: nothing held."""
+
 
 class RaisesAt(PD):
     """PD that raises at its `at`-th step (a bug in a controller, mid-run)."""

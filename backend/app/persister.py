@@ -58,6 +58,8 @@ class RunPersister:
         self._thread.start()
 
     def track(self, run: TrackedRun) -> None:
+        """Store `run`; the worker keeps its samples from `ring_index` on until read."""
+        self.worker.hold(run.run_id, run.ring_index)
         with self._lock:
             self._runs[run.run_id] = run
 
@@ -118,6 +120,7 @@ class RunPersister:
             return
         batch = self.worker.read_samples(run.ring_index)
         run.ring_index = batch.next_index
+        self.worker.hold(run.run_id, run.ring_index)
         rows = batch.data[batch.data[:, FIELD["run_id"]] == run.worker_run_id]
         if record is not None:
             self._record_gain_changes(run, record)
@@ -170,6 +173,7 @@ class RunPersister:
         run.stored.finish(status, reason, metrics=metrics, timing=timing, twin=twin)
         with self._lock:
             self._runs.pop(run.run_id, None)
+        self.worker.release(run.run_id)
         run.done.set()
         log.info("run %d %s: %s", run.run_id, status.value, reason)
 

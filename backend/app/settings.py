@@ -13,6 +13,7 @@ from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
 from backend.simulation.executor import check_address
 from backend.storage.database import DEFAULT_DATABASE_URL
 from backend.worker import WorkerConfig
+from backend.worker.config import SimSpeed, sim_speed
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
 from hardware.daq.config import ChannelMap, MotorOutput
 from hardware.params import GEAR_MODELS, PAYLOADS
@@ -61,6 +62,9 @@ class Settings(BaseSettings):
     sim_seed: int = 0
     sim_gear_model: str = GEAR_MODELS[0]
     """The simulator's gear model (`PlantOptions.gear_model`): lubricated (default) or rigid."""
+    sim_speed: SimSpeed = 1
+    """The simulator's speed (`flexlab serve --sim-speed`): 1 real time, N x real time, or
+    "max" (as fast as the CPU allows); the DAS-1600 backends run at 1 only."""
     realtime: bool = True
     worker_cpu: int | None = Field(default=None, ge=0)
     """The CPU the worker's loop thread is pinned to (None: the last one allowed)."""
@@ -140,6 +144,21 @@ class Settings(BaseSettings):
             raise ValueError(f"must be one of {', '.join(GEAR_MODELS)}")
         return value
 
+    @field_validator("sim_speed", mode="before")
+    @classmethod
+    def _valid_sim_speed(cls, value: Any, info: ValidationInfo) -> SimSpeed:
+        try:
+            speed = sim_speed(value)
+        except ValueError as exc:
+            raise ValueError(f"{exc} (FLEXLAB_SIM_SPEED / --sim-speed)") from None
+        hardware = info.data.get("hardware")
+        if speed != 1 and hardware not in (None, "sim"):
+            raise ValueError(
+                f"the {hardware} hardware runs in real time only: FLEXLAB_SIM_SPEED /"
+                f" --sim-speed must be 1 (the simulator's speed), got {value!r}"
+            )
+        return speed
+
     @field_validator("dask_scheduler")
     @classmethod
     def _valid_scheduler(cls, value: str | None) -> str | None:
@@ -189,6 +208,7 @@ class Settings(BaseSettings):
             run_hold_s=self.run_hold_s,
             spare_worker=self.worker_spare,
             spare_delay_s=self.worker_spare_delay_s,
+            sim_speed=self.sim_speed,
         )
 
 

@@ -35,6 +35,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--host", help="address to listen on (default FLEXLAB_HOST, 127.0.0.1)")
     p.add_argument("--port", type=port_number, help="port (default FLEXLAB_PORT, 8000)")
     p.add_argument("--hardware", choices=HARDWARE, help="DAQ backend (default FLEXLAB_HARDWARE)")
+    p.add_argument(
+        "--sim-speed",
+        metavar="{1,N,max}",
+        help="the simulator's speed: 1 real time, N x real time, max as fast as the CPU"
+        " allows (default FLEXLAB_SIM_SPEED, 1)",
+    )
     return p
 
 
@@ -46,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
 
     from backend.app.main import create_app
 
-    overrides = {k: v for k in ("host", "port", "hardware") if (v := getattr(args, k)) is not None}
+    names = ("host", "port", "hardware", "sim_speed")
+    overrides = {k: v for k in names if (v := getattr(args, k)) is not None}
     settings = load_settings(overrides)
     check_exposure(settings)
     sock = listening_socket(settings.host, settings.port)

@@ -12,6 +12,30 @@ from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S, PayloadModel
 
 MAX_SPIN_S = 0.001
 """The longest busy wait before a deadline: the last fraction of a millisecond."""
+SIM_SPEED_MAX = "max"
+"""The simulator's speed without pacing: as fast as the CPU allows."""
+SimSpeed = int | float | str
+
+
+def sim_speed(value: object) -> SimSpeed:
+    """A simulator speed from a setting, an option or a request: 1 (real time), a number
+    N >= 1 (N x real time; "20" as well as 20) or "max"; ValueError naming the value
+    otherwise. Whole numbers come back as int."""
+    if isinstance(value, str) and value.strip().lower() == SIM_SPEED_MAX:
+        return SIM_SPEED_MAX
+    number = value
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            number = None
+    if isinstance(number, bool) or not isinstance(number, int | float):
+        number = None
+    if number is None or not (math.isfinite(number) and number >= 1.0):
+        raise ValueError(
+            f'the simulator speed must be 1 (real time), a number N >= 1 or "max", got {value!r}'
+        )
+    return int(number) if float(number).is_integer() else float(number)
 
 
 @dataclass(frozen=True)
@@ -46,6 +70,10 @@ class WorkerConfig:
       never compete with a start-up or a plant switch's on a loaded 2-core machine.
     - `twin`: the digital twin the loop runs beside the controller (backend.control.twin,
       designed for `period_s`); None: none (the predicted fields are NaN).
+    - `sim_speed`: the simulator's speed (`sim_speed()`): 1 real time; N: a tick every
+      period / N of wall time; "max": no wait. The loop's time stays simulated (tick *
+      period): nothing is skipped, and a host stall only makes it wait. The DAS-1600
+      backends run at 1 only.
     """
 
     backend: str = "sim"
@@ -66,6 +94,7 @@ class WorkerConfig:
     spare_worker: bool = False
     spare_delay_s: float = 30.0
     twin: TwinDesign | None = None
+    sim_speed: SimSpeed = 1
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -99,10 +128,30 @@ class WorkerConfig:
         if not (isinstance(self.spare_delay_s, int | float) and 0.0 <= self.spare_delay_s < 3600):
             raise ValueError(f"spare_delay_s must be in [0, 3600) s, got {self.spare_delay_s!r}")
         check_twin(self.twin, self.period_s)
+        speed = sim_speed(self.sim_speed)
+        if speed != 1 and self.backend != "sim":
+            raise ValueError(
+                f"the {self.backend} backend runs in real time only: sim_speed must be 1,"
+                f" got {self.sim_speed!r}"
+            )
+        object.__setattr__(self, "sim_speed", speed)
 
     @property
     def period_ns(self) -> int:
         return round(self.period_s * 1e9)
+
+    @property
+    def paced(self) -> bool:
+        """Whether the loop keeps real time (speed 1): a missed deadline is lost, a stall
+        trips, as on the rig."""
+        return self.sim_speed == 1
+
+    @property
+    def tick_wall_ns(self) -> int:
+        """Wall time between ticks: the period / speed (0 at "max")."""
+        if self.sim_speed == SIM_SPEED_MAX:
+            return 0
+        return round(self.period_ns / self.sim_speed)
 
     @property
     def plant_model(self) -> PayloadModel:

@@ -165,7 +165,13 @@ def _loop_thread(
         notices.append("real-time settings off (WorkerConfig.realtime = False)")
     started.set()
     try:
-        run_loop(core, MonotonicClock(round(config.spin_s * 1e9)), config.period_ns, stop.is_set)
+        run_loop(
+            core,
+            MonotonicClock(round(config.spin_s * 1e9)),
+            config.period_ns,
+            stop.is_set,
+            None if config.paced else config.tick_wall_ns,
+        )
     except BaseException:
         core.daq.safe()
         events.put({"event": "loop_crashed", "error": traceback.format_exc()})

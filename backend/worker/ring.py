@@ -9,7 +9,8 @@ Stores are ordered on x86 (TSO), so a published index never exposes a half-writt
 The heartbeat (`beat`, `set_driving`, read by `heartbeat`) lets the backend see a tick that
 does not complete: the next tick's deadline and the last tick's completion (monotonic ns,
 CLOCK_MONOTONIC: one clock for every process), and whether the tick in progress drives the
-motor.
+motor. The backend keeps its `consumed` index there too (the samples it has taken): a
+simulator faster than real time never writes over samples not consumed (`backlog`).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ FLAG_TWIN_MISMATCH = 32
 """The digital twin's residual monitor reports a mismatch (a notice, not a trip)."""
 
 _HEADER_BYTES = 64
-_WRITE_INDEX, _DEADLINE, _COMPLETED, _DRIVING = range(4)
+_WRITE_INDEX, _DEADLINE, _COMPLETED, _DRIVING, _CONSUMED = range(5)
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ class SampleRing:
         self.shm = shm
         self.capacity = capacity
         self._owner = owner
-        self._header = np.ndarray((4,), dtype=np.int64, buffer=shm.buf)
+        self._header = np.ndarray((5,), dtype=np.int64, buffer=shm.buf)
         self._rows = np.ndarray(
             (capacity, len(SAMPLE_FIELDS)), dtype=np.float64, buffer=shm.buf, offset=_HEADER_BYTES
         )
@@ -138,6 +139,11 @@ class SampleRing:
     def set_driving(self, driving: bool) -> None:
         self._header[_DRIVING] = driving
 
+    def backlog(self) -> int:
+        """Samples written that the backend has not consumed yet."""
+        header = self._header
+        return int(header[_WRITE_INDEX] - header[_CONSUMED])
+
     # -- reader (the backend) ----------------------------------------------------------------
 
     def heartbeat(self) -> Heartbeat:
@@ -146,7 +152,11 @@ class SampleRing:
 
     def clear_heartbeat(self) -> None:
         """Forget the heartbeat of a worker that is gone (its successor beats afresh)."""
-        self._header[_DEADLINE:] = 0
+        self._header[_DEADLINE:_CONSUMED] = 0
+
+    def consume(self, index: int) -> None:
+        """The backend has taken every sample before `index` (the writer may reuse them)."""
+        self._header[_CONSUMED] = index
 
     def newest_flags(self) -> int:
         """The flags of the newest published sample (0 before the first)."""

@@ -23,7 +23,13 @@ takes no lock: a tick not completed `watchdog_s` after its deadline is a stall. 
 motor is driven, the worker is killed (SIGKILL: a stopped process dies too), the outputs are
 zeroed through the same safe path, and the death path above follows with the reason
 `worker stalled: no tick for N ms ...`; otherwise the stall is only reported
-(`status()["last_stall"]`).
+(`status()["last_stall"]`). On the simulator faster than real time (`sim_speed` N or
+"max") a stall is never a trip: simulated time waited with it (outcome "waited"), and
+`status()["timing_events"]` counts them.
+
+The ring's consumed index is the oldest sample the backend still needs: the recorder's
+read index, or an older one a reader `hold`s (the stored runs' persister); a simulator
+faster than real time waits rather than write over it.
 """
 
 from __future__ import annotations
@@ -159,6 +165,8 @@ class HardwareWorker:
         self._watch: threading.Thread | None = None
         self._stall_reason: str | None = None
         self._last_stall: dict[str, Any] | None = None
+        self._timing_events = 0
+        self._holds: dict[object, int] = {}
 
     # -- life cycle ----------------------------------------------------------------------
 
@@ -375,6 +383,16 @@ class HardwareWorker:
         """Every sample from index `since` still in the ring (`lost` says how many were not)."""
         return self._ring.read_since(since)
 
+    def hold(self, reader: object, index: int) -> None:
+        """`reader` still needs the samples from `index` on: a simulator faster than real
+        time does not write over them until it moves on or `release`s."""
+        with self._lock:
+            self._holds[reader] = index
+
+    def release(self, reader: object) -> None:
+        with self._lock:
+            self._holds.pop(reader, None)
+
     def run(self, run_id: int) -> RunRecord | None:
         with self._lock:
             return self._recorder.runs.get(run_id)
@@ -395,8 +413,9 @@ class HardwareWorker:
     def status(self) -> dict[str, Any]:
         """Backend, liveness, E-stop, enabled, controller and gains, reference, active run,
         timing of the last `STATUS_TIMING_WINDOW_S`, notices, the last worker death if any
-        (`restarts_stopped` says why no new worker was started), the restarts so far and
-        the last stall (`_watch_ticks`)."""
+        (`restarts_stopped` says why no new worker was started), the restarts so far, the
+        last stall and the stalls seen (`_watch_ticks`: `last_stall`, `timing_events`) and
+        the simulator's `speed`."""
         if self._ring is None:
             raise RuntimeError("the hardware worker is not started")
         alive = self._process.is_alive() and "ready" in self._state  # a restart: not yet
@@ -436,6 +455,8 @@ class HardwareWorker:
             "twin": _twin_status(state, recent),
             "last_fault": state.get("last_fault"),
             "last_stall": self._last_stall,
+            "timing_events": self._timing_events,
+            "speed": self.config.sim_speed,
         }
 
     # -- supervision ---------------------------------------------------------------------
@@ -497,8 +518,10 @@ class HardwareWorker:
         completed `watchdog_s` after its deadline is a stall. While the motor is driven (the
         tick in progress or the newest published one), `_stalled` kills and zeroes; otherwise
         `last_stall` reports it, until the ticks resume. Reads shared memory and attributes
-        only: no lock, nothing the request path or the worker can hold."""
+        only: no lock, nothing the request path or the worker can hold. On the simulator
+        faster than real time a stall is a timing event: reported "waited", never killed."""
         limit_ns = round(self.config.watchdog_s * 1e9)
+        paced = self.config.paced
         stalled_since: int | None = None  # the stall's last completion, while it lasts
         killed = None
         while not self._stopping:
@@ -512,7 +535,8 @@ class HardwareWorker:
             if beat.deadline_ns == 0 or now - beat.deadline_ns <= limit_ns:
                 if stalled_since is not None:  # the ticks resumed
                     gap_ms = (beat.completed_ns - stalled_since) * 1e-6
-                    resumed = {"no_tick_ms": round(gap_ms, 1), "outcome": "resumed"}
+                    outcome = "resumed" if paced else "waited"
+                    resumed = {"no_tick_ms": round(gap_ms, 1), "outcome": outcome}
                     self._last_stall = {**self._last_stall, **resumed}
                     stalled_since = None
                 continue
@@ -524,10 +548,12 @@ class HardwareWorker:
                 "no_tick_ms": round(gap_ms, 1),
                 "tick": int(ring.latest(1).column("tick")[0]) if ring.write_index else None,
                 "driven": driven,
-                "outcome": None,
+                "outcome": None if paced else "waited",
             }
+            if stalled_since is None:
+                self._timing_events += 1
             stalled_since = beat.completed_ns
-            if driven:
+            if driven and paced:
                 self._stalled(process, gap_ms, stall)
                 stalled_since, killed = None, process
             else:
@@ -568,6 +594,7 @@ class HardwareWorker:
         with self._changed:
             self._recorder.feed_samples(batch)
             self._read_index = batch.next_index
+            self._ring.consume(min((self._read_index, *self._holds.values())))
             self._changed.notify_all()
 
     def _handle(self, event: dict[str, Any]) -> None:

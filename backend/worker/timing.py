@@ -51,12 +51,29 @@ class MonotonicClock:
             pass
 
 
-def run_loop(core: LoopCore, clock: Clock, period_ns: int, should_stop: Callable[[], bool]) -> None:
+BACKLOG_WAIT_NS = 1_000_000
+"""How long a simulated loop waits before it looks again at a ring the backend has not
+drained."""
+
+
+def run_loop(
+    core: LoopCore,
+    clock: Clock,
+    period_ns: int,
+    should_stop: Callable[[], bool],
+    tick_wall_ns: int | None = None,
+) -> None:
     """Tick k at start + k * period until `should_stop()`; a tick that ends after the next
     deadline is an overrun, and deadlines already past are skipped (never caught up). Each
     tick is told how long it has been since the previous one completed (the stall watchdog);
     after each the ring's heartbeat gets its completion and the next deadline (the backend's
-    stall watch)."""
+    stall watch).
+
+    With `tick_wall_ns` (the simulator faster than real time: `WorkerConfig.tick_wall_ns`)
+    the loop's time is simulated instead (`_run_simulated`)."""
+    if tick_wall_ns is not None:
+        _run_simulated(core, clock, period_ns, should_stop, tick_wall_ns)
+        return
     period_s = period_ns * 1e-9
     ring = core.ring
     ended = clock.now_ns()
@@ -74,6 +91,42 @@ def run_loop(core: LoopCore, clock: Clock, period_ns: int, should_stop: Callable
         if ended > start + slot * period_ns:
             slot = (ended - start) // period_ns + 1
         ring.beat(ended, start + slot * period_ns)
+
+
+def _run_simulated(
+    core: LoopCore,
+    clock: Clock,
+    period_ns: int,
+    should_stop: Callable[[], bool],
+    tick_wall_ns: int,
+) -> None:
+    """Simulated time: tick k is at t = k * period whatever the wall clock did. A tick
+    every `tick_wall_ns` of wall time (0: at once); no tick is skipped, and one later than
+    a whole tick starts the wall schedule afresh (no burst to catch up). Each tick sees no
+    lateness and one period since the previous (the core's stall watchdog never trips: the
+    simulated plant waited too). Nothing is overwritten that the backend has not consumed:
+    while the ring is full up to its consumer's index the loop waits (the heartbeat stops,
+    so the backend's stall watch sees the wait as a timing event)."""
+    period_s = period_ns * 1e-9
+    ring = core.ring
+    room = ring.capacity - 2  # the reader's copy never sees a row being written
+    deadline = ended = clock.now_ns()
+    ring.beat(ended, deadline)
+    slot = 0
+    while not should_stop():
+        if ring.backlog() >= room:
+            clock.wait_until(clock.now_ns() + BACKLOG_WAIT_NS)
+            continue
+        clock.wait_until(deadline)
+        began = clock.now_ns()
+        core.cycle(slot * period_s, 0.0, period_s)
+        ended = clock.now_ns()
+        core.publish((ended - began) * 1e-9, False)
+        slot += 1
+        deadline += tick_wall_ns
+        if ended > deadline + tick_wall_ns:
+            deadline = ended
+        ring.beat(ended, deadline)
 
 
 def apply_realtime(config: WorkerConfig) -> list[str]:
