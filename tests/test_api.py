@@ -25,12 +25,15 @@ RUN = {
 }
 
 
-def make_client(tmp_path, database_url=None):
+def make_client(tmp_path, database_url=None, **settings_fields):
     settings = Settings(
-        database_url=database_url or f"sqlite:///{tmp_path / 'flexlab.db'}",
-        operator_token=TOKEN,
-        data_dir=tmp_path,
-        realtime=False,
+        **{
+            "database_url": database_url or f"sqlite:///{tmp_path / 'flexlab.db'}",
+            "operator_token": TOKEN,
+            "data_dir": tmp_path,
+            "realtime": False,
+            **settings_fields,
+        }
     )
     return TestClient(create_app(settings))
 

@@ -110,6 +110,8 @@ class Lab:
             else {"id": active.run_id, "label": active.label, "duration_s": active.duration_s},
             "experiment": _experiment_progress(active, state.get("experiment")),
             "plant": self.plant,
+            "speed": state["speed"],
+            "timing_events": state["timing_events"],
             "timing": {key: state["timing"].get(key) for key in STATUS_TIMING_KEYS},
             "lease": {"held": lease.held, "expires_in_s": lease.expires_in_s},
             "samples_written": state["samples_written"],
@@ -380,7 +382,7 @@ class Lab:
     def switch_plant(
         self, plant_id: str, config: Any, payload_g: int | None, follow: Callable[[Any], bool]
     ) -> dict[str, Any]:
-        """Restart the simulated worker with `config` (its new plant), the live controller
+        """Restart the simulated worker with `config` (its new plant or speed), the live controller
         selected again; `follow(new_worker)` moves the live stream over and says when it
         has. Conflict on the real rig, during a run or with the E-stop latched."""
         if not self.simulated:

@@ -179,10 +179,10 @@ class LoopCore:
         self._pending: deque = deque()
         self._applied = 0
         self._reference: Reference | None = None
-        self._reference_t0 = 0.0
+        self._reference_tick0 = 0
+        self._period_s = config.period_s
         self._enabled_before_run = False
         self._run_last_tick = -1
-        self._t = 0.0
         self._effort = 0.0
         self._row = np.full(len(SAMPLE_FIELDS), np.nan)
         self._sample = self._row[_SAMPLE]
@@ -274,7 +274,6 @@ class LoopCore:
 
         `stalled_s`: time since the previous tick completed (the stall watchdog's input)."""
         row = self._row
-        self._t = t
         row[_TICK] = self.tick
         row[_T] = t
         row[_RUN] = 0.0
@@ -297,7 +296,9 @@ class LoopCore:
         else:
             reference = self._reference
             self._sample[REFERENCE] = (
-                0.0 if reference is None else reference.value(t - self._reference_t0)
+                0.0
+                if reference is None
+                else reference.value((self.tick - self._reference_tick0) * self._period_s)
             )
         self._command_a = 0.0
         if self.daq_failed:
@@ -883,7 +884,7 @@ class LoopCore:
 
     def _set_reference(self, reference: Reference) -> None:
         self._reference = reference
-        self._reference_t0 = self._t
+        self._reference_tick0 = self.tick  # its time counts ticks: exact at any start
         self.emit({"event": "reference", "tick": self.tick, "reference": asdict(reference)})
 
     def _start_run(self, prepared: PreparedRun, homed: bool = False) -> None:
