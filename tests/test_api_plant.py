@@ -1,7 +1,8 @@
 """The simulated plant switched over REST: PUT /api/plant restarts the worker on a thesis
 payload or an identified model (the live controller kept, reported in /api/status and
 GET /api/plant); refused during a run (409), for an unknown model (422) and without the
-token (401). Also the SimConfig's explicit model reaches the plant."""
+token (401); its speed (1, N or "max") switched the same way, refused when bad (422) and on
+the emulated card (409). Also the SimConfig's explicit model reaches the plant."""
 
 import pytest
 from sqlmodel import Session
@@ -101,3 +102,49 @@ def test_a_forced_controller_stays_live_across_a_plant_switch(client):
     assert refused.status_code == 409 and refused.json()["detail"].startswith("predicted unstable")
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)
     client.put("/api/plant", json={"model": "thesis:0"}, headers=AUTH)
+
+
+def test_a_speed_switch_keeps_the_plant_and_a_run_at_max_is_stored_whole(client):
+    plant = client.get("/api/status").json()["plant"]
+    response = client.put("/api/plant", json={"speed": "max"}, headers=AUTH)
+    assert response.status_code == 200, response.text
+    assert response.json()["speed"] == "max" and response.json()["model"] == plant
+    assert client.get("/api/plant").json()["speed"] == "max"
+    status = client.get("/api/status").json()
+    assert status["speed"] == "max" and status["plant"] == plant and status["worker_alive"]
+    run_id = start_run(client, {"controller": {"type": "pd"}, "duration_s": 10.0, "label": "max"})
+    assert finished_run(client, run_id)["status"] == "completed"
+    t = client.get(f"/api/runs/{run_id}/signals").json()["t"]
+    assert len(t) == 3334 and t == pytest.approx([k * 0.003 for k in range(3334)], abs=1e-5)
+    back = client.put("/api/plant", json={"speed": 1}, headers=AUTH).json()
+    assert back["speed"] == 1 and back["model"] == plant
+    assert client.get("/api/status").json()["speed"] == 1
+
+
+@pytest.mark.parametrize("bad", ["fast", 0, -2, 0.5, True, "", None])
+def test_a_bad_speed_is_a_422_naming_it_and_changes_nothing(client, bad):
+    before = client.get("/api/status").json()
+    body = {"speed": bad} if bad is not None else {}
+    response = client.put("/api/plant", json=body, headers=AUTH)
+    assert response.status_code == 422, response.text
+    detail = response.json()
+    if bad is None:  # nothing to switch
+        assert '"model", "speed" or both' in detail["detail"]
+    else:
+        assert detail["field"] == "speed" and "simulator speed must be" in detail["detail"]
+    after = client.get("/api/status").json()
+    assert (after["speed"], after["plant"]) == (before["speed"], before["plant"])
+    assert after["samples_written"] >= before["samples_written"]  # the same worker
+
+
+def test_the_emulated_card_refuses_a_speed_with_a_409_naming_it(tmp_path):
+    with make_client(tmp_path, hardware="das1600-emulated") as emulated:
+        for speed in (20, "max"):
+            response = emulated.put("/api/plant", json={"speed": speed}, headers=AUTH)
+            assert response.status_code == 409
+            assert response.json()["detail"] == (
+                f"the das1600-emulated backend runs in real time only: speed must be 1,"
+                f" got {speed!r}"
+            )
+        assert emulated.get("/api/plant").json()["speed"] == 1
+        assert emulated.get("/api/status").json()["speed"] == 1
