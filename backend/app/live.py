@@ -2,6 +2,10 @@
 encodes each frame once (its samples tagged with their stored run and tick in it), and
 offers it to every client's bounded queue.
 
+A frame carries at most `MAX_FRAME_SAMPLES` samples: more (the simulator faster than real
+time) are decimated to every k-th (`stride` k; `next_index` the index after the batch), so
+a page draws them at the cost of a real-time stream; stored runs never come from here.
+
 A client whose queue is full loses its oldest frames (counted in the next frame's `lost`);
 one that stays behind for `max_behind_s` is told to go. Nobody waits for a slow client:
 the fan-out only ever puts without blocking, the worker only writes its ring.
@@ -34,6 +38,9 @@ MAX_BEHIND_S = 10.0
 RUN_WAIT_S = 1.0
 """How long a samples frame waits for its run to be known (stored) before it goes untagged."""
 KNOWN_RUNS = 64
+MAX_FRAME_SAMPLES = 50
+"""Above this a frame's samples are decimated: a page gets at most 2500 samples a second
+(7.5x a real-time stream), whatever the loop's speed."""
 
 
 class LiveClient:
@@ -161,12 +168,15 @@ class LiveFanout:
         if run_id is None:  # a run's start not yet known: this frame waits for it
             return "", 0
         self._index = batch.next_index
-        body = {name: batch.data[:, FIELD[name]].tolist() for name in SIGNALS}
+        stride = -(-len(batch.data) // MAX_FRAME_SAMPLES)
+        data = batch.data[::stride]
+        body = {name: data[:, FIELD[name]].tolist() for name in SIGNALS}
         for name in PREDICTED_FIELDS:
-            body[name] = [None if v != v else v for v in batch.data[:, FIELD[name]].tolist()]
-        body["flags"] = batch.data[:, FIELD["flags"]].astype(int).tolist()
+            body[name] = [None if v != v else v for v in data[:, FIELD[name]].tolist()]
+        body["flags"] = data[:, FIELD["flags"]].astype(int).tolist()
         frame = {"type": "samples", "index": batch.first_index, "lost": 0, **body}
-        frame["run_id"], frame["run_tick"] = run_id, run_tick
+        frame["run_id"], frame["run_tick"] = run_id[::stride], run_tick[::stride]
+        frame["stride"], frame["next_index"] = stride, batch.next_index
         if batch.lost:
             log.warning("live fan-out fell %d samples behind the ring", batch.lost)
         return json.dumps(frame), len(batch.data)

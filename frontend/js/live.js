@@ -101,6 +101,7 @@ function draw() {
     Object.assign(plot.dataset, {
       latestT: shownSamples.range[1],
       samplesReceived: samples.received,
+      samplesDecimated: samples.decimated,
       nextIndex: samples.nextIndex,
       twinShown: String(twinToggle.checked),
     });
@@ -182,12 +183,19 @@ function formatMs(value) {
 
 let liveStatus = null;
 
+/** The loop's speed as the status says it: 1 real time, N×, or as fast as it can. */
+function speedText(speed) {
+  if (speed === 1) return "real time";
+  return speed === "max" ? "max (as fast as the CPU allows)" : `${speed}× real time`;
+}
+
 function onStatus(status) {
   const previous = liveStatus;
   liveStatus = status;
   document.body.dataset.statusFrames = Number(document.body.dataset.statusFrames ?? 0) + 1;
   showEstop(status.estop, status.estop_reason);
   byId("health-backend").textContent = status.backend;
+  byId("health-speed").textContent = speedText(status.speed);
   byId("health-worker").textContent = status.worker_alive
     ? status.enabled
       ? "running, output enabled"

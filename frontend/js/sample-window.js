@@ -16,6 +16,7 @@ export class SampleWindow {
     this.length = 0;
     this.received = 0;
     this.lost = 0;
+    this.decimated = 0;
     this.nextIndex = null;
     this.revision = 0;
   }
@@ -26,15 +27,18 @@ export class SampleWindow {
   }
 
   /** Appends a samples frame: {index, t: [...], reference: [...], ...}, equal-length
-   *  arrays, `index` the first sample's sequence number. A gap in the sequence is counted
-   *  in `lost`: samples the loop wrote that never reached this page. */
+   *  arrays, `index` the first sample's sequence number; a decimated frame (the simulator
+   *  faster than real time) has every `stride`-th sample and says its `next_index`. A gap
+   *  in the sequence is counted in `lost`: samples the loop wrote that never reached this
+   *  page (not those decimated: `received` counts them, `decimated` how many). */
   append(frame) {
     const count = frame.t.length;
     if (count === 0) return;
     if (this.nextIndex !== null && frame.index > this.nextIndex) {
       this.lost += frame.index - this.nextIndex;
     }
-    this.nextIndex = frame.index + count;
+    this.nextIndex = frame.next_index ?? frame.index + count;
+    this.decimated += this.nextIndex - frame.index - count;
     if (this.length > 0 && frame.t[0] <= this.t[this.length - 1]) this.clear();
     const keep = Math.min(count, this.capacity);
     const skip = count - keep;
@@ -47,7 +51,7 @@ export class SampleWindow {
       for (let i = 0; i < keep; i += 1) values[this.length + i] = sent?.[skip + i] ?? NaN;
     }
     this.length += keep;
-    this.received += count;
+    this.received += this.nextIndex - frame.index;
     this.revision += 1;
   }
 

@@ -3,17 +3,22 @@ HTTP checks, starting the app, Chromium's flags, screenshots."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import secrets
 import socket
 import subprocess
+import sys
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pytest
 from playwright.sync_api import Page
 
 CHROMIUM = "/usr/bin/chromium"
@@ -68,6 +73,43 @@ class Server:
             if time.monotonic() > deadline:
                 raise AssertionError(f"GET {path} never satisfied the check; last: {body}")
             time.sleep(0.1)
+
+
+@contextlib.contextmanager
+def served(tmp_path_factory: pytest.TempPathFactory, *options: str) -> Iterator[Server]:
+    """The real app (`flexlab serve` with `options`, simulator, a throwaway SQLite
+    database) on a free loopback port; its log in test-output/browser/server.log."""
+    OUTPUT.mkdir(parents=True, exist_ok=True)
+    data_dir = tmp_path_factory.mktemp("flexlab-data")
+    port = free_port()
+    token = secrets.token_urlsafe(16)
+    env = {
+        **os.environ,
+        "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir / 'flexlab.db'}",
+        "FLEXLAB_DATA_DIR": str(data_dir),
+        "FLEXLAB_OPERATOR_TOKEN": token,
+        "FLEXLAB_HARDWARE": "sim",
+    }
+    log = OUTPUT / "server.log"
+    flexlab = Path(sys.executable).with_name("flexlab")
+    with log.open("w") as log_file:
+        process = subprocess.Popen(
+            [str(flexlab), "serve", "--host", "127.0.0.1", "--port", str(port), *options],
+            env=env,
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+        )
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_until_healthy(url, process, log)
+        yield Server(url, token)
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
 
 
 def free_port() -> int:

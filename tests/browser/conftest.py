@@ -6,23 +6,10 @@ Screenshots go to test-output/browser/ (gitignored); the server's log goes there
 
 from __future__ import annotations
 
-import os
-import secrets
-import subprocess
-import sys
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
-from browser_harness import (
-    CHROMIUM,
-    CHROMIUM_ARGS,
-    OUTPUT,
-    VIEWPORT,
-    Server,
-    free_port,
-    wait_until_healthy,
-)
+from browser_harness import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, Server, served
 from playwright.sync_api import Browser, Page, expect, sync_playwright
 
 expect.set_options(timeout=10_000)
@@ -32,37 +19,8 @@ Chromium share it) can take more than Playwright's default 5 s to switch the pla
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    OUTPUT.mkdir(parents=True, exist_ok=True)
-    data_dir = tmp_path_factory.mktemp("flexlab-data")
-    port = free_port()
-    token = secrets.token_urlsafe(16)
-    env = {
-        **os.environ,
-        "FLEXLAB_DATABASE_URL": f"sqlite:///{data_dir / 'flexlab.db'}",
-        "FLEXLAB_DATA_DIR": str(data_dir),
-        "FLEXLAB_OPERATOR_TOKEN": token,
-        "FLEXLAB_HARDWARE": "sim",
-    }
-    log = OUTPUT / "server.log"
-    flexlab = Path(sys.executable).with_name("flexlab")
-    with log.open("w") as log_file:
-        process = subprocess.Popen(
-            [str(flexlab), "serve", "--host", "127.0.0.1", "--port", str(port)],
-            env=env,
-            stdout=log_file,
-            stderr=subprocess.STDOUT,
-        )
-    url = f"http://127.0.0.1:{port}"
-    try:
-        wait_until_healthy(url, process, log)
-        yield Server(url, token)
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+    with served(tmp_path_factory) as running:
+        yield running
 
 
 @pytest.fixture(scope="module")
