@@ -2,9 +2,9 @@
 encodes each frame once (its samples tagged with their stored run and tick in it), and
 offers it to every client's bounded queue.
 
-A frame carries at most `MAX_FRAME_SAMPLES` samples: more (the simulator faster than real
-time) are decimated to every k-th (`stride` k; `next_index` the index after the batch), so
-a page draws them at the cost of a real-time stream; stored runs never come from here.
+On the simulator faster than real time a frame carries at most `MAX_FRAME_SAMPLES`
+samples: more are decimated to every k-th (`stride` k; `next_index` the index after the
+batch), so a page keeps up at any speed; stored runs never come from here.
 
 A client whose queue is full loses its oldest frames (counted in the next frame's `lost`);
 one that stays behind for `max_behind_s` is told to go. Nobody waits for a slow client:
@@ -168,7 +168,7 @@ class LiveFanout:
         if run_id is None:  # a run's start not yet known: this frame waits for it
             return "", 0
         self._index = batch.next_index
-        stride = -(-len(batch.data) // MAX_FRAME_SAMPLES)
+        stride = 1 if self.worker.config.paced else -(-len(batch.data) // MAX_FRAME_SAMPLES)
         data = batch.data[::stride]
         body = {name: data[:, FIELD[name]].tolist() for name in SIGNALS}
         for name in PREDICTED_FIELDS:
