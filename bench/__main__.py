@@ -34,6 +34,7 @@ MODULES = (
     "stall",
     "busy",
     "estop",
+    "simspeed",
 )
 RESULTS = pathlib.Path("bench-output") / "results.json"
 

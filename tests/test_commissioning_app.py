@@ -6,7 +6,9 @@ the rig it holds (every mutating route of the OpenAPI refused but the exempt one
 cancel (zero current, nothing stored); a step the quality gate rejects; the 409s; bad
 input; the list.
 
-The plans are the procedure's, shorter (`FAST`, the service's `overrides`)."""
+The plans are the procedure's, shorter (`FAST`, the service's `overrides`). The simulator
+runs at "max": a commissioning's result is the same at any speed; the cancel, which must
+find its friction step in progress, switches to real time for itself."""
 
 import re
 import time
@@ -79,6 +81,7 @@ def client(tmp_path_factory):
         data_dir=tmp,
         realtime=False,
         sim_payload_g=PAYLOAD_G,
+        sim_speed="max",
     )
     with TestClient(create_app(settings)) as test_client:
         test_client.app.state.commissionings.overrides = FAST
@@ -153,36 +156,17 @@ def test_every_mutating_route_is_classified_held_or_exempt(client):
 
 
 def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_used(client):
+    """At "max" (its rig time ~45 s); the gain changes refused while it holds the rig: the
+    cancel's test (in real time), where they are sure to arrive in time."""
     began = time.monotonic()
     commissioning_id = start(client)
-    # Gain and controller changes during its verification run are refused, naming it.
-    early = []
-
-    def verifying():
-        body = commissioning(client, commissioning_id)
-        assert body["status"] == "running", body["reason"]
-        early.append((body["step"], body["progress"]["fraction"]))
-        active = client.get("/api/status").json()["active_run"]
-        return active if active and "verification" in active["label"] else None
-
-    verification = wait_for(verifying, 300.0, "the verification run")
-    for method, path, change in (
-        ("patch", "/api/controller/gains", {"kp": 1.0}),
-        ("put", "/api/controller", {"type": "pd", "kp": 1.0, "kd": 0.5}),
-    ):
-        refused = getattr(client, method)(path, json=change, headers=AUTH)
-        assert refused.status_code == 409, refused.text
-        assert f"commissioning {commissioning_id} is running" in refused.json()["detail"]
     body, seen = finished(client, commissioning_id)
-    seen = early + seen
     wall_s = time.monotonic() - began
     assert body["status"] == "completed", body["reason"]
     assert body["reason"] is None and body["ended_at"] is not None
     assert body["progress"]["fraction"] == 1.0 and body["progress"]["eta_s"] is None
-    steps_seen = [step for step, _ in seen]
-    assert {"friction", "rigid", "strain", "verification"} <= set(steps_seen)
-    fractions = [f for _, f in seen]
-    assert fractions == sorted(fractions) and any(0.0 < f < 1.0 for f in fractions)
+    fractions = [f for _, f in seen]  # a step may pass between two polls at max
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
     results = body["results"]
     assert set(results) >= set(RESULT_KEYS)
     assert all(results[key] is not None for key in RESULT_KEYS)
@@ -210,8 +194,7 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
         assert identification["status"] == "completed"
         assert identification["payload_label"] == START["payload_label"]
     run = client.get(f"/api/runs/{steps['verification']['run_id']}").json()
-    assert run["id"] == verification["id"]
-    assert run["home_first"] and run["status"] == "completed"
+    assert "verification" in run["label"] and run["home_first"] and run["status"] == "completed"
     assert run["gain_changes"] == []
     assert run["controller_type"] == results["controller"]["type"]
     print(
@@ -254,7 +237,15 @@ def test_a_commissioning_completes_stores_its_model_and_its_controller_can_be_us
     assert 'id="figure-angle"' in text and f"the thesis's {PAYLOAD_G} g payload" in text
 
 
-def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
+@pytest.fixture
+def real_time(client):
+    """The simulator in real time for one test, then at "max" again."""
+    assert client.put("/api/plant", json={"speed": 1}, headers=AUTH).status_code == 200
+    yield
+    assert client.put("/api/plant", json={"speed": "max"}, headers=AUTH).status_code == 200
+
+
+def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client, real_time):
     commissioning_id = start(client)
     busy = client.post("/api/commissioning", json=START, headers=AUTH)
     assert busy.status_code == 409
