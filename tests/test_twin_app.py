@@ -5,8 +5,10 @@ The issue's three targets: a 60 s run on a matching plant is no mismatch; the pl
 to 380 g under a 0 g twin is a mismatch within 1 s of the next 30 deg step, naming the
 signals; a strain input stuck on the emulated card is a mismatch within 0.5 s naming it.
 Times are the samples' (the run's t, the ticks), not the wall clock; the waits on the worker
-are bounded polls. Also PUT /api/twin's bad input, status and WS fields, run.twin and the
-predicted channels of a stored run. The measured times go to test-output/twin-figures.json."""
+are bounded polls. The 60 s run is the simulator's at "max" (a result, the same at any
+speed: the emulated card runs in real time only). Also PUT /api/twin's bad input, status
+and WS fields, run.twin and the predicted channels of a stored run. The measured times go
+to test-output/twin-figures.json."""
 
 import json
 import math
@@ -38,17 +40,27 @@ def figures():
     (out / "twin-figures.json").write_text(json.dumps(FIGURES, indent=2) + "\n")
 
 
-@pytest.fixture(scope="module")
-def client(tmp_path_factory):
-    tmp_path = tmp_path_factory.mktemp("twin")
+def twin_app(tmp_path, **settings_fields):
     settings = Settings(
         database_url=f"sqlite:///{tmp_path / 'flexlab.db'}",
         operator_token=TOKEN,
         data_dir=tmp_path,
         realtime=False,
-        hardware="das1600-emulated",
+        **settings_fields,
     )
-    with TestClient(create_app(settings)) as test_client:
+    return TestClient(create_app(settings))
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with twin_app(tmp_path_factory.mktemp("twin"), hardware="das1600-emulated") as test_client:
+        yield test_client
+
+
+@pytest.fixture(scope="module")
+def fast_client(tmp_path_factory):
+    """The simulator at "max", for the long run."""
+    with twin_app(tmp_path_factory.mktemp("twin-max"), sim_speed="max") as test_client:
         yield test_client
 
 
@@ -116,7 +128,8 @@ def test_put_twin_refuses_bad_input_and_changes_nothing(client):
     assert client.get("/api/twin").json()["model"] == before
 
 
-def test_a_60_s_run_on_a_matching_plant_with_noise_is_no_mismatch(client):
+def test_a_60_s_run_on_a_matching_plant_with_noise_is_no_mismatch(fast_client):
+    client = fast_client
     use(client, "thesis:0", "thesis:0")
     body = {
         "controller": PD,

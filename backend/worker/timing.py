@@ -101,8 +101,11 @@ def _run_simulated(
     tick_wall_ns: int,
 ) -> None:
     """Simulated time: tick k is at t = k * period whatever the wall clock did. A tick
-    every `tick_wall_ns` of wall time (0: at once); no tick is skipped, and one later than
-    a whole tick starts the wall schedule afresh (no burst to catch up). Each tick sees no
+    every `tick_wall_ns` of wall time (0: at once) while the loop has something to do (a
+    run, an experiment, homing, a hold, enabled: `_busy`), every period when idle (nothing
+    to wait for faster, and the host's CPU stays free for the analyses between the steps
+    of a commissioning); no tick is skipped, and one later than a whole tick starts the
+    wall schedule afresh (no burst to catch up). Each tick sees no
     lateness and one period since the previous (the core's stall watchdog never trips: the
     simulated plant waited too). Nothing is overwritten that the backend has not consumed:
     while the ring is full up to its consumer's index the loop waits (the heartbeat stops,
@@ -123,10 +126,16 @@ def _run_simulated(
         ended = clock.now_ns()
         core.publish((ended - began) * 1e-9, False)
         slot += 1
-        deadline += tick_wall_ns
-        if ended > deadline + tick_wall_ns:
+        step = tick_wall_ns if _busy(core) else period_ns
+        deadline += step
+        if ended > deadline + step:
             deadline = ended
         ring.beat(ended, deadline)
+
+
+def _busy(core: LoopCore) -> bool:
+    """Whether the loop drives the motor or records (a run, an experiment, a hold)."""
+    return core.enabled or core.homing or core.holding or core.run_id != 0
 
 
 def apply_realtime(config: WorkerConfig) -> list[str]:
