@@ -5,6 +5,7 @@ worker started, and a run's first tick depends on when its command arrived), the
 never writes over samples the backend has not consumed, a host stall is a timing event
 and never a trip; bad speeds and a speed on the DAS-1600 backends are refused."""
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -26,6 +27,9 @@ from hardware.daq.sim import sim_plant_options
 from hardware.sensors import SensorCalibration
 
 PD = SelectController("pd", {"kp": 2.9, "kd": 1.4})
+START_TIMEOUT_S = 120.0
+"""A worker's start (a spawn and its imports) on a loaded 2-core machine: a deadline for the
+process's "ready", not a pause."""
 COMPARED = ("reference", "angle", "speed", "base_strain", "second_strain", "effort")
 """The deterministic columns of a tick (not its lateness or compute time, nor its t, which
 counts from the worker's start; its flags but for the overrun)."""
@@ -38,14 +42,24 @@ def quiet_config(speed, payload_g, **fields):
     return WorkerConfig(sim_speed=speed, realtime=False, daq=DaqConfig(sim=sim), **fields)
 
 
+@contextlib.contextmanager
+def started(config, poll_s=0.02):
+    worker = HardwareWorker(config, poll_s=poll_s)
+    worker.start(START_TIMEOUT_S)
+    try:
+        yield worker
+    finally:
+        worker.stop()
+
+
 def one_run(config, reference, duration_s, poll_s=0.02):
     """A fresh worker's first run; (its record, the wall time it took, the final status)."""
-    with HardwareWorker(config, poll_s=poll_s) as worker:
+    with started(config, poll_s) as worker:
         worker.command(PD)
-        started = time.monotonic()
+        began = time.monotonic()
         run_id = worker.start_run(reference, duration_s=duration_s)
         record = worker.wait_for_run(run_id, timeout_s=60.0)
-        return record, time.monotonic() - started, worker.status()
+        return record, time.monotonic() - began, worker.status()
 
 
 def assert_complete(record, period_s):
@@ -58,7 +72,10 @@ def assert_complete(record, period_s):
 def test_a_run_at_max_stores_what_real_time_stores_bit_for_bit():
     """150 g, a square wave: a step out and one back (its switch between two ticks)."""
     reference, duration_s = Reference("square", -40.0, period_s=0.5), 0.6
-    real, real_s, real_status = one_run(quiet_config(1, 150), reference, duration_s)
+    # In real time a loaded host's stall would trip the run (as on the rig): the watchdog
+    # is generous here, what is compared is the samples.
+    real_config = quiet_config(1, 150, watchdog_s=5.0)
+    real, real_s, real_status = one_run(real_config, reference, duration_s)
     fast, fast_s, fast_status = one_run(quiet_config("max", 150), reference, duration_s)
     assert real.status == fast.status == "completed"
     assert len(real.samples) == len(fast.samples) == round(duration_s / 0.003) + 1
@@ -99,7 +116,7 @@ def test_a_host_stall_at_max_is_a_timing_event_not_a_trip():
     not killed; the run goes on and stores every tick (at speed 1 the same stall trips:
     tests/test_worker_stall.py)."""
     config = WorkerConfig(sim_speed="max", realtime=False, watchdog_s=0.05)
-    with HardwareWorker(config) as worker:
+    with started(config) as worker:
         worker.command(PD)
         worker.command(Enable())
         run_id = worker.start_run(Reference("step", 20.0))
