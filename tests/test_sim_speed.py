@@ -16,12 +16,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_faults_process import wait_for
+from test_worker_core import PERIOD_NS, FakeClock, Loop
 
 from backend.app.settings import Settings
 from backend.simulation.reference import Reference
-from backend.worker import Enable, HardwareWorker, SelectController, WorkerConfig
+from backend.worker import Enable, HardwareWorker, SelectController, StartRun, WorkerConfig
 from backend.worker.config import sim_speed
-from backend.worker.ring import FIELD, FLAG_OVERRUN
+from backend.worker.ring import FIELD, FLAG_OVERRUN, SampleRing
+from backend.worker.timing import run_loop
 from hardware.daq import DaqConfig, SimConfig
 from hardware.daq.sim import sim_plant_options
 from hardware.sensors import SensorCalibration
@@ -173,3 +175,63 @@ def test_the_das1600_backends_run_in_real_time_only(backend, speed):
     with pytest.raises(ValueError, match=f"the {backend} hardware runs in real time only"):
         Settings(hardware=backend, sim_speed=speed)
     assert WorkerConfig(backend=backend, sim_speed="1").sim_speed == 1
+
+
+def loop_run(loop, ticks, tick_wall_ns, consume_at=None):
+    """`ticks` ticks of the in-process loop (test_worker_core's) at `tick_wall_ns` (None:
+    real time); with `consume_at`, the backend takes the samples only once that many wait
+    (and says so in the ring's consumed index)."""
+
+    def should_stop():
+        if consume_at is not None and loop.ring.backlog() >= consume_at:
+            loop.collect()
+            loop.ring.consume(loop.ring.write_index)
+        return loop.core.tick >= ticks
+
+    run_loop(loop.core, loop.clock, PERIOD_NS, should_stop, tick_wall_ns)
+    loop.collect()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    stalls=st.dictionaries(st.integers(1, 150), st.integers(40_000_000, 3_000_000_000), max_size=3),
+    speed=st.one_of(st.integers(2, 1000), st.just("max")),
+)
+def test_a_host_stall_costs_a_faster_loop_no_tick_and_no_trip(stalls, speed):
+    """Wall-clock stalls of 40 ms to 3 s (the host, not the loop) in a run of 201 ticks: at
+    N x or "max" every tick is there at t = tick * period and the run completes; in real
+    time the first stall trips the loop's watchdog (as on the rig) and ends the run."""
+    config = WorkerConfig(sim_speed=speed)
+    for tick_wall_ns, completes in ((config.tick_wall_ns, True), (None, not stalls)):
+        loop = Loop(clock=FakeClock(delays_ns=stalls))
+        try:
+            loop.send(PD, StartRun(1, Reference("step", 20.0), 0.6))
+            loop_run(loop, 205, tick_wall_ns)
+            record = loop.recorder.runs[1]
+        finally:
+            loop.close()
+        assert (record.status == "completed") == completes, record.reason
+        if completes:
+            assert len(record.samples) == 201 and not loop.core.estopped
+            assert_complete(record, 0.003)
+        else:
+            assert "watchdog: no tick completed" in record.reason
+
+
+@pytest.mark.parametrize("speed", [20, "max"])
+def test_the_loop_waits_for_the_backend_rather_than_overwrite_a_sample(speed):
+    """A ring of 64 samples, a backend that reads only when 62 wait: 600 ticks, every one
+    read, none overwritten (the loop waited each time)."""
+    loop = Loop(clock=FakeClock(), sim_speed=speed)
+    loop.config = dataclasses.replace(loop.config, ring_capacity=64)
+    loop.ring.close()
+    loop.ring = loop.core.ring = SampleRing.create(64)
+    try:
+        loop.send(PD, StartRun(1, Reference("step", 20.0), 1.5))
+        loop_run(loop, 600, loop.config.tick_wall_ns, consume_at=62)
+        record = loop.recorder.runs[1]
+        assert loop.ring.write_index == 600 and loop.ring.backlog() <= 62
+    finally:
+        loop.close()
+    assert record.status == "completed" and len(record.samples) == 501
+    assert_complete(record, 0.003)
