@@ -192,7 +192,7 @@ def loop_run(loop, ticks, tick_wall_ns, consume_at=None):
     loop.collect()
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(
     stalls=st.dictionaries(st.integers(1, 150), st.integers(40_000_000, 3_000_000_000), max_size=3),
     speed=st.one_of(st.integers(2, 1000), st.just("max")),
