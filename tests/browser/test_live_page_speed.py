@@ -60,7 +60,7 @@ def test_the_live_page_follows_a_run_at_20x_and_the_run_is_stored_whole(
     assert stored["status"] == "completed"
     t = server.get(f"/api/runs/{run['id']}/signals")["t"]
     assert len(t) == round(RUN_S / PERIOD_S) + 1
-    assert t[-1] == pytest.approx(RUN_S, abs=1e-4)
+    assert t == pytest.approx([k * PERIOD_S for k in range(len(t))], abs=1e-5)  # float32
     expect(page.locator("#health-lost")).to_have_text("0")
     context.close()
     assert page_errors == []
