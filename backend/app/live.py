@@ -38,9 +38,9 @@ MAX_BEHIND_S = 10.0
 RUN_WAIT_S = 1.0
 """How long a samples frame waits for its run to be known (stored) before it goes untagged."""
 KNOWN_RUNS = 64
-MAX_FRAME_SAMPLES = 50
-"""Above this a frame's samples are decimated: a page gets at most 2500 samples a second
-(7.5x a real-time stream), whatever the loop's speed."""
+MAX_FRAME_SAMPLES = 10
+"""Above this a frame's samples are decimated: a page gets at most 500 samples a second (a
+real-time stream's 333 and its frames' jitter), whatever the loop's speed."""
 
 
 class LiveClient:
