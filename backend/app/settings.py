@@ -6,12 +6,12 @@ import dataclasses
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BeforeValidator, Field, ValidationInfo, field_validator
+from pydantic import BeforeValidator, Field, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
 from backend.simulation.executor import check_address
-from backend.storage.database import DEFAULT_DATABASE_URL
+from backend.storage.database import DATABASE_FILE
 from backend.worker import WorkerConfig
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
 from hardware.daq.config import ChannelMap, MotorOutput
@@ -39,7 +39,8 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="FLEXLAB_", extra="ignore", env_ignore_empty=True)
     """An empty variable (e.g. `FLEXLAB_CALIBRATION=`) means the default, like an unset one."""
 
-    database_url: str = DEFAULT_DATABASE_URL
+    database_url: str = ""
+    """Empty: the SQLite file flexlab.db in `data_dir`."""
     hardware: Literal["sim", "das1600-emulated", "das1600"] = "sim"
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=1, le=65535)
@@ -47,6 +48,8 @@ class Settings(BaseSettings):
         default=None, min_length=8
     )
     data_dir: Path = Path("data")
+    """The lab's folder: the SQLite database (unless `database_url` says otherwise) and the
+    stored operator token."""
     das1600_base_address: Annotated[int, BeforeValidator(_integer_any_base)] = 0x300
     das1600_model: Literal["1601", "1602"] = "1602"
     das1600_channels: dict[str, int] = Field(default_factory=dict, validate_default=True)
@@ -152,6 +155,12 @@ class Settings(BaseSettings):
     def _valid_base_address(cls, value: int) -> int:
         Das1600Config(base_address=value)
         return value
+
+    @model_validator(mode="after")
+    def _database_in_data_dir(self) -> Settings:
+        if not self.database_url:
+            self.database_url = f"sqlite:///{self.data_dir / DATABASE_FILE}"
+        return self
 
     @property
     def simulated(self) -> bool:

@@ -8,6 +8,7 @@ import ipaddress
 import logging
 import socket
 import sys
+from pathlib import Path
 from typing import Any
 
 HARDWARE = ("sim", "das1600-emulated", "das1600")
@@ -35,6 +36,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--host", help="address to listen on (default FLEXLAB_HOST, 127.0.0.1)")
     p.add_argument("--port", type=port_number, help="port (default FLEXLAB_PORT, 8000)")
     p.add_argument("--hardware", choices=HARDWARE, help="DAQ backend (default FLEXLAB_HARDWARE)")
+    p.add_argument(
+        "--data-dir",
+        type=Path,
+        help="the lab's folder: its SQLite database flexlab.db (unless FLEXLAB_DATABASE_URL"
+        " names another) and the operator token (default FLEXLAB_DATA_DIR, ./data)",
+    )
     return p
 
 
@@ -46,10 +53,13 @@ def run(args: argparse.Namespace) -> int:
 
     from backend.app.main import create_app
 
-    overrides = {k: v for k in ("host", "port", "hardware") if (v := getattr(args, k)) is not None}
+    flags = ("host", "port", "hardware", "data_dir")
+    overrides = {k: v for k in flags if (v := getattr(args, k)) is not None}
     settings = load_settings(overrides)
     check_exposure(settings)
     sock = listening_socket(settings.host, settings.port)
+    sock.listen()
+    print(f"flexlab: listening on {url(settings.host, settings.port)}", flush=True)
     app = create_app(settings)
     quiet = _QuietStartupFailure(app)
     uvicorn_log = logging.getLogger("uvicorn.error")
@@ -95,6 +105,14 @@ def load_settings(overrides: dict[str, Any]) -> Any:
         raise ValueError(
             f'FLEXLAB_{field.upper()}: not valid JSON (e.g. {{"angle_v_per_rad": 2.0}})'
         ) from None
+
+
+def url(host: str, port: int) -> str:
+    """The address a browser on this machine opens (a wildcard host means this machine)."""
+    shown = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(host, host)
+    if ":" in shown and not shown.startswith("["):
+        shown = f"[{shown}]"
+    return f"http://{shown}:{port}"
 
 
 def is_loopback(host: str) -> bool:

@@ -10,7 +10,8 @@ from sqlalchemy.engine import URL, Engine, make_url
 from backend.storage.errors import DatabaseUnavailable
 
 DATABASE_URL_ENV = "FLEXLAB_DATABASE_URL"
-DEFAULT_DATABASE_URL = "sqlite:///./data/flexlab.db"
+DATABASE_FILE = "flexlab.db"
+DEFAULT_DATABASE_URL = f"sqlite:///./data/{DATABASE_FILE}"
 POSTGRES_CONNECT_TIMEOUT_S = 10
 
 
