@@ -17,7 +17,8 @@ class ErrorBody(BaseModel):
 
 
 class ValidationErrorBody(ErrorBody):
-    """422: `field` is the dotted path of the first bad value, `errors` FastAPI's list."""
+    """422: `field` is the dotted path of the first bad value; `errors` lists each bad value
+    (`loc`, `msg`, `type`), as FastAPI's validation does."""
 
     field: str
     errors: list[dict[str, Any]]
@@ -121,10 +122,11 @@ def jsonable_errors(errors: list[dict]) -> list[dict]:
 
 
 async def _invalid_input(_request: Request, exc: InvalidInput) -> JSONResponse:
-    field = excerpt(exc.field)
+    field, message = excerpt(exc.field), excerpt(str(exc))
+    error = {"loc": field.split("."), "msg": message, "type": "value_error"}
     return JSONResponse(
         status_code=422,
-        content={"detail": f"{field}: {excerpt(str(exc))}", "field": field, "errors": []},
+        content={"detail": f"{field}: {message}", "field": field, "errors": [error]},
     )
 
 

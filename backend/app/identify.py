@@ -14,7 +14,7 @@ import threading
 import time
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from sqlmodel import Session
 
 from backend.app.errors import Conflict, InvalidInput, NotFound
@@ -22,6 +22,7 @@ from backend.app.jobs import Jobs
 from backend.app.lab import Lab
 from backend.app.persister import TrackedRun
 from backend.app.plant_models import PlantModel
+from backend.app.schemas import RequestBody
 from backend.app.tasks import analyse_identification
 from backend.identification.driver import run_plan
 from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
@@ -103,12 +104,10 @@ default simulator both ramps find breakaway and kinetic within 6 mA at 0 ... 380
 COMMON = ("kind", "payload_label", "payload_g", "run_id", "delay_samples")
 
 
-class IdentificationRequest(BaseModel):
+class IdentificationRequest(RequestBody):
     """`kind` and the parameters of that kind (see DEFAULTS); unset ones take defaults."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    kind: IdentificationKind
+    kind: IdentificationKind = Field(strict=False)  # the kind's name
     payload_label: str | None = Field(default=None, min_length=1, max_length=100)
     payload_g: int | None = Field(default=None, ge=0, le=10000)
     run_id: int | None = Field(

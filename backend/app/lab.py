@@ -454,10 +454,11 @@ class Lab:
         if not self.simulated or payload_g is None:
             return payload_g if payload_g is not None else self.payload_g
         if payload_g != self.payload_g:
+            mass = "" if self.payload_g is None else f" ({self.payload_g} g)"
             raise InvalidInput(
                 "payload_g",
-                f"the simulator runs with {self.payload_g} g (FLEXLAB_SIM_PAYLOAD_G), not"
-                f" {payload_g} g",
+                f"the simulated plant is {self.plant}{mass}, not {payload_g} g: choose the"
+                " plant first (PUT /api/plant)",
             )
         return payload_g
 

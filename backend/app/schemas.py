@@ -6,18 +6,27 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from backend.control.names import CONTROLLERS
 from backend.simulation.reference import Reference
 from backend.storage.models import RunPublic
 
 MAX_RUN_DURATION_S = 3600.0
+CONTROLLER_TYPES = "one of " + ", ".join(CONTROLLERS)
 
 
-class ControllerSpec(BaseModel):
+class RequestBody(BaseModel):
+    """A request body: strict types (a number is a JSON number: no `true`, no `"5"`), no
+    unknown keys, no NaN or infinity."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+class ControllerSpec(RequestBody):
     """`{"type": "pd", "kp": 2.9, "kd": 1.4}`: the type and any of its gains."""
 
     model_config = ConfigDict(extra="allow")
 
-    type: str = Field(description="pd, pid, pidp, lqr or vssmc")
+    type: str = Field(description=CONTROLLER_TYPES)
 
     @property
     def gains(self) -> dict[str, Any]:
@@ -30,22 +39,20 @@ class ControllerSelection(ControllerSpec):
     force: bool = Field(default=False, description="Apply it although predicted unstable")
 
 
-class PreflightRequest(BaseModel):
+class PreflightRequest(RequestBody):
     """`POST /api/controller/preflight`: a ControllerSpec, or without `type` some gains
     merged with the live controller's (as `PATCH /api/controller/gains`)."""
 
     model_config = ConfigDict(extra="allow")
 
-    type: str | None = Field(default=None, description="pd, pid, pidp, lqr or vssmc")
+    type: str | None = Field(default=None, description=CONTROLLER_TYPES)
 
     @property
     def gains(self) -> dict[str, Any]:
         return dict(self.model_extra or {})
 
 
-class ReferenceSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
+class ReferenceSpec(RequestBody):
     type: Literal["step", "square", "sine"] = "step"
     amplitude_deg: float = Field(default=100.0, ge=-180.0, le=180.0)
     period_s: float | None = Field(default=None, gt=0.0, le=3600.0)
@@ -60,9 +67,7 @@ class ReferenceSpec(BaseModel):
         return Reference(self.type, self.amplitude_deg, self.period_s)
 
 
-class RunRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
+class RunRequest(RequestBody):
     controller: ControllerSpec | None = Field(
         default=None, description="Omitted: the live controller exactly as it is"
     )
@@ -80,9 +85,7 @@ class ControllerState(BaseModel):
     gains: dict[str, Any]
 
 
-class EStopRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class EStopRequest(RequestBody):
     reason: str = Field(default="operator E-stop", max_length=200)
 
 

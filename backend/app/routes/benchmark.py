@@ -10,11 +10,12 @@ from functools import partial
 from typing import Any
 
 from fastapi import APIRouter, Request, status
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from backend.app.deps import OperatorDep
 from backend.app.errors import InvalidInput, NotFound
 from backend.app.jobs import Job
+from backend.app.schemas import RequestBody
 from backend.app.tasks import benchmark_combine, benchmark_part
 from backend.control.registry import CONTROLLERS
 from hardware.params import PAYLOADS
@@ -37,13 +38,11 @@ KEEP_BENCHMARKS = 20
 """Benchmark jobs remembered for `latest` (the newest finished one is kept regardless)."""
 
 
-class RobustnessRequest(BaseModel):
+class RobustnessRequest(RequestBody):
     """The Monte Carlo robustness study of issue 12 §4 beside the benchmark: `controller`
     (its registry defaults) on `draws` draws of model uncertainty per payload of the
     benchmark (mode frequencies +-10 %, damping +-30 %, friction +-30 %, backlash 0-4 deg),
     100 deg steps of the benchmark's duration; the draws are those of study `seed`."""
-
-    model_config = ConfigDict(extra="forbid")
 
     controller: str = Field(description="registry name")
     draws: int = Field(ge=1, le=MAX_ROBUSTNESS_DRAWS, description="draws per payload")
@@ -57,9 +56,7 @@ class RobustnessRequest(BaseModel):
         return value
 
 
-class BenchmarkRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
+class BenchmarkRequest(RequestBody):
     payloads: list[int] = Field(
         default=[0, 75, 150, 380], min_length=1, max_length=len(PAYLOADS), description="[g]"
     )

@@ -7,14 +7,14 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Response, status
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from backend.app.commissioning.procedure import CommissioningRequest
 from backend.app.commissioning.report import render_report
 from backend.app.commissioning.service import Commissionings
 from backend.app.deps import ROW_ID_MAX, ControlDep, LabDep, RowId, SessionDep
 from backend.app.errors import Conflict, NotFound
-from backend.app.schemas import ControllerSpec
+from backend.app.schemas import ControllerSpec, RequestBody
 from backend.storage.commissionings import (
     Commissioning,
     CommissioningStatus,
@@ -38,11 +38,9 @@ RESULT_KEYS = (
 MIN_STEP_DEG, MAX_STEP_DEG = 5.0, 120.0
 
 
-class CommissioningBody(BaseModel):
+class CommissioningBody(RequestBody):
     """`POST /api/commissioning`: what is mounted (a label only: the procedure is told no
     payload mass) and the verification run's step."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     payload_label: str = Field(min_length=1, max_length=100, examples=["150 g cup"])
     verify_step_deg: float = Field(

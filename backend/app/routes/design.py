@@ -6,13 +6,13 @@ from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, Request, status
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from backend.app.controllers import full_gains
 from backend.app.deps import OperatorDep, SessionDep
 from backend.app.errors import InvalidInput
 from backend.app.plant_models import DEFAULT_MODEL, resolve
-from backend.app.schemas import ControllerSpec
+from backend.app.schemas import ControllerSpec, RequestBody
 from backend.app.tasks import loop_margins, lqr_design, pd_surface_combine, pd_surface_part
 from backend.control.lqr import N_STATES, STATE_NAMES, THESIS_Q, THESIS_R
 from hardware.params import MOTOR_CURRENT_LIMIT_A, SAMPLE_PERIOD_S
@@ -34,9 +34,7 @@ def _parts(body: "PDSurfaceRequest") -> int:
     return min(body.kp_points, max(SURFACE_PARTS, math.ceil(work / PART_SIM_S)))
 
 
-class PDSurfaceRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
+class PDSurfaceRequest(RequestBody):
     model: str = Field(default=DEFAULT_MODEL, description="An id of GET /api/models")
     step_deg: float = Field(default=100.0, ge=-180.0, le=180.0)
     linear: bool = Field(default=False, description="Linear model only (no friction, backlash)")
@@ -57,9 +55,7 @@ class PDSurfaceRequest(BaseModel):
         return value
 
 
-class LQRRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
+class LQRRequest(RequestBody):
     model: str = DEFAULT_MODEL
     Q: list[float] | list[list[float]] | None = Field(
         default=None, description="9 diagonal values or a 9x9 matrix (default Eq 4-4)"
@@ -68,9 +64,7 @@ class LQRRequest(BaseModel):
     dt: float = Field(default=SAMPLE_PERIOD_S, gt=0.0, le=0.1)
 
 
-class MarginsRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
+class MarginsRequest(RequestBody):
     model: str = DEFAULT_MODEL
     controller: ControllerSpec = Field(default_factory=lambda: ControllerSpec(type="pidp"))
     points: int = Field(default=400, ge=50, le=4000)

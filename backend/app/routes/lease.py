@@ -2,17 +2,14 @@
 `fetch(..., {keepalive: true})` DELETE, which, unlike `navigator.sendBeacon`, sends headers)."""
 
 from fastapi import APIRouter, Response, status
-from pydantic import BaseModel, ConfigDict
 
 from backend.app.deps import LeaseDep, LeaseIdHeader, OperatorDep
-from backend.app.schemas import LeaseGranted, LeaseStatus
+from backend.app.schemas import LeaseGranted, LeaseStatus, RequestBody
 
 router = APIRouter(prefix="/api/lease", tags=["lease"])
 
 
-class LeaseRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class LeaseRequest(RequestBody):
     take_over: bool = False
     """Take the lease from another holder (its next request gets 409 `taken over`)."""
 

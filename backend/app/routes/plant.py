@@ -6,11 +6,12 @@ import time
 from typing import Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from backend.app.deps import ControlDep, LabDep, SessionDep
 from backend.app.errors import Conflict
 from backend.app.plant_models import resolve
+from backend.app.schemas import RequestBody
 from hardware.daq.sim import sim_plant_options
 from hardware.params import PAYLOADS
 
@@ -20,9 +21,7 @@ FOLLOW_TIMEOUT_S = 2.0
 """How long the live stream may take to move to the restarted worker (one frame)."""
 
 
-class PlantRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class PlantRequest(RequestBody):
     model: str = Field(examples=["thesis:380", "identified:0 g"], max_length=200)
 
 

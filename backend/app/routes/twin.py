@@ -3,16 +3,15 @@
 from typing import Any
 
 from fastapi import APIRouter
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from backend.app.deps import ControlDep, LabDep
+from backend.app.schemas import RequestBody
 
 router = APIRouter(prefix="/api/twin", tags=["twin"])
 
 
-class TwinRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class TwinRequest(RequestBody):
     model: str = Field(
         examples=["thesis:0", "identified:150 g cup", "commissioned:3"],
         min_length=1,
