@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint postgres chromium bench clean
+.PHONY: run test lint postgres chromium bench docs clean
 
 $(STAMP): pyproject.toml setup.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,8 +16,8 @@ run: $(STAMP)
 	$(BIN)/flexlab serve
 
 lint: $(STAMP)
-	$(BIN)/ruff check backend hardware tests bench migrations
-	$(BIN)/ruff format --check backend hardware tests bench migrations
+	$(BIN)/ruff check backend hardware tests bench migrations docs/hooks
+	$(BIN)/ruff format --check backend hardware tests bench migrations docs/hooks
 	$(BIN)/lint-imports
 
 # The storage tests start a throwaway PostgreSQL cluster from Debian's server binaries.
@@ -33,8 +33,13 @@ chromium:
 test: lint postgres chromium
 	$(BIN)/python -m pytest -q
 
+# The documentation site into build/docs/ (offline). `make test` builds it in strict mode
+# (tests/test_docs.py): a broken link or a stale reference fails.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 PYTHONPATH=$(CURDIR) $(BIN)/mkdocs build
+
 bench: $(STAMP)
 	$(BIN)/python -m bench
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache build/docs

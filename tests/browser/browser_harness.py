@@ -28,6 +28,9 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 OUTPUT = Path(__file__).resolve().parents[2] / "test-output" / "browser"
+DOCS_IMAGES = Path(__file__).resolve().parents[2] / "docs" / "images"
+"""The screenshots the documentation shows: committed, and rewritten by every run of the test
+that takes them (so a changed page shows as a changed image in `git status`)."""
 SERVER_START_TIMEOUT_S = 90.0
 VIEWPORT = {"width": 1400, "height": 900}
 
@@ -96,7 +99,12 @@ def wait_until_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
 
 
 def screenshot(page: Page, name: str) -> None:
+    """Saves the page as test-output/browser/NAME.png, and as docs/images/NAME.png when the
+    documentation shows that screenshot."""
     page.screenshot(path=str(OUTPUT / f"{name}.png"))
+    shown = DOCS_IMAGES / f"{name}.png"
+    if shown.exists():
+        shown.write_bytes((OUTPUT / f"{name}.png").read_bytes())
 
 
 def open_as_operator(page: Page, server: Server, path: str) -> None:

@@ -1,7 +1,8 @@
 """Browser test set-up: the real app (`flexlab serve`, simulator, a throwaway SQLite
 database) on a free loopback port, and Debian's Chromium driven by Playwright.
 
-Screenshots go to test-output/browser/ (gitignored); the server's log goes there too.
+Screenshots go to test-output/browser/ (gitignored), those the docs show also to docs/images/;
+the server's log goes to test-output/browser/.
 """
 
 from __future__ import annotations

@@ -123,13 +123,16 @@ class LabRig:
         progress: Callable[[float], None],
     ) -> Measured:
         self._check()
-        request = RunRequest(
-            controller=ControllerSpec(type=controller, **gains),
-            home_first=True,
-            reference=ReferenceSpec(type="step", amplitude_deg=step_deg),
-            duration_s=duration_s,
-            label=f"{self.label} verification",
-            tags=["commissioning", "verification"],
+        request = RunRequest.model_validate(
+            {
+                "controller": ControllerSpec(type=controller, **gains),
+                "home_first": True,
+                "reference": ReferenceSpec(type="step", amplitude_deg=step_deg),
+                "duration_s": duration_s,
+                "label": f"{self.label} verification",
+                "tags": ["commissioning", "verification"],
+            },
+            strict=False,  # the procedure's numbers (numpy's among them), not a request's JSON
         )
         with self._lock:
             try:
@@ -209,7 +212,9 @@ class LabRig:
         }
         if values.get("delay_samples") is not None:
             params["delay_samples"] = values["delay_samples"]
-        return IdentificationRequest(kind=kind, payload_label=payload_label, **params)
+        return IdentificationRequest.model_validate(
+            {"kind": kind, "payload_label": payload_label, **params}, strict=False
+        )
 
     def _await_identification(
         self, identification_id: int, progress: Callable[[float], None]

@@ -146,7 +146,9 @@ def step_config(step: str, overrides: dict[str, Any] | None = None) -> dict[str,
     `overrides`, as the app's `configuration` makes it."""
     kind = IDENTIFY_KIND[step]
     params = {**PLAN.get(kind, {}), **(overrides or {})}
-    return configuration(IdentificationRequest(kind=kind, **params))
+    return configuration(
+        IdentificationRequest.model_validate({"kind": kind, **params}, strict=False)
+    )
 
 
 def planned_s(step: str, dt: float, verify_s: float = VERIFY_PLAN_S) -> float:
