@@ -13,7 +13,7 @@ from hardware.plant import Plant
 
 def _strain(name: str, plan, figures: dict) -> None:
     t0 = time.perf_counter()
-    run = run_plan(plan, Plant(0, seed=3))  # the default simulator (issue 11)
+    run = run_plan(plan, Plant(0, seed=3))  # the default simulator
     t1 = time.perf_counter()
     result = identify_strain(run, plan)
     t2 = time.perf_counter()

@@ -5,7 +5,7 @@ both ways) for `ticks` ticks per mode (`python -m bench twin_loop --ticks N`, de
 20 000: a minute at 3 ms), first without a twin, then with the twin of the thesis's 0 g
 model (`SetTwin`), a CPU-bound Python thread in the parent as in the loop benchmark. The
 twin steps inside the tick after the write, so its cost is in `compute_s`. Target: lateness
-p99 <= 0.5 ms with the twin (issue 13). The `_no_rt` modes repeat both without the
+p99 <= 0.5 ms with the twin. The `_no_rt` modes repeat both without the
 real-time settings (normal scheduling, no pinning: as the tests run the app).
 """
 

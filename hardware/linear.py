@@ -11,7 +11,7 @@ block diagonal, in physical coordinates, so that the nonlinear parts can act on 
 
 C has rows (angle, speed, base strain, second strain).
 
-Why each gauge keeps its own modes (issue 11), though the beam has one first mode that both
+Why each gauge keeps its own modes, though the beam has one first mode that both
 gauges see (the 8.5 Hz mode is here twice at 0 g). Tables 2-2 and 2-3 were fitted per gauge
 and disagree beyond what one mode can carry: first mode 8.5 vs 8.0 Hz at 75 g, 8.0 vs 7.5 Hz
 at 380 g; second-mode damping 0.026 vs 0.201 at 75 g, 0.023 vs 0.207 at 150 g. The best

@@ -1,4 +1,4 @@
-"""A real bad fit for the quality gate's tests (issue 11 §3): the multisine on the
+"""A real bad fit for the quality gate's tests: the multisine on the
 thesis's rigid gears (Eq 2-20…2-23 exactly: a free motor in the 3° gap, plastic impact).
 
 Under the zero-mean multisine the motor floats inside the gap above ~6 Hz, the beam gets

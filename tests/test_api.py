@@ -51,7 +51,7 @@ def wait_for(predicate, timeout_s=15.0, what="condition"):
 
 
 def finished_run(client, run_id):
-    """The stored run once it ended and the end hold is over (issue 10: the lab is back in
+    """The stored run once it ended and the end hold is over (the lab is back in
     the state the run found)."""
 
     def ended():
@@ -162,7 +162,7 @@ def test_runs_filter_and_paginate(client):
             client, start_run(client, {**RUN, "duration_s": 0.03, "label": label, "tags": tags})
         )
     # An LQR with a K predicted stable, whatever its observer (the difference and Kalman
-    # observers' thesis LQR is predicted unstable, issue 10).
+    # observers' thesis LQR is predicted unstable).
     stable_lqr = {"type": "lqr", "K": [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}
     lqr = {**RUN, "controller": stable_lqr, "duration_s": 0.03, "label": "filter lqr"}
     finished_run(client, start_run(client, lqr))
@@ -243,7 +243,7 @@ def test_controller_put_and_patch_apply_live(client):
     catalogue = {name: c["gains"] for name, c in entries.items()}
     assert set(catalogue) == set(CONTROLLERS)
     assert catalogue["pd"]["kp"] == {"default": 2.9, "min": 0.0, "max": 20.0}
-    shaper = {"shaper": ["none", "zv", "zvd", "ei"]}  # every controller's (issue 12)
+    shaper = {"shaper": ["none", "zv", "zvd", "ei"]}  # every controller's
     assert entries["lqr"]["choices"] == {"observer": ["model", "difference", "kalman"], **shaper}
     assert entries["pd"]["choices"] == shaper
     client.put("/api/controller", json={"type": "pd"}, headers=AUTH)

@@ -21,7 +21,7 @@ def test_a_designed_k_applies_to_the_live_lqr_and_shows_in_the_status(client):
     assert design.status_code == 200, design.text
     K = design.json()["K"]
     # With the default model observer this K is predicted stable on the full 0 g model
-    # (with differences it is not, issue 10): applied without force.
+    # (with differences it is not): applied without force.
     applied = client.put("/api/controller", json={"type": "lqr", "K": K}, headers=AUTH)
     assert applied.status_code == 200, applied.text
     assert applied.json()["gains"]["K"] == K
@@ -95,7 +95,7 @@ def test_the_lqr_observer_is_chosen_by_name_and_a_bad_one_changes_nothing(client
 
 
 def test_the_default_observer_is_the_model_and_the_thesis_lqr_applies_without_force(client):
-    """Issue 11: `model` is offered first (the default); the thesis's LQR with it is
+    """`model` is offered first (the default); the thesis's LQR with it is
     predicted stable on the full 0 g model (gain margin 1.66) and applies without force,
     while with backward differences it is refused (gain margin 0.29)."""
     lqr = next(c for c in client.get("/api/controllers").json() if c["type"] == "lqr")

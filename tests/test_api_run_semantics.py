@@ -1,4 +1,4 @@
-"""Issue 10 on the real app (a real worker on the simulator): a run uses the gains the
+"""Trustworthy runs on the real app (a real worker on the simulator): a run uses the gains the
 operator set (items 1), says where it started and can start from home (2), experiments
 refuse a travel across a soft limit (3), and the pre-flight refuses a predicted-unstable
 controller unless forced (4). The REST journeys of the issue are tests here."""
@@ -230,7 +230,7 @@ def test_experiments_refuse_a_travel_across_a_soft_limit(client):
 
 
 def test_a_run_the_server_shutdown_ends_is_aborted_and_incomplete(tmp_path):
-    """Issue 10, item 5 (the app's side): a SIGTERM-like shutdown during a run stored it as
+    """Item 5 (the app's side): a SIGTERM-like shutdown during a run stored it as
     `stopped` / "stop requested"; it is `aborted`, reason `server shut down`, and its metrics
     say it covers less than the requested duration."""
     body = {"reference": {"type": "step", "amplitude_deg": 10.0}, "duration_s": 60.0}
@@ -261,7 +261,7 @@ def test_home_not_reached_in_time_is_a_504_naming_the_timeout(tmp_path):
 
 
 def test_a_script_runs_the_scheduled_move_on_the_live_worker(client):
-    """Issue 12 from a REST script: a home-first 30 deg run of the scheduled controller on
+    """The benchmark from a REST script: a home-first 30 deg run of the scheduled controller on
     the real worker (3 ms loop, simulator at 0 g) moves the arm there and holds it; the
     record names the controller and its gains, the hold leaves the arm within a degree.
     Offline the same move settles in 1.5 s, overshoot 10 % (tests/test_scheduled.py)."""

@@ -1,4 +1,4 @@
-"""Issue 12 §2 on the real app (a real worker on the simulator): the reference shaper is a
+"""Input shaping on the real app (a real worker on the simulator): the reference shaper is a
 choice gain of every controller, live (PUT / PATCH, rebuilt on a change), in a run's own
 controller and stored with the run; bad values are refused naming the key; the pre-flight
 judges a shaped controller as the controller (the FIR's poles are at z = 0)."""

@@ -31,7 +31,7 @@ def test_settings_from_the_environment(monkeypatch):
 
 @pytest.mark.parametrize("value", ["rigid", "lubricated", None])
 def test_the_gear_model_setting_reaches_the_simulated_plant(monkeypatch, value):
-    """FLEXLAB_SIM_GEAR_MODEL (issue 11): the app simulator's gear model, lubricated
+    """FLEXLAB_SIM_GEAR_MODEL: the app simulator's gear model, lubricated
     (the gear film, hardware.plant A6) unless set."""
     if value is not None:
         monkeypatch.setenv("FLEXLAB_SIM_GEAR_MODEL", value)

@@ -1,4 +1,4 @@
-"""Issue 12 §3 and §4: the benchmark's rows equal `flexlab simulate`'s report, the metrics
+"""The benchmark's rows equal `flexlab simulate`'s report, the metrics
 follow their definitions on the recorded signals, a real Dask `LocalCluster` gives exactly
 the local pool's results, and the Monte Carlo draws are the stated perturbations."""
 
@@ -46,7 +46,7 @@ def cluster():
 
 
 def test_a_benchmark_row_equals_flexlab_simulate_and_its_definitions(capsys, tmp_path):
-    """Issue 12 §3: "flexlab simulate --controller NAME with the same options must give the
+    """ "flexlab simulate --controller NAME with the same options must give the
     same metrics as the benchmark's row" - exactly equal (PID, thesis gains, 0 g, 30 deg,
     seed 3, 3 s). And each metric recomputed from simulate's CSV (9 significant digits) by its
     definition, within 1e-6: settling into +-1 deg, the mean error over the last 0.5 s,
@@ -76,7 +76,7 @@ def test_a_benchmark_row_equals_flexlab_simulate_and_its_definitions(capsys, tmp
 
 
 def test_dask_local_cluster_gives_exactly_the_local_pools_benchmark(cluster):
-    """Issue 12 §4: "results identical to the local pool" on a real LocalCluster - the whole
+    """ "results identical to the local pool" on a real LocalCluster - the whole
     JSON (rows, limits, decimated responses) compared exactly; PIDP and the LQR (designed
     in the worker), whose margins' last bits would follow the BLAS's thread count (one on
     a Dask worker) but for their 6 significant digits."""
@@ -143,7 +143,7 @@ def test_the_scheduler_setting_selects_the_executor_and_the_apps_jobs_run_there(
 
 
 def test_draws_of_model_uncertainty_are_the_stated_perturbations_and_reproducible():
-    """Issue 12 §4's uncertainty: mode frequencies x U(0.9, 1.1) (the plant's G_L poles
+    """The robustness study's uncertainty: mode frequencies x U(0.9, 1.1) (the plant's G_L poles
     move with them: |s| = 2 pi f within 1e-9), damping x U(0.7, 1.3), friction x U(0.7,
     1.3), backlash U(0, 4) deg; the same seed and draw give the same plant, another draw
     another."""
@@ -224,7 +224,7 @@ def test_the_cli_prints_the_json_or_a_table(capsys, cluster):
 
 
 def test_the_pd_gain_surface_on_the_cluster_is_the_local_one(cluster):
-    """Issue 12 §4: the PD gain surface (Sec 3.1, Eq 3-1) through the executor interface -
+    """The PD gain surface (Sec 3.1, Eq 3-1) through the executor interface -
     a 4 x 4 grid of 2 s runs on the full simulator, every array equal to the in-process
     surface's."""
     from backend.design.pd_gains import optimise_pd
@@ -242,7 +242,7 @@ def test_the_pd_gain_surface_on_the_cluster_is_the_local_one(cluster):
 
 
 def test_with_seeds_each_row_is_the_mean_over_the_noise_seeds(cluster):
-    """Issue 12 §3's "--seeds N": PD at 0 g, 30 deg, 1.5 s, seeds 0 and 1 - the row's metrics
+    """The benchmark's "--seeds N": PD at 0 g, 30 deg, 1.5 s, seeds 0 and 1 - the row's metrics
     are the two seeds' rows' means (exactly: the same arithmetic), "seeds": 2, the linear
     analysis (no noise in it) the same for both."""
     dask = executor_from(cluster.scheduler_address)

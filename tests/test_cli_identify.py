@@ -1,4 +1,4 @@
-"""`flexlab identify`: JSON keys of issue 6 §5, CSV round trip, clear errors."""
+"""`flexlab identify`: JSON keys, CSV round trip, clear errors."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def run_json(capsys, *argv: str, code: int = 0) -> dict:
 
 
 def test_rigid_from_a_saved_run_matches_the_simulated_one(tmp_path, capsys):
-    """Issue 6 §5: first_order {b1, a1, residual}, second_order {b1, a2, a3, residual};
+    """`first_order` {b1, a1, residual}, second_order {b1, a2, a3, residual};
     a run saved as CSV and read back gives the same fits."""
     path = tmp_path / "rigid.csv"
     simulated = run_json(capsys, "rigid", "--simulate", "--save", str(path), "--seed", "1")
@@ -44,7 +44,7 @@ def test_rigid_from_a_saved_run_matches_the_simulated_one(tmp_path, capsys):
 
 
 def test_strain_reports_the_fitted_modes(capsys):
-    """On the default simulator (backlash with the gear film on, issue 11) the modes of
+    """On the default simulator (backlash with the gear film on) the modes of
     Eq 2-11/2-15 within 3 %; `--gear-model rigid` reaches the plant, whose floating gears
     hide them (base modes found at 7.8, 41, 48 Hz): the gate rejects that fit, exit 3."""
     short = ["strain", "--simulate", "--f-min", "5", "--points", "40"]
@@ -140,14 +140,14 @@ def late_run(tmp_path_factory):
 
 @pytest.mark.parametrize("late", [0, 1])
 def test_a_recording_s_delay_is_found_without_the_flag(capsys, late_run, late):
-    """Issue 6: `identify strain --csv FILE --json` on a run recorded `late` ticks late
+    """`identify strain --csv FILE --json` on a run recorded `late` ticks late
     (a rig's delay beyond the hold) finds the delay itself and is not biased by it."""
     path, out = late_run(late)
     assert out["delay_samples"] == late and out["delay_estimated"] is True
     assert min(out["delay_residuals"], key=out["delay_residuals"].get) == str(late)
     assert_table_modes(out)
     argv = ["identify", "strain", "--csv", str(path), *STRAIN_SHORT[1:], "--delay-samples", "0"]
-    # Issue 11: given a delay the data do not have, the fit fails the quality gate.
+    # given a delay the data do not have, the fit fails the quality gate.
     assert main([*argv, "--json"]) == (3 if late else 0)
     given = json.loads(capsys.readouterr().out)
     assert given["delay_samples"] == 0 and given["delay_estimated"] is False
@@ -221,7 +221,7 @@ def test_bad_frequencies_hz_exit_2_with_one_line(capsys, value, message):
 
 
 def test_a_rejected_fit_prints_the_verdict_and_exits_3(tmp_path, capsys):
-    """Issue 11 §3: the rigid gears' multisine (tests/garbage_gears.py) analysed from its
+    """The rigid gears' multisine (tests/garbage_gears.py) analysed from its
     CSV: the report ends with the verdict `rejected` and the gate's reasons (the app's),
     and the exit status is 3; `--help` says so."""
     path = tmp_path / "garbage.csv"

@@ -1,4 +1,4 @@
-"""`flexlab simulate` and `flexlab demo`: the CLI contract of issue 2."""
+"""`flexlab simulate` and `flexlab demo`: the CLI contract."""
 
 import csv
 import json
@@ -40,7 +40,7 @@ def test_switches_reach_the_plant(capsys):
 
 
 def test_the_gear_model_reaches_the_plant(capsys):
-    """--gear-model (issue 11): the PD 2.9/1.4 step of Figure 2-31 on the lubricated gears
+    """--gear-model: the PD 2.9/1.4 step of Figure 2-31 on the lubricated gears
     (the default) and on the thesis's rigid ones: the film formed under the 5 A start
     delays the gears' swap after the effort reverses, so the runs differ; the report
     names the model."""

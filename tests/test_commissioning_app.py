@@ -1,4 +1,4 @@
-"""Issue 13 on the real app (worker process on the simulator with a payload the procedure
+"""Commissioning on the real app (worker process on the simulator with a payload the procedure
 is not told, SQLite, the process pool): a commissioning over REST end to end -
 completed with every result, its model offered as commissioned:<id>, its controller used,
 its report self-contained, its verification untouched by gain changes refused meanwhile;

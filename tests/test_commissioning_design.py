@@ -1,4 +1,4 @@
-"""Issue 13's design step (`backend.app.commissioning.design`): the scheduled move's gains
+"""The commissioning's design step (`backend.app.commissioning.design`): the scheduled move's gains
 that fix its model, the controller designed on an identified model, the model's prediction
 of the verification run and its agreement with the measured one."""
 
@@ -195,7 +195,7 @@ def verified():
 
 @pytest.mark.parametrize("payload_g", [75, 150, 380])
 def test_the_designed_controller_meets_the_settle_target(payload_g, verified):
-    """Issue 13: the verification run meets the benchmark's settle target (+-1 deg within
+    """The verification run meets the benchmark's settle target (+-1 deg within
     1.34 x the time-optimal move). Measured (seeds 1-3): 1.12, 1.13, 1.17 x; the issue-12
     default scheduled 1.13, 1.15, 1.37 x (mean; 1.76 at 380 g seed 2)."""
     design, _, built, measured = verified[payload_g]

@@ -1,4 +1,4 @@
-"""Commissioning (issue 13) on the simulator: told nothing of the payload, the procedure
+"""Commissioning on the simulator: told nothing of the payload, the procedure
 finds it - G_R, every mode, the friction - designs a controller that meets the benchmark's
 settling target on it, and predicts its verification run; a rejected step or a cancel ends
 it with nothing assembled."""
@@ -25,7 +25,7 @@ from hardware.params import PAYLOADS
 from hardware.plant import PlantOptions
 
 AGREEMENT_DEG = 2.0
-"""Predicted vs measured angle RMS of the verification run (issue 13's target). At 380 g it
+"""Predicted vs measured angle RMS of the verification run (the target). At 380 g it
 holds because the designed (fixed-model) scheduled move's take-up lasts its full 0.2 s:
 with the early exit, a homed motor resting 0.13 deg short of the flank started the measured
 move 54 ms after the predicted one (2.3 deg)."""

@@ -1,4 +1,4 @@
-"""CLI contract of issue 3: `flexlab design pd|lqr`, `flexlab analyze`, simulate's gains."""
+"""CLI contract: `flexlab design pd|lqr`, `flexlab analyze`, simulate's gains."""
 
 import json
 

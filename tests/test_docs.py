@@ -80,3 +80,24 @@ def test_the_readme_is_a_short_entry_page():
     assert len(readme.splitlines()) <= README_MAX_LINES
     assert "make run" in readme and "make test" in readme and "make docs" in readme
     assert len(IMAGE.findall(readme)) == 1
+
+
+TICKET = re.compile("issue [0-9]|" + "§ ?[0-9]", re.I)
+PRODUCT = ("frontend", "docs", "backend", "hardware", "bench", "tests", "migrations")
+
+
+def test_the_product_names_features_not_tickets():
+    """Pages, README, docs and the code's docstrings and comments name features."""
+    files = [ROOT / "README.md", ROOT / "pyproject.toml"] + [
+        p
+        for folder in PRODUCT
+        for p in (ROOT / folder).rglob("*")
+        if p.suffix in (".py", ".md", ".html", ".js", ".css") and "__pycache__" not in p.parts
+    ]
+    found = [
+        f"{p.relative_to(ROOT)}:{n}: {line.strip()}"
+        for p in files
+        for n, line in enumerate(p.read_text().splitlines(), 1)
+        if TICKET.search(line)
+    ]
+    assert found == [], "\n".join(found)

@@ -126,7 +126,7 @@ def test_driver_records_the_loop_and_delays_the_effort():
 
 
 def test_frequency_response_is_the_zoh_model_not_the_continuous_one():
-    """Issue 6 §5 (hold): on the noise-free linear plant the bandpass-RLS estimate of G_2
+    """The results (hold): on the noise-free linear plant the bandpass-RLS estimate of G_2
     equals the ZOH-sampled model to 0.1 %, while the continuous G_2 is off by the hold's
     half sample (> 20 deg at 46 Hz); the DFT cross-check agrees."""
     plan = SteppedSinePlan((2.0, 8.5, 22.0, 46.0), amplitude_a=1.0, settle_s=2.0)

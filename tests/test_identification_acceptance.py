@@ -1,4 +1,4 @@
-"""Issue 6 §6 and issue 11 §1 acceptance: the thesis's experiments on the default
+"""Identification acceptance: the thesis's experiments on the default
 simulator (friction, backlash with its gear film, noise and 12-bit quantisation on:
 `PlantOptions()`), fixed seeds, recover its model.
 """
@@ -174,12 +174,12 @@ def mode_errors(result, payload: int) -> tuple[float, float]:
 
 
 def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time():
-    """Issue 6 acceptance, beyond the thesis: on the same simulator seed (0 g), the
+    """Identification acceptance, beyond the thesis: on the same simulator seed (0 g), the
     Schroeder multisine finds the modes of Tables 2-2/2-3 as the stepped sine does
     (frequency within 3 %, damping within 25 %) in at most 20 % of its experiment time.
 
     Measured (seeds 3, 4): 12.0 s vs 391.6 s (3.1 %); frequency 0.52 … 0.58 % vs 0.16 %,
-    damping 7.8 … 9.3 % vs 2.9 %. Issue 11 changed what this pins: on the linear drive the
+    damping 7.8 … 9.3 % vs 2.9 %. The gear film changed what this pins: on the linear drive the
     multisine was also the more accurate (0.14 % vs 0.34 %, 1.3 % vs 3.5 %); on the default
     simulator its lines below 3 Hz tear the gear film (hardware.plant, A6) and the rattle's
     distortion reaches every line, where the stepped sine keeps it in its low segments.
@@ -192,7 +192,7 @@ def test_multisine_matches_stepped_sine_in_a_fifth_of_the_time():
 
 
 def test_rig_delay_does_not_bias_the_estimates():
-    """Issue 6 §5: a rig's sample of delay (plus the hold) must not bias the estimator.
+    """A rig's sample of delay (plus the hold) must not bias the estimator.
 
     The same sweep with the effort reaching the motor one tick late, analysed with
     delay_samples=1, recovers the modes as the undelayed run does; ignoring the delay
@@ -218,7 +218,7 @@ def test_rig_delay_does_not_bias_the_estimates():
 @pytest.mark.parametrize("late", [0, 1])
 @pytest.mark.parametrize("plan", [DELAY_PLAN, MultisinePlan()], ids=["stepped", "multisine"])
 def test_the_rig_delay_is_found_without_being_given(plan, late):
-    """Issue 6: a recording with 0 or 1 extra tick of delay, analysed without being told
+    """A recording with 0 or 1 extra tick of delay, analysed without being told
     it, gives Tables 2-2/2-3 (0 g: every mode's frequency within 3 %, damping within
     25 %) and reports the delay it found. Ignoring a tick costs 5 % on the 46 Hz mode."""
     result = identified(0, plan, late=late)

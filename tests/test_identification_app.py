@@ -1,6 +1,6 @@
-"""Issue 6 §5 on the real app (worker process on the simulator, SQLite, the process pool):
+"""Identification on the real app (worker process on the simulator, SQLite, the process pool):
 an identification over REST end to end, import of CSV and MAT runs analysed like any run,
-the models list with an identified model, the design endpoints and jobs; issue 12's
+the models list with an identified model, the design endpoints and jobs; the benchmark's
 benchmark job. Short plans."""
 
 import io
@@ -182,7 +182,7 @@ def import_csv(client, table: np.ndarray, label: str) -> dict:
 
 
 def test_an_imported_run_recorded_a_tick_late_is_analysed_with_the_delay_found(client):
-    """Issue 6: a rig's recording (one tick of delay beyond the hold) analysed without
+    """A rig's recording (one tick of delay beyond the hold) analysed without
     `delay_samples`: the delay is estimated, reported in the parameters, and the modes
     are Table 2-2's within 3 %; each response carries the DFT cross-check."""
     run = import_csv(client, multisine_run(late=1), "late")
@@ -269,7 +269,7 @@ def test_rigid_takes_the_identified_friction_and_refuses_a_degenerate_fit(client
     models = {m["id"]: m for m in client.get("/api/models").json()}
     assert "identified:stuck" not in models and "identified:ramped 0 g" in models
     ramped = models["identified:ramped 0 g"]
-    assert ramped["friction"]["source"] == "identified"  # issue 11 §3: the row's source
+    assert ramped["friction"]["source"] == "identified"  # the row's source
     assert ramped["friction"]["kinetic_a"] == kinetic
     assert ramped["identifications"]["friction"] == friction["id"]
 
@@ -359,7 +359,7 @@ def test_pd_surface_is_a_job_with_progress(client):
 
 
 def test_a_real_bad_fit_ends_rejected_and_is_a_model_only_once_accepted(client):
-    """Issue 11 §3: the rigid gears' multisine (tests/garbage_gears.py) analysed by the app
+    """The rigid gears' multisine (tests/garbage_gears.py) analysed by the app
     ends `rejected` with the gate's reasons, in its GET and in the list; no model is made
     of it until an operator accepts it (token), which is stored; accepting is refused for
     an accepted, a completed or an unknown identification."""
@@ -454,10 +454,10 @@ def test_the_app_s_default_simulator_identifies_its_multisine_and_offers_the_mod
     assert "identified:sim default gears" in models
 
 
-# -- issue 12 §3: the benchmark as a job ------------------------------------------------
+# -- The benchmark as a job ------------------------------------------------
 # `POST /api/benchmark` is a job whose result is the benchmark's JSON
 # (`backend/simulation/benchmark.py`: rows equal to `benchmark_row` called directly, the
-# time-optimal limit of §1), kept as the latest; each row's `use` selects its controller;
+# time-optimal limit), kept as the latest; each row's `use` selects its controller;
 # bad grids are 422 naming the field. A tiny grid: two controllers, 0 g, a 30 deg step,
 # 2 s, on this module's app (its process pool already started).
 
@@ -482,7 +482,7 @@ BENCH_ROW_KEYS = {
     "stable_linear",
     "gains",
 }
-"""A row's keys as issue 12 §3 names them (`use` is the API's own)."""
+"""A row's keys as the benchmark names them (`use` is the API's own)."""
 
 
 @pytest.fixture(scope="module")
@@ -508,7 +508,7 @@ def test_a_benchmark_is_a_job_whose_result_is_the_benchmarks_json(tiny_benchmark
     assert job["progress"]["fraction"] == 1.0
     result = job["result"]
     assert set(result) == {"time_optimal_s", "rows", "responses"}
-    # Issue 12 §1: the 30 deg time-optimal move of G_R at 0 g under 5 A (0.726 s;
+    # the 30 deg time-optimal move of G_R at 0 g under 5 A (0.726 s;
     # tests/test_time_optimal.py checks it independently), to 1 ms.
     assert result["time_optimal_s"]["0"]["30"] == pytest.approx(0.726, abs=1e-3)
     rows = result["rows"]
@@ -585,7 +585,7 @@ def test_use_selects_the_rows_controller_with_its_gains(client, tiny_benchmark):
             "duration_s",
             "simulated seconds",
         ),
-        # The robustness study (issue 12 §4): a known controller, 1..50 draws, and the
+        # The robustness study: a known controller, 1..50 draws, and the
         # benchmark's budget of simulations and simulated seconds with its draws counted.
         ({"robustness": {"controller": "nope", "draws": 2}}, "robustness.controller", "'nope'"),
         ({"robustness": {"draws": 2}}, "robustness.controller", "Field required"),
@@ -650,7 +650,7 @@ ROBUSTNESS_KEYS = {
 
 
 def test_a_benchmark_with_a_robustness_study_carries_the_studys_json(client):
-    """Issue 12 §4: the robustness study as draws of the benchmark's job (its progress counts
+    """The robustness study as draws of the benchmark's job (its progress counts
     them: one row, PIDP's reference run, two draws), its result the CLI's "robustness"
     exactly - equal to `robustness` called in this process with the same arguments. A tiny
     study: the scheduled controller, 0 g, two draws of 2 s (the target's 100 deg step)."""

@@ -1,4 +1,4 @@
-"""Issue 11 §3: the quality gate of a strain fit, on real fits of the simulator."""
+"""The quality gate of a strain fit, on real fits of the simulator."""
 
 import dataclasses
 import re

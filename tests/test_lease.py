@@ -1,4 +1,4 @@
-"""The control lease (issue 10, item 6): TTL 15 s, take-over (the old holder is told
+"""The control lease: TTL 15 s, take-over (the old holder is told
 `taken over`), E-stop reset by any token holder when no lease is held and by the holder
 when one is. Unit tests with an injected clock; API tests against the real app (sim worker)."""
 

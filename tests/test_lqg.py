@@ -1,4 +1,4 @@
-"""The full-model LQG (issue 12, Sec 4.1's "challenging topic"): a discrete LQR and a
+"""The full-model LQG (Sec 4.1's "challenging topic"): a discrete LQR and a
 steady-state Kalman filter on all of G_L (Eq 2-24, Tables 2-1...2-3: the rigid body, three
 base and two second-gauge modes), its registry entry, and its closed loops: on every
 payload's linear model (stable by separation, with margins), and on the nonlinear model
@@ -78,7 +78,7 @@ def test_closed_loop_on_the_full_linear_model_is_stable_by_separation(payload):
 
 @pytest.mark.parametrize("payload", sorted(PAYLOADS))
 def test_margins_at_the_plant_input_on_the_design_model(payload, designed):
-    """Issue 12's target, gain margin >= 2 and phase margin >= 40 deg, on the model the
+    """The benchmark's target, gain margin >= 2 and phase margin >= 40 deg, on the model the
     LQG was designed on, the conditional integral included (as running inside its window).
     Measured: GM 65 / 29 / 29 / 23 and PM 67 / 68 / 68 / 69 deg at 0 / 75 / 150 / 380 g."""
     result = analyse_loop(designed[payload], payload_model(payload))

@@ -116,7 +116,7 @@ def runs():
 
 @pytest.mark.parametrize("step", STEPS_DEG)
 def test_with_the_recommended_integral_the_lqr_reaches_the_setpoint(runs, step):
-    """Issue 11 §2's acceptance on the default simulator (lubricated gear, friction Eq 2-19,
+    """The acceptance on the default simulator (lubricated gear, friction Eq 2-19,
     noise), 5 s steps at 0 g: |final error| <= 2 deg, the watchdog never trips, 6-11 Hz RMS
     of the second strain from 0.5 s below PIDP's, 20-24 Hz over the run still there.
     Measured [deg, mV] at 60/100 deg, ki 0 -> 2.0: final 7.82 -> -0.71 / 3.76 -> 0.26

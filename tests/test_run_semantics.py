@@ -1,4 +1,4 @@
-"""Issue 10, items 2 and 4 without a worker: a run's metrics over its stored `t` and its
+"""Items 2 and 4 without a worker: a run's metrics over its stored `t` and its
 actual travel, and the pre-flight verdicts and their cost."""
 
 import math

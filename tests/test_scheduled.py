@@ -1,4 +1,4 @@
-"""Issue 12 §2, the payload-scheduled fast move (`backend.control.scheduled`): the payload
+"""The payload-scheduled fast move (`backend.control.scheduled`): the payload
 estimate from the loop's own signals, the closed loop on the full nonlinear model with noise
 at every payload (Eq 2-4 ... 2-9 with friction, backlash and sensors), the hold law's
 margins on every payload's linear model, and a hot path that keeps nothing."""
@@ -38,7 +38,7 @@ def moves():
 
 @pytest.mark.parametrize("payload_g", sorted(PAYLOADS))
 def test_the_payload_estimate_is_within_20_percent_after_one_move(payload_g, moves):
-    """Issue 12: "the payload estimate within +-20 % of the true mass within one move, from
+    """ "the payload estimate within +-20 % of the true mass within one move, from
     the loop's own signals" (0 g: within 10 g). Measured: 0, 80, 160, 380 g (100 deg)."""
     controller, _ = moves[(payload_g, 100.0)]
     assert controller.payload_estimate_g == pytest.approx(payload_g, rel=0.2, abs=10.0)
@@ -46,7 +46,7 @@ def test_the_payload_estimate_is_within_20_percent_after_one_move(payload_g, mov
 
 @pytest.mark.parametrize(("payload_g", "step_deg"), CASES)
 def test_one_configuration_meets_the_move_targets_at_every_payload(payload_g, step_deg, moves):
-    """Issue 12's targets on the full nonlinear model with noise, the same gains at every
+    """The benchmark's targets on the full nonlinear model with noise, the same gains at every
     payload: within 1 deg in at most 1.34 x the time-optimal move of G_R at 5 A (Eq 2-4 ...
     2-9), overshoot under 5 %, |final error| under 0.5 deg, the current within 5 A.
     Measured (seed 0): 30 deg settles at 1.20 / 1.14 / 1.14 / 1.30 x the limit, 100 deg at
@@ -65,7 +65,7 @@ def test_one_configuration_meets_the_move_targets_at_every_payload(payload_g, st
 
 
 def test_it_beats_the_thesis_pd_where_the_pd_falls_apart(moves):
-    """Issue 12's table: PD 2.9/1.4 at 380 g overshoots 16.5 % and ends 5.2 deg short; the
+    """The benchmark's table: PD 2.9/1.4 at 380 g overshoots 16.5 % and ends 5.2 deg short; the
     scheduled move at 380 g overshoots under a tenth of that and ends within 0.5 deg."""
     plant = Plant(payload_model(380), options=PlantOptions(), seed=0)
     pd = simulate(plant, build_controller("pd"), Reference("step", 100.0), 8.0).metrics
@@ -76,7 +76,7 @@ def test_it_beats_the_thesis_pd_where_the_pd_falls_apart(moves):
 
 @pytest.mark.parametrize("payload_g", sorted(PAYLOADS))
 def test_the_hold_removes_the_friction_error_without_a_limit_cycle(payload_g):
-    """Issue 12 §2, friction: the final error of Eq 2-19's Coulomb friction removed (the
+    """Friction: the final error of Eq 2-19's Coulomb friction removed (the
     hold's kinetic level outside 0.3 deg and the conditional integral) without a limit
     cycle larger than 0.2 deg. Noise off, 12 s: the arm is at rest over the last 3 s (the
     pot reading does not change by one A/D step), within 0.3 deg of the target."""
@@ -114,7 +114,7 @@ MEASURED_PHASE_MARGIN_DEG = {0: 35.2, 75: 25.7, 150: 24.7, 380: 11.0}
 
 @pytest.mark.parametrize("payload_g", sorted(PAYLOADS))
 def test_the_hold_law_is_stable_on_every_payloads_linear_model(payload_g):
-    """Issue 12's targets ask for gain margin >= 2 and phase margin >= 40 deg on every
+    """The benchmark's targets ask for gain margin >= 2 and phase margin >= 40 deg on every
     payload's linear model. The hold law as scheduled on that payload (PD 6/4 from 75 g up,
     x 0.59 at 0 g, plus the integral; the feed-forward is open loop and moves no pole) is
     stable with gain margins of 17-94, but its phase margins are 35 / 26 / 25 / 11 deg: G_R's

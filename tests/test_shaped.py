@@ -1,4 +1,4 @@
-"""Issue 12 §2, the input shaper in front of every controller: `Shaped` (the reference of each
+"""The input shaper in front of every controller: `Shaped` (the reference of each
 sample through the shaper's taps) against the inner controller fed a pre-shaped reference,
 its hot path, its first step, its linear form; the registry's `shaper` / `shaper_payload`
 keys; and a `flexlab simulate --shaper zvd` run on the full 0 g model."""
@@ -187,7 +187,7 @@ def vibration_rms(signals: np.ndarray, start_s: float) -> float:
 
 
 def test_simulate_with_the_zvd_shaper_cuts_the_second_strain_of_the_move(simulated):
-    """Issue 12 §2 on the full 0 g model (Eq 2-24, friction, 3 deg backlash), PD 2.9/1.4,
+    """On the full 0 g model (Eq 2-24, friction, 3 deg backlash), PD 2.9/1.4,
     100 deg. `--shaper zvd` reports its shaper in the gains and cuts the second strain's
     peak from 6.0 to 3.7 V (< 0.7x) and its vibration from 0.4 s on from 0.181 to 0.162 V
     RMS. What stays is the backlash's: without it the shaper cuts that vibration from 0.063

@@ -1,4 +1,4 @@
-"""Issue 12 §2, input shaping designed on the 3 ms grid: ZV, ZVD and EI for every mode of
+"""Input shaping designed on the 3 ms grid: ZV, ZVD and EI for every mode of
 Tables 2-2/2-3, their residual vibration on the sampled grid against textbook times
 rounded, EI's insensitivity against ZVD's, and the shaper of a whole plant model."""
 
@@ -55,7 +55,7 @@ def _ringing(shaper: Shaper, omega: float, damping: float) -> float:
 
 
 def test_designed_on_the_grid_leaves_no_ringing_where_rounded_times_leave_a_tenth():
-    """Issue 12 §2: rounding the textbook ZV's impulse times to the 3 ms grid leaves residual
+    """Rounding the textbook ZV's impulse times to the 3 ms grid leaves residual
     vibration; the grid design leaves none. 46 Hz mode of Eq 2-11 (half period 10.9 ms):
     rounded to 12 ms it rings at over 10 % of the unshaped step (measured 19 %), on the grid
     design under 1e-6."""

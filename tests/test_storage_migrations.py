@@ -62,7 +62,7 @@ def identification_columns(url: str) -> set[str]:
 
 
 def test_0004_adds_the_verdict_and_its_downgrade_fails_the_rejected(database_url):
-    """Issue 11 §3: 0004 adds rejection_reasons and accepted_at to a database holding
+    """0004 adds rejection_reasons and accepted_at to a database holding
     identifications; its downgrade drops them and makes a rejected row failed, with the
     reason (the older schema knows no `rejected`)."""
     config = alembic_config(database_url)
@@ -102,7 +102,7 @@ def test_0004_adds_the_verdict_and_its_downgrade_fails_the_rejected(database_url
 
 
 def test_0005_holds_the_twins_channels_and_its_downgrade_drops_them(database_url):
-    """Issue 13: 0005 adds the commissioning table and run.twin, and widens a signal
+    """0005 adds the commissioning table and run.twin, and widens a signal
     channel's name to 40 characters (`predicted_second_strain`); its downgrade deletes the
     chunks whose channel the older schema cannot hold and keeps the rest."""
     config = alembic_config(database_url)

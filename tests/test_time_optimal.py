@@ -1,4 +1,4 @@
-"""Issue 12 §1, the physical limit: the time-optimal rest-to-rest move of G_R (Eq 2-4 ... 2-9)
+"""The physical limit: the time-optimal rest-to-rest move of G_R (Eq 2-4 ... 2-9)
 under |u| <= 5 A, checked against an independent shooting of the ODE and a linear programme
 on a 1 ms grid."""
 
@@ -23,7 +23,7 @@ CASES = [(p, s) for p in PAYLOADS for s in (30.0, 100.0)]
 
 
 def test_the_issues_figures_100_deg_in_1_12_s_at_0_g_and_2_25_s_at_380_g():
-    """Issue 12 §1: "about 1.12 s at 0 g and 2.25 s at 380 g" (G_R's gain falls ninefold),
+    """ "about 1.12 s at 0 g and 2.25 s at 380 g" (G_R's gain falls ninefold),
     within 0.01 s; the table is keyed as the benchmark's `time_optimal_s`."""
     table = time_optimal_table(PAYLOADS, (30, 100))
     assert table["0"]["100"] == pytest.approx(1.12, abs=0.01)

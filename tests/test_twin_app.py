@@ -1,4 +1,4 @@
-"""The digital twin in the real app (issue 13): a real worker process on the emulated
+"""The digital twin in the real app: a real worker process on the emulated
 DAS-1600 (the simulated plant behind it, noise on), SQLite in a temporary folder.
 
 The issue's three targets: a 60 s run on a matching plant is no mismatch; the plant switched

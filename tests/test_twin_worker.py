@@ -1,4 +1,4 @@
-"""The digital twin in the loop core on a fake clock (issue 13): its predictions and residual
+"""The digital twin in the loop core on a fake clock: its predictions and residual
 RMS in the ring (NaN without a twin), FLAG_TWIN_MISMATCH and the twin_mismatch / twin_match
 events, SetTwin prepared off the tick and installed at a tick boundary, a stuck A/D input of
 the emulated DAS-1600, a failing twin dropped while the loop runs on, no allocation per

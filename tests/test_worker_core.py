@@ -211,7 +211,7 @@ def test_a_timed_run_records_every_tick_and_matches_the_offline_simulation():
     np.testing.assert_allclose(record.signal("t"), offline.t, atol=1e-12)
     assert record.controller == "pd" and record.gains == PD_GAINS
     assert record.timing["ticks"] == 668 and record.timing["overruns"] == 0
-    assert loop.core.holding and loop.core.enabled  # the hold after a normal end (issue 10)
+    assert loop.core.holding and loop.core.enabled  # the hold after a normal end
     loop.run(1000)
     assert not loop.core.holding and not loop.core.enabled  # back to the state it found
     loop.close()

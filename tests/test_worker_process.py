@@ -58,7 +58,7 @@ def test_the_worker_process_publishes_batches_and_records_a_run(backend):
         holding = worker.status()
         wait_for(lambda: not worker.status()["holding"], what="the hold's end")
         status = worker.status()
-    assert holding["holding"] and holding["enabled"]  # the run's end holds (issue 10)
+    assert holding["holding"] and holding["enabled"]  # the run's end holds
     assert record.status == "completed" and record.lost == 0 and len(record.samples) == 168
     assert record.signal("angle")[-1] > 0.05 and record.timing["ticks"] == 168
     assert status["backend"] == backend and status["alive"] and not status["estop"]

@@ -37,7 +37,7 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 class Conflict(Exception):
     """409: the request is valid but the lab's state refuses it (run active, E-stop, lease).
-    `extra`: further fields of the body beside `detail` (issue 10: the pre-flight's
+    `extra`: further fields of the body beside `detail` (the pre-flight's
     `analysis`)."""
 
     def __init__(self, message: str, extra: dict[str, Any] | None = None) -> None:
@@ -46,7 +46,7 @@ class Conflict(Exception):
 
 
 class GatewayTimeout(Exception):
-    """504: the lab did not get there in time (issue 10: homing)."""
+    """504: the lab did not get there in time (homing)."""
 
 
 class NotFound(Exception):

@@ -10,7 +10,7 @@ cluster one per worker thread at a time), its progress is the fraction of tasks 
 result.
 The pool starts on first use: `backend.simulation.executor.executor_from(scheduler)`, the
 local pool of spawned processes (the web process has threads) or, when the setting
-`dask_scheduler` names one, a Dask distributed cluster (issue 12 §4).
+`dask_scheduler` names one, a Dask distributed cluster.
 """
 
 from __future__ import annotations

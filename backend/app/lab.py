@@ -115,7 +115,7 @@ class Lab:
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
             "last_stall": state["last_stall"],
-            "worker_restarts": state["worker_restarts"],  # part "super" (issue 10)
+            "worker_restarts": state["worker_restarts"],  # the worker replaced after a death
             "homing": state["homing"],
             "holding": state["holding"],
             "recovery": state["recovery"],

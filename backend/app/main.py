@@ -33,13 +33,13 @@ from backend.app.jobs import Jobs
 from backend.app.lab import Lab
 from backend.app.live import LiveFanout
 from backend.app.routes import (
-    benchmark,  # issue 12: POST /api/benchmark
-    commissioning,  # issue 13: POST /api/commissioning
+    benchmark,  # POST /api/benchmark
+    commissioning,  # POST /api/commissioning
     controller,
     design,
     estop,
     health,
-    home,  # issue 10 (part runs): POST /api/home
+    home,  # POST /api/home
     identifications,
     imports,
     jobs,
@@ -49,7 +49,7 @@ from backend.app.routes import (
     plant,
     presets,
     runs,
-    twin,  # issue 13: PUT/GET /api/twin
+    twin,  # PUT/GET /api/twin
 )
 from backend.app.settings import Settings
 from backend.storage.commissionings import mark_unfinished_commissionings_failed
@@ -81,10 +81,10 @@ ROUTERS = (
     plant,
     design,
     jobs,
-    home,  # issue 10 (part runs)
-    benchmark,  # issue 12
-    twin,  # issue 13
-    commissioning,  # issue 13
+    home,
+    benchmark,
+    twin,
+    commissioning,
 )
 STARTUP_ERRORS = (DatabaseUnavailable, WorkerStartupError, OSError)
 ANALYSIS_MODULES = ("backend.design.frequency",)
@@ -143,7 +143,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             ControlLease(settings.lease_ttl_s),
             payload_g=settings.payload_g,
             simulated=settings.simulated,
-            home_timeout_s=settings.home_timeout_s,  # issue 10 (part runs)
+            home_timeout_s=settings.home_timeout_s,
         )
         app.state.lab = lab
         app.state.jobs = Jobs(scheduler=settings.dask_scheduler or "")
@@ -153,8 +153,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.commissionings = Commissionings(lab, app.state.identifications, engine)
         try:
             await run_in_threadpool(lab.start)
-            await run_in_threadpool(lab.set_default_twin)  # issue 13: the digital twin
-            app.state.fanout = LiveFanout(  # stored_runs: part "super" of issue 10
+            await run_in_threadpool(lab.set_default_twin)  # the digital twin
+            app.state.fanout = LiveFanout(  # stored_runs: the stored run of each worker run
                 worker,
                 lab.status,
                 stored_runs=lambda: {r.worker_run_id: r.run_id for r in lab.persister.pending()},
@@ -188,7 +188,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     install_error_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=round(settings.max_upload_mb * MB))
-    app.state.benchmarks = benchmark.BenchmarkRecord()  # issue 12: the newest benchmark
+    app.state.benchmarks = benchmark.BenchmarkRecord()  # the newest benchmark
     for module in ROUTERS:
         app.include_router(module.router)
     add_docs(app)

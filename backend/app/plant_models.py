@@ -7,7 +7,7 @@ one, the Coulomb currents from a friction one. A part no identification gave com
 the thesis model of the same payload (0 g if the payload is unknown); every part's
 `source` says where it came from (the friction's: "identified" or "thesis default").
 Ids: `thesis:<g>` and `identified:<payload label>`; and `commissioned:<id>`, the model a
-completed commissioning (issue 13) assembled and stored, kept as it was then.
+completed commissioning assembled and stored, kept as it was then.
 """
 
 from __future__ import annotations

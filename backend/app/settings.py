@@ -76,7 +76,7 @@ class Settings(BaseSettings):
     run_hold_s: float = Field(default=3.0, ge=0.0, le=60.0)
     """The longest hold at a run's normal end (the run's controller until the arm is still)."""
     home_timeout_s: float = Field(default=15.0, gt=0.0, le=120.0)
-    """How long `POST /api/home` may take before a 504 (part runs, issue 10)."""
+    """How long `POST /api/home` may take before a 504 (part runs)."""
     lease_ttl_s: float = Field(default=15.0, gt=0.0)
     max_upload_mb: float = Field(default=20.0, gt=0.0)
     """The largest request body [MB, 10^6 bytes]: a larger one gets 413 before any parsing."""
@@ -88,10 +88,10 @@ class Settings(BaseSettings):
     dask_scheduler: Annotated[str | None, BeforeValidator(lambda v: v or None)] = None
     """A Dask distributed scheduler's address (e.g. tcp://10.0.0.5:8786): the app's jobs (the
     PD gain surface, the benchmark, design searches) run on that cluster instead of the
-    local process pool (issue 12 §4). Unset: the local pool."""
+    local process pool. Unset: the local pool."""
     identification_min_fit_percent: float = Field(default=DEFAULT_MIN_FIT_PERCENT, ge=0.0, le=100.0)
     """The quality gate's lowest median-point fit of a strain or multisine identification's
-    output [%] where the request gives no `min_fit_percent` (issue 11 §3)."""
+    output [%] where the request gives no `min_fit_percent`."""
 
     @field_validator("calibration")
     @classmethod

@@ -1,4 +1,4 @@
-"""`flexlab benchmark`: every controller against the physical limit (issue 12 §3, §4)."""
+"""`flexlab benchmark`: every controller against the physical limit."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`flexlab commission --simulate`: the whole commissioning (issue 13) on the simulator.
+"""`flexlab commission --simulate`: the whole commissioning on the simulator.
 
 The payload is given to the simulator only (`SimulatedRig`); the procedure
 (`backend.app.commissioning.procedure.run_commissioning`) identifies friction, G_1 and the

@@ -6,7 +6,7 @@ tolerance); the integral, running only inside `e_window_rad`, builds the missing
 until the arm breaks away. On the default simulator (friction, backlash, noise) it is home
 in about 5.5 s from 170 deg at 2 A (tests/test_worker_homing.py).
 
-Two things make it home at every thesis payload (issue 13, measured from -170 ... 100 deg
+Two things make it home at every thesis payload (measured from -170 ... 100 deg
 on 0/75/150/380 g, four noise seeds: all 128 home, 2 ... 8 s; before, 78 of 128):
 - kd = 4 A s/rad: with G_1 = b1 / (s^2 + a2 s + a3) the PD loop is stable only while
   a2 (a3 + b1 kd) > b1 kp; at 380 g (b1 1.05, a2 1.58, a3 1.77) kd = 2 gave 6.1 < 6.3 - a

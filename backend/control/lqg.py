@@ -1,4 +1,4 @@
-"""Full-model LQG controller: state feedback from a Kalman estimate of all of G_L (issue 12).
+"""Full-model LQG controller: state feedback from a Kalman estimate of all of G_L.
 
 The design is `backend.design.lqg.design_lqg` on the `model` given (a thesis payload model
 or an identified `PayloadModel`; 0 g by default): 13 states (G_R's theta, omega, alpha and

@@ -1,7 +1,7 @@
 """A payload-scheduled fast move: backlash take-up, payload estimate, a shaped near
 time-optimal current, tracking feedback, friction feed-forward and the conditional integral.
 
-Issue 12 asks for one configuration that moves the arm fast at every payload, where G_R's
+the benchmark asks for one configuration that moves the arm fast at every payload, where G_R's
 gain falls ninefold from 0 to 380 g (Eq 2-4 ... 2-9). Fixed feedback gains cannot be both
 fast at 380 g and stable at 0 g, so this controller schedules its move on a payload it
 estimates from its own signals. A reference step of at least `min_move_deg` starts a move:
@@ -31,7 +31,7 @@ A step smaller than `min_move_deg` is regulated by the hold law alone. The linea
 (`linear_system`) is the hold law as scheduled: the feedback every payload's loop has
 around its target; the move's feed-forward is open loop and changes no pole.
 
-A fixed model (issue 13's commissioning: `model_b1`, `model_a2`, `model_a3` given together)
+A fixed model (the commissioning: `model_b1`, `model_a2`, `model_a3` given together)
 replaces the estimate: the window still starts the move in open loop, then the move is
 planned on that G_R, and kp, kd are scheduled on its b1 from the start (the `prior` is then
 not used). No payload is estimated: `payload_estimate_g` and the `payload_g` term stay NaN.

@@ -1,4 +1,4 @@
-"""An input shaper on the reference, in front of any controller (issue 12 §2).
+"""An input shaper on the reference, in front of any controller.
 
 `Shaped` passes the reference channel of each sample through the shaper's taps (an FIR
 filter on the sample grid, backend.design.shaping) before `inner` sees it; the measured

@@ -1,4 +1,4 @@
-"""The digital twin: the selected model run beside the loop, and its residual monitor (issue 13).
+"""The digital twin: the selected model run beside the loop, and its residual monitor.
 
 The twin is the model's linear part G_L (`hardware.linear.linear_plant`: 13 states, outputs
 angle, speed, base strain, second strain), discretised by zero-order hold at the loop's

@@ -1,4 +1,4 @@
-"""Full-model LQG: a discrete LQR and a steady-state Kalman filter on ALL of G_L (issue 12).
+"""Full-model LQG: a discrete LQR and a steady-state Kalman filter on ALL of G_L.
 
 The thesis's LQR (Sec 4.1, `backend.control.lqr`) is designed on the rigid body and the
 first mode of each gauge, with the second strain behind a 10 Hz low-pass; Sec 4.1 calls a

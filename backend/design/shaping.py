@@ -1,4 +1,4 @@
-"""Input shapers for the reference (issue 12 §2): ZV, ZVD and EI, multi-mode, designed on
+"""Input shapers for the reference: ZV, ZVD and EI, multi-mode, designed on
 the loop's sample grid, from the modes of any plant model (`shaper_for_model`). The loop
 applies one in front of any controller: backend.control.shaped.
 

@@ -13,7 +13,7 @@ the bang-bang input through python-control, and a linear programme that finds no
 |u| <= U input reaching the target sooner on a 1 ms grid.
 
 The flexible modes are not in G_R: this is the limit of the rigid body, the bound the
-benchmark's settling times are compared with (issue 12).
+benchmark's settling times are compared with.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The quality gate of a strain identification: is a mode fit good enough to be a model?
 
-An analysis that runs to the end can still return garbage (issue 11: the rigid gears of
+An analysis that runs to the end can still return garbage (the rigid gears of
 the thesis's Eq 2-20…2-23 leave a zero-mean multisine's beam undriven, and the fit then
 puts two modes at 28.2 / 28.4 Hz that cancel each other). `strain_reasons` says why a fit
 fails, one sentence per reason naming the output, the mode and the number; no reason

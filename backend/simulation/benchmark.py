@@ -1,5 +1,5 @@
-"""The benchmark of issue 12 §3: every controller against the physical limit, and the Monte
-Carlo robustness study of §4.
+"""The benchmark: every controller against the physical limit, and the Monte
+Carlo robustness study.
 
 Each row is one closed-loop step on the full nonlinear simulator with noise (friction,
 backlash with the default gear model, sensor noise and A/D: `PlantOptions()`), the plant's
@@ -12,7 +12,7 @@ Metrics (t from the start of the run, r_f the reference's final value):
 - settle_1deg_s: the time after which |theta - r_f| <= 1 deg for good; null if outside
   at the end (never settled).
 - settle_ratio_to_optimal: settle_1deg_s / the time-optimal rest-to-rest move of G_R
-  under |u| <= 5 A for that payload and step (`backend.design.time_optimal`, issue 12 §1).
+  under |u| <= 5 A for that payload and step (`backend.design.time_optimal`).
 - overshoot: the largest excursion beyond r_f as a fraction of the step (as `metrics`).
 - final_error_deg: the mean of r - theta over the last 0.5 s (negative: past the target,
   the sign of `steady_state_error_deg`).
@@ -416,7 +416,7 @@ def run_benchmark(
             pool.shutdown()
 
 
-# --- Targets (issue 12 §3) and the Monte Carlo robustness study (§4) ----------------------
+# --- Targets and the Monte Carlo robustness study ----------------------
 
 SETTLE_RATIO_TARGET = 1.34
 OVERSHOOT_TARGET = 0.05
@@ -438,7 +438,7 @@ TARGET_STEP_DEG = 100.0
 
 
 def meets_targets(row: dict[str, Any], pidp_residual_0g_v: float | None) -> dict[str, bool]:
-    """Which of issue 12 §3's targets a row (a 100 deg step) meets, by `TARGETS` name:
+    """Which of the benchmark's targets a row (a 100 deg step) meets, by `TARGETS` name:
     settle within +-1 deg in at most 1.34x the physical limit, overshoot <= 5 %,
     |final error| <= 0.5 deg, peak current <= 5 A, no A/D saturation, second-strain residual
     RMS <= 1/3 of PIDP's at 0 g, stable on the linear model with gain margin >= 2 and phase

@@ -1,4 +1,4 @@
-"""One executor interface for studies that outgrow one machine (issue 12 §4).
+"""One executor interface for studies that outgrow one machine.
 
 The interface is `concurrent.futures.Executor` (submit, map, shutdown). `executor_from`
 gives the local process pool (spawned processes: the callers have threads) or, when a

@@ -1,4 +1,4 @@
-"""Commissionings: one row per run of the one-action procedure (issue 13) that identifies a
+"""Commissionings: one row per run of the one-action procedure that identifies a
 payload (friction, Algorithm I, multisine), assembles its model, designs a controller on it
 and verifies it against the model's prediction.
 

@@ -17,7 +17,7 @@ export class ApiError extends Error {
   constructor(status, message, body = null) {
     super(message);
     this.status = status;
-    this.body = body; // the server's JSON answer (a pre-flight 409's `analysis`; issue 10)
+    this.body = body; // the server's JSON answer (a pre-flight 409's `analysis`)
   }
 }
 

@@ -1,4 +1,4 @@
-// Commission page (issue 13): start a commissioning (a payload label, the verification
+// Commission page: start a commissioning (a payload label, the verification
 // step), follow its steps with their progress (GET /api/commissioning/{id}) and the running
 // step's signals live from the /ws/live stream, each step's result as it arrives, the
 // verification (the model's prediction against the measured run), "Use this controller",

@@ -45,7 +45,7 @@ export function signalTraces(series, { color, name = "", dash = "solid" }) {
   ].filter(Boolean);
 }
 
-/** The digital twin's predictions (issue 13) of one set of signals, dashed on the angle and
+/** The digital twin's predictions of one set of signals, dashed on the angle and
  *  strain rows: `series(channel)` as for signalTraces, channels `predicted_angle`,
  *  `predicted_base_strain`, `predicted_second_strain`; none for a set without them. */
 export function predictedTraces(series, { color, name = "" }) {

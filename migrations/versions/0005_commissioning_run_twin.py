@@ -1,4 +1,4 @@
-"""Commissioning (issue 13): the one-action procedure's rows; the digital twin on each run;
+"""Commissioning: the one-action procedure's rows; the digital twin on each run;
 signal channels up to 40 characters (the twin's `predicted_second_strain`).
 
 Revision ID: 0005

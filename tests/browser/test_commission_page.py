@@ -1,4 +1,4 @@
-"""The Commission page (issue 13) in Chromium against the real app on the simulator.
+"""The Commission page in Chromium against the real app on the simulator.
 
 A commissioning started from the page (the label typed at a human's pace) shows its steps
 with live progress and the running step's signals from the stream, and ends `cancelled`

@@ -1,4 +1,4 @@
-"""Issue 13: a commissioning's report is one self-contained HTML file. Opened in Chromium
+"""A commissioning's report is one self-contained HTML file. Opened in Chromium
 from disk with every request but the file itself refused, it draws its figures (Plotly
 inlined) and asks for nothing else. The commissioning is a completed one as the API shows
 it, its verification a simulated PD step on the thesis's 150 g payload (predicted: no

@@ -1,4 +1,4 @@
-"""Issue 11 §3 in Chromium: a real bad fit (the multisine on the thesis's rigid gears,
+"""The quality gate in Chromium: a real bad fit (the multisine on the thesis's rigid gears,
 tests/garbage_gears.py, imported as a run and analysed by the app) is `rejected` with its
 reasons in the list and on its result page, not offered on the Payloads and Design pages,
 and offered there once the operator accepts it (a confirm, dismissed first).

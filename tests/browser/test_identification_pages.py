@@ -279,7 +279,7 @@ def test_apply_asks_before_it_sends_a_design_its_own_analysis_calls_unstable(
     page = operator_page
     before = server.get("/api/controller")
     design_lqr(page, server, "1", "difference")
-    # Eq 4-4's design with backward differences on thesis:0: GM 0.29 (issue 10).
+    # Eq 4-4's design with backward differences on thesis:0: GM 0.29.
     verdict = page.locator("#lqr-verdict")
     expect(verdict).to_contain_text("UNSTABLE on thesis:0: gain margin 0.29")
     asked = dismissing_next_dialog(page)
@@ -316,7 +316,7 @@ def test_an_lqr_design_confirmed_despite_its_verdict_is_applied_forced(
 def test_the_design_page_offers_the_model_observer_first_and_its_design_applies_unforced(
     server: Server, operator_page: Page
 ) -> None:
-    """Issue 11: the LQR's observer choice lists model (the default), difference, kalman;
+    """The LQR's observer choice lists model (the default), difference, kalman;
     Eq 4-4's design with the model observer is stable on the full thesis:0 model (gain
     margin 1.66) and is applied without force, its observer sent with K."""
     page = operator_page
@@ -414,11 +414,11 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
         simulate_plant(page, server, "thesis:0")
 
 
-# -- the Benchmark page (issue 12 §3) ----------------------------------------------------
+# -- the Benchmark page ----------------------------------------------------
 # A tiny benchmark run from the form (two controllers, 0 g, a 30 deg step, 2 s) fills the
 # table with its rows under the time-optimal limit and plots the responses overlaid; "Use
 # this controller" shows the row's pre-flight verdict and makes it the live controller.
-# Two robustness draws (issue 12 §4, the scheduled controller by default) add its table.
+# Two robustness draws (the scheduled controller by default) add its table.
 # In this module for its server and warm process pool; keys typed at a human's pace.
 
 HUMAN_KEY_DELAY_MS = 50
@@ -465,7 +465,7 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
     expect(page.locator("#bench-progress")).to_be_visible()
     page.wait_for_selector("body[data-benchmark=shown]", timeout=POOL_TIMEOUT_MS)
 
-    # The table: the time-optimal line of 0 g / 30 deg (issue 12 §1: 0.726 s), then a row
+    # The table: the time-optimal line of 0 g / 30 deg (0.726 s), then a row
     # per controller with its ratio to it.
     optimal = page.locator("#bench-table tr.optimal")
     expect(optimal).to_have_count(1)

@@ -1,4 +1,4 @@
-"""The control lease from pages (frontend/js/api.js, issue 10 item 6), in Chromium against
+"""The control lease from pages (frontend/js/api.js), in Chromium against
 the real app: one lease per page, taken once and reused, renewed by a heartbeat, released
 at once when the page is closed; a second tab with the same token can E-stop, cannot reset
 while the first holds the lease, and can take it over (the first is told `taken over`);

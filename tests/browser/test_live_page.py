@@ -1,4 +1,4 @@
-"""The live page tells the truth (issue 10), in Chromium against the real app on the
+"""The live page tells the truth, in Chromium against the real app on the
 simulator: a gain typed just before Start is the run's gain; Home and "home first"; the
 loop's states; the pre-flight verdict and the confirmation before forcing; messages that
 follow the state; the scope paused, zoomed and read; the LQR's K; presets.
@@ -282,7 +282,7 @@ def test_the_live_lqr_shows_its_k(server: Server, operator: Page) -> None:
 def test_the_lqrs_integral_has_sliders_and_its_gain_reaches_the_live_lqr(
     server: Server, operator: Page
 ) -> None:
-    """Issue 11 §2: lqr's ki (0, Eq 4-5's LQR) and e_window_rad (0.5 rad) are sliders like
+    """The lqr's ki (0, Eq 4-5's LQR) and e_window_rad (0.5 rad) are sliders like
     PID's; the recommended ki 2.0 typed in reaches the live LQR, its K kept, and the
     pre-flight judges the loop with the integrator (stable, GM 1.66, PM 21.0 deg)."""
     page = operator
@@ -411,7 +411,7 @@ def test_the_verdict_is_shown_beside_the_gains_and_forcing_asks_first(
     expect(verdict).to_have_attribute("data-verdict", "stable")
     expect(verdict).to_contain_text("GM")
 
-    # The thesis's LQR with its default observer (model, issue 11) is stable on thesis:0;
+    # The thesis's LQR with its default observer (model) is stable on thesis:0;
     # the observer is chosen beside the gains, and backward differences are not.
     page.select_option("#controller-type", "lqr")
     expect(page.locator("#message")).to_contain_text("controller lqr applied")
@@ -562,7 +562,7 @@ def test_the_verdict_follows_gains_changed_by_a_script(server: Server, operator:
     expect(verdict).to_have_attribute("data-verdict", "predicted unstable")
 
 
-# -- issue 12 §2: the reference shaper -----------------------------------------------------
+# -- The reference shaper -----------------------------------------------------
 
 
 def test_the_reference_shaper_is_chosen_before_the_gains_and_kept_by_the_run(

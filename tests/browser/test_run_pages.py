@@ -1,4 +1,4 @@
-"""The run list and the comparison page show where each run started (issue 10, item 2):
+"""The run list and the comparison page show where each run started:
 runs made over REST on the simulator, one of them started where the last left the arm;
 the comparison marks it and names it in a warning. Screenshots: test-output/browser/."""
 

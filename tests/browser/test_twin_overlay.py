@@ -1,4 +1,4 @@
-"""The digital twin on the live and comparison pages (issue 13), in Chromium against the
+"""The digital twin on the live and comparison pages, in Chromium against the
 real app on the simulator: the twin's predictions of angle and strains drawn dashed over
 the measured signals (the toggle on by default with a twin, hiding and showing them at a
 human's pace and at once); with the twin on thesis:0 and the simulated plant switched to

@@ -1,1 +1,1 @@
-"""The one-action commissioning of a payload (issue 13)."""
+"""The one-action commissioning of a payload."""

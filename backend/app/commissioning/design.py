@@ -1,7 +1,7 @@
-"""The commissioning's design step (issue 13): the controller for an identified model, and
+"""The commissioning's design step: the controller for an identified model, and
 that model's prediction of the verification run.
 
-`design_controller` is the benchmark's best design (issue 12's scheduled fast move) set on
+`design_controller` is the benchmark's best design (the scheduled fast move) set on
 the identified model instead of the thesis's: the move planned on the identified G_R
 (`model_b1`, `model_a2`, `model_a3`: no payload estimate), kp and kd scheduled on its b1,
 the ZVD shaper on the identified first mode (`shaped_mode`), the identified kinetic friction
@@ -36,7 +36,7 @@ from hardware.plant import Plant, PlantOptions
 
 DESIGNED_CONTROLLER = "scheduled"
 AGREEMENT_TARGET_DEG = 2.0
-"""Issue 13: predicted vs measured angle RMS difference <= 2 deg over the verification run."""
+"""Predicted vs measured angle RMS difference <= 2 deg over the verification run."""
 VERIFY_MARGIN_S = 2.5
 """The verification run lasts the time-optimal move plus this (settling within 1.34 x the
 move, then the residual vibration and the final error judged over the rest)."""

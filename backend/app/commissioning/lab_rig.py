@@ -1,4 +1,4 @@
-"""The commissioning procedure's Rig on the app's lab (issue 13): each identification a
+"""The commissioning procedure's Rig on the app's lab: each identification a
 stored one (`Identifications.start`, told the payload label only), homing through
 `Lab.home`, the verification a stored run (`Lab.start_run`, `home_first`).
 

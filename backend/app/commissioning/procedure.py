@@ -1,4 +1,4 @@
-"""Commissioning (issue 13): the whole identification, design and verification of a rig
+"""Commissioning: the whole identification, design and verification of a rig
 whose payload nobody told us, as one procedure on a `Rig`.
 
 home -> friction (fast ramps, both directions) -> home -> rigid (Algorithm I, the friction

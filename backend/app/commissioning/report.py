@@ -1,4 +1,4 @@
-"""A commissioning's report (issue 13): one self-contained HTML file - Plotly inlined from
+"""A commissioning's report: one self-contained HTML file - Plotly inlined from
 the installed `plotly` package, every figure's data embedded, nothing loaded from the
 network - with the identified tables beside the thesis's (Tables 2-1..2-3 of the payload
 nearest the estimate, with % differences), the design, the verification (predicted vs

@@ -1,4 +1,4 @@
-"""Commissionings as the app runs them (issue 13): one thread each carries
+"""Commissionings as the app runs them: one thread each carries
 `run_commissioning` on the lab's rig (`LabRig`) and writes the commissioning row on every
 report; a completed one stores its model as `commissioned:<id>` (offered by /api/models),
 a failed or cancelled one stores none.

@@ -1,4 +1,4 @@
-"""The benchmark (issue 12 §3) as a job: every controller (or those named) on the full
+"""The benchmark as a job: every controller (or those named) on the full
 nonlinear model with noise per payload and step, rows measured against the time-optimal
 limit, with the step responses the Benchmark page overlays; the newest finished one kept."""
 
@@ -39,7 +39,7 @@ KEEP_BENCHMARKS = 20
 
 
 class RobustnessRequest(RequestBody):
-    """The Monte Carlo robustness study of issue 12 §4 beside the benchmark: `controller`
+    """The Monte Carlo robustness study beside the benchmark: `controller`
     (its registry defaults) on `draws` draws of model uncertainty per payload of the
     benchmark (mode frequencies +-10 %, damping +-30 %, friction +-30 %, backlash 0-4 deg),
     100 deg steps of the benchmark's duration; the draws are those of study `seed`."""

@@ -1,4 +1,4 @@
-"""Commissioning (issue 13): one action that identifies the mounted payload, assembles its
+"""Commissioning: one action that identifies the mounted payload, assembles its
 model, designs the controller on it and verifies it; its progress and results, cancel, the
 report, and "use this controller"."""
 

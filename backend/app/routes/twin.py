@@ -1,4 +1,4 @@
-"""The digital twin: which model runs beside the loop (issue 13), and its residual monitor."""
+"""The digital twin: which model runs beside the loop, and its residual monitor."""
 
 from typing import Any
 
