@@ -37,11 +37,11 @@ def test_the_site_builds_in_strict_mode(tmp_path):
     )
     assert built.returncode == 0, built.stderr
     site = tmp_path / "site"
-    for generated in ("reference/cli/index.html", "reference/api/index.html"):
+    for generated in ("reference/cli.html", "reference/api.html"):
         assert (site / generated).is_file(), generated
-    cli = (site / "reference/cli/index.html").read_text()
+    cli = (site / "reference/cli.html").read_text()
     assert "--data-dir" in cli and "flexlab commission" in cli
-    assert "/api/runs/{run_id}" in (site / "reference/api/index.html").read_text()
+    assert "/api/runs/{run_id}" in (site / "reference/api.html").read_text()
 
 
 def test_every_shown_screenshot_is_taken_by_a_browser_test():
