@@ -17,7 +17,8 @@ class ErrorBody(BaseModel):
 
 
 class ValidationErrorBody(ErrorBody):
-    """422: `field` is the dotted path of the first bad value, `errors` FastAPI's list."""
+    """422: `field` is the dotted path of the first bad value; `errors` lists each bad value
+    (`loc`, `msg`, `type`), as FastAPI's validation does."""
 
     field: str
     errors: list[dict[str, Any]]
@@ -36,7 +37,7 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 class Conflict(Exception):
     """409: the request is valid but the lab's state refuses it (run active, E-stop, lease).
-    `extra`: further fields of the body beside `detail` (issue 10: the pre-flight's
+    `extra`: further fields of the body beside `detail` (the pre-flight's
     `analysis`)."""
 
     def __init__(self, message: str, extra: dict[str, Any] | None = None) -> None:
@@ -45,7 +46,7 @@ class Conflict(Exception):
 
 
 class GatewayTimeout(Exception):
-    """504: the lab did not get there in time (issue 10: homing)."""
+    """504: the lab did not get there in time (homing)."""
 
 
 class NotFound(Exception):
@@ -121,10 +122,11 @@ def jsonable_errors(errors: list[dict]) -> list[dict]:
 
 
 async def _invalid_input(_request: Request, exc: InvalidInput) -> JSONResponse:
-    field = excerpt(exc.field)
+    field, message = excerpt(exc.field), excerpt(str(exc))
+    error = {"loc": field.split("."), "msg": message, "type": "value_error"}
     return JSONResponse(
         status_code=422,
-        content={"detail": f"{field}: {excerpt(str(exc))}", "field": field, "errors": []},
+        content={"detail": f"{field}: {message}", "field": field, "errors": [error]},
     )
 
 

@@ -126,7 +126,7 @@ class Lab:
             "samples_written": state["samples_written"],
             "worker_death": state["worker_death"],
             "last_stall": state["last_stall"],
-            "worker_restarts": state["worker_restarts"],  # part "super" (issue 10)
+            "worker_restarts": state["worker_restarts"],  # the worker replaced after a death
             "homing": state["homing"],
             "holding": state["holding"],
             "recovery": state["recovery"],
@@ -468,10 +468,11 @@ class Lab:
         if not self.simulated or payload_g is None:
             return payload_g if payload_g is not None else self.payload_g
         if payload_g != self.payload_g:
+            mass = "" if self.payload_g is None else f" ({self.payload_g} g)"
             raise InvalidInput(
                 "payload_g",
-                f"the simulator runs with {self.payload_g} g (FLEXLAB_SIM_PAYLOAD_G), not"
-                f" {payload_g} g",
+                f"the simulated plant is {self.plant}{mass}, not {payload_g} g: choose the"
+                " plant first (PUT /api/plant)",
             )
         return payload_g
 

@@ -6,12 +6,12 @@ import dataclasses
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BeforeValidator, Field, ValidationInfo, field_validator
+from pydantic import BeforeValidator, Field, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from backend.identification.gate import DEFAULT_MIN_FIT_PERCENT
 from backend.simulation.executor import check_address
-from backend.storage.database import DEFAULT_DATABASE_URL
+from backend.storage.database import DATABASE_FILE
 from backend.worker import WorkerConfig
 from backend.worker.config import SimSpeed, sim_speed
 from hardware.daq import DaqConfig, Das1600Config, SimConfig
@@ -40,7 +40,8 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="FLEXLAB_", extra="ignore", env_ignore_empty=True)
     """An empty variable (e.g. `FLEXLAB_CALIBRATION=`) means the default, like an unset one."""
 
-    database_url: str = DEFAULT_DATABASE_URL
+    database_url: str = ""
+    """Empty: the SQLite file flexlab.db in `data_dir`."""
     hardware: Literal["sim", "das1600-emulated", "das1600"] = "sim"
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=1, le=65535)
@@ -48,6 +49,8 @@ class Settings(BaseSettings):
         default=None, min_length=8
     )
     data_dir: Path = Path("data")
+    """The lab's folder: the SQLite database (unless `database_url` says otherwise) and the
+    stored operator token."""
     das1600_base_address: Annotated[int, BeforeValidator(_integer_any_base)] = 0x300
     das1600_model: Literal["1601", "1602"] = "1602"
     das1600_channels: dict[str, int] = Field(default_factory=dict, validate_default=True)
@@ -77,7 +80,7 @@ class Settings(BaseSettings):
     run_hold_s: float = Field(default=3.0, ge=0.0, le=60.0)
     """The longest hold at a run's normal end (the run's controller until the arm is still)."""
     home_timeout_s: float = Field(default=15.0, gt=0.0, le=120.0)
-    """How long `POST /api/home` may take before a 504 (part runs, issue 10)."""
+    """How long `POST /api/home` may take before a 504 (part runs)."""
     lease_ttl_s: float = Field(default=15.0, gt=0.0)
     max_upload_mb: float = Field(default=20.0, gt=0.0)
     """The largest request body [MB, 10^6 bytes]: a larger one gets 413 before any parsing."""
@@ -89,10 +92,10 @@ class Settings(BaseSettings):
     dask_scheduler: Annotated[str | None, BeforeValidator(lambda v: v or None)] = None
     """A Dask distributed scheduler's address (e.g. tcp://10.0.0.5:8786): the app's jobs (the
     PD gain surface, the benchmark, design searches) run on that cluster instead of the
-    local process pool (issue 12 §4). Unset: the local pool."""
+    local process pool. Unset: the local pool."""
     identification_min_fit_percent: float = Field(default=DEFAULT_MIN_FIT_PERCENT, ge=0.0, le=100.0)
     """The quality gate's lowest median-point fit of a strain or multisine identification's
-    output [%] where the request gives no `min_fit_percent` (issue 11 §3)."""
+    output [%] where the request gives no `min_fit_percent`."""
 
     @field_validator("calibration")
     @classmethod
@@ -171,6 +174,12 @@ class Settings(BaseSettings):
     def _valid_base_address(cls, value: int) -> int:
         Das1600Config(base_address=value)
         return value
+
+    @model_validator(mode="after")
+    def _database_in_data_dir(self) -> Settings:
+        if not self.database_url:
+            self.database_url = f"sqlite:///{self.data_dir / DATABASE_FILE}"
+        return self
 
     @property
     def simulated(self) -> bool:

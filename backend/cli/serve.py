@@ -8,6 +8,7 @@ import ipaddress
 import logging
 import socket
 import sys
+from pathlib import Path
 from typing import Any
 
 HARDWARE = ("sim", "das1600-emulated", "das1600")
@@ -41,6 +42,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="the simulator's speed: 1 real time, N x real time, max as fast as the CPU"
         " allows (default FLEXLAB_SIM_SPEED, 1)",
     )
+    p.add_argument(
+        "--data-dir",
+        type=Path,
+        help="the lab's folder: its SQLite database flexlab.db (unless FLEXLAB_DATABASE_URL"
+        " names another) and the operator token (default FLEXLAB_DATA_DIR, ./data)",
+    )
     return p
 
 
@@ -55,11 +62,13 @@ def run(args: argparse.Namespace) -> int:
     the app asks for it."""
     from backend.worker.forkserver import start_forkserver, stop_forkserver
 
-    names = ("host", "port", "hardware", "sim_speed")
+    names = ("host", "port", "hardware", "sim_speed", "data_dir")
     overrides = {k: v for k in names if (v := getattr(args, k)) is not None}
     settings = load_settings(overrides)
     check_exposure(settings)
     sock = listening_socket(settings.host, settings.port)
+    sock.listen()
+    print(f"flexlab: listening on {url(settings.host, settings.port)}", flush=True)
     start_forkserver()
     try:
         return _serve(settings, sock)
@@ -117,6 +126,14 @@ def load_settings(overrides: dict[str, Any]) -> Any:
         raise ValueError(
             f'FLEXLAB_{field.upper()}: not valid JSON (e.g. {{"angle_v_per_rad": 2.0}})'
         ) from None
+
+
+def url(host: str, port: int) -> str:
+    """The address a browser on this machine opens (a wildcard host means this machine)."""
+    shown = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(host, host)
+    if ":" in shown and not shown.startswith("["):
+        shown = f"[{shown}]"
+    return f"http://{shown}:{port}"
 
 
 def is_loopback(host: str) -> bool:

@@ -7,11 +7,12 @@ import time
 from typing import Any
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from backend.app.deps import ControlDep, LabDep, SessionDep
 from backend.app.errors import Conflict
 from backend.app.plant_models import resolve
+from backend.app.schemas import RequestBody
 from backend.worker.config import SimSpeed, sim_speed
 from hardware.daq.config import MAX_START_DEG
 from hardware.daq.sim import sim_plant_options
@@ -23,9 +24,7 @@ FOLLOW_TIMEOUT_S = 2.0
 """How long the live stream may take to move to the restarted worker (one frame)."""
 
 
-class PlantRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class PlantRequest(RequestBody):
     model: str | None = Field(
         default=None, examples=["thesis:380", "identified:0 g"], max_length=200
     )
