@@ -312,12 +312,14 @@ class Lab:
                     tags=request.tags,
                     backend=self.worker.config.backend,
                     payload_g=payload_g,
+                    plant_model=self.plant,
                     controller_type=record.controller,
                     gains=record.gains,
                     reference=request.reference.model_dump(),
                     home_first=request.home_first,
                     forced=verdict.refused,
                 ),
+                started_at=record.started_at,
             )
             self.persister.track(
                 TrackedRun(
@@ -368,8 +370,12 @@ class Lab:
                 raise InvalidInput("kind", str(exc)) from None
             except RuntimeError as exc:
                 raise Unavailable(str(exc)) from None
-            self._await_run_start(worker_run_id)
-            stored = StoredRun(self.engine, run)
+            record = self._await_run_start(worker_run_id)
+            stored = StoredRun(
+                self.engine,
+                run.model_copy(update={"plant_model": self.plant}),
+                started_at=record.started_at,
+            )
             duration_s = plan.n_ticks * self.worker.config.period_s
             tracked = TrackedRun(
                 stored.run_id, worker_run_id, stored, ring_index, run.label, duration_s

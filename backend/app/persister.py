@@ -11,14 +11,17 @@ import contextlib
 import logging
 import threading
 from dataclasses import dataclass, field
+from datetime import datetime
 
 from sqlalchemy.exc import SQLAlchemyError
 
 from backend.simulation.metrics import step_metrics
 from backend.storage.models import RunStatus
 from backend.storage.recorder import RunRecorder as StoredRun
+from backend.storage.verdict import honest_metrics
 from backend.worker import SIGNALS, STORED_SIGNALS, EStop, HardwareWorker, RunRecord
 from backend.worker.ring import FIELD
+from hardware.params import MOTOR_CURRENT_LIMIT_A
 
 log = logging.getLogger(__name__)
 
@@ -154,9 +157,12 @@ class RunPersister:
             run.stored.append(rest[:, SIGNAL_COLUMNS])
         metrics = None
         if len(record.samples):
-            metrics = run_metrics(record, self.worker.config.period_s, run.duration_s)
+            config = self.worker.config
+            metrics = run_metrics(record, config.period_s, run.duration_s, config.current_limit_a)
         twin = record.twin_summary(self.worker.config.period_s)
-        self._close(run, RunStatus(record.status), record.reason, metrics, record.timing, twin)
+        status = RunStatus(record.status)
+        metrics = honest_metrics(status, metrics)
+        self._close(run, status, record.reason, metrics, record.timing, twin, record.ended_at)
 
     def _close(
         self,
@@ -166,8 +172,11 @@ class RunPersister:
         metrics: dict[str, float | bool | None] | None,
         timing: dict | None = None,
         twin: dict | None = None,
+        ended_at: datetime | None = None,
     ) -> None:
-        run.stored.finish(status, reason, metrics=metrics, timing=timing, twin=twin)
+        run.stored.finish(
+            status, reason, metrics=metrics, timing=timing, twin=twin, ended_at=ended_at
+        )
         with self._lock:
             self._runs.pop(run.run_id, None)
         run.done.set()
@@ -175,11 +184,14 @@ class RunPersister:
 
 
 def run_metrics(
-    record: RunRecord, period_s: float, requested_s: float | None
+    record: RunRecord,
+    period_s: float,
+    requested_s: float | None,
+    current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
 ) -> dict[str, float | bool | None]:
-    """A run's step metrics over its stored `t` and its travel from the first sample, with
-    `duration_s` (the loop time the samples cover) and `complete` (false when that is less
-    than the requested duration)."""
+    """A run's step metrics over its stored `t` and its travel from the first sample (the
+    current limit: the worker's), with `duration_s` (the loop time the samples cover) and
+    `complete` (false when that is less than the requested duration)."""
     signals = {name: record.signal(name) for name in SIGNALS}
     t = signals["t"]
     metrics = step_metrics(
@@ -190,6 +202,7 @@ def run_metrics(
         signals["base_strain"],
         signals["second_strain"],
         t=t,
+        current_limit_a=current_limit_a,
     )[0].as_dict()
     duration_s = float(t[-1] - t[0]) + period_s
     complete = requested_s is None or duration_s >= requested_s - 0.5 * period_s

@@ -9,8 +9,9 @@ the same function (`benchmark_metrics`), so a row equals `flexlab simulate --con
 --payload P --step-deg S --seed K --duration D --json`.
 
 Metrics (t from the start of the run, r_f the reference's final value):
-- settle_1deg_s: the time after which |theta - r_f| <= 1 deg for good; null if outside
-  at the end (never settled).
+- settle_1deg_s: the time after which |theta - r_f| <= 1 deg for good; null where no
+  settling time exists (`backend.simulation.metrics`: outside at the end, or the record
+  ends less than 0.5 s after the last entry into the band).
 - settle_ratio_to_optimal: settle_1deg_s / the time-optimal rest-to-rest move of G_R
   under |u| <= 5 A for that payload and step (`backend.design.time_optimal`, issue 12 §1).
 - overshoot: the largest excursion beyond r_f as a fraction of the step (as `metrics`).
@@ -52,7 +53,6 @@ from backend.control.shaped import Shaped
 from backend.design.frequency import analyse_loop, frequency_grid
 from backend.design.time_optimal import time_optimal_move, time_optimal_table
 from backend.simulation.executor import executor_from
-from backend.simulation.metrics import settle_time_s
 from backend.simulation.reference import Reference
 from backend.simulation.runner import SimulationResult, simulate
 from hardware.params import (
@@ -69,7 +69,6 @@ from hardware.sensors import ADC_BITS, BASE_STRAIN, SECOND_STRAIN, SensorCalibra
 
 BENCHMARK_PAYLOADS = (0, 75, 150, 380)
 BENCHMARK_STEPS_DEG = (30.0, 100.0)
-SETTLE_BAND_DEG = 1.0
 FINAL_WINDOW_S = 0.5
 RESIDUAL_DELAY_S = 0.5
 """The residual vibration window starts this long after the time-optimal move ends."""
@@ -179,8 +178,7 @@ def benchmark_metrics(
     `linear`: `linear_verdict`'s answer where the caller has it already."""
     calibration = SensorCalibration() if calibration is None else calibration
     dt = float(result.t[1] - result.t[0]) if len(result.t) > 1 else controller.dt
-    target = float(result.reference[-1])
-    settle = settle_time_s(result.angle, target, math.radians(SETTLE_BAND_DEG), dt)
+    settle = float(result.metrics.settle_1deg_s)
     optimal = _optimal_s(model, float(step_deg))
     n_final = max(1, round(FINAL_WINDOW_S / dt))
     final_error = np.degrees(np.mean(result.reference[-n_final:] - result.angle[-n_final:]))

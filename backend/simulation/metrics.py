@@ -5,12 +5,18 @@ where the run started, not the reference's absolute value; integrals and times o
 sample times t, so a skipped deadline changes neither):
 - iae [rad s]: integral of |r - theta| dt.
 - overshoot: largest excursion beyond r_f in the step's direction, as a fraction of the step.
-- settling_time_s: from the start until theta stays within 2 % of the step around r_f;
-  inf if it is outside the band at the end.
+- settling_time_s: from the start until theta stays within 2 % of the step around r_f.
+- settle_1deg_s: the same within +-1 deg of r_f.
+  A settling time exists only where the record goes on for at least `SETTLE_HOLD_S` after
+  the last entry into the band: inf (null in JSON) if it ends outside the band or enters
+  it later than that before its end (a record too short to show it stays).
 - steady_state_error_deg: mean of r - theta over the last second.
 - peak_current_a: largest |effort|.
 - base_strain_peak_v, second_strain_peak_v: largest |strain|.
-- second_strain_settling_time_s: until |second strain| stays below 5 % of its peak.
+- second_strain_settling_time_s: until |second strain| stays below 5 % of its peak (the
+  same rule of existence).
+- current_limit_fraction: the share of samples whose |effort| is at the current limit
+  (within 1 % of it).
 - step_deg: the step r_f - theta(0) [deg] the other metrics judge.
 """
 
@@ -21,7 +27,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hardware.params import MOTOR_CURRENT_LIMIT_A
+
 SETTLING_BAND = 0.02
+SETTLE_BAND_DEG = 1.0
+SETTLE_HOLD_S = 0.5
+"""A settling time needs the record to go on this long inside the band after it entered."""
+AT_LIMIT_FRACTION = 0.99
 STRAIN_SETTLING_FRACTION = 0.05
 STEADY_STATE_WINDOW_S = 1.0
 
@@ -37,6 +49,8 @@ class Metrics:
     second_strain_peak_v: float
     second_strain_settling_time_s: float
     step_deg: float = math.nan
+    settle_1deg_s: float = math.nan
+    current_limit_fraction: float = math.nan
 
     def as_dict(self) -> dict[str, float | None]:
         """JSON-ready: an infinite settling time (never settled) becomes None."""
@@ -56,6 +70,8 @@ class BatchMetrics:
     second_strain_peak_v: np.ndarray
     second_strain_settling_time_s: np.ndarray
     step_deg: np.ndarray
+    settle_1deg_s: np.ndarray
+    current_limit_fraction: np.ndarray
 
     def __getitem__(self, i: int) -> Metrics:
         return Metrics(**{k: float(v[i]) for k, v in asdict(self).items()})
@@ -63,22 +79,16 @@ class BatchMetrics:
 
 def _settle_time(outside: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Time (from the first sample) of the first sample after which `outside` (…, T) is False
-    for good; `t` (…, T+1): the sample times, then the time the last sample ends."""
+    for good; `t` (…, T+1): the sample times, then the time the last sample ends. inf where
+    it is outside at the end or the record ends less than SETTLE_HOLD_S after that time:
+    the one rule of every settling time."""
     n = outside.shape[-1]
+    ends = np.broadcast_to(t, (*outside.shape[:-1], n + 1))
     last = n - 1 - np.argmax(outside[..., ::-1], axis=-1)
-    after = np.take_along_axis(
-        np.broadcast_to(t, (*outside.shape[:-1], n + 1)), last[..., None] + 1, -1
-    )
-    settled = np.where(outside.any(axis=-1), after[..., 0] - t[..., 0], 0.0)
-    return np.where(outside[..., -1], np.inf, settled)
-
-
-def settle_time_s(angle: np.ndarray, target: float, band: float, dt: float) -> float:
-    """Time from the first sample after which |angle - target| <= band for good (samples
-    every dt, the last one lasting dt); inf if outside the band at the end."""
-    angle = np.asarray(angle, dtype=float)
-    ends = np.arange(len(angle) + 1) * dt
-    return float(_settle_time(np.abs(angle - target) > band, ends))
+    after = np.take_along_axis(ends, last[..., None] + 1, -1)[..., 0]
+    entered = np.where(outside.any(axis=-1), after, ends[..., 0])
+    held = ends[..., -1] - entered >= SETTLE_HOLD_S - 1e-9
+    return np.where(outside[..., -1] | ~held, np.inf, entered - ends[..., 0])
 
 
 def step_metrics(
@@ -89,8 +99,10 @@ def step_metrics(
     base_strain: np.ndarray,
     second_strain: np.ndarray,
     t: np.ndarray | None = None,
+    current_limit_a: float = MOTOR_CURRENT_LIMIT_A,
 ) -> BatchMetrics:
-    """Metrics of runs sampled every dt; arrays shaped (T,) or (N, T).
+    """Metrics of runs sampled every dt; arrays shaped (T,) or (N, T); `current_limit_a`:
+    the motor current limit the runs had.
 
     `t` (T,) or (N, T): the sample times where they are not k * dt (a loaded loop that
     skipped deadlines): integrals by the trapezoid rule across gaps, times from `t`."""
@@ -113,7 +125,8 @@ def step_metrics(
     direction = np.where(step >= 0.0, 1.0, -1.0)
     beyond = np.max(direction[:, None] * (angle - r_final[:, None]), axis=1)
     overshoot = np.maximum(beyond, 0.0) / safe_size
-    outside = np.abs(angle - r_final[:, None]) > SETTLING_BAND * safe_size[:, None]
+    off = np.abs(angle - r_final[:, None])
+    outside = off > SETTLING_BAND * safe_size[:, None]
     window = ends[:, 1:] > ends[:, -1:] - STEADY_STATE_WINDOW_S + 0.5 * dt
     window[:, -1] = True
     second_peak = np.max(np.abs(second_strain), axis=1)
@@ -128,6 +141,10 @@ def step_metrics(
         second_strain_peak_v=second_peak,
         second_strain_settling_time_s=_settle_time(strain_outside, ends),
         step_deg=np.degrees(step),
+        settle_1deg_s=_settle_time(off > math.radians(SETTLE_BAND_DEG), ends),
+        current_limit_fraction=np.mean(
+            np.abs(effort) >= AT_LIMIT_FRACTION * current_limit_a, axis=1
+        ),
     )
 
 

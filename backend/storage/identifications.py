@@ -13,6 +13,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlmodel import JSON, Field, Session, SQLModel, col, func, select
 
+from backend.storage.commissionings import Commissioning, CommissioningStatus
 from backend.storage.models import UTCDateTime, utc_now
 
 
@@ -149,9 +150,26 @@ def list_identifications(
     return list(page), total
 
 
+def unoffered_ids(session: Session) -> set[int]:
+    """The identifications of the commissionings that did not complete (running, failed,
+    cancelled): a commissioning offers its results only once it completed."""
+    ids: set[int] = set()
+    for results in session.exec(
+        select(Commissioning.results).where(
+            col(Commissioning.status) != CommissioningStatus.completed
+        )
+    ).all():
+        for step in (results or {}).get("steps", {}).values():
+            if (step or {}).get("identification_id") is not None:
+                ids.add(int(step["identification_id"]))
+    return ids
+
+
 def usable_by_label(session: Session) -> dict[str, list[Identification]]:
     """The identifications a model may be made of (completed, or rejected and accepted by
-    an operator), grouped by payload label, newest first within each."""
+    an operator; none of a commissioning that did not complete), grouped by payload
+    label, newest first within each."""
+    unoffered = unoffered_ids(session)
     rows = session.exec(
         select(Identification)
         .where(
@@ -167,7 +185,8 @@ def usable_by_label(session: Session) -> dict[str, list[Identification]]:
     ).all()
     groups: dict[str, list[Identification]] = {}
     for row in rows:
-        groups.setdefault(row.payload_label, []).append(row)
+        if row.id not in unoffered:
+            groups.setdefault(row.payload_label, []).append(row)
     return groups
 
 

@@ -9,8 +9,11 @@ from datetime import UTC, datetime
 from typing import Any
 
 import sqlalchemy as sa
-from pydantic import ConfigDict
+from pydantic import ConfigDict, model_validator
 from sqlmodel import JSON, Field, Relationship, SQLModel
+
+from backend.control.names import NO_SHAPER
+from backend.storage.verdict import Verdict, honest_metrics, judge
 
 SQLModel.metadata.naming_convention = {
     "ix": "ix_%(column_0_label)s",
@@ -68,6 +71,11 @@ class RunBase(SQLModel):
     tags: list[str] = Field(default_factory=list, sa_type=JSON)
     backend: str = Field(max_length=40, description="DAQ backend: sim, das1600-emulated, das1600")
     payload_g: int | None = Field(default=None, description="Tip payload [g], if known")
+    plant_model: str | None = Field(
+        default=None,
+        max_length=200,
+        description="The simulated plant's model (e.g. thesis:380); null on the real rig",
+    )
     controller_type: str = Field(max_length=40, index=True)
     gains: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
     reference: dict[str, Any] = Field(default_factory=dict, sa_type=JSON)
@@ -114,10 +122,20 @@ class Run(RunBase, table=True):
     )
 
 
+def with_shaper(gains: dict[str, Any]) -> dict[str, Any]:
+    """Gains as they ran: a run stored without a shaper (older runs) or with null ran none."""
+    return {**gains, "shaper": gains.get("shaper") or NO_SHAPER}
+
+
 class GainChangePublic(SQLModel):
     tick: int
     controller_type: str
     gains: dict[str, Any]
+
+    @model_validator(mode="after")
+    def _as_ran(self) -> "GainChangePublic":
+        self.gains = with_shaper(self.gains)
+        return self
 
 
 class RunGainChange(SQLModel, table=True):
@@ -143,6 +161,20 @@ class RunPublic(RunBase):
     timing: LoopTiming | None
     twin: dict[str, Any] | None = None
     gain_changes: list[GainChangePublic] = []
+    verdict: Verdict | None = Field(
+        default=None, description="ok, missed or failed (see API.md); null while running"
+    )
+    findings: list[str] = Field(default_factory=list, description="One sentence per finding")
+
+    @model_validator(mode="after")
+    def _judged(self) -> "RunPublic":
+        """Read-time: the shaper as it ran, no settling time that did not exist, the verdict."""
+        self.gains = with_shaper(self.gains)
+        self.metrics = honest_metrics(self.status, self.metrics)
+        self.verdict, self.findings = judge(
+            self.status, self.reason, self.reference, self.metrics, self.forced
+        )
+        return self
 
 
 class RunSignalChunk(SQLModel, table=True):

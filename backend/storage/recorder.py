@@ -71,8 +71,9 @@ def columns_of(samples: np.ndarray | Mapping[str, ArrayLike]) -> list[np.ndarray
 
 
 class RunRecorder:
-    """Records one run: creating it inserts the run (status `running`); then `append` and
-    `record_gain_change` as the run goes, and `finish`."""
+    """Records one run: creating it inserts the run (status `running`, `started_at` when
+    the run started: default now); then `append` and `record_gain_change` as the run goes,
+    and `finish`."""
 
     def __init__(
         self,
@@ -81,9 +82,10 @@ class RunRecorder:
         *,
         clock: Callable[[], float] = time.monotonic,
         flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+        started_at: datetime | None = None,
     ):
         with Session(engine) as session:
-            row = Run.model_validate(run)
+            row = Run.model_validate(run, update={"started_at": started_at or utc_now()})
             session.add(row)
             session.commit()
             self.run_id: int = row.id

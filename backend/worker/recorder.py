@@ -4,6 +4,7 @@ configuration and every change from the worker's events (timestamped by tick).""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,10 @@ class RunRecord:
     """The digital twin's model when the run started (None: no twin)."""
     twin_events: list[dict[str, Any]] = field(default_factory=list)
     """The twin's twin_mismatch / twin_match events during the run."""
+    started_at: datetime = field(default_factory=lambda: datetime.now(UTC))
+    ended_at: datetime | None = None
+    """Wall-clock times of the run_started / run_ended events as they arrive, in the order
+    the worker sent them: a run never starts before the one before it ended."""
 
     @property
     def finished(self) -> bool:
@@ -133,6 +138,7 @@ class RunRecorder:
             record = self.runs[event["run_id"]]
             record.status, record.reason = event["status"], event["reason"]
             record.last_tick = event["last_tick"]
+            record.ended_at = datetime.now(UTC)
             if record is self.active:
                 self.active = None
             self._finish_ready()
@@ -153,6 +159,7 @@ class RunRecorder:
             record, self.active = self.active, None
             record.status, record.reason = "aborted", reason
             record.last_tick = self._last_tick_seen
+            record.ended_at = datetime.now(UTC)
             self._finish(record)
 
     def _finish_ready(self) -> None:

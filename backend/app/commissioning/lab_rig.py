@@ -98,6 +98,10 @@ class LabRig:
         finally:
             with self._lock:
                 self._identification_id = None
+        if self.cancelled():
+            raise Cancelled(
+                CANCELLED, float(row.experiment_s or 0.0), identification_id, row.run_id
+            )
         self._check()
         status = row.status
         if status == IdentificationStatus.cancelled:  # stopped by someone else
@@ -251,11 +255,15 @@ class LabRig:
             if self._cancel.is_set():
                 self._stop_active()
                 tracked.done.wait(RUN_STORED_TIMEOUT_S)
-                raise Cancelled(CANCELLED)
+                ran_s = (homing_ticks + self._ticks(tracked)) * self.dt
+                raise Cancelled(CANCELLED, ran_s, run_id=run_id)
             newest = worker.read_samples(max(worker.write_index - 1, 0))
             if record is not None and len(newest.data):
                 done = (newest.data[-1, FIELD["tick"]] - record.first_tick) / deadline_ticks
                 progress(float(min(max(done, 0.0), 1.0)))
-        record = worker.run(tracked.worker_run_id)
-        ticks = 0 if record is None or record.samples is None else len(record.samples)
-        return homing_ticks * self.dt, ticks
+        return homing_ticks * self.dt, self._ticks(tracked)
+
+    def _ticks(self, tracked: Any) -> int:
+        """The ticks the worker recorded of a tracked run (0 before it ended)."""
+        record = self.lab.worker.run(tracked.worker_run_id)
+        return 0 if record is None or record.samples is None else len(record.samples)

@@ -81,7 +81,20 @@ class CommissioningRequest:
 
 
 class Cancelled(Exception):
-    """Raised by a Rig when the procedure was cancelled."""
+    """Raised by a Rig when the procedure was cancelled, with what the cancelled step ran:
+    its rig time [s] and its identification and run (None where none started)."""
+
+    def __init__(
+        self,
+        reason: str = "cancelled",
+        rig_time_s: float = 0.0,
+        identification_id: int | None = None,
+        run_id: int | None = None,
+    ) -> None:
+        super().__init__(reason)
+        self.rig_time_s = rig_time_s
+        self.identification_id = identification_id
+        self.run_id = run_id
 
 
 class RigFailure(Exception):
@@ -247,6 +260,10 @@ def run_commissioning(rig: Rig, request: CommissioningRequest, report: Report) -
         if rig.cancelled():
             raise Cancelled("cancelled")
 
+    def ran(step: str, exc: Cancelled) -> None:
+        """A step cancelled midway: account what it ran."""
+        account(step, exc.rig_time_s, identification_id=exc.identification_id, run_id=exc.run_id)
+
     def home(step: str) -> None:
         checkpoint()
         progress(step, 0.0)
@@ -258,15 +275,22 @@ def run_commissioning(rig: Rig, request: CommissioningRequest, report: Report) -
         share = 1.0 - HOME_PLAN_S / progress.plan[step] if step != "friction" else 1.0
         start = 1.0 - share
         progress(step, start)
-        found = rig.identify(
-            kind,
-            step_config(step, overrides),
-            request.payload_label,
-            lambda f: progress(step, start + share * f),
+        try:
+            found = rig.identify(
+                kind,
+                step_config(step, overrides),
+                request.payload_label,
+                lambda f: progress(step, start + share * f),
+            )
+        except Cancelled as exc:
+            ran(step, exc)
+            raise
+        account(
+            step,
+            found.rig_time_s,
+            identification_id=found.identification_id,
+            run_id=found.run_id,
         )
-        account(step, found.rig_time_s, identification_id=found.identification_id)
-        if found.run_id is not None:
-            results["steps"][step]["run_id"] = found.run_id
         if found.status == "rejected":
             results["steps"][step]["status"] = "rejected"
             reasons = "; ".join(found.rejection_reasons)
@@ -374,13 +398,17 @@ def run_commissioning(rig: Rig, request: CommissioningRequest, report: Report) -
         checkpoint()
         progress(step, 0.0)
         share = duration_s / progress.plan[step]
-        measured = rig.verify(
-            controller["type"],
-            controller["gains"],
-            step_deg,
-            duration_s,
-            lambda f: progress(step, 1.0 - share + share * f),
-        )
+        try:
+            measured = rig.verify(
+                controller["type"],
+                controller["gains"],
+                step_deg,
+                duration_s,
+                lambda f: progress(step, 1.0 - share + share * f),
+            )
+        except Cancelled as exc:
+            ran(step, exc)
+            raise
         account(step, measured.rig_time_s, run_id=measured.run_id)
         predicted = predict_run(
             model,
@@ -395,7 +423,11 @@ def run_commissioning(rig: Rig, request: CommissioningRequest, report: Report) -
         for key, signals in (("predicted", predicted), ("measured", measured.signals)):
             metrics = benchmark_metrics(as_result(signals), built, model.model, step_deg)
             results[key] = {**metrics, "signals": decimated(signals)}
+        # Within target: the prediction agrees and the arm settled (a run still swinging at
+        # its end may swing about the prediction).
+        settled = results["measured"]["settle_1deg_s"] is not None
         results["agreement"] = agreement(predicted, measured.signals)
+        results["agreement"]["within_target"] &= settled
         results["steps"][step]["status"] = "completed"
         progress(step, 1.0)
         status, reason = "completed", None
