@@ -105,13 +105,23 @@ def test_run_metadata_gain_changes_metrics_and_timing_read_back(db_engine):
 
     with Session(db_engine) as session:
         run = RunPublic.model_validate(session.get(Run, recorder.run_id))
-    assert run.model_dump(include=set(RunCreate.model_fields)) == PD_RUN.model_dump()
+    # Read as it ran: no shaper is the shaper "none"; a stopped run has no settling time.
+    created = PD_RUN.model_dump()
+    assert run.model_dump(include=set(RunCreate.model_fields)) == {
+        **created,
+        "gains": {**created["gains"], "shaper": "none"},
+    }
     assert (run.status, run.reason) == (RunStatus.stopped, "stopped by operator")
     assert [change.model_dump() for change in run.gain_changes] == [
-        {"tick": 100, "controller_type": "pd", "gains": {"kp": 2.0, "kd": 1.0}},
-        {"tick": 300, "controller_type": "pid", "gains": {"kp": 2.9, "ki": 0.1, "kd": 1.4}},
+        {"tick": 100, "controller_type": "pd", "gains": {"kp": 2.0, "kd": 1.0, "shaper": "none"}},
+        {
+            "tick": 300,
+            "controller_type": "pid",
+            "gains": {"kp": 2.9, "ki": 0.1, "kd": 1.4, "shaper": "none"},
+        },
     ]
-    assert run.metrics == metrics.as_dict() and run.metrics["settling_time_s"] is None
+    assert run.metrics == {**metrics.as_dict(), "second_strain_settling_time_s": None}
+    assert run.verdict == "missed" and run.findings[0] == "stopped: stopped by operator"
     assert run.timing == LoopTiming(**timing) and run.timing.model_dump() == timing
     assert run.started_at.tzinfo == UTC and run.ended_at >= run.started_at
     with pytest.raises(RuntimeError, match="is finished"):

@@ -6,8 +6,8 @@ sentence each, from the run's status, reason, reference, metrics and `forced`:
 - failed: the run was aborted ("aborted: <reason>"), or a step ended more than
   FAILED_ERROR_DEG from its target ("ended 19.0° from the target"; the mean error over the
   last second, `steady_state_error_deg`).
-- missed: the run was stopped ("stopped: <reason>"); a step never settled within ±1°
-  ("never settled within ±1°": `settle_1deg_s` null), overshot more than MISSED_OVERSHOOT
+- missed: the run was stopped ("stopped: <reason>"); a step that ran its duration never
+  settled within ±1° ("never settled within ±1°": `settle_1deg_s` null), overshot more than MISSED_OVERSHOOT
   ("overshoot 55 %"; steps of at least MIN_JUDGED_STEP_DEG) or ended more than 1° from its
   target; any run held the current limit more than MISSED_LIMIT_SHARE of the time ("at the
   current limit 78 % of the time").
@@ -68,7 +68,7 @@ def judge(
         missed.append(f"stopped: {reason or 'by the operator'}")
     m = honest_metrics(status, metrics) or {}
     if reference.get("type") in STEP_REFERENCES and m:
-        _judge_step(m, failed, missed)
+        _judge_step(m, failed, missed, ran_out=not (failed or missed))
     share = m.get("current_limit_fraction")
     if share is not None and share > MISSED_LIMIT_SHARE:
         missed.append(f"at the current limit {100 * share:.0f} % of the time")
@@ -78,8 +78,11 @@ def judge(
     return ("failed" if failed else "missed" if missed else "ok"), findings
 
 
-def _judge_step(m: Mapping[str, Any], failed: list[str], missed: list[str]) -> None:
-    if "settle_1deg_s" in m and m["settle_1deg_s"] is None:
+def _judge_step(
+    m: Mapping[str, Any], failed: list[str], missed: list[str], ran_out: bool
+) -> None:
+    """`ran_out`: the run ran its duration (an aborted or stopped one could not settle)."""
+    if ran_out and "settle_1deg_s" in m and m["settle_1deg_s"] is None:
         missed.append(f"never settled within ±{SETTLE_BAND_DEG:g}°")
     step = m.get("step_deg")
     overshoot = m.get("overshoot")
