@@ -14,10 +14,10 @@ from backend.simulation.benchmark import benchmark_metrics
 from backend.simulation.metrics import SETTLE_HOLD_S, step_metrics
 from backend.simulation.reference import Reference
 from backend.simulation.runner import SimulationResult, simulate
-from hardware.plant import Plant, PlantOptions
 from backend.storage.models import RunPublic, RunStatus
 from backend.storage.verdict import honest_metrics, judge
 from hardware.params import MOTOR_CURRENT_LIMIT_A, PAYLOADS
+from hardware.plant import Plant, PlantOptions
 
 DT = 0.003
 STEP = {"type": "step", "amplitude_deg": 60.0}
