@@ -9,8 +9,8 @@ sentence each, from the run's status, reason, reference, metrics and `forced`:
 - missed: the run was stopped ("stopped: <reason>"); a step that ran its duration never
   settled within ±1° ("never settled within ±1°": `settle_1deg_s` null); a step overshot
   more than MISSED_OVERSHOOT ("overshoot 55 %"; steps of at least MIN_JUDGED_STEP_DEG) or
-  ended more than 1° from its target; any run held the current limit more than MISSED_LIMIT_SHARE of the time ("at the
-  current limit 78 % of the time").
+  ended more than 1° from its target; any run held the current limit more than
+  MISSED_LIMIT_SHARE of the time ("at the current limit 78 % of the time").
 - ok: none of these.
 - A run started past an unstable pre-flight says so ("forced past an unstable pre-flight")
   whatever its verdict.
