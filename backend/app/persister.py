@@ -147,7 +147,8 @@ class RunPersister:
         for change in record.changes[run.changes_seen :]:
             if change["event"] == "controller":
                 tick = change["tick"] - record.first_tick
-                run.stored.record_gain_change(tick, change["name"], change["gains"])
+                gains = {**change["gains"], **change.get("ran", {})}  # as it ran: an LQR's K
+                run.stored.record_gain_change(tick, change["name"], gains)
         run.changes_seen = len(record.changes)
 
     def _finish(self, run: TrackedRun, record: RunRecord) -> None:

@@ -230,3 +230,14 @@ def build_controller(
             raise ValueError(f"gain prefilter must be a list of channel names, got {prefilter!r}")
         controller = Prefiltered(controller, tuple(prefilter))
     return _shaped(controller, shaping, model)
+
+
+def ran_gains(controller: Controller | None) -> dict[str, Any]:
+    """The parameters a built controller (or a wrapper around one) runs with beyond the
+    gains it was given: an LQR's K as it runs (designed when not given) and its observer;
+    {} for the others."""
+    while controller is not None and not isinstance(controller, LQR):
+        controller = getattr(controller, "inner", None)
+    if controller is None:
+        return {}
+    return {"K": [float(k) for k in controller.gains.K], "observer": controller.observer}

@@ -56,6 +56,7 @@ from backend.control.homing import (
     HOMING_CURRENT_A,
     RECOVERY_CURRENT_A,
 )
+from backend.control.registry import ran_gains
 from backend.control.twin import Twin
 from backend.simulation.reference import Reference
 from backend.worker.commands import (
@@ -868,13 +869,15 @@ class LoopCore:
         names = controller.term_names[:TERM_SLOTS]
         self._row[_TERMS:_TERMS_END] = np.nan
         self._terms = self._row[_TERMS : _TERMS + len(names)]
+        ran = ran_gains(controller)
         event = {
             "event": "controller",
             "tick": self.tick,
             "name": name,
             "gains": dict(gains),
+            "ran": ran,
             "term_names": list(names),
-            "K": state_feedback(controller),
+            "K": ran.get("K"),
             "run_own": self._found is not None,
         }
         if restored:
@@ -918,7 +921,7 @@ class LoopCore:
                 "run_id": command.run_id,
                 "tick": self.tick,
                 "controller": self.controller_name,
-                "gains": dict(self.gains),
+                "gains": {**self.gains, **ran_gains(self.controller)},
                 "term_names": list(self.controller.term_names[:TERM_SLOTS]),
                 "reference": None if self._reference is None else asdict(self._reference),
                 "duration_s": command.duration_s,
@@ -1150,17 +1153,6 @@ class LoopCore:
         self._install(controller, name, gains, restored=True)
         if self.enabled:
             controller.reset()
-
-
-def state_feedback(controller: Controller | None) -> list[float] | None:
-    """The K of a state-feedback law (an LQR, or a wrapper around one) as it runs; None for
-    the others."""
-    while controller is not None:
-        K = getattr(controller.gains, "K", None)
-        if K is not None:
-            return [float(k) for k in K]
-        controller = getattr(controller, "inner", None)
-    return None
 
 
 def _butterworth_high_pass(cutoff_hz: float, dt: float) -> tuple[float, float, float]:
