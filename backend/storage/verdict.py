@@ -3,22 +3,22 @@
 `judge` gives `verdict` (`ok`, `missed`, `failed`; None while running) and `findings`, one
 sentence each, from the run's status, reason, reference, metrics and `forced`:
 
-- failed: the run was aborted ("aborted: <reason>"), or a step ended more than
+- failed: the run was aborted ("aborted: <reason>"), or a completed step ended more than
   FAILED_ERROR_DEG from its target ("ended 19.0° from the target"; the mean error over the
   last second, `steady_state_error_deg`).
-- missed: the run was stopped ("stopped: <reason>"); a step that ran its duration never
-  settled within ±1° ("never settled within ±1°": `settle_1deg_s` null); a step overshot
-  more than MISSED_OVERSHOOT ("overshoot 55 %"; steps of at least MIN_JUDGED_STEP_DEG) or
-  ended more than 1° from its target; any run held the current limit more than
-  MISSED_LIMIT_SHARE of the time ("at the current limit 78 % of the time").
+- missed: the run was stopped ("stopped: <reason>"); a completed step never settled
+  within ±1° ("never settled within ±1°": `settle_1deg_s` null), overshot more than
+  MISSED_OVERSHOOT ("overshoot 55 %"; steps of at least MIN_JUDGED_STEP_DEG) or ended more
+  than 1° from its target; any run held the current limit more than MISSED_LIMIT_SHARE of
+  the time ("at the current limit 78 % of the time").
 - ok: none of these.
 - A run started past an unstable pre-flight says so ("forced past an unstable pre-flight")
   whatever its verdict.
 
 A step is a run of a `step` reference, or an imported run (judged as a step to the final
-value of its own reference channel). Periodic references and identification experiments
-are judged by their end and the current limit only. A metric an older run did not store
-is not judged.
+value of its own reference channel). Periodic references, identification experiments and
+aborted or stopped runs are judged by their end and the current limit only. A metric an
+older run did not store is not judged.
 """
 
 from __future__ import annotations
@@ -67,8 +67,8 @@ def judge(
     elif status == "stopped":
         missed.append(f"stopped: {reason or 'by the operator'}")
     m = honest_metrics(status, metrics) or {}
-    if reference.get("type") in STEP_REFERENCES and m:
-        _judge_step(m, failed, missed, ran_out=not (failed or missed))
+    if reference.get("type") in STEP_REFERENCES and m and status == "completed":
+        _judge_step(m, failed, missed)
     share = m.get("current_limit_fraction")
     if share is not None and share > MISSED_LIMIT_SHARE:
         missed.append(f"at the current limit {100 * share:.0f} % of the time")
@@ -78,11 +78,8 @@ def judge(
     return ("failed" if failed else "missed" if missed else "ok"), findings
 
 
-def _judge_step(
-    m: Mapping[str, Any], failed: list[str], missed: list[str], ran_out: bool
-) -> None:
-    """`ran_out`: the run ran its duration (an aborted or stopped one could not settle)."""
-    if ran_out and "settle_1deg_s" in m and m["settle_1deg_s"] is None:
+def _judge_step(m: Mapping[str, Any], failed: list[str], missed: list[str]) -> None:
+    if "settle_1deg_s" in m and m["settle_1deg_s"] is None:
         missed.append(f"never settled within ±{SETTLE_BAND_DEG:g}°")
     step = m.get("step_deg")
     overshoot = m.get("overshoot")
