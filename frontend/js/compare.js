@@ -8,11 +8,15 @@ import { followEstop, mountHeader } from "./header.js";
 import {
   METRICS,
   cell,
+  formatForced,
+  formatGain,
   formatMetric,
   formatNumber,
+  formatPlant,
   formatReference,
   formatStartAngle,
   runTitle,
+  verdictNode,
 } from "./run-format.js";
 import { PLOT_CONFIG, predictedTraces, signalLayout, signalTraces } from "./signal-plots.js";
 import { runTwinText } from "./twin.js";
@@ -109,6 +113,24 @@ function tableRow(title, values, marked = () => false) {
   return row;
 }
 
+/** The verdict row: each run's badge and findings (`data-verdict` on the badge). */
+function verdictRow(runs) {
+  const row = document.createElement("tr");
+  row.className = "verdict-row";
+  const th = document.createElement("th");
+  th.textContent = "verdict";
+  row.append(
+    th,
+    ...runs.map((run) => {
+      const td = document.createElement("td");
+      td.className = "verdict-cell";
+      td.append(verdictNode(run));
+      return td;
+    }),
+  );
+  return row;
+}
+
 /** The runs that did not start where the others did: the reference is the run with the
  *  most others within START_TOLERANCE_DEG of it (the first on a tie); marked are those
  *  farther than that from it. Runs stored without a start angle are left out. */
@@ -145,9 +167,13 @@ function gainRows(runs, outliers) {
   return [
     tableRow("start angle", runs.map(formatStartAngle), (i) => outliers.has(runs[i])),
     tableRow("controller", runs.map((run) => run.controller_type.toUpperCase())),
-    ...names.map((name) => tableRow(name, runs.map((run) => formatNumber(run.gains?.[name])))),
+    ...names.map((name) =>
+      tableRow(name, runs.map((run) => (name in run.gains ? formatGain(run.gains[name]) : "–"))),
+    ),
     tableRow("gain changes", runs.map((run) => String(run.gain_changes?.length ?? 0))),
     tableRow("reference", runs.map((run) => formatReference(run.reference))),
+    tableRow("forced", runs.map(formatForced)),
+    tableRow("plant", runs.map(formatPlant)),
     tableRow("payload [g]", runs.map((run) => formatNumber(run.payload_g))),
     tableRow("backend", runs.map((run) => run.backend)),
   ];
@@ -177,6 +203,7 @@ async function render() {
     byId("metrics-table"),
     runs,
     [
+      verdictRow(runs),
       ...METRICS.map((metric) => tableRow(metric.title, runs.map((run) => formatMetric(run, metric)))),
       tableRow("lateness p99 [ms]", runs.map((run) => formatNumber(run.timing?.lateness_p99_ms))),
       tableRow("status", runs.map((run) => run.status)),

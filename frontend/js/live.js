@@ -188,6 +188,7 @@ function onStatus(status) {
   document.body.dataset.statusFrames = Number(document.body.dataset.statusFrames ?? 0) + 1;
   showEstop(status.estop, status.estop_reason);
   byId("health-backend").textContent = status.backend;
+  byId("health-plant").textContent = status.plant ? `plant ${status.plant}` : "the rig";
   byId("health-worker").textContent = status.worker_alive
     ? status.enabled
       ? "running, output enabled"
@@ -514,7 +515,8 @@ function showRun(activeRun) {
   if (activeRunId !== null) {
     fetchStartAngle(activeRunId);
     const homing = liveStatus?.homing ? ", homing first" : "";
-    runState.classList.remove("bad");
+    runState.classList.remove("bad", "warn");
+    delete runState.dataset.verdict;
     runState.textContent = `run ${activeRunId}${activeRunLabel ? ` “${activeRunLabel}”` : ""} running${homing}${angleText(activeRunId)}`;
   } else if (ended === null && !runState.dataset.endedRun) {
     runState.textContent = "";
@@ -535,8 +537,11 @@ async function reportEnd(runId) {
     }
     startAngles.set(runId, run.start_angle_deg ?? null);
     const text = `run ${runId} ${run.status}${run.reason ? `: ${run.reason}` : ""}${angleText(runId)}`;
-    runState.textContent = text;
-    runState.classList.toggle("bad", run.status === "aborted");
+    const findings = run.findings?.length ? `: ${run.findings.join("; ")}` : "";
+    runState.textContent = `${text}. Verdict ${run.verdict}${findings}.`;
+    runState.dataset.verdict = run.verdict ?? "";
+    runState.classList.toggle("bad", run.verdict === "failed");
+    runState.classList.toggle("warn", run.verdict === "missed");
     if (messageTopic === "run") clearMessage(); // the run's line says how it ended
   } catch (error) {
     report(error);

@@ -4,11 +4,13 @@ export const METRICS = [
   { key: "iae", title: "IAE [rad·s]" },
   { key: "overshoot", title: "overshoot [%]", scale: 100 },
   { key: "settling_time_s", title: "settling [s]" },
+  { key: "settle_1deg_s", title: "settling ±1° [s]" },
   { key: "steady_state_error_deg", title: "ss error [deg]" },
   { key: "peak_current_a", title: "peak current [A]" },
   { key: "base_strain_peak_v", title: "base strain peak [V]" },
   { key: "second_strain_peak_v", title: "second strain peak [V]" },
   { key: "second_strain_settling_time_s", title: "second strain settling [s]" },
+  { key: "current_limit_fraction", title: "at the current limit [%]", scale: 100 },
 ];
 
 export function formatNumber(value, scale = 1) {
@@ -87,7 +89,8 @@ export function formatGains(gains) {
     .join(", ");
 }
 
-function formatGain(value) {
+/** One gain as it ran: a name as it is ("none"), a vector in brackets, a number. */
+export function formatGain(value) {
   if (typeof value === "string") return value;
   if (Array.isArray(value)) return `[${value.map((v) => formatNumber(v)).join(" ")}]`;
   return formatNumber(value);
@@ -130,4 +133,36 @@ export function fillTable(table, head, rows) {
     }),
   );
   return table;
+}
+
+/** The plant a run drove: the simulated model's id (e.g. "thesis:380") or, on the rig, its
+ *  payload; "–" when unknown. */
+export function formatPlant(run) {
+  if (run.plant_model) return run.plant_model;
+  return run.payload_g === null || run.payload_g === undefined ? "–" : `rig, ${run.payload_g} g`;
+}
+
+/** "forced" for a run started past an unstable pre-flight, else "–". */
+export function formatForced(run) {
+  return run.forced ? "forced" : "–";
+}
+
+/** The verdict of a run as a badge (ok / missed / failed) followed by its findings; the
+ *  badge carries `data-verdict`. A running run has none yet. */
+export function verdictNode(run) {
+  const node = document.createElement("span");
+  node.className = "run-verdict";
+  const badge = document.createElement("span");
+  const tones = { ok: "ok", missed: "warn", failed: "bad" };
+  badge.className = `badge ${tones[run.verdict] ?? ""}`;
+  badge.textContent = run.verdict ?? "running";
+  badge.dataset.verdict = run.verdict ?? "";
+  node.append(badge);
+  if (run.findings?.length) {
+    const findings = document.createElement("span");
+    findings.className = "findings";
+    findings.textContent = ` ${run.findings.join("; ")}`;
+    node.append(findings);
+  }
+  return node;
 }

@@ -7,12 +7,15 @@ import {
   METRICS,
   cell,
   durationSeconds,
+  formatForced,
   formatGains,
   formatMetric,
   formatNumber,
   formatReference,
+  formatPlant,
   formatStartAngle,
   formatTime,
+  verdictNode,
 } from "./run-format.js";
 
 const PAGE_SIZE = 50;
@@ -105,12 +108,22 @@ function deleteButton(run) {
   return td;
 }
 
+function nodeCell(node, className) {
+  const td = document.createElement("td");
+  td.className = className;
+  td.append(node);
+  return td;
+}
+
 /** The table's columns, in order: heading, cell of a run, numbers aligned right. */
 const COLUMNS = [
   { title: "", render: selectBox },
   { title: "run", render: (run) => cell(run.id) },
   { title: "label", render: (run) => cell(run.label ?? "") },
   { title: "status", render: statusBadge },
+  { title: "verdict", render: (run) => nodeCell(verdictNode(run), "verdict-cell") },
+  { title: "plant", render: (run) => cell(formatPlant(run), "plant") },
+  { title: "forced", render: (run) => cell(formatForced(run), run.forced ? "forced" : "") },
   { title: "signals", render: downloadLinks },
   { title: "", render: deleteButton },
   { title: "controller", render: (run) => cell(run.controller_type.toUpperCase()) },
