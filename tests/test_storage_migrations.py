@@ -126,3 +126,30 @@ def test_0005_holds_the_twins_channels_and_its_downgrade_drops_them(database_url
         assert [c for (c,) in channels] == ["angle"]
     finally:
         engine.dispose()
+
+
+def test_0006_stores_the_plant_model_of_a_run_and_older_runs_read_null(database_url):
+    """0006 adds run.plant_model: a run stored before it reads null; its downgrade drops it
+    and keeps the run."""
+    config = alembic_config(database_url)
+    command.upgrade(config, "0005")
+    engine = create_db_engine(database_url)
+    run = (
+        "INSERT INTO run (label, tags, backend, controller_type, gains, reference, home_first,"
+        " forced, status, started_at) VALUES ('old', '[]', 'sim', 'pd', '{}', '{}', false,"
+        " false, 'completed', '2026-12-21 16:00:00+00:00')"
+    )
+    try:
+        with engine.begin() as connection:
+            connection.execute(sa.text(run))
+        command.upgrade(config, "0006")
+        with engine.begin() as connection:
+            assert connection.execute(sa.text("SELECT plant_model FROM run")).all() == [(None,)]
+            connection.execute(sa.text("UPDATE run SET plant_model = 'thesis:380'"))
+        command.downgrade(config, "0005")
+        columns = {c["name"] for c in sa.inspect(engine).get_columns("run")}
+        assert "plant_model" not in columns
+        with engine.connect() as connection:
+            assert connection.execute(sa.text("SELECT label FROM run")).all() == [("old",)]
+    finally:
+        engine.dispose()
