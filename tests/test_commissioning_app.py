@@ -305,6 +305,40 @@ def test_cancel_during_friction_zeroes_the_current_and_stores_no_model(client):
     assert client.post("/api/home", headers=AUTH).status_code == 200  # the rig is free again
 
 
+def test_a_commissioning_cancelled_midway_records_what_ran_and_offers_nothing(client):
+    """Cancelled during the rigid identification (the friction one completed): each step
+    that ran keeps its rig time and its identification / run links, the cancelled one
+    included, and none of its identifications is offered as a model."""
+    body = {**START, "payload_label": "150 g cup cancel test"}
+    commissioning_id = start(client, body)
+
+    def rigid_running():
+        experiment = client.get("/api/status").json()["experiment"]
+        step = commissioning(client, commissioning_id)["step"]
+        return step == "rigid" and experiment and experiment["elapsed_s"] > 2.0 and experiment
+
+    experiment = wait_for(rigid_running, 120.0, "the rigid experiment's first 2 s")
+    response = client.post(f"/api/commissioning/{commissioning_id}/cancel", headers=AUTH)
+    assert response.status_code == 200, response.text
+    ended = response.json()
+    assert ended["status"] == "cancelled" and ended["step"] == "rigid"
+    steps = ended["results"]["steps"]
+    friction, rigid = steps["friction"], steps["rigid"]
+    assert friction["status"] == "completed" and friction["identification_id"] is not None
+    assert friction["run_id"] is not None and friction["rig_time_s"] > 5.0
+    assert rigid["status"] == "cancelled"
+    assert rigid["identification_id"] == experiment["identification_id"]
+    assert rigid["run_id"] == experiment["run_id"]
+    assert rigid["rig_time_s"] >= experiment["elapsed_s"]
+    ran = client.get(f"/api/runs/{rigid['run_id']}").json()
+    assert rigid["rig_time_s"] >= ran["timing"]["ticks"] * 0.003 - 1e-9  # its homing and ticks
+    assert ended["rig_time_s"] == pytest.approx(sum(s["rig_time_s"] for s in steps.values()))
+    models = model_ids(client)
+    assert not any("cancel test" in model for model in models), models
+    assert client.put("/api/twin", json={"model": f"identified:{body['payload_label']}"},
+                      headers=AUTH).status_code == 422  # fmt: skip
+
+
 def test_a_step_the_quality_gate_rejects_fails_the_commissioning_with_its_reason(client):
     service = client.app.state.commissionings
     service.overrides = {**FAST, "multisine": {"min_fit_percent": 99.99}}  # no fit is that good
