@@ -186,3 +186,14 @@ def test_the_twins_residual_is_recomputed_from_the_stored_channels(client):
         rms = windowed_residual_rms(measured, predicted, dt, window_s, rails[j])
         stored = twin["residual_rms_max"][name]
         assert np.max(rms) == pytest.approx(stored, rel=0.1), name
+
+
+def test_a_run_names_the_plant_it_drove(client):
+    """After PUT /api/plant thesis:380 a run stores that model and its payload; the list
+    shows it. (Last: it switches the plant back to thesis:0.)"""
+    for model, payload_g in (("thesis:380", 380), ("thesis:0", 0)):
+        switched = client.put("/api/plant", json={"model": model}, headers=AUTH)
+        assert switched.status_code == 200, switched.text
+        run = finished_run(client, start_run(client, step(0.0, 0.03)))
+        assert (run["plant_model"], run["payload_g"]) == (model, payload_g)
+        assert listed(client, run["id"])["plant_model"] == model
