@@ -507,7 +507,9 @@ async function fetchStartAngle(runId) {
   }
 }
 
-function showRun(activeRun) {
+function showRun(reported) {
+  // A run whose end was reported never shows as running again (a status that trails).
+  const activeRun = String(reported?.id) === runState.dataset.endedRun ? null : reported;
   const ended = activeRunId !== null && activeRun?.id !== activeRunId ? activeRunId : null;
   activeRunId = activeRun?.id ?? null;
   activeRunLabel = activeRun?.label ?? null;

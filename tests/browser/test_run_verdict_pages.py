@@ -19,6 +19,10 @@ SOFT_PD = {"type": "pd", "kp": 0.2, "kd": 0.5}
 """Too soft to move the arm far against friction: completed, ended far from the target."""
 DIFFERENCE_LQR = {"type": "lqr", "observer": "difference"}
 """Predicted unstable on the 0 g model: runs only forced."""
+PLOTLY_PAGE_LOAD_MS = 120_000
+"""A page with Plotly (3.5 MB of script parsed before `load`) took 45 s to load with four
+test suites on the 2 cores, and the Live page's thread answered 10 s late while plotting:
+a bound for the page's loading and answering, not for what it shows."""
 
 
 @pytest.fixture(autouse=True)
@@ -94,7 +98,9 @@ def test_compare_shows_verdicts_forced_plant_and_the_shaper_none(
 ) -> None:
     ids = [runs[k]["id"] for k in ("ok", "failed", "forced")]
     page = viewer_page
-    page.goto(server.url + f"/compare.html?runs={','.join(map(str, ids))}")
+    page.goto(
+        server.url + f"/compare.html?runs={','.join(map(str, ids))}", timeout=PLOTLY_PAGE_LOAD_MS
+    )
     verdict_row = page.locator("#metrics-table tbody tr.verdict-row")
     expect(verdict_row.locator(".badge")).to_have_count(3)
     badges = verdict_row.locator(".badge")
@@ -119,11 +125,12 @@ def test_the_live_page_names_its_plant_and_says_the_verdict_when_a_run_ends(
     server: Server, viewer_page: Page
 ) -> None:
     page = viewer_page
-    page.goto(server.url + "/")
+    page.goto(server.url + "/", timeout=PLOTLY_PAGE_LOAD_MS)
     expect(page.locator("#health-plant")).to_have_text("plant thesis:0")
     stored = run(server, "live verdict", SOFT_PD, 60.0, 1.0)
     state = page.locator("#run-state")
-    expect(state).to_have_attribute("data-verdict", stored["verdict"], timeout=30_000)
+    # The live plots keep the page's thread busy: on a loaded machine it answers late.
+    expect(state).to_have_attribute("data-verdict", stored["verdict"], timeout=PLOTLY_PAGE_LOAD_MS)
     expect(state).to_contain_text(f"run {stored['id']} completed")
     expect(state).to_contain_text(f"Verdict {stored['verdict']}: {stored['findings'][0]}")
     expect(state).to_have_class("run-state bad")
