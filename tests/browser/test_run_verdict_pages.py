@@ -134,4 +134,5 @@ def test_the_live_page_names_its_plant_and_says_the_verdict_when_a_run_ends(
     expect(state).to_contain_text(f"run {stored['id']} completed")
     expect(state).to_contain_text(f"Verdict {stored['verdict']}: {stored['findings'][0]}")
     expect(state).to_have_class("run-state bad")
+    page.locator("#plot-pause").click(timeout=PLOTLY_PAGE_LOAD_MS)  # a still page to shoot
     screenshot(page, "live-run-verdict")
