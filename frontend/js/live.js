@@ -188,7 +188,7 @@ function onStatus(status) {
   document.body.dataset.statusFrames = Number(document.body.dataset.statusFrames ?? 0) + 1;
   showEstop(status.estop, status.estop_reason);
   byId("health-backend").textContent = status.backend;
-  byId("health-plant").textContent = status.plant ? `plant ${status.plant}` : "the rig";
+  byId("health-plant").textContent = status.plant ?? "the rig";
   byId("health-worker").textContent = status.worker_alive
     ? status.enabled
       ? "running, output enabled"

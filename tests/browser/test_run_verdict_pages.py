@@ -126,7 +126,9 @@ def test_the_live_page_names_its_plant_and_says_the_verdict_when_a_run_ends(
 ) -> None:
     page = viewer_page
     page.goto(server.url + "/", timeout=PLOTLY_PAGE_LOAD_MS)
-    expect(page.locator("#health-plant")).to_have_text("plant thesis:0")
+    health = page.locator("dl.health")
+    expect(page.locator("#health-plant")).to_have_text("thesis:0")
+    expect(health).to_contain_text("plant")
     stored = run(server, "live verdict", SOFT_PD, 60.0, 1.0)
     state = page.locator("#run-state")
     # The live plots keep the page's thread busy: on a loaded machine it answers late.
@@ -135,4 +137,5 @@ def test_the_live_page_names_its_plant_and_says_the_verdict_when_a_run_ends(
     expect(state).to_contain_text(f"Verdict {stored['verdict']}: {stored['findings'][0]}")
     expect(state).to_have_class("run-state bad")
     page.locator("#plot-pause").click(timeout=PLOTLY_PAGE_LOAD_MS)  # a still page to shoot
+    state.scroll_into_view_if_needed(timeout=PLOTLY_PAGE_LOAD_MS)
     screenshot(page, "live-run-verdict")
