@@ -22,6 +22,13 @@ TABLES = {
     "commissioning",
 }
 
+RUN = (
+    "INSERT INTO run (label, tags, backend, controller_type, gains, reference, home_first,"
+    " forced, status, started_at) VALUES ('r', '[]', 'sim', 'pd', '{}', '{}', false,"
+    " false, 'completed', '2026-12-21 16:00:00+00:00')"
+)
+"""A run as the schema of 0003 to 0005 stores it."""
+
 
 def table_names(url: str) -> set[str]:
     engine = create_db_engine(url)
@@ -108,15 +115,10 @@ def test_0005_holds_the_twins_channels_and_its_downgrade_drops_them(database_url
     config = alembic_config(database_url)
     command.upgrade(config, "0005")
     engine = create_db_engine(database_url)
-    run = (
-        "INSERT INTO run (label, tags, backend, controller_type, gains, reference, home_first,"
-        " forced, status, started_at) VALUES ('r', '[]', 'sim', 'pd', '{}', '{}', false,"
-        " false, 'completed', '2026-12-21 16:00:00+00:00')"
-    )
     chunk = "INSERT INTO run_signal_chunk (run_id, channel, seq, data) VALUES (1, :channel, 0, '')"
     try:
         with engine.begin() as connection:
-            connection.execute(sa.text(run))
+            connection.execute(sa.text(RUN))
             for channel in ("angle", "predicted_second_strain"):
                 connection.execute(sa.text(chunk), {"channel": channel})
         command.downgrade(config, "0004")
@@ -134,14 +136,9 @@ def test_0006_stores_the_plant_model_of_a_run_and_older_runs_read_null(database_
     config = alembic_config(database_url)
     command.upgrade(config, "0005")
     engine = create_db_engine(database_url)
-    run = (
-        "INSERT INTO run (label, tags, backend, controller_type, gains, reference, home_first,"
-        " forced, status, started_at) VALUES ('old', '[]', 'sim', 'pd', '{}', '{}', false,"
-        " false, 'completed', '2026-12-21 16:00:00+00:00')"
-    )
     try:
         with engine.begin() as connection:
-            connection.execute(sa.text(run))
+            connection.execute(sa.text(RUN))
         command.upgrade(config, "0006")
         with engine.begin() as connection:
             assert connection.execute(sa.text("SELECT plant_model FROM run")).all() == [(None,)]
@@ -150,6 +147,6 @@ def test_0006_stores_the_plant_model_of_a_run_and_older_runs_read_null(database_
         columns = {c["name"] for c in sa.inspect(engine).get_columns("run")}
         assert "plant_model" not in columns
         with engine.connect() as connection:
-            assert connection.execute(sa.text("SELECT label FROM run")).all() == [("old",)]
+            assert connection.execute(sa.text("SELECT label FROM run")).all() == [("r",)]
     finally:
         engine.dispose()
