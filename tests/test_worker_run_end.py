@@ -150,6 +150,7 @@ def test_a_run_without_a_controller_runs_the_live_one_exactly_as_it_is():
     K = [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     loop.run(30, at={0: [SelectController("lqr", {"K": K}), StartRun(1, STEP)], 20: [StopRun()]})
     record = loop.recorder.runs[1]
-    assert record.controller == "lqr" and record.gains == {"K": K}
+    # As it ran: the K and the observer (the default, model) the LQR was built with.
+    assert record.controller == "lqr" and record.gains == {"K": K, "observer": "model"}
     assert tuple(loop.core.controller.gains.K) == tuple(K)
     loop.close()
