@@ -195,6 +195,7 @@ function onStatus(status) {
   document.body.dataset.statusFrames = Number(document.body.dataset.statusFrames ?? 0) + 1;
   showEstop(status.estop, status.estop_reason);
   byId("health-backend").textContent = status.backend;
+  byId("health-plant").textContent = status.plant ?? "the rig";
   byId("health-speed").textContent = speedText(status.speed);
   byId("health-worker").textContent = status.worker_alive
     ? status.enabled
@@ -514,7 +515,9 @@ async function fetchStartAngle(runId) {
   }
 }
 
-function showRun(activeRun) {
+function showRun(reported) {
+  // A run whose end was reported never shows as running again (a status that trails).
+  const activeRun = String(reported?.id) === runState.dataset.endedRun ? null : reported;
   const ended = activeRunId !== null && activeRun?.id !== activeRunId ? activeRunId : null;
   activeRunId = activeRun?.id ?? null;
   activeRunLabel = activeRun?.label ?? null;
@@ -522,7 +525,8 @@ function showRun(activeRun) {
   if (activeRunId !== null) {
     fetchStartAngle(activeRunId);
     const homing = liveStatus?.homing ? ", homing first" : "";
-    runState.classList.remove("bad");
+    runState.classList.remove("bad", "warn");
+    delete runState.dataset.verdict;
     runState.textContent = `run ${activeRunId}${activeRunLabel ? ` “${activeRunLabel}”` : ""} running${homing}${angleText(activeRunId)}`;
   } else if (ended === null && !runState.dataset.endedRun) {
     runState.textContent = "";
@@ -543,8 +547,11 @@ async function reportEnd(runId) {
     }
     startAngles.set(runId, run.start_angle_deg ?? null);
     const text = `run ${runId} ${run.status}${run.reason ? `: ${run.reason}` : ""}${angleText(runId)}`;
-    runState.textContent = text;
-    runState.classList.toggle("bad", run.status === "aborted");
+    const findings = run.findings?.length ? `: ${run.findings.join("; ")}` : "";
+    runState.textContent = `${text}. Verdict ${run.verdict}${findings}.`;
+    runState.dataset.verdict = run.verdict ?? "";
+    runState.classList.toggle("bad", run.verdict === "failed");
+    runState.classList.toggle("warn", run.verdict === "missed");
     if (messageTopic === "run") clearMessage(); // the run's line says how it ended
   } catch (error) {
     report(error);
