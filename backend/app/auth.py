@@ -49,7 +49,9 @@ class ControlLease:
     """One lease at a time, expiring `ttl_s` after its last use; `clock` in seconds.
 
     `acquire(..., take_over=True)` takes it from another holder; the ids taken over (the
-    last `TAKEN_OVER_KEPT`) get a Conflict saying so while someone else holds the lease."""
+    last `TAKEN_OVER_KEPT`) get a Conflict saying so while someone else holds the lease.
+    A Conflict names the holder as it named itself (`holder`; else "another operator") and
+    carries `{"lease": {"taken_over", "holder", "expires_in_s"}}` for a page to word."""
 
     def __init__(self, ttl_s: float, clock: Callable[[], float] = time.monotonic) -> None:
         self.ttl_s = ttl_s
@@ -58,18 +60,23 @@ class ControlLease:
         self._lease_id: str | None = None
         self._expires_at = 0.0
         self._taken_over: deque[str] = deque(maxlen=TAKEN_OVER_KEPT)
+        self._holder: str | None = None
 
-    def acquire(self, lease_id: str | None, take_over: bool = False) -> tuple[str, float]:
+    def acquire(
+        self, lease_id: str | None, take_over: bool = False, holder: str | None = None
+    ) -> tuple[str, float]:
         """Take the lease, or renew it if `lease_id` holds it; Conflict if another holds it,
-        unless `take_over` (the other holder's id then stops working)."""
+        unless `take_over` (the other holder's id then stops working). `holder`: who takes
+        it, in words, for the others' refusals ("the Design page in another tab")."""
         with self._lock:
             if self._held_by_other(lease_id):
                 if not take_over:
-                    raise Conflict(self._held_message(lease_id))
+                    raise self._conflict(lease_id)
                 self._taken_over.append(self._lease_id)
-                log.warning("control lease taken over")
+                log.warning("control lease taken over by %s", holder or "another operator")
             if self._lease_id is None or self._lease_id != lease_id:
                 self._lease_id = secrets.token_urlsafe(16)
+                self._holder = holder
             self._expires_at = self._clock() + self.ttl_s
             return self._lease_id, self.ttl_s
 
@@ -78,7 +85,7 @@ class ControlLease:
         operator holds the lease."""
         with self._lock:
             if self._held_by_other(lease_id):
-                raise Conflict(self._held_message(lease_id))
+                raise self._conflict(lease_id)
             if self._lease_id is not None:
                 self._expires_at = self._clock() + self.ttl_s
 
@@ -86,7 +93,7 @@ class ControlLease:
         """Give the lease up; Conflict if `lease_id` is not the one held."""
         with self._lock:
             if self._held_by_other(lease_id):
-                raise Conflict(self._held_message(lease_id))
+                raise self._conflict(lease_id)
             self._lease_id = None
 
     def state(self) -> LeaseState:
@@ -103,15 +110,19 @@ class ControlLease:
     def _held_by_other(self, lease_id: str | None) -> bool:
         return self._active() and lease_id != self._lease_id
 
-    def _held_message(self, lease_id: str | None) -> str:
+    def _conflict(self, lease_id: str | None) -> Conflict:
         remaining_s = self._expires_at - self._clock()
-        if lease_id is not None and lease_id in self._taken_over:
-            return (
-                "the control lease was taken over by another operator: take it back with"
+        taken_over = lease_id is not None and lease_id in self._taken_over
+        holder = self._holder or "another operator"
+        if taken_over:
+            message = (
+                f"the control lease was taken over by {holder}: take it back with"
                 ' POST /api/lease {"take_over": true}'
             )
-        return (
-            "the control lease is held by another operator (X-Lease-Id): it is released or"
-            f" expires in {remaining_s:.0f} s; POST /api/lease"
-            ' {"take_over": true} takes it'
-        )
+        else:
+            message = (
+                f"the control lease is held by {holder} (X-Lease-Id): it is released or"
+                f' expires in {remaining_s:.0f} s; POST /api/lease {{"take_over": true}} takes it'
+            )
+        lease = {"taken_over": taken_over, "holder": self._holder, "expires_in_s": remaining_s}
+        return Conflict(message, {"lease": lease})

@@ -72,6 +72,7 @@ RESERVATION_EXEMPT = frozenset(
     {
         ("POST", "/api/estop"),  # stopping the rig never waits
         ("POST", "/api/commissioning/{commissioning_id}/cancel"),  # the holder's own end
+        ("POST", "/api/token"),  # checks the token, changes nothing
         ("POST", "/api/lease"),  # who may send control requests, not what the rig does
         ("DELETE", "/api/lease"),
         ("POST", "/api/controller/preflight"),  # computations on a model

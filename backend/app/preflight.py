@@ -1,8 +1,8 @@
 """Pre-flight: the closed loop of a requested controller on the current plant model.
 
-The same analysis as `POST /api/analysis/margins` (backend.design.frequency: the
-controller's own `linear_system()` around the linear model G_L, zero-order hold at the
-loop's period), on a coarser frequency grid, and cached per controller, gains and model:
+The same analysis as `POST /api/analysis/margins`, the benchmark and `flexlab analyze`
+(backend.design.frequency: the controller's own `linear_system()` around the linear model
+G_L, zero-order hold at the loop's period), cached per controller, gains and model:
 what decides is the closed-loop poles (stable iff all inside the unit circle); the margins
 come along for the verdict shown beside the gains.
 """
@@ -23,8 +23,6 @@ from backend.control.base import Controller, NoLinearForm
 from backend.control.registry import DITHER_KEYS, LQR_TUNING, build_controller
 from hardware.params import PayloadModel
 
-PREFLIGHT_POINTS = 40
-"""Base frequency grid of the margins (dense points are added around each mode)."""
 STABLE = "stable"
 UNSTABLE = "predicted unstable"
 NOT_ANALYSABLE = "not analysable"
@@ -37,13 +35,20 @@ class Verdict:
     detail: str
     analysis: dict[str, Any] | None
     """{stable, gain_margin, phase_margin_deg, unstable_modes: [{frequency_hz, damping}]}."""
+    model: str
+    """The plant model judged on ("thesis:380")."""
 
     @property
     def refused(self) -> bool:
         return self.verdict == UNSTABLE
 
     def public(self) -> dict[str, Any]:
-        return {"analysis": self.analysis, "verdict": self.verdict, "detail": self.detail}
+        return {
+            "analysis": self.analysis,
+            "verdict": self.verdict,
+            "detail": self.detail,
+            "model": self.model,
+        }
 
 
 def preflight(
@@ -73,7 +78,7 @@ def _preflight(
     dt: float | None,
     margins: bool,
 ) -> Verdict:
-    from backend.design.frequency import analyse_loop, closed_loop_poles, frequency_grid
+    from backend.design.frequency import analyse_loop, closed_loop_poles
 
     gains = json.loads(gains_json)
     built = _built(controller_type, gains, design_model, dt)
@@ -85,12 +90,14 @@ def _preflight(
             f"{controller_type} has no linear form: the closed loop on {model_id} cannot be"
             " predicted (allowed)",
             None,
+            model_id,
         )
     if not margins and np.all(np.abs(poles) < 1.0):
         analysis = {"stable": True, "gain_margin": None, "phase_margin_deg": None}
         detail = f"{controller_type} on {model_id}: stable (every closed-loop pole inside"
-        return Verdict(STABLE, detail + " the unit circle)", {**analysis, "unstable_modes": []})
-    result = analyse_loop(built, model, frequency_grid(model, built.dt, PREFLIGHT_POINTS))
+        analysis["unstable_modes"] = []
+        return Verdict(STABLE, detail + " the unit circle)", analysis, model_id)
+    result = analyse_loop(built, model)
     modes = _unstable_modes(result.closed_loop_poles, built.dt)
     analysis = {
         "stable": result.stable,
@@ -102,13 +109,15 @@ def _preflight(
         f" {_shown(result.phase_margin_deg)} deg"
     )
     if result.stable:
-        return Verdict(STABLE, f"{controller_type} on {model_id}: stable ({margins})", analysis)
+        detail = f"{controller_type} on {model_id}: stable ({margins})"
+        return Verdict(STABLE, detail, analysis, model_id)
     shown = ", ".join(f"{m['frequency_hz']:.1f} Hz (damping {m['damping']:.3f})" for m in modes)
     return Verdict(
         UNSTABLE,
         f"predicted unstable: {controller_type} on {model_id} has {len(modes)} closed-loop"
         f' mode(s) growing: {shown}; {margins}. Send "force": true to apply it anyway',
         analysis,
+        model_id,
     )
 
 

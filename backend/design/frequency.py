@@ -11,12 +11,13 @@ eigenvalue of its state matrix lies inside the unit circle.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
 import control
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from scipy.optimize import brentq, linear_sum_assignment, minimize_scalar
 
 from backend.control.base import ANGLE, SECOND_STRAIN, Controller
 from hardware.linear import linear_plant
@@ -36,10 +37,9 @@ class ModeDamping:
 
 @dataclass(frozen=True)
 class LoopAnalysis:
-    """Loop gain L(e^{j omega dt}) on `omega` [rad/s] (the Nyquist data), its margins on
-    that grid (python-control's choice: the gain margin nearest 1 as a ratio, inf when the
-    phase never crosses -180 deg; the phase margin smallest in size; stability margin =
-    least distance of L to -1), the closed-loop poles (z-plane) and the beam modes."""
+    """Loop gain L(e^{j omega dt}) on `omega` [rad/s] (the Nyquist data), its margins
+    (`loop_margins`: the same whatever `omega`), the closed-loop poles (z-plane) and the
+    beam modes."""
 
     omega: np.ndarray
     response: np.ndarray
@@ -109,27 +109,94 @@ def closed_loop_poles(controller: Controller, model: PayloadModel) -> np.ndarray
     return _poles(discrete_plant(model, controller.dt), _feedback(controller))
 
 
+@dataclass(frozen=True)
+class Margins:
+    """python-control's choice among the crossings: the gain margin nearest 1 as a ratio
+    (inf when the phase never crosses -180 deg), the phase margin smallest in size, the
+    stability margin = least distance of L to -1; crossover frequencies in Hz (nan: none)."""
+
+    gain_margin: float
+    phase_margin_deg: float
+    stability_margin: float
+    phase_crossover_hz: float
+    gain_crossover_hz: float
+
+
+def loop_margins(
+    response: Callable[[np.ndarray], np.ndarray], omega: np.ndarray, L: np.ndarray
+) -> Margins:
+    """The margins of the loop gain `response(w)` = L(e^{j w dt}) (`L` = its values on the
+    grid `omega`): each crossing bracketed on the grid and solved on L itself (not on an
+    interpolation of the samples), so that one loop has one margin whatever asks for it."""
+
+    def solved(f: Callable, brackets: np.ndarray) -> np.ndarray:
+        roots = [brentq(lambda w: f(w)[0], omega[i], omega[i + 1]) for i in brackets]
+        return np.array(roots)
+
+    def angle(w: np.ndarray) -> np.ndarray:
+        return np.angle(-response(np.atleast_1d(w)))
+
+    def modulus(w: np.ndarray) -> np.ndarray:
+        return np.abs(response(np.atleast_1d(w))) - 1.0
+
+    def distance(w: float) -> float:
+        return float(np.abs(response(np.atleast_1d(w))[0] + 1.0))
+
+    crossing = np.flatnonzero(np.diff(np.sign(np.angle(-L))))
+    w_180 = solved(angle, crossing[L[crossing].real <= 0.0])
+    if w_180.size:
+        w_180 = w_180[response(w_180).real < 0.0]
+    w_c = solved(modulus, np.flatnonzero(np.diff(np.sign(np.abs(L) - 1.0))))
+    minima = np.flatnonzero(np.diff(np.sign(np.diff(np.abs(L + 1.0)))) > 0)
+    sm = min(
+        [float(np.min(np.abs(L + 1.0)))]
+        + [minimize_scalar(distance, bounds=(omega[i], omega[i + 2])).fun for i in minima]
+    )
+    gm, w_gm = math.inf, math.nan
+    if w_180.size:
+        with np.errstate(divide="ignore"):
+            ratios = 1.0 / np.abs(response(w_180))
+        best = int(np.argmin(np.abs(np.log(ratios))))
+        gm, w_gm = float(ratios[best]), float(w_180[best])
+    pm, w_pm = math.inf, math.nan
+    if w_c.size:
+        phases = np.remainder(np.angle(response(w_c), deg=True), 360.0) - 180.0
+        best = int(np.argmin(np.abs(phases)))
+        pm, w_pm = float(phases[best]), float(w_c[best])
+    return Margins(gm, pm, sm, w_gm / (2.0 * math.pi), w_pm / (2.0 * math.pi))
+
+
 def analyse_loop(
     controller: Controller, model: PayloadModel, omega: np.ndarray | None = None
 ) -> LoopAnalysis:
-    """Margins, Nyquist data, closed-loop poles and mode damping of controller + G_L."""
+    """Margins, Nyquist data (on `omega`), closed-loop poles and mode damping of
+    controller + G_L."""
     dt = controller.dt
     plant = discrete_plant(model, dt)
     feedback = _feedback(controller)
     loop = -feedback * plant
-    omega = frequency_grid(model, dt) if omega is None else omega
-    response = np.asarray(loop(np.exp(1j * omega * dt))).reshape(-1)
-    frd = control.frd(response, omega, smooth=True)
-    gm, pm, sm, w_pc, w_gc, _ = control.stability_margins(frd)
+
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (loop.A, loop.B, loop.C, loop.D))
+    eye = np.eye(A.shape[0])
+
+    def response(w: np.ndarray) -> np.ndarray:
+        """L(e^{j w dt}) = C (zI - A)^-1 B + D, one batched solve for every w."""
+        z = np.exp(1j * np.asarray(w) * dt)[:, None, None]
+        return (C @ np.linalg.solve(z * eye - A, B) + D).reshape(-1)
+
+    grid = frequency_grid(model, dt)
+    L = response(grid)
+    margins = loop_margins(response, grid, L)
+    omega, response_data = (grid, L) if omega is None else (omega, response(omega))
     poles = _poles(plant, feedback)
     return LoopAnalysis(
         omega=omega,
-        response=response,
-        gain_margin=float(gm),
-        phase_margin_deg=float(pm),
-        stability_margin=float(sm),
-        phase_crossover_hz=float(w_pc) / (2.0 * math.pi),
-        gain_crossover_hz=float(w_gc) / (2.0 * math.pi),
+        response=response_data,
+        gain_margin=margins.gain_margin,
+        phase_margin_deg=margins.phase_margin_deg,
+        stability_margin=margins.stability_margin,
+        phase_crossover_hz=margins.phase_crossover_hz,
+        gain_crossover_hz=margins.gain_crossover_hz,
         closed_loop_poles=poles,
         stable=bool(np.all(np.abs(poles) < 1.0)),
         mode_damping=_mode_damping(poles, model, dt),

@@ -26,8 +26,8 @@ Metrics (t from the start of the run, r_f the reference's final value):
 - stable_linear: every closed-loop pole of the controller's `linear_system()` on that
   payload's full linear model G_L inside the unit circle (`backend.design.frequency`, as
   the pre-flight); null for a controller without a linear form (a switching law).
-- gain_margin, phase_margin_deg: the loop's margins on the same model (python-control's
-  choice, see `LoopAnalysis`), to 6 significant digits (`MARGIN_DIGITS`); null where not
+- gain_margin, phase_margin_deg: the loop's margins on the same model (`loop_margins`, as
+  the pre-flight and `flexlab analyze`), to 6 significant digits (`MARGIN_DIGITS`); null where not
   analysable or infinite (the loop never crosses -180 deg / unit gain: not a limit).
 """
 
@@ -49,7 +49,7 @@ from backend.control.dither import Dithered
 from backend.control.prefilter import Prefiltered
 from backend.control.registry import CONTROLLERS, build_controller
 from backend.control.shaped import Shaped
-from backend.design.frequency import analyse_loop, frequency_grid
+from backend.design.frequency import analyse_loop
 from backend.design.time_optimal import time_optimal_move, time_optimal_table
 from backend.simulation.executor import executor_from
 from backend.simulation.metrics import settle_time_s
@@ -75,13 +75,10 @@ RESIDUAL_DELAY_S = 0.5
 """The residual vibration window starts this long after the time-optimal move ends."""
 RESPONSE_POINTS = 500
 """At most this many points per step response in `responses` (decimated)."""
-MARGIN_POINTS = 100
-"""Base frequency grid of the margins (dense points are added around each mode): within
-0.1 % of a 400-point grid's margins for the thesis controllers at 380 g."""
 MARGIN_DIGITS = 6
-"""Significant digits of the reported margins. The grid makes them good to 0.1 %; their
-last bits depend on the BLAS's thread count (a Dask worker runs one thread, a desktop
-process several: 1e-15 apart), so more digits would make equal runs differ."""
+"""Significant digits of the reported margins. Their last bits depend on the BLAS's thread
+count (a Dask worker runs one thread, a desktop process several: 1e-15 apart), so more
+digits would make equal runs differ."""
 METRIC_KEYS = (
     "settle_1deg_s",
     "settle_ratio_to_optimal",
@@ -146,8 +143,7 @@ def _number(value: float) -> float | None:
 def linear_verdict(controller: Controller, model: PayloadModel) -> dict[str, Any]:
     """stable_linear, gain_margin and phase_margin_deg of `controller` on `model`'s G_L."""
     try:
-        omega = frequency_grid(model, controller.dt, MARGIN_POINTS)
-        analysis = analyse_loop(controller, model, omega)
+        analysis = analyse_loop(controller, model)
     except NoLinearForm:
         return {"stable_linear": None, "gain_margin": None, "phase_margin_deg": None}
     return {

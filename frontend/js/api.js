@@ -17,7 +17,7 @@ export class ApiError extends Error {
   constructor(status, message, body = null) {
     super(message);
     this.status = status;
-    this.body = body; // the server's JSON answer (a pre-flight 409's `analysis`; issue 10)
+    this.body = body; // the server's JSON answer (a pre-flight 409's `analysis`)
   }
 }
 
@@ -44,23 +44,56 @@ export function forgetToken() {
 
 let pendingTokenRequest = null;
 
-/** Shows the token dialog; resolves to the token entered, or null if cancelled. */
+/** Whether the server takes `token` (POST /api/token, which changes nothing); null if it
+ *  did not answer. */
+async function tokenAccepted(token) {
+  const response = await fetch("/api/token", {
+    method: "POST",
+    headers: { Authorization: `Bearer ${token}` },
+  }).catch(() => null);
+  if (response === null || (response.status !== 204 && response.status !== 401)) return null;
+  return response.status === 204;
+}
+
+/** Shows the token dialog; resolves to the token entered, or null if cancelled. A token is
+ *  checked with the server when it is entered: a wrong one is said so in the dialog, which
+ *  stays open (the page stays a viewer), never kept until a change fails. */
 export function askForToken(reason = "") {
   pendingTokenRequest ??= new Promise((resolve) => {
     const dialog = document.getElementById("token-dialog");
+    const form = dialog.querySelector("form");
     const input = dialog.querySelector("input[name=token]");
-    dialog.querySelector(".token-reason").textContent = reason;
+    const reasonBox = dialog.querySelector(".token-reason");
+    reasonBox.textContent = reason;
     input.value = "";
+    const submit = async (event) => {
+      if (event.submitter?.value !== "ok") return; // Cancel closes the dialog
+      event.preventDefault();
+      const token = input.value.trim();
+      reasonBox.textContent = "Checking the token…";
+      const accepted = await tokenAccepted(token);
+      if (accepted) {
+        setToken(token);
+        dialog.close("ok");
+        return;
+      }
+      reasonBox.textContent =
+        accepted === null
+          ? "The server did not answer: the token could not be checked. Try again."
+          : "That token is wrong: the server refused it. Check it and enter it again.";
+      input.select();
+    };
+    form.addEventListener("submit", submit);
     dialog.addEventListener(
       "close",
       () => {
+        form.removeEventListener("submit", submit);
         pendingTokenRequest = null;
-        const token = dialog.returnValue === "ok" ? input.value.trim() : "";
-        if (token) setToken(token);
-        resolve(token || null);
+        resolve(dialog.returnValue === "ok" ? operatorToken() : null);
       },
       { once: true },
     );
+    dialog.returnValue = "";
     dialog.showModal();
   });
   return pendingTokenRequest;
@@ -102,23 +135,54 @@ export async function api(method, path, body) {
   return payload;
 }
 
-/** Calls `listener(held)` now and whenever this page takes or loses its lease (`held`:
- *  false, "taken over" when another page took it, or "held elsewhere" when a control
- *  request found another page or script holding it). */
+/** Calls `listener(held, notice)` now and whenever this page takes or loses its lease
+ *  (`held`: false, "taken over" when another page took it, or "held elsewhere" when a
+ *  control request found another page or script holding it; `notice`: that in a few
+ *  words, "Control taken over by the Design page in another tab", or ""). */
 export function onLeaseChange(listener) {
   leaseListeners.add(listener);
-  listener(leaseId !== null);
+  listener(leaseId !== null, "");
 }
 
-function setLease(id, ttlSeconds, lost = false) {
+function setLease(id, ttlSeconds, lost = false, notice = "") {
   leaseId = id;
   clearInterval(heartbeat);
   heartbeat = id === null ? null : setInterval(renewLease, (ttlSeconds * 1000) / 3);
-  for (const listener of leaseListeners) listener(id !== null || lost);
+  for (const listener of leaseListeners) listener(id !== null || lost, notice);
 }
 
-function takenOver(error) {
-  return error.status === 409 && error.message.includes("taken over");
+/** How this page names itself to the one it takes control from ("the Design page in
+ *  another tab"); set by the header. */
+let holderName = null;
+
+export function nameLeaseHolder(name) {
+  holderName = name;
+}
+
+/** The server's lease refusal (a 409 with `lease`), or null for any other error. */
+function leaseRefusal(error) {
+  return error?.status === 409 ? (error.body?.lease ?? null) : null;
+}
+
+function holderOf(lease) {
+  return lease.holder ?? "another page or script";
+}
+
+/** A lease refusal in an operator's words: who holds control and the button to press. */
+function leaseWords(lease) {
+  const who = holderOf(lease);
+  if (lease.taken_over) {
+    return `Control of the rig was taken over by ${who}: press Take control (top right) to take it back.`;
+  }
+  const capitalised = who.charAt(0).toUpperCase() + who.slice(1);
+  return `${capitalised} has control of the rig: press Take control (top right) to take it over, or wait until it lets go.`;
+}
+
+/** Marks the lease lost to `lease` (a refusal) and returns the error to throw for it. */
+function lost(lease) {
+  const [kind, notice] = lease.taken_over ? ["taken over", "taken over by"] : ["held elsewhere", "held by"];
+  setLease(null, 0, kind, `Control ${notice} ${holderOf(lease)}`);
+  return new ApiError(409, leaseWords(lease), { lease });
 }
 
 /** Takes the control lease (from another holder too if `takeOver`), or renews ours;
@@ -127,27 +191,25 @@ async function takeLease(takeOver = false) {
   const previous = leaseId;
   let lease;
   try {
-    lease = await api("POST", "/api/lease", takeOver ? { take_over: true } : undefined);
+    lease = await api("POST", "/api/lease", { take_over: takeOver, holder: holderName ?? undefined });
   } catch (error) {
-    if (takenOver(error)) setLease(null, 0, "taken over");
-    else if (error.status === 409) setLease(null, 0, "held elsewhere");
-    if (error.status === 409) {
-      throw new ApiError(409, `another operator holds the control lease (${error.message})`);
-    }
-    throw error;
+    const refusal = leaseRefusal(error);
+    throw refusal ? lost(refusal) : error;
   }
   setLease(lease.lease_id, lease.expires_in_s);
   return lease.lease_id !== previous;
 }
 
-/** The heartbeat: renews the page's lease (never takes one: it runs beside the queue). */
+/** The heartbeat: renews the page's lease (never takes one: it runs beside the queue). A
+ *  lease taken over is said so at once, without waiting for this page's next change. */
 async function renewLease() {
   if (leaseId === null) return;
   const renewing = leaseId;
   const response = await send("POST", "/api/lease").catch(() => null);
   if (response?.status === 409 && leaseId === renewing) {
-    const detail = errorMessage(409, await response.json().catch(() => null));
-    setLease(null, 0, detail.includes("taken over") ? "taken over" : false);
+    const lease = (await response.json().catch(() => null))?.lease;
+    if (lease) lost(lease);
+    else setLease(null, 0);
   }
 }
 
@@ -167,11 +229,9 @@ export function control(method, path, body) {
     try {
       return await api(method, path, body);
     } catch (error) {
-      if (takenOver(error)) {
-        setLease(null, 0, "taken over");
-        throw error;
-      }
-      if (error.status !== 409 || !(await takeLease())) throw error;
+      const refusal = leaseRefusal(error);
+      if (refusal?.taken_over) throw lost(refusal);
+      if (refusal === null || !(await takeLease())) throw error;
       return api(method, path, body);
     }
   });

@@ -1,10 +1,10 @@
-// Benchmark page (issue 12 §3): every controller on the full nonlinear model with noise per
+// Benchmark page: every controller on the full nonlinear model with noise per
 // payload and step, as a job of the process pool (POST /api/benchmark); the table of its
 // rows with the time-optimal limit of each payload and step, the step responses of each
 // payload overlaid, and "Use this controller": the row's controller with its gains applied
 // to the live loop the way the Design page applies an LQR (pre-flight shown, a refusal
 // changes nothing unless the operator forces it). With draws > 0 the job also runs the
-// Monte Carlo robustness study of issue 12 §4 (one controller over draws of model
+// Monte Carlo robustness study (one controller over draws of model
 // uncertainty per payload): a table of the share of draws meeting the targets.
 
 import { ApiError, get, post } from "./api.js";
@@ -16,7 +16,7 @@ import { applyController, showPreflight } from "./preflight.js";
 const PAYLOADS = [0, 75, 150, 380];
 const COLORS = ["#1f6feb", "#cf222e", "#1a7f37", "#8250df", "#bf8700", "#0598bc", "#e16f24", "#57606a"];
 const DASHES = ["solid", "dash", "dot", "dashdot"];
-/** Issue 12's targets (100° step, one configuration on all four payloads). */
+/** The benchmark's targets (100° step, one configuration on all four payloads). */
 const TARGET = { ratio: 1.34, overshoot: 0.05, finalErrorDeg: 0.5, peakA: 5.0, gainMargin: 2, phaseMarginDeg: 40 };
 /** The robustness study's per_target keys (backend TARGETS) as column heads and their meaning. */
 const TARGET_LABELS = {
@@ -28,7 +28,7 @@ const TARGET_LABELS = {
   residual_vibration: ["residual", "second-strain residual RMS ≤ 1/3 of PIDP's at 0 g"],
   linear_margins: ["margins", "stable on the drawn linear model with GM ≥ 2 and PM ≥ 40°"],
 };
-/** The default controller of the robustness study (the issue's chosen one), if registered. */
+/** The default controller of the robustness study (the one chosen for the rig), if registered. */
 const ROBUST_DEFAULT = "scheduled";
 
 const byId = (id) => document.getElementById(id);
@@ -253,7 +253,7 @@ function headCell(text, { number = false, title = "" } = {}) {
   return th;
 }
 
-/** The robustness study (issue 12 §4), when the result has one: per payload the share of
+/** The robustness study, when the result has one: per payload the share of
  *  draws meeting every target, then each target's share (red below 100 %). */
 function showRobustness(study) {
   const panel = byId("robust-panel");

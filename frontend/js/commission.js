@@ -1,4 +1,4 @@
-// Commission page (issue 13): start a commissioning (a payload label, the verification
+// Commission page: start a commissioning (a payload label, the verification
 // step), follow its steps with their progress (GET /api/commissioning/{id}) and the running
 // step's signals live from the /ws/live stream, each step's result as it arrives, the
 // verification (the model's prediction against the measured run), "Use this controller",
@@ -51,11 +51,23 @@ let drawnVerification = null;
 function report(error) {
   message.classList.remove("ok");
   message.textContent = error?.message ?? String(error);
+  delete message.dataset.commissioning;
 }
 
-function inform(text) {
+/** A message; `about`: the commissioning it reports on while running ("started", "cancel
+ *  sent"), replaced by how that one ended when it ends. */
+function inform(text, about = null) {
   message.classList.add("ok");
   message.textContent = text;
+  if (about === null) delete message.dataset.commissioning;
+  else message.dataset.commissioning = String(about);
+}
+
+/** The running message of `c` replaced once it has ended: "commissioning 3 completed". */
+function reportEnd(c) {
+  if (c.status === "running" || message.dataset.commissioning !== String(c.id)) return;
+  inform(`commissioning ${c.id} ${c.status}${c.status === "completed" ? "" : ` at “${STEP_TITLES[c.step] ?? c.step}”`}`);
+  message.classList.toggle("ok", c.status === "completed");
 }
 
 /** A refused request in plain words: what was refused and the server's reason. */
@@ -132,7 +144,7 @@ async function start(event) {
   } catch (error) {
     throw refusal("Start", error);
   }
-  inform(`commissioning ${answer.id} started`);
+  inform(`commissioning ${answer.id} started`, answer.id);
   follow(answer.id);
   await listCommissionings();
 }
@@ -144,7 +156,7 @@ async function cancel() {
   } catch (error) {
     throw refusal("Cancel", error);
   }
-  inform(`commissioning ${followed}: cancel sent`);
+  inform(`commissioning ${followed}: cancel sent`, followed);
   if (pollTimer) clearTimeout(pollTimer);
   await poll();
 }
@@ -247,6 +259,7 @@ async function poll() {
   const c = await get(`/api/commissioning/${followed}`);
   if (c.id !== followed) return; // another was opened meanwhile
   show(c);
+  reportEnd(c);
   if (c.status === "running") pollTimer = setTimeout(() => poll().catch(report), POLL_MS);
   else await listCommissionings();
 }

@@ -1,6 +1,6 @@
 // Comparison page: two or more stored runs overlaid from their first sample, with their
 // metrics and gain sets side by side. The choice is kept in the address (?runs=3,5). With
-// "the twin's predictions" each run's stored prediction (issue 13) is drawn dashed beside
+// "the twin's predictions" each run's stored prediction is drawn dashed beside
 // it; the table says whether the run's twin found a mismatch.
 
 import { get } from "./api.js";

@@ -6,11 +6,13 @@
 import { get, post } from "./api.js";
 import { choiceField, fillChoices } from "./gain-sliders.js";
 import { followEstop, mountHeader } from "./header.js";
-import { PLOT_CONFIG, unwrapDeg } from "./freq.js";
+import { MAGNITUDE_HOVER, PHASE_HOVER, PLOT_CONFIG, unwrapDeg } from "./freq.js";
 import { waitForJob } from "./job-progress.js";
 import { applyController, describeAnalysis, showPreflight } from "./preflight.js";
 
 const byId = (id) => document.getElementById(id);
+/** L(e^{jωT}) is a ratio (A/A): its Nyquist points have no unit. */
+const NYQUIST_HOVER = "L = %{x:.3f} %{y:+.3f}j (A/A)";
 const message = byId("message");
 let catalogue = [];
 /** The designed LQR as Apply sends it: {type, K, observer}. */
@@ -95,7 +97,7 @@ function showSurface(result) {
         ticktext: ticks.map(String),
       },
       customdata: kd.map((_, j) => kp.map((_, i) => [cost[i][j], feasible[i][j] ? "feasible" : "violates a constraint"])),
-      hovertemplate: "kp %{x:.3f}<br>kd %{y:.3f}<br>F %{customdata[0]:.3f}<br>%{customdata[1]}<extra></extra>",
+      hovertemplate: "kp %{x:.3f} A/rad<br>kd %{y:.3f} A·s/rad<br>F %{customdata[0]:.3f} rad·s<br>%{customdata[1]}<extra></extra>",
     },
     {
       // The infeasible region: a translucent white veil, so its colours pale but stay
@@ -121,7 +123,7 @@ function showSurface(result) {
       y: [best.kd],
       name: "optimum",
       marker: { symbol: "star", size: 18, color: "#ff7b00", line: { color: "#ffffff", width: 1.5 } },
-      hovertemplate: "optimum<br>kp %{x:.3f}<br>kd %{y:.3f}<extra></extra>",
+      hovertemplate: "optimum<br>kp %{x:.3f} A/rad<br>kd %{y:.3f} A·s/rad<extra></extra>",
     });
     annotations.push({
       x: best.kp,
@@ -227,9 +229,17 @@ async function useLive() {
 
 function loopTraces(loop, name, color, dash) {
   return {
-    nyquist: { x: loop.re, y: loop.im, name, mode: "lines", line: { color, dash } },
-    magnitude: { x: loop.frequency_hz, y: loop.magnitude_db, name, mode: "lines", line: { color, dash } },
+    nyquist: { x: loop.re, y: loop.im, name, mode: "lines", line: { color, dash }, hovertemplate: NYQUIST_HOVER },
+    magnitude: {
+      x: loop.frequency_hz,
+      y: loop.magnitude_db,
+      name,
+      mode: "lines",
+      line: { color, dash },
+      hovertemplate: MAGNITUDE_HOVER,
+    },
     phase: {
+      hovertemplate: PHASE_HOVER,
       x: loop.frequency_hz,
       y: unwrapDeg(loop.phase_deg),
       name,
@@ -260,6 +270,7 @@ async function analyse(event) {
     mode: "markers",
     name: "−1",
     marker: { symbol: "x", size: 12, color: "#1d232b" },
+    hovertemplate: NYQUIST_HOVER,
   };
   Plotly.newPlot(
     byId("nyquist-plot"),

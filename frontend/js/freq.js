@@ -94,12 +94,16 @@ export function bodeOf(values) {
   return { magnitude, phase };
 }
 
+/** Hover labels of a Bode figure's traces, with units (the trace's name beside them). */
+export const MAGNITUDE_HOVER = "%{x:.3g} Hz<br>%{y:.2f} dB";
+export const PHASE_HOVER = "%{x:.3g} Hz<br>%{y:.1f}°";
+
 /** Bode traces (magnitude on y, phase on y2) of `model(f)` over `frequencies`. */
 export function bodeTraces(frequencies, model, { name, color, dash = "solid", width = 2 }) {
   const { magnitude, phase } = bodeOf(frequencies.map(model));
   const line = { color, dash, width };
   return [
-    { x: frequencies, y: magnitude, name, legendgroup: name, mode: "lines", line },
+    { x: frequencies, y: magnitude, name, legendgroup: name, mode: "lines", line, hovertemplate: MAGNITUDE_HOVER },
     {
       x: frequencies,
       y: phase,
@@ -109,6 +113,7 @@ export function bodeTraces(frequencies, model, { name, color, dash = "solid", wi
       mode: "lines",
       line,
       yaxis: "y2",
+      hovertemplate: PHASE_HOVER,
     },
   ];
 }
@@ -128,10 +133,31 @@ export function unwrapDeg(phases) {
   return out;
 }
 
-/** Measured points {frequency_hz, magnitude_db, phase_deg, valid?} as marker traces. */
-export function pointTraces(points, { name, color, symbol = "circle" }) {
+/** `phases` [deg] at `frequencies` [Hz] moved by the whole turns that bring them nearest,
+ *  on average, the phase curve `curve` ({x: frequencies, y: phases}, as bodeTraces draws
+ *  it, interpolated on log frequency): a phase is known only to a turn, so measured points
+ *  and a fit unwrapped from different first frequencies may start a turn apart. */
+export function alignedPhases(frequencies, phases, curve) {
+  const logs = curve.x.map(Math.log);
+  const at = (f) => {
+    const l = Math.log(f);
+    const above = logs.findIndex((x) => x >= l);
+    const i = Math.max(above < 0 ? logs.length - 1 : above, 1);
+    const w = (l - logs[i - 1]) / (logs[i] - logs[i - 1]);
+    return curve.y[i - 1] + w * (curve.y[i] - curve.y[i - 1]);
+  };
+  const offsets = phases.map((p, i) => at(frequencies[i]) - p);
+  const turns = Math.round(offsets.reduce((a, b) => a + b, 0) / offsets.length / 360);
+  return phases.map((p) => p + 360 * turns);
+}
+
+/** Measured points {frequency_hz, magnitude_db, phase_deg, valid?} as marker traces, their
+ *  phase unwrapped and, given `alignTo` (a fit's bodeTraces), on the fit's turn. */
+export function pointTraces(points, { name, color, symbol = "circle", alignTo = null }) {
   const valid = points.valid ?? points.frequency_hz.map(() => true);
-  points = { ...points, phase_deg: unwrapDeg(points.phase_deg) };
+  const unwrapped = unwrapDeg(points.phase_deg);
+  const phase = alignTo ? alignedPhases(points.frequency_hz, unwrapped, alignTo[1]) : unwrapped;
+  points = { ...points, phase_deg: phase };
   const pick = (values, keep) => values.filter((_, i) => valid[i] === keep);
   const traces = [];
   for (const keep of [true, false]) {
@@ -140,7 +166,15 @@ export function pointTraces(points, { name, color, symbol = "circle" }) {
     const label = keep ? name : `${name} (clipped, not fitted)`;
     const marker = { color: keep ? color : "#9aa4ae", symbol: keep ? symbol : "x", size: 7 };
     traces.push(
-      { x: f, y: pick(points.magnitude_db, keep), name: label, legendgroup: label, mode: "markers", marker },
+      {
+        x: f,
+        y: pick(points.magnitude_db, keep),
+        name: label,
+        legendgroup: label,
+        mode: "markers",
+        marker,
+        hovertemplate: MAGNITUDE_HOVER,
+      },
       {
         x: f,
         y: pick(points.phase_deg, keep),
@@ -150,6 +184,7 @@ export function pointTraces(points, { name, color, symbol = "circle" }) {
         mode: "markers",
         marker,
         yaxis: "y2",
+        hovertemplate: PHASE_HOVER,
       },
     );
   }

@@ -27,6 +27,12 @@ export function fillChoices(select, names, value, text = (n) => n) {
   select.value = names.includes(value) ? value : names[0];
 }
 
+/** A gain's name as text nodes with a line-break opportunity after each "_": a long name
+ *  (`viscous_a_per_rad_s`) wraps at its words beside the slider instead of being cut. */
+function breakable(name) {
+  return name.split(/(?<=_)/).flatMap((part, i) => (i ? [document.createElement("wbr"), part] : [part]));
+}
+
 function roundForDisplay(value) {
   return Number.parseFloat(Number(value).toPrecision(4));
 }
@@ -52,7 +58,8 @@ export class GainSliders {
         <input type="number" step="any" aria-label="${name}">
         <span class="gain-range"></span>`;
       const [label, slider, number, rangeText] = row.children;
-      label.textContent = name;
+      label.append(...breakable(name));
+      label.title = name;
       for (const input of [slider, number]) {
         input.min = range.min;
         input.max = range.max;

@@ -6,6 +6,7 @@ import {
   control,
   forgetToken,
   get,
+  nameLeaseHolder,
   onLeaseChange,
   onTokenChange,
   operatorToken,
@@ -37,10 +38,11 @@ const HEADER_HTML = `
   <nav></nav>
   <span class="estop-state"></span>
   <span class="spacer"></span>
+  <span class="lease-state" role="status"></span>
   <span class="token-state"></span>
   <button type="button" class="token-button"></button>
   <button type="button" class="take-over" hidden
-    title="Another page or script holds the control lease">Take control</button>
+    title="Another page or script has control of the rig">Take control</button>
   <button type="button" class="estop-reset" hidden>Reset E-stop</button>
   <button type="button" class="estop" title="Zero the motor current and latch">E-STOP</button>
 `;
@@ -69,6 +71,7 @@ export function mountHeader(report) {
     link.textContent = page.title;
     if (pageName(page.href) === pageName(location.pathname)) {
       link.setAttribute("aria-current", "page");
+      nameLeaseHolder(`the ${page.title} page in another tab`);
     }
     nav.append(link);
   }
@@ -95,13 +98,15 @@ export function mountHeader(report) {
     guarded(() => post("/api/estop", { reason: "E-stop button in the dashboard" })),
   );
   const takeOver = header.querySelector(".take-over");
-  onLeaseChange((held) => {
+  const leaseState = header.querySelector(".lease-state");
+  onLeaseChange((held, notice) => {
     takeOver.hidden = held !== "taken over" && held !== "held elsewhere";
+    leaseState.textContent = takeOver.hidden ? "" : notice;
   });
   takeOver.addEventListener(
     "click",
     guarded(async () => {
-      const question = "Another page or script holds the control lease. Take control from it?";
+      const question = "Another page or script has control of the rig. Take control from it?";
       if (window.confirm(question)) await takeOverLease();
     }),
   );

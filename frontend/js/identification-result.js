@@ -79,17 +79,19 @@ function showRigid(ident, results) {
   const delay = ident.config.delay_samples ?? 0;
   const thesis = ident.thesis?.rigid;
   const f = range(fr.speed_response, 0.5, 3);
+  const secondOrderFit = bodeTraces(f, (x) => secondOrder(p.second_order, x, undefined, delay), {
+    name: "second-order fit",
+    color: COLORS.second,
+  });
+  const measured = { name: "measured G_c (u → ω)", color: COLORS.measured, alignTo: secondOrderFit };
   const traces = [
-    ...pointTraces(fr.speed_response, { name: "measured G_c (u → ω)", color: COLORS.measured }),
+    ...pointTraces(fr.speed_response, measured),
     ...bodeTraces(f, (x) => firstOrder(p.first_order, x, undefined, delay), {
       name: "first-order fit",
       color: COLORS.first,
       dash: "dash",
     }),
-    ...bodeTraces(f, (x) => secondOrder(p.second_order, x, undefined, delay), {
-      name: "second-order fit",
-      color: COLORS.second,
-    }),
+    ...secondOrderFit,
   ];
   if (p.friction_compensated) {
     traces.push(
@@ -201,13 +203,11 @@ function showStrain(ident, results) {
   for (const [key, modesKey, title, panel, div] of parts) {
     const points = fr[key];
     const f = range(points, 0.7, 1.5);
-    const traces = [
-      ...pointTraces(points, { name: "measured", color: COLORS.measured }),
-      ...bodeTraces(f, (x) => modes(p[modesKey], x, undefined, delay), {
-        name: `${p[modesKey].length} fitted modes`,
-        color: COLORS.second,
-      }),
-    ];
+    const fit = bodeTraces(f, (x) => modes(p[modesKey], x, undefined, delay), {
+      name: `${p[modesKey].length} fitted modes`,
+      color: COLORS.second,
+    });
+    const traces = [...pointTraces(points, { name: "measured", color: COLORS.measured, alignTo: fit }), ...fit];
     if (thesis) {
       traces.push(
         ...bodeTraces(f, (x) => modes(thesis[modesKey], x, undefined, delay), {

@@ -1,14 +1,14 @@
 // Live page: the four signals of the stream in a scrolling window (paused: zoom and a
 // cursor), controller and gains applied live with their pre-flight verdict, presets, runs
-// started and stopped, Home, loop health and connection state. With a digital twin (issue
-// 13) its predictions of angle and strains dashed over the measured ones (a toggle, on
+// started and stopped, Home, loop health and connection state. With a digital twin
+// its predictions of angle and strains dashed over the measured ones (a toggle, on
 // when a twin is present) and its state: a mismatch is a notice naming the signals, no trip.
 
-import { control, get, post } from "./api.js";
+import { control, get, onTokenChange, post } from "./api.js";
 import { GainSliders, choiceField } from "./gain-sliders.js";
 import { mountHeader, showEstop } from "./header.js";
 import { connectLive } from "./live-socket.js";
-import { analysisText, preflight, sendConfirmingForce } from "./preflight.js";
+import { preflight, sendConfirmingForce, verdictText } from "./preflight.js";
 import { formatNumber } from "./run-format.js";
 import { SampleWindow } from "./sample-window.js";
 import { PLOT_CONFIG, predictedTraces, signalLayout, signalTraces } from "./signal-plots.js";
@@ -388,12 +388,12 @@ async function runPreflight() {
   if (sequence !== preflightSequence) return;
   verdictBox.className = `verdict ${result.verdict === "stable" ? "ok" : result.verdict === "predicted unstable" ? "bad" : "warn"}`;
   verdictBox.dataset.verdict = result.verdict;
-  const analysis = analysisText(result.analysis);
   verdictBox.title = result.detail ?? "";
-  verdictBox.textContent = analysis
-    ? `pre-flight: ${result.verdict} · ${analysis}`
-    : `pre-flight: ${result.detail || result.verdict}`;
+  verdictBox.textContent = verdictText(result);
 }
+
+// A token entered (or forgotten) changes what the pre-flight may say: ask again.
+onTokenChange(() => schedulePreflight());
 
 // The LQR's state feedback as the loop runs it (the status's `controller.K`): the K applied
 // as a gain, or the one the live LQR designed on the worker's model.

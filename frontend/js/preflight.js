@@ -38,13 +38,29 @@ export async function preflight(body) {
   });
   const payload = await response.json().catch(() => null);
   if (response.status === 401) {
-    return { analysis: null, verdict: "not analysable", detail: "the verdict needs the operator token" };
+    const detail = token
+      ? "the operator token was refused: enter it again (top right) to see the verdict"
+      : "enter the operator token (top right) to see the verdict";
+    return { analysis: null, verdict: "not analysable", detail };
   }
   if (!response.ok) {
     const detail = typeof payload?.detail === "string" ? payload.detail : `HTTP ${response.status}`;
     return { analysis: null, verdict: "not analysable", detail };
   }
   return payload;
+}
+
+/** A pre-flight result in one line, naming the plant it was judged on (the API's
+ *  `model`: "pre-flight on thesis:380: stable · GM 3.81 · PM 23.4°"; `livePlant`: "on the
+ *  live plant (thesis:380)", where a page also shows another model's analysis). */
+export function verdictText(result, livePlant = false) {
+  const plant = livePlant ? `the live plant (${result.model})` : result.model;
+  const where = result.model ? ` on ${plant}` : "";
+  const analysis = analysisText(result.analysis);
+  const detail = (result.detail ?? "").replace(/\.?\s*Send "force".*$/s, "");
+  return analysis
+    ? `pre-flight${where}: ${result.verdict} · ${analysis}`
+    : `pre-flight${where}: ${detail || result.verdict}`;
 }
 
 export function isPredictedUnstable(error) {
@@ -104,9 +120,8 @@ export function describeAnalysis(a) {
  *  it will be told. Resolves to `{analysis, verdict, detail}`. */
 export async function showPreflight(badge, spec) {
   const result = await post("/api/controller/preflight", spec);
-  const { verdict, detail } = result;
-  badge.className = `badge ${{ stable: "ok", "predicted unstable": "bad" }[verdict] ?? "warn"}`;
-  badge.textContent = `pre-flight on the live plant: ${verdict === "stable" ? verdict : detail}`;
+  badge.className = `badge ${{ stable: "ok", "predicted unstable": "bad" }[result.verdict] ?? "warn"}`;
+  badge.textContent = verdictText(result, true);
   badge.hidden = false;
   return result;
 }

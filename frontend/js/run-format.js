@@ -52,7 +52,7 @@ export function identificationPlan(p) {
 }
 
 /** An identification's status badge: `rejected · accepted` once an operator accepted a
- *  rejected one (the quality gate, issue 11). */
+ *  rejected one (the quality gate). */
 export function statusBadge(badge, ident) {
   const accepted = ident.status === "rejected" && ident.accepted_at;
   badge.textContent = accepted ? "rejected · accepted" : ident.status;

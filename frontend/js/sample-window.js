@@ -3,7 +3,7 @@
 // front, so appending costs no allocation and no per-sample shifting.
 
 export const CHANNELS = ["reference", "angle", "speed", "base_strain", "second_strain", "effort"];
-/** The digital twin's predictions of angle and strains (issue 13): null in a frame (no twin,
+/** The digital twin's predictions of angle and strains: null in a frame (no twin,
  *  or a backend without one) is kept as NaN, a gap in the plot. */
 export const PREDICTED = ["predicted_angle", "predicted_base_strain", "predicted_second_strain"];
 const STORED = [...CHANNELS, ...PREDICTED];

@@ -8,6 +8,14 @@ const ANGLES = new Set(["angle", "reference", "predicted_angle"]);
 
 const ROW_TITLES = ["angle [deg]", "effort [A]", "base strain [V]", "second strain [V]"];
 
+/** Hover label of a row's traces (yaxis → value with its unit; the trace's name beside). */
+const HOVER = {
+  y: "t %{x:.3f} s<br>%{y:.2f}°",
+  y2: "t %{x:.3f} s<br>%{y:.3f} A",
+  y3: "t %{x:.3f} s<br>%{y:.4f} V",
+  y4: "t %{x:.3f} s<br>%{y:.4f} V",
+};
+
 /** Plotted values of one channel: degrees for the angles, as sent otherwise. */
 function inDisplayUnits(name, values) {
   if (!ANGLES.has(name)) return values;
@@ -33,7 +41,7 @@ export function signalTraces(series, { color, name = "", dash = "solid" }) {
       legendgroup: name || label,
       showlegend: channel === "angle",
       line: { color, width: 1.5, dash, ...line },
-      hoverinfo: "x+y+name",
+      hovertemplate: HOVER[yaxis],
     };
   };
   return [
@@ -45,7 +53,7 @@ export function signalTraces(series, { color, name = "", dash = "solid" }) {
   ].filter(Boolean);
 }
 
-/** The digital twin's predictions (issue 13) of one set of signals, dashed on the angle and
+/** The digital twin's predictions of one set of signals, dashed on the angle and
  *  strain rows: `series(channel)` as for signalTraces, channels `predicted_angle`,
  *  `predicted_base_strain`, `predicted_second_strain`; none for a set without them. */
 export function predictedTraces(series, { color, name = "" }) {
@@ -64,7 +72,7 @@ export function predictedTraces(series, { color, name = "" }) {
       legendgroup: `${name} twin`,
       showlegend: channel === "predicted_angle",
       line: { color, width: 1.5, dash: "dash" },
-      hoverinfo: "x+y+name",
+      hovertemplate: HOVER[yaxis],
       meta: { predicted: channel },
     };
   };

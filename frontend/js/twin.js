@@ -1,4 +1,4 @@
-// The digital twin's state in words (issue 13): which signals left the model's prediction,
+// The digital twin's state in words: which signals left the model's prediction,
 // the residuals. From the status's `twin` ({model, residual_rms, mismatch, reason}) on the
 // live page, and from a stored run's `twin` ({model, mismatch, events, residual_rms_max}) on
 // the comparison page. A mismatch is a notice, never a trip.

@@ -328,7 +328,9 @@ def test_the_design_page_offers_the_model_observer_first_and_its_design_applies_
     margins = page.locator("#margins-gains select[data-gain=observer] option")
     assert margins.all_inner_texts() == options
     expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0: gain margin 1.66")
-    expect(page.locator("#lqr-preflight")).to_contain_text("pre-flight on the live plant: stable")
+    expect(page.locator("#lqr-preflight")).to_contain_text(
+        "pre-flight on the live plant (thesis:0): stable · GM 1.66"
+    )
     with page.expect_request("**/api/controller") as sent:
         page.click("#lqr-apply")
     body = sent.value.post_data_json
@@ -387,7 +389,7 @@ def test_a_pre_flight_refusal_is_shown_with_its_analysis_and_forced_only_when_co
         design_lqr(page, server, "10", "difference")
         expect(page.locator("#lqr-verdict")).to_contain_text("stable on thesis:0")
         expect(page.locator("#lqr-preflight")).to_contain_text(
-            "pre-flight on the live plant: predicted unstable: lqr on thesis:380"
+            "pre-flight on the live plant (thesis:380): predicted unstable · GM 0.49"
         )
         asked = dismissing_next_dialog(page)
         page.click("#lqr-apply")
@@ -504,7 +506,9 @@ def test_a_tiny_benchmark_from_the_page_and_use_this_controller(
     pidp = page.locator("#bench-table tr[data-controller=pidp]")
     pidp.get_by_role("button", name="Use this controller").click()
     page.wait_for_selector("body[data-apply=applied]")
-    expect(page.locator("#apply-preflight")).to_have_text("pre-flight on the live plant: stable")
+    expect(page.locator("#apply-preflight")).to_contain_text(
+        "pre-flight on the live plant (thesis:0): stable · GM"
+    )
     expect(page.locator("#live-controller")).to_contain_text("PIDP: kp 2.900")
     live = server.get("/api/controller")
     assert live["type"] == "pidp" and live["gains"]["kb"] == pytest.approx(0.7)

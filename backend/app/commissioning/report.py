@@ -1,4 +1,4 @@
-"""A commissioning's report (issue 13): one self-contained HTML file - Plotly inlined from
+"""A commissioning's report: one self-contained HTML file - Plotly inlined from
 the installed `plotly` package, every figure's data embedded, nothing loaded from the
 network - with the identified tables beside the thesis's (Tables 2-1..2-3 of the payload
 nearest the estimate, with % differences), the design, the verification (predicted vs
@@ -31,7 +31,7 @@ th:first-child, td:first-child { text-align: left; }
 .summary td { text-align: left; }
 .status-completed { color: #1a7f37; } .status-failed, .status-cancelled { color: #b42318; }
 .bad { color: #b42318; } .good { color: #1a7f37; } .note { color: #555; font-size: 0.9em; }
-.figure { width: 100%; height: 420px; }
+.figure { width: 100%; height: 420px; } .figure.tall { height: 560px; }
 """
 
 
@@ -165,6 +165,7 @@ def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, lis
                 [m.get("damping") for m in ours],
                 f"identified {short}",
                 "markers",
+                hover=MODE_HOVER,
             )
         )
         scatter.append(
@@ -174,6 +175,7 @@ def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, lis
                 f"thesis {short} ({thesis.payload_g} g)",
                 "markers",
                 symbol="x",
+                hover=MODE_HOVER,
             )
         )
     if scatter:
@@ -199,12 +201,31 @@ def _identified(results: dict[str, Any], thesis: PayloadModel) -> tuple[str, lis
     return "\n".join(parts), figures
 
 
+MODE_HOVER = "%{x:.3f} Hz<br>damping ζ %{y:.4f}"
+
+
 def _thesis_friction(name: str) -> float | None:
     if "breakaway" in name:
         return FRICTION.breakaway_a
     if "kinetic" in name:
         return FRICTION.kinetic_a
     return None
+
+
+TIME_HOVER = "t %%{x:.3f} s<br>%%{y:.3f} %s"
+EFFORT_ROWS = (
+    ("effort", "effort", "y", TIME_HOVER % "A"),
+    ("base_strain", "base strain", "y2", TIME_HOVER % "V"),
+    ("second_strain", "second strain", "y2", TIME_HOVER % "V"),
+)
+"""The effort on its own axis [A] above both strains on theirs [V]."""
+METRIC_NAMES = {"overshoot": "overshoot [%]"}
+"""Metrics shown in another unit than stored: the overshoot, a fraction, in percent (as the
+Commission page shows it)."""
+
+
+def _metric(name: str, value: Any) -> str:
+    return _n(100.0 * value if name == "overshoot" and _real(value) else value)
 
 
 def _design(results: dict[str, Any]) -> tuple[str, list[Figure]]:
@@ -238,7 +259,7 @@ def _verification(results: dict[str, Any]) -> tuple[str, list[Figure]]:
     figures: list[Figure] = []
     p, m = predicted.get("signals") or {}, measured.get("signals") or {}
     angle = [
-        _trace(s.get("t", []), _degrees(s.get("angle", [])), name, "lines")
+        _trace(s.get("t", []), _degrees(s.get("angle", [])), name, "lines", hover=TIME_HOVER % "°")
         for s, name in ((p, "predicted"), (m, "measured"))
         if s
     ]
@@ -246,20 +267,26 @@ def _verification(results: dict[str, Any]) -> tuple[str, list[Figure]]:
         figures.append(("figure-angle", angle, _layout("Angle", "t [s]", "angle [deg]")))
         parts.append('<div id="figure-angle" class="figure"></div>')
     effort = [
-        _trace(s.get("t", []), s.get(channel, []), f"{name} {channel}", "lines")
+        {
+            **_trace(s.get("t", []), s.get(channel, []), f"{name} {label}", "lines", hover=hover),
+            "yaxis": axis,
+        }
         for s, name in ((p, "predicted"), (m, "measured"))
         if s
-        for channel in ("effort", "base_strain", "second_strain")
+        for channel, label, axis, hover in EFFORT_ROWS
         if s.get(channel)
     ]
     if effort:
-        figures.append(
-            ("figure-effort", effort, _layout("Effort [A] and strains [V]", "t [s]", "value"))
-        )
-        parts.append('<div id="figure-effort" class="figure"></div>')
+        layout = _layout("Effort and strains", "t [s]", "effort [A]")
+        layout["xaxis"]["anchor"] = "y2"
+        layout["yaxis"]["domain"] = [0.55, 1.0]
+        layout["yaxis2"] = {"title": {"text": "strain [V]"}, "domain": [0.0, 0.45]}
+        figures.append(("figure-effort", effort, layout))
+        parts.append('<div id="figure-effort" class="figure tall"></div>')
     names = [k for k in {**_scalars(predicted), **_scalars(measured)} if k not in ("signals",)]
     rows = "".join(
-        f"<tr><td>{_e(k)}</td><td>{_n(predicted.get(k))}</td><td>{_n(measured.get(k))}</td></tr>"
+        f"<tr><td>{_e(METRIC_NAMES.get(k, k))}</td><td>{_metric(k, predicted.get(k))}</td>"
+        f"<td>{_metric(k, measured.get(k))}</td></tr>"
         for k in names
     )
     parts.append(
@@ -345,9 +372,17 @@ def _degrees(values: list[Any]) -> list[float | None]:
 
 
 def _trace(
-    x: list[Any], y: list[Any], name: str, mode: str, symbol: str | None = None
+    x: list[Any], y: list[Any], name: str, mode: str, symbol: str | None = None, *, hover: str
 ) -> dict[str, Any]:
-    trace: dict[str, Any] = {"x": x, "y": y, "name": name, "mode": mode, "type": "scatter"}
+    """A scatter trace; `hover`: its hover label's template, with units."""
+    trace: dict[str, Any] = {
+        "x": x,
+        "y": y,
+        "name": name,
+        "mode": mode,
+        "type": "scatter",
+        "hovertemplate": hover,
+    }
     if symbol:
         trace["marker"] = {"symbol": symbol, "size": 10}
     return trace

@@ -3,11 +3,11 @@
 from typing import Any
 
 import sqlalchemy as sa
-from fastapi import APIRouter
+from fastapi import APIRouter, Response
 from fastapi.responses import JSONResponse
 
 from backend.app.controllers import catalogue
-from backend.app.deps import LabDep
+from backend.app.deps import LabDep, OperatorDep
 
 router = APIRouter(prefix="/api", tags=["status"])
 
@@ -43,3 +43,10 @@ def status(lab: LabDep) -> dict[str, Any]:
 def controllers() -> list[dict[str, Any]]:
     """Every controller type with each gain's default and valid range."""
     return catalogue()
+
+
+@router.post("/token", status_code=204)
+def check_token(_: OperatorDep) -> Response:
+    """204 if the request's operator token is right, 401 otherwise; changes nothing (a page
+    checks a token as it is entered)."""
+    return Response(status_code=204)

@@ -2,7 +2,7 @@
 `fetch(..., {keepalive: true})` DELETE, which, unlike `navigator.sendBeacon`, sends headers)."""
 
 from fastapi import APIRouter, Response, status
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from backend.app.deps import LeaseDep, LeaseIdHeader, OperatorDep
 from backend.app.schemas import LeaseGranted, LeaseStatus
@@ -15,6 +15,8 @@ class LeaseRequest(BaseModel):
 
     take_over: bool = False
     """Take the lease from another holder (its next request gets 409 `taken over`)."""
+    holder: str | None = Field(default=None, min_length=1, max_length=80)
+    """Who takes it, in words (the refusals of the others name it: "taken over by …")."""
 
 
 @router.get("")
@@ -33,7 +35,8 @@ def acquire(
     """Take the lease, or renew it with its X-Lease-Id; 409 while another operator holds it,
     unless the body is `{"take_over": true}`."""
     take_over = request is not None and request.take_over
-    granted_id, expires_in_s = lease.acquire(lease_id, take_over)
+    holder = None if request is None else request.holder
+    granted_id, expires_in_s = lease.acquire(lease_id, take_over, holder)
     return LeaseGranted(lease_id=granted_id, expires_in_s=expires_in_s)
 
 
