@@ -201,6 +201,8 @@ function onStatus(status) {
     if (messageTopic === "run" || (!status.estop && isError)) clearMessage();
   }
   showController(status.controller);
+  // Another plant (PUT /api/plant, the Payloads page) is judged anew: its name is the verdict's.
+  if (previous && status.plant !== previous.plant) schedulePreflight();
   showRun(status.active_run);
   showLoopState(status);
   showTwin(status.twin);

@@ -1,4 +1,4 @@
-"""Issue 13: a commissioning's report is one self-contained HTML file. Opened in Chromium
+"""A commissioning's report is one self-contained HTML file. Opened in Chromium
 from disk with every request but the file itself refused, it draws its figures (Plotly
 inlined) and asks for nothing else. The commissioning is a completed one as the API shows
 it, its verification a simulated PD step on the thesis's 150 g payload (predicted: no
@@ -8,6 +8,7 @@ checked in tests/test_commissioning_app.py.)"""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 from browser_harness import OUTPUT, VIEWPORT
@@ -90,8 +91,8 @@ def completed_commissioning() -> dict:
                     "analysis": {"gain_margin_db": 12.0, "phase_margin_deg": 48.0},
                 },
             },
-            "predicted": {"overshoot_percent": 3.0, "signals": _signals(noise=False)},
-            "measured": {"overshoot_percent": 3.4, "signals": _signals(noise=True)},
+            "predicted": {"overshoot": 0.03, "signals": _signals(noise=False)},
+            "measured": {"overshoot": 0.034, "signals": _signals(noise=True)},
             "agreement": {"angle_rms_deg": 0.4, "angle_max_deg": 1.1, "within_target": True},
             "time_optimal_s": 0.9,
             "steps": steps,
@@ -137,6 +138,24 @@ def test_the_report_draws_its_figures_and_loads_nothing_from_the_network(
     expect(b1).to_contain_text("+2.0 %")
     expect(page.locator("body")).to_contain_text("Table 2-3")
     expect(page.locator("body")).to_contain_text("within the 2 deg RMS target")
+    # The overshoot in percent, as the Commission page shows it (stored as a fraction).
+    overshoot = page.locator("tr", has_text="overshoot")
+    expect(overshoot).to_have_text(re.compile(r"overshoot \[%\]\s*3\s*3\.4"))
+    # Effort and strains on separate, labelled axes: amperes above, volts below.
+    effort = page.evaluate(
+        """() => { const plot = document.getElementById('figure-effort');
+            return { axes: plot.data.map((t) => [t.name, t.yaxis]),
+                     titles: [plot.layout.yaxis.title.text, plot.layout.yaxis2.title.text] }; }"""
+    )
+    assert effort["titles"] == ["effort [A]", "strain [V]"]
+    for name, axis in effort["axes"]:
+        assert axis == ("y" if name.endswith("effort") else "y2"), (name, axis)
+    # Every trace's hover label names its units.
+    hovers = page.evaluate(
+        """() => [...document.querySelectorAll('.figure')].flatMap((p) =>
+            p.data.map((t) => [t.name, t.hovertemplate ?? '']))"""
+    )
+    assert hovers and all(re.search(r"°|\bA\b|\bV\b|\bHz\b", h) for _, h in hovers), hovers
     page.wait_for_timeout(300)  # anything the figures would fetch late
     page.screenshot(path=str(OUTPUT / "commissioning-report.png"), full_page=True)
     page.context.close()

@@ -218,7 +218,7 @@ def test_a_second_tab_can_estop_resets_only_without_a_lease_and_can_take_over(
         first.close()
         if not second.is_closed():
             second.close()
-    assert refused[0] == 409 and "lease" in refused[1] and latched
+    assert refused[0] == 409 and "press Take control" in refused[1] and latched
     assert taken[0] == "ok" and reset[0] == "ok"
     assert told[0] == 409 and "taken over" in told[1]
     assert first_states == [False, True, "taken over"]

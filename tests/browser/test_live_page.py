@@ -186,6 +186,11 @@ def test_a_wrong_token_leaves_the_page_a_viewer(server: Server, viewer_page: Pag
     expect(dialog).to_be_visible()
     dialog.locator("input[name=token]").press_sequentially("not-the-token", delay=20)
     dialog.locator("button[value=ok]").click()
+    # Checked as it is entered: refused in the dialog, which stays open; cancelled, the
+    # action that asked for it says so.
+    expect(dialog.locator(".token-reason")).to_contain_text("That token is wrong")
+    expect(dialog).to_be_visible()
+    dialog.locator("button[value=cancel]").click()
     expect(page.locator("#message")).not_to_have_text("")
     expect(page.locator(".token-state")).to_have_text("viewer")
     expect(page.locator(".token-button")).to_have_text("Enter token")
