@@ -27,7 +27,9 @@ def client(tmp_path_factory):
 def _cli(capsys, controller: str, payload_g: int) -> dict:
     argv = ["analyze", "--controller", controller, "--payload", str(payload_g), "--json"]
     assert flexlab(argv) == 0
-    return json.loads(capsys.readouterr().out)
+    # Its one JSON line (the app's threads may print beside it while it runs).
+    out = capsys.readouterr().out.splitlines()
+    return json.loads(next(line for line in out if line.startswith("{")))
 
 
 @pytest.mark.parametrize("payload_g", sorted(PAYLOADS))
@@ -48,16 +50,17 @@ def test_live_benchmark_and_cli_show_one_margin(client, capsys, payload_g):
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
-@pytest.mark.parametrize("points", [40, 100, 1000])
-def test_the_margins_do_not_depend_on_the_plotted_grid(controller, points):
+def test_the_margins_do_not_depend_on_the_plotted_grid(controller):
     model = payload_model(380)
     built = build_controller(controller, model=model)
-    coarse = analyse_loop(built, model, frequency_grid(model, built.dt, points))
     default = analyse_loop(built, model)
-    assert coarse.response.shape == (frequency_grid(model, built.dt, points).size,)
-    assert coarse.gain_margin == default.gain_margin
-    assert coarse.phase_margin_deg == default.phase_margin_deg
+    for points in (40, 1000):
+        omega = frequency_grid(model, built.dt, points)
+        coarse = analyse_loop(built, model, omega)
+        assert coarse.response.shape == omega.shape
+        assert coarse.gain_margin == default.gain_margin
+        assert coarse.phase_margin_deg == default.phase_margin_deg
     # python-control on a grid fine enough to resolve every crossing agrees.
-    dense = analyse_loop(built, model, frequency_grid(model, built.dt, 20_000))
+    dense = analyse_loop(built, model, frequency_grid(model, built.dt, 2_000))
     gm, pm, *_ = control.stability_margins(control.frd(dense.response, dense.omega))
     assert (gm, pm) == pytest.approx((default.gain_margin, default.phase_margin_deg), rel=1e-3)

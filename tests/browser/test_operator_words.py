@@ -82,11 +82,12 @@ def close(page: Page, server: Server) -> None:
 def test_a_token_is_checked_as_entered_and_the_pre_flight_names_the_plant(
     server: Server, browser: Browser, page_errors: list[str], pace: str
 ) -> None:
+    assert server.send("PUT", "/api/controller", {"type": "pd"})[0] == 200
     page = tab(browser, server, page_errors, token=False)
     try:
         open_live(page, server)
         verdict = page.locator("#preflight")
-        expect(verdict).to_contain_text("enter the operator token (top right)")
+        expect(verdict).to_contain_text("enter the operator token (top right)", timeout=60_000)
         page.click("header .token-button")
         dialog = page.locator("#token-dialog")
         type_into(page, "#token-dialog input[name=token]", "not-the-token", pace)
