@@ -302,8 +302,10 @@ function showController(controller) {
   } else if (gainRequest === null) {
     sliders.show(controller.gains);
     showChoices(controller.gains);
-    // Gains changed elsewhere (another tab, a script): their verdict too.
-    if (JSON.stringify(shownGains()) !== analysedGains) schedulePreflight();
+    // Gains changed elsewhere (another tab, a script): their verdict too. Not postponing
+    // one already due: status frames that come faster than the debounce (a loaded machine
+    // delivers them in bursts) would otherwise put the first verdict off for ever.
+    if (preflightTimer === null && JSON.stringify(shownGains()) !== analysedGains) schedulePreflight();
   }
   showLqrGain(controller);
 }
@@ -377,6 +379,7 @@ function schedulePreflight() {
 }
 
 async function runPreflight() {
+  preflightTimer = null;
   if (shownType === null) return;
   const sequence = ++preflightSequence;
   const gains = shownGains();

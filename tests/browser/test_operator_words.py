@@ -31,6 +31,9 @@ PAGES = (
 WIDTHS = (1024, 1600)
 HUMAN_KEY_DELAY_MS = 50
 REST_WORDS = re.compile(r"X-Lease-Id|POST /api|take_over|Authorization")
+LOADED_MS = 90_000
+"""How long an assertion waits for the page: at load 20 on this 2-core machine a first load
+took 80 s to parse Plotly and GET /api/status 17 s to answer."""
 ANALYSIS_TIMEOUT_MS = 180_000
 """A 4 s multisine and its fits (35 s of analysis at load 17 on this 2-core machine)."""
 
@@ -52,14 +55,14 @@ def tab(browser: Browser, server: Server, errors: list[str], width=1400, token=T
         )
     page = context.new_page()
     page.on("pageerror", lambda error: errors.append(str(error)))
-    page.set_default_timeout(20_000)
+    page.set_default_timeout(LOADED_MS)
     return page
 
 
 def open_live(page: Page, server: Server) -> None:
     # The first load parses Plotly (3.5 MB): over 15 s on a loaded 2-core machine.
-    page.goto(server.url + "/", timeout=90_000)
-    expect(page.locator("#connection")).to_have_text("open", timeout=30_000)
+    page.goto(server.url + "/", timeout=LOADED_MS)
+    expect(page.locator("#connection")).to_have_text("open", timeout=LOADED_MS)
 
 
 def type_into(page: Page, selector: str, text: str, pace: str) -> None:
@@ -87,26 +90,29 @@ def test_a_token_is_checked_as_entered_and_the_pre_flight_names_the_plant(
     try:
         open_live(page, server)
         verdict = page.locator("#preflight")
-        expect(verdict).to_contain_text("enter the operator token (top right)", timeout=60_000)
+        expect(verdict).to_contain_text("enter the operator token (top right)", timeout=LOADED_MS)
         page.click("header .token-button")
         dialog = page.locator("#token-dialog")
         type_into(page, "#token-dialog input[name=token]", "not-the-token", pace)
         dialog.locator("button[value=ok]").click()
         expect(dialog.locator(".token-reason")).to_have_text(
-            "That token is wrong: the server refused it. Check it and enter it again."
+            "That token is wrong: the server refused it. Check it and enter it again.",
+            timeout=LOADED_MS,
         )
-        expect(dialog).to_be_visible()
-        expect(page.locator(".token-state")).to_have_text("viewer")
+        expect(dialog).to_be_visible(timeout=LOADED_MS)
+        expect(page.locator(".token-state")).to_have_text("viewer", timeout=LOADED_MS)
         assert page.evaluate("() => sessionStorage.getItem('flexlab.operatorToken')") is None
         screenshot(page, f"words-token-refused-{pace.replace(' ', '-')}")
         type_into(page, "#token-dialog input[name=token]", server.token, pace)
         page.keyboard.press("Enter")
-        expect(dialog).to_be_hidden()
-        expect(page.locator(".token-state")).to_have_text("operator")
+        expect(dialog).to_be_hidden(timeout=LOADED_MS)
+        expect(page.locator(".token-state")).to_have_text("operator", timeout=LOADED_MS)
         # The verdict comes at once, on the plant the loop runs, as the API names it.
-        expect(verdict).to_have_text(re.compile(r"^pre-flight on thesis:0: stable · GM "))
+        expect(verdict).to_have_text(
+            re.compile(r"^pre-flight on thesis:0: stable · GM "), timeout=LOADED_MS
+        )
         assert server.send("PUT", "/api/plant", {"model": "thesis:380"})[0] == 200
-        expect(verdict).to_contain_text("pre-flight on thesis:380: stable · GM", timeout=60_000)
+        expect(verdict).to_contain_text("pre-flight on thesis:380: stable · GM", timeout=LOADED_MS)
         screenshot(page, f"words-preflight-plant-{pace.replace(' ', '-')}")
     finally:
         assert server.send("PUT", "/api/plant", {"model": "thesis:0"})[0] == 200
@@ -128,26 +134,30 @@ def test_control_held_elsewhere_and_taken_over_are_told_with_the_button_to_press
         message = second.locator("#message")
         expect(message).to_contain_text(
             "The Live page in another tab has control of the rig: press Take control (top"
-            " right) to take it over, or wait until it lets go."
+            " right) to take it over, or wait until it lets go.",
+            timeout=LOADED_MS,
         )
         expect(second.locator("header .lease-state")).to_have_text(
-            "Control held by the Live page in another tab"
+            "Control held by the Live page in another tab", timeout=LOADED_MS
         )
         take = second.locator("header .take-over")
-        expect(take).to_be_visible()
+        expect(take).to_be_visible(timeout=LOADED_MS)
         screenshot(second, "words-lease-held-1600")
         second.once("dialog", lambda dialog: dialog.accept())
         take.click()
-        expect(take).to_be_hidden()
+        expect(take).to_be_hidden(timeout=LOADED_MS)
         # The first tab is told by its next renewal (every TTL/3 = 5 s), not its next change.
         notice = first.locator("header .lease-state")
-        expect(notice).to_have_text("Control taken over by the Live page in another tab")
-        expect(first.locator("header .take-over")).to_be_visible()
+        expect(notice).to_have_text(
+            "Control taken over by the Live page in another tab", timeout=LOADED_MS
+        )
+        expect(first.locator("header .take-over")).to_be_visible(timeout=LOADED_MS)
         screenshot(first, "words-lease-taken-over-1024")
         first.click("#home")
         expect(first.locator("#message")).to_contain_text(
             "Control of the rig was taken over by the Live page in another tab: press Take"
-            " control (top right) to take it back."
+            " control (top right) to take it back.",
+            timeout=LOADED_MS,
         )
         for page in (first, second):
             assert not REST_WORDS.search(page.inner_text("body"))
@@ -188,7 +198,7 @@ def test_every_page_at_a_narrow_and_a_wide_window(
     page = tab(browser, server, page_errors, width=width)
     try:
         for path in PAGES:
-            page.goto(server.url + path, timeout=90_000)
+            page.goto(server.url + path, timeout=LOADED_MS)
             page.wait_for_load_state("load")
             page.evaluate(
                 """() => { for (const selector of [".take-over", ".estop-reset"])
@@ -212,7 +222,9 @@ def test_long_gain_names_wrap_beside_their_sliders_never_cut(
     try:
         open_live(page, server)
         page.select_option("#controller-type", "scheduled")
-        expect(page.locator(".gain[data-gain=viscous_a_per_rad_s]")).to_be_visible()
+        expect(page.locator(".gain[data-gain=viscous_a_per_rad_s]")).to_be_visible(
+            timeout=LOADED_MS
+        )
         rows = page.evaluate(
             """() => [...document.querySelectorAll("#gains .gain")].map((row) => {
                 const name = row.querySelector(".gain-name");
@@ -252,6 +264,8 @@ def test_the_measured_phase_sits_on_its_fits_turn_and_hovers_have_units(
     """A multisine on the simulator: G_3's measured phase drawn within a turn of the fitted
     modes' (it was 360° below), G_2's too; the result page's and the Live and Payloads
     pages' hover labels name their units."""
+    # A control route sent without a lease: once no tab of an earlier test holds one.
+    server.wait_for("/api/lease", lambda lease: not lease["held"], timeout_s=30)
     status, ident = server.send(
         "POST",
         "/api/identifications",
@@ -265,7 +279,7 @@ def test_the_measured_phase_sits_on_its_fits_turn_and_hovers_have_units(
     )
     page = tab(browser, server, page_errors)
     try:
-        page.goto(f"{server.url}/identification-result.html?id={ident['id']}", timeout=90_000)
+        page.goto(f"{server.url}/identification-result.html?id={ident['id']}", timeout=LOADED_MS)
         page.wait_for_selector("body[data-ready=true]")
         for plot, fit in (("bode-a", "3 fitted modes"), ("bode-b", "2 fitted modes")):
             offsets = page.evaluate(
@@ -304,15 +318,16 @@ def test_the_end_of_a_commissioning_replaces_its_started_message(
 ) -> None:
     page = tab(browser, server, page_errors)
     try:
-        page.goto(server.url + "/commission.html", timeout=90_000)
+        page.goto(server.url + "/commission.html", timeout=LOADED_MS)
         page.fill("#cm-label", "words cup")
         page.click("#cm-start")
         message = page.locator("#message")
-        expect(message).to_have_text(re.compile(r"^commissioning \d+ started$"))
+        expect(message).to_have_text(re.compile(r"^commissioning \d+ started$"), timeout=LOADED_MS)
         commissioning = int(message.inner_text().split()[1])
         page.click("#cm-cancel")
         expect(message).to_have_text(
-            re.compile(rf"^commissioning {commissioning} cancelled at “.+”$"), timeout=60_000
+            re.compile(rf"^commissioning {commissioning} cancelled at “.+”$"),
+            timeout=LOADED_MS,
         )
         screenshot(page, "words-commissioning-ended")
     finally:
