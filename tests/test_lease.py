@@ -111,3 +111,32 @@ def test_reset_by_any_token_holder_without_a_lease_and_by_the_holder_with_one(cl
     assert refused.status_code == 409 and "lease" in refused.json()["detail"]
     assert client.get("/api/status").json()["estop"]  # refused: nothing changed
     assert client.post("/api/estop/reset", headers=holder).status_code == 200
+
+
+@pytest.mark.parametrize("holder", ["the Design page in another tab", "nightly batch script"])
+def test_a_named_holder_is_named_in_the_others_refusals(client, free, holder):
+    first = client.post("/api/lease", json={"holder": "the Live page"}, headers=AUTH).json()
+    held = client.post("/api/lease", json={"holder": holder}, headers=AUTH)
+    assert held.status_code == 409 and "held by the Live page" in held.json()["detail"]
+    assert held.json()["lease"]["holder"] == "the Live page"
+    assert held.json()["lease"]["taken_over"] is False
+    assert 0.0 < held.json()["lease"]["expires_in_s"] <= 15.0
+    taken = client.post("/api/lease", json={"take_over": True, "holder": holder}, headers=AUTH)
+    assert taken.status_code == 200
+    old = {**AUTH, "X-Lease-Id": first["lease_id"]}
+    told = client.put("/api/controller", json={"type": "pd"}, headers=old).json()
+    assert f"taken over by {holder}" in told["detail"]
+    assert told["lease"] == {**told["lease"], "taken_over": True, "holder": holder}
+    for bad in ("", "x" * 81, 5):
+        refused = client.post("/api/lease", json={"holder": bad}, headers=AUTH)
+        assert refused.status_code == 422 and "holder" in refused.text
+
+
+def test_the_token_check_answers_204_or_401_and_changes_nothing(client):
+    before = client.get("/api/status").json()
+    assert client.post("/api/token", headers=AUTH).status_code == 204
+    for wrong in ({"Authorization": "Bearer not-the-token"}, {}):
+        answer = client.post("/api/token", headers=wrong)
+        assert answer.status_code == 401 and "token" in answer.json()["detail"]
+    after = client.get("/api/status").json()
+    assert after["controller"] == before["controller"] and after["lease"] == before["lease"]
