@@ -153,10 +153,11 @@ def test_control_held_elsewhere_and_taken_over_are_told_with_the_button_to_press
         )
         expect(first.locator("header .take-over")).to_be_visible(timeout=LOADED_MS)
         screenshot(first, "words-lease-taken-over-1024")
+        # Its next change asks anew, and is told who has control and the button to press.
         first.click("#home")
         expect(first.locator("#message")).to_contain_text(
-            "Control of the rig was taken over by the Live page in another tab: press Take"
-            " control (top right) to take it back.",
+            "The Live page in another tab has control of the rig: press Take control (top"
+            " right) to take it over",
             timeout=LOADED_MS,
         )
         for page in (first, second):
