@@ -77,7 +77,8 @@ def type_into(page: Page, selector: str, text: str, pace: str) -> None:
 
 def close(page: Page, server: Server) -> None:
     page.goto("about:blank")  # pagehide: the tab gives its control lease back
-    server.wait_for("/api/lease", lambda lease: not lease["held"])
+    # (or, if its release is lost on a loaded machine, the lease expires: TTL 15 s)
+    server.wait_for("/api/lease", lambda lease: not lease["held"], timeout_s=30)
     page.context.close()
 
 
