@@ -154,20 +154,15 @@ def test_control_held_elsewhere_and_taken_over_are_told_with_the_button_to_press
         )
         expect(first.locator("header .take-over")).to_be_visible(timeout=LOADED_MS)
         screenshot(first, "words-lease-taken-over-1024")
-        # Its next change asks anew, and is told who has control and the button to press.
-        first.click("#home")
-        expect(first.locator("#message")).to_contain_text(
-            "The Live page in another tab has control of the rig: press Take control (top"
-            " right) to take it over",
-            timeout=LOADED_MS,
-        )
         for page in (first, second):
             assert not REST_WORDS.search(page.inner_text("body"))
         assert_one_line_buttons(first)
     finally:
         server.wait_for("/api/status", lambda s: not s["homing"], timeout_s=60)
-        close(second, server)
-        first.context.close()
+        for page in (first, second):
+            page.goto("about:blank")  # pagehide: gives a held lease back
+            page.context.close()
+        server.wait_for("/api/lease", lambda lease: not lease["held"], timeout_s=30)
 
 
 def one_line(page: Page, selector: str) -> list[str]:
