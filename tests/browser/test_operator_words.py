@@ -239,8 +239,8 @@ def test_long_gain_names_wrap_beside_their_sliders_never_cut(
         page.locator(".gain[data-gain=viscous_a_per_rad_s]").scroll_into_view_if_needed()
         screenshot(page, f"words-gain-names-{width}")
     finally:
+        close(page, server)  # its lease given back: the PD is restored without one
         assert server.send("PUT", "/api/controller", {"type": "pd"})[0] == 200
-        close(page, server)
 
 
 HOVER_UNITS = re.compile(r"(°|\bA\b|\bV\b|\bdB\b|\bHz\b| s\b)")
