@@ -28,7 +28,7 @@ const TARGET_LABELS = {
   residual_vibration: ["residual", "second-strain residual RMS ≤ 1/3 of PIDP's at 0 g"],
   linear_margins: ["margins", "stable on the drawn linear model with GM ≥ 2 and PM ≥ 40°"],
 };
-/** The default controller of the robustness study (the chosen one), if registered. */
+/** The default controller of the robustness study (the one chosen for the rig), if registered. */
 const ROBUST_DEFAULT = "scheduled";
 
 const byId = (id) => document.getElementById(id);
