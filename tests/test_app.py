@@ -18,7 +18,7 @@ def test_settings_from_the_environment(monkeypatch):
         "port": 8000,
         "hardware": "sim",
     }
-    assert Settings().database_url == "sqlite:///./data/flexlab.db"
+    assert Settings().database_url == "sqlite:///data/flexlab.db"  # in FLEXLAB_DATA_DIR
     monkeypatch.setenv("FLEXLAB_DAS1600_BASE_ADDRESS", "0x310")
     monkeypatch.setenv("FLEXLAB_CALIBRATION", '{"angle_v_per_rad": 3.0}')
     monkeypatch.setenv("FLEXLAB_HARDWARE", "das1600-emulated")

@@ -58,6 +58,7 @@ EXEMPT = {
     ("POST", "/api/commissioning/{commissioning_id}/cancel"),
     ("POST", "/api/lease"),
     ("DELETE", "/api/lease"),
+    ("POST", "/api/token"),
     ("POST", "/api/controller/preflight"),
     ("POST", "/api/design/pd-surface"),
     ("POST", "/api/design/lqr"),
@@ -68,8 +69,8 @@ EXEMPT = {
     ("DELETE", "/api/presets/{preset_id}"),
     ("POST", "/api/runs/import"),
 }
-"""The mutating routes it lets through: the E-stop, its own cancel, the lease, computations
-on models, stored gain sets, imports."""
+"""The mutating routes it lets through: the E-stop, its own cancel, the lease, the token's
+check, computations on models, stored gain sets, imports."""
 
 
 @pytest.fixture(scope="module")

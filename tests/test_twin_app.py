@@ -26,6 +26,8 @@ from backend.worker import InjectFault
 from hardware.daq import DaqConfig
 
 PERIOD_S = 0.003
+FRAMES_TO_SEE_THE_TWIN = 500
+"""Stream frames read for one status with the start-up twin (samples: 50 a second)."""
 CHANNELS = ["t", "reference", "angle", "speed", "base_strain", "second_strain", "effort"]
 PD = {"type": "pd", "kp": 2.9, "kd": 1.4}
 BASE_STRAIN_INPUT = DaqConfig().das1600.channels.base_strain
@@ -101,12 +103,14 @@ def test_the_twin_starts_as_the_default_model_and_shows_in_status_and_ws(client)
     assert got["thresholds"].keys() == set(TWIN_SIGNALS) and got["window_s"] > 0.0
     with client.websocket_connect("/ws/live") as websocket:
         samples = status = None
-        while samples is None or status is None:
+        for _ in range(FRAMES_TO_SEE_THE_TWIN):  # the first status may predate the twin
             frame = json.loads(websocket.receive_text())
             if frame["type"] == "samples":
                 samples = frame
             else:
                 status = frame
+            if samples is not None and status is not None and status["twin"] is not None:
+                break
     for name in PREDICTED_FIELDS:
         values = samples[name]
         assert len(values) == len(samples["t"])

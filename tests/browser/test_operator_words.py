@@ -189,8 +189,8 @@ def assert_one_line_buttons(page: Page) -> None:
 def test_every_page_at_a_narrow_and_a_wide_window(
     server: Server, browser: Browser, page_errors: list[str], width: int
 ) -> None:
-    """No heading says "(ISSUE 12)", no text names a ticket, no header button wraps
-    ("E-/STOP"), with the token-dependent buttons, the Take control button and the E-stop
+    """No heading or text names a ticket (an issue number, a section sign), no header button
+    wraps ("E-/STOP"), with the token-dependent buttons, the Take control button and the E-stop
     reset all shown (the fullest header)."""
     page = tab(browser, server, page_errors, width=width)
     try:
