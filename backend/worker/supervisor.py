@@ -467,15 +467,20 @@ class HardwareWorker:
         with self._lock:
             state = dict(self._state)
             active = self._recorder.active
-        enabled = stall is None and outputs_enabled(
-            flags, newest, active is not None, state.get("after_run")
-        )
         estop_reason = stall or state["estop_reason"]
+        estop = bool(flags & FLAG_ESTOP) or estop_reason is not None
+        # Latched, dead or not yet ready: nothing drives the motor, whatever the newest
+        # published tick (a dead worker's last one) said.
+        enabled = (
+            alive
+            and not estop
+            and outputs_enabled(flags, newest, active is not None, state.get("after_run"))
+        )
         return {
             "backend": self.config.backend,
             "alive": alive,
             "pid": self.pid,
-            "estop": bool(flags & FLAG_ESTOP) or estop_reason is not None,
+            "estop": estop,
             "estop_reason": estop_reason,
             "enabled": enabled,
             "controller": state["controller"],
