@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import threading
 import time
 from dataclasses import replace
 
@@ -21,6 +22,7 @@ from backend.control.twin import (
     Twin,
     design_twin,
     frozen_run_ticks,
+    normal_levels,
 )
 from hardware.params import FRICTION, SAMPLE_PERIOD_S, Friction, payload_model
 from hardware.plant import Plant, PlantOptions
@@ -293,3 +295,24 @@ def test_a_channel_at_the_ad_rail_is_not_called_stuck():
         twin.step(np.array([rng.normal(0, 1e-3), 0.0, 9.995, rng.normal(0, 0.01)]), 0.0)
     assert twin.mismatch and twin.mismatched_signals() == ("base_strain",)
     assert "stuck" not in twin.reason() and "base_strain residual" in twin.reason()
+
+
+def test_two_designs_at_once_share_no_controller_state():
+    """The start-up twin is designed in a thread while a request may design another: the
+    normal levels of each are those of a design alone (its controllers are shared)."""
+    model = payload_model(75)
+    alone = normal_levels.__wrapped__(model, FRICTION, SAMPLE_PERIOD_S)
+    results: list[np.ndarray] = []
+    threads = [
+        threading.Thread(
+            target=lambda: results.append(
+                normal_levels.__wrapped__(model, FRICTION, SAMPLE_PERIOD_S)
+            )
+        )
+        for _ in range(2)
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(results) == 2 and all(np.array_equal(r, alone) for r in results)

@@ -61,6 +61,7 @@ a tick (bench/bench_twin.py; the same step in numpy calls 14 us, p99 61 us).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -711,6 +712,10 @@ def run_beside(
             plant.step(u)
 
 
+_CONTROLLERS_IN_USE = threading.Lock()
+"""`_controller`'s instances are shared: one design steps them at a time."""
+
+
 @lru_cache(maxsize=8)
 def _controller(name: str, dt: float) -> Controller:
     """The controller `name` with its default gains, built once per period (reset before
@@ -729,11 +734,12 @@ def normal_levels(
     bare = Twin(base_design("normal", model, friction, dt, sensors))
     options = replace(sensors, friction_params=friction)
     peaks = np.zeros(3)
-    for seed, name in enumerate(NORMAL_CONTROLLERS):
-        plant = Plant(model, dt, options, seed=seed)
-        controller = _controller(name, dt)
-        controller.reset()
-        bare.reset()
-        run_beside(bare, plant, controller, NORMAL_SEQUENCE, peaks)
+    with _CONTROLLERS_IN_USE:  # two designs at once (the start-up twin's, a request's)
+        for seed, name in enumerate(NORMAL_CONTROLLERS):
+            plant = Plant(model, dt, options, seed=seed)
+            controller = _controller(name, dt)
+            controller.reset()
+            bare.reset()
+            run_beside(bare, plant, controller, NORMAL_SEQUENCE, peaks)
     peaks.setflags(write=False)
     return peaks
